@@ -1,0 +1,1 @@
+"""Experiments, the ``logogeo`` command line, reports and plots."""

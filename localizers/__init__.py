@@ -1,0 +1,1 @@
+"""Interchangeable localizers behind one protocol (see ``localizers.base``)."""
