@@ -1,0 +1,36 @@
+"""The ``logogeo`` command line (a typer app).
+
+Each subcommand lives in its own module of :mod:`eval` and imports its heavy dependencies
+(mujoco, open3d, torch, ...) inside the command, so ``logogeo --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import typer
+
+app = typer.Typer(
+    name="logogeo",
+    help="Localization drift and planning for a ground robot with an RGB-D camera.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+
+def _register() -> None:
+    from eval import walkthrough
+
+    app.command("walkthrough", help=walkthrough.walkthrough.__doc__)(walkthrough.walkthrough)
+    app.command("demo", help=walkthrough.demo.__doc__)(walkthrough.demo)
+
+
+_register()
+
+
+def main() -> None:
+    """Entry point of the ``logogeo`` console script."""
+    app()
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()
