@@ -1,0 +1,190 @@
+"""Image file I/O for the dataset readers and the sequence writer (private).
+
+Colour images are returned as ``(H, W, 3)`` ``uint8`` arrays in **RGB** order; depth images are
+returned raw, as ``(H, W)`` ``uint16`` arrays (the caller converts them to metres with
+:func:`logogeo.camera.depth_to_metres` and the layout's scale).
+
+Two backends are supported, imported only when an image is first read or written so that
+``import logogeo`` stays numpy-only: OpenCV (``opencv-python-headless``, preferred: fast and exact
+for 16-bit PNG) and Pillow. The environment variable ``LOGOGEO_IMAGE_BACKEND`` (``cv2`` or
+``pil``) forces one of them.
+"""
+
+from __future__ import annotations
+
+import os
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["read_rgb", "read_depth_raw", "write_rgb_png", "write_depth_png", "image_size", "backend"]
+
+_BACKENDS = ("cv2", "pil")
+
+
+@lru_cache(maxsize=None)
+def _load_backend(name: str) -> Any:
+    if name == "cv2":
+        import cv2
+
+        return cv2
+    from PIL import Image
+
+    return Image
+
+
+def backend() -> str:
+    """The image backend in use: ``"cv2"`` or ``"pil"``.
+
+    Raises ImportError when neither OpenCV nor Pillow is installed, and ValueError when
+    ``LOGOGEO_IMAGE_BACKEND`` names an unknown backend.
+    """
+    forced = os.environ.get("LOGOGEO_IMAGE_BACKEND", "").strip().lower()
+    if forced:
+        if forced not in _BACKENDS:
+            raise ValueError(f"LOGOGEO_IMAGE_BACKEND={forced!r}: expected one of {_BACKENDS}")
+        _load_backend(forced)
+        return forced
+    for name in _BACKENDS:
+        try:
+            _load_backend(name)
+        except ImportError:
+            continue
+        return name
+    raise ImportError(
+        "logogeo.io needs an image library to read or write images: install "
+        "opencv-python-headless (pip install 'logogeo[opencv]') or pillow (pip install 'logogeo[cli]')"
+    )
+
+
+def _check_file(path: Path) -> None:
+    if not path.is_file():
+        raise FileNotFoundError(f"image file not found: {path}")
+
+
+def read_rgb(path: str | os.PathLike[str]) -> np.ndarray:
+    """Read a colour image (JPEG, PNG, ...) as an ``(H, W, 3)`` ``uint8`` RGB array.
+
+    Grey images are replicated to three channels and an alpha channel is dropped. 16-bit colour
+    PNGs are reduced to 8 bits (most significant byte).
+    """
+    path = Path(path)
+    _check_file(path)
+    name = backend()
+    if name == "cv2":
+        cv2 = _load_backend("cv2")
+        img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        if img is None:
+            raise OSError(f"cannot decode image {path}")
+        if img.ndim == 3 and img.shape[2] == 4:
+            img = cv2.cvtColor(img, cv2.COLOR_BGRA2RGB)
+        elif img.ndim == 3 and img.shape[2] == 3:
+            img = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+        elif img.ndim == 2:
+            img = np.repeat(img[:, :, None], 3, axis=2)
+        else:
+            raise OSError(f"{path}: unsupported image layout with shape {img.shape}")
+    else:
+        Image = _load_backend("pil")
+        try:
+            with Image.open(path) as im:
+                if im.mode in ("I;16", "I;16B", "I;16L", "I"):
+                    raw = np.asarray(im)
+                    img = np.repeat((raw.astype(np.uint32) >> 8).astype(np.uint8)[:, :, None], 3, 2)
+                else:
+                    img = np.asarray(im.convert("RGB"))
+        except OSError as exc:
+            raise OSError(f"cannot decode image {path}: {exc}") from exc
+    if img.dtype == np.uint16:
+        img = (img >> 8).astype(np.uint8)
+    if img.dtype != np.uint8:
+        raise OSError(f"{path}: unsupported colour image dtype {img.dtype}")
+    return np.ascontiguousarray(img)
+
+
+def read_depth_raw(path: str | os.PathLike[str]) -> np.ndarray:
+    """Read a single-channel 16-bit depth PNG as an ``(H, W)`` ``uint16`` array of raw units.
+
+    8-bit or multi-channel images are rejected with a ValueError: depth must be stored as a
+    16-bit grey PNG.
+    """
+    path = Path(path)
+    _check_file(path)
+    name = backend()
+    if name == "cv2":
+        cv2 = _load_backend("cv2")
+        img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        if img is None:
+            raise OSError(f"cannot decode depth image {path}")
+    else:
+        Image = _load_backend("pil")
+        try:
+            with Image.open(path) as im:
+                img = np.asarray(im)
+        except OSError as exc:
+            raise OSError(f"cannot decode depth image {path}: {exc}") from exc
+        if img.dtype in (np.int32, np.uint32) and img.ndim == 2:
+            if img.size and (img.min() < 0 or img.max() > 65535):
+                raise ValueError(f"{path}: depth values outside the 16-bit range")
+            img = img.astype(np.uint16)
+        elif img.dtype == np.dtype(">u2"):
+            img = img.astype(np.uint16)
+    if img.ndim != 2 or img.dtype != np.uint16:
+        raise ValueError(
+            f"{path}: expected a single-channel 16-bit depth PNG, got shape {img.shape} dtype {img.dtype}"
+        )
+    return np.ascontiguousarray(img)
+
+
+def write_rgb_png(path: str | os.PathLike[str], rgb: np.ndarray) -> None:
+    """Write an ``(H, W, 3)`` ``uint8`` RGB array as a lossless PNG."""
+    rgb = np.asarray(rgb)
+    if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
+        raise ValueError(f"expected an (H, W, 3) uint8 RGB image, got shape {rgb.shape} dtype {rgb.dtype}")
+    name = backend()
+    if name == "cv2":
+        cv2 = _load_backend("cv2")
+        bgr = np.ascontiguousarray(rgb[:, :, ::-1])
+        if not cv2.imwrite(str(path), bgr, [cv2.IMWRITE_PNG_COMPRESSION, 1]):
+            raise OSError(f"cannot write {path}")
+    else:
+        Image = _load_backend("pil")
+        Image.fromarray(np.ascontiguousarray(rgb)).save(path, format="PNG", compress_level=1)
+
+
+def write_depth_png(path: str | os.PathLike[str], raw: np.ndarray) -> None:
+    """Write an ``(H, W)`` ``uint16`` array of raw depth units as a 16-bit grey PNG."""
+    raw = np.asarray(raw)
+    if raw.ndim != 2 or raw.dtype != np.uint16:
+        raise ValueError(f"expected an (H, W) uint16 depth image, got shape {raw.shape} dtype {raw.dtype}")
+    name = backend()
+    if name == "cv2":
+        cv2 = _load_backend("cv2")
+        if not cv2.imwrite(str(path), np.ascontiguousarray(raw), [cv2.IMWRITE_PNG_COMPRESSION, 1]):
+            raise OSError(f"cannot write {path}")
+    else:
+        Image = _load_backend("pil")
+        Image.fromarray(np.ascontiguousarray(raw)).save(path, format="PNG", compress_level=1)
+
+
+def image_size(path: str | os.PathLike[str]) -> tuple[int, int]:
+    """``(width, height)`` of an image file, read from the header where the backend allows it."""
+    path = Path(path)
+    _check_file(path)
+    try:
+        Image = _load_backend("pil")
+    except ImportError:
+        Image = None
+    if Image is not None and os.environ.get("LOGOGEO_IMAGE_BACKEND", "").strip().lower() != "cv2":
+        try:
+            with Image.open(path) as im:
+                return int(im.size[0]), int(im.size[1])
+        except OSError as exc:
+            raise OSError(f"cannot read the header of image {path}: {exc}") from exc
+    cv2 = _load_backend(backend())
+    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise OSError(f"cannot decode image {path}")
+    return int(img.shape[1]), int(img.shape[0])

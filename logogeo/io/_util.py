@@ -1,0 +1,151 @@
+"""Small helpers shared by the readers (private): list files, timestamp association, pose checks."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .frames import SequenceError
+
+
+def read_list_file(path: Path) -> tuple[np.ndarray, list[str]]:
+    """Read a TUM ``rgb.txt`` / ``depth.txt``: ``timestamp filename`` per line, ``#`` comments.
+
+    Returns ``(timestamps (N,), filenames)`` in file order.
+    """
+    stamps: list[float] = []
+    names: list[str] = []
+    try:
+        text = path.read_text()
+    except UnicodeDecodeError as exc:
+        raise SequenceError(f"{path}: not a text file ({exc})") from None
+    for lineno, line in enumerate(text.splitlines(), start=1):
+        line = line.strip()
+        if not line or line.startswith("#"):
+            continue
+        parts = line.split()
+        if len(parts) < 2:
+            raise SequenceError(f"{path}:{lineno}: expected 'timestamp filename', got {line!r}")
+        try:
+            ts = float(parts[0])
+        except ValueError:
+            raise SequenceError(f"{path}:{lineno}: bad timestamp {parts[0]!r}") from None
+        if not math.isfinite(ts):
+            raise SequenceError(f"{path}:{lineno}: non-finite timestamp {parts[0]!r}")
+        stamps.append(ts)
+        names.append(parts[1])
+    return np.asarray(stamps, dtype=np.float64), names
+
+
+def associate_timestamps(a: np.ndarray, b: np.ndarray, max_diff: float) -> tuple[np.ndarray, np.ndarray]:
+    """One-to-one association of two timestamp lists, as TUM's ``associate.py`` does.
+
+    Every pair with ``|a_i - b_j| < max_diff`` is a candidate; candidates are taken greedily in
+    order of increasing difference, each timestamp used at most once. Returns index arrays
+    ``(ia, ib)`` sorted by ``ia``.
+    """
+    a = np.asarray(a, dtype=np.float64).reshape(-1)
+    b = np.asarray(b, dtype=np.float64).reshape(-1)
+    if a.size == 0 or b.size == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    order_b = np.argsort(b, kind="stable")
+    bs = b[order_b]
+    lo = np.searchsorted(bs, a - max_diff, side="left")
+    hi = np.searchsorted(bs, a + max_diff, side="right")
+    counts = hi - lo
+    ia = np.repeat(np.arange(a.size), counts)
+    offs = np.arange(ia.size) - np.repeat(np.cumsum(counts) - counts, counts)
+    jb_sorted = np.repeat(lo, counts) + offs
+    jb = order_b[jb_sorted]
+    diff = np.abs(a[ia] - b[jb])
+    keep = diff < max_diff
+    ia, jb, diff = ia[keep], jb[keep], diff[keep]
+    order = np.lexsort((jb, ia, diff))
+    used_a = np.zeros(a.size, bool)
+    used_b = np.zeros(b.size, bool)
+    out_a: list[int] = []
+    out_b: list[int] = []
+    for k in order:
+        i, j = int(ia[k]), int(jb[k])
+        if used_a[i] or used_b[j]:
+            continue
+        used_a[i] = used_b[j] = True
+        out_a.append(i)
+        out_b.append(j)
+    ra = np.asarray(out_a, dtype=np.int64)
+    rb = np.asarray(out_b, dtype=np.int64)
+    s = np.argsort(ra, kind="stable")
+    return ra[s], rb[s]
+
+
+def check_pose_matrices(poses: np.ndarray, where: list[str], tol: float = 1e-3) -> np.ndarray:
+    """Validate ``(N, 4, 4)`` rigid transforms; rows of NaN (no pose) are passed through.
+
+    Non-finite matrices are turned into NaN rows (no ground truth). Raises SequenceError naming
+    the first matrix that is not a rotation + translation within ``tol``.
+    """
+    poses = np.asarray(poses, dtype=np.float64).copy()
+    if poses.ndim != 3 or poses.shape[1:] != (4, 4):
+        raise SequenceError(f"poses must be 4x4 matrices, got shape {poses.shape}")
+    finite = np.isfinite(poses).all(axis=(1, 2))
+    poses[~finite] = np.nan
+    R = poses[finite, :3, :3]
+    if R.shape[0]:
+        err = np.abs(np.einsum("nji,njk->nik", R, R) - np.eye(3)).max(axis=(1, 2))
+        det = np.linalg.det(R)
+        bottom = np.abs(poses[finite, 3, :] - np.array([0.0, 0.0, 0.0, 1.0])).max(axis=1)
+        bad = (err > tol) | (det < 0) | (bottom > 1e-6)
+        if bad.any():
+            k = int(np.flatnonzero(finite)[np.flatnonzero(bad)[0]])
+            raise SequenceError(f"{where[k]}: not a rigid transform (R^T R - I up to {err.max():.2g}, det {det.min():.3g})")
+    return poses
+
+
+def load_json(path: Path) -> Any:
+    """Parse a JSON file, with a SequenceError that names the file and position on bad JSON."""
+    try:
+        text = path.read_text()
+    except UnicodeDecodeError as exc:
+        raise SequenceError(f"{path}: not a UTF-8 text file ({exc})") from None
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise SequenceError(f"{path}: invalid JSON at line {exc.lineno} column {exc.colno}: {exc.msg}") from None
+
+
+def camera_from_intrinsics(value: Any, width: int | None, height: int | None, where: str) -> Any:
+    """A PinholeCamera from a 3x3 matrix or a ``{fx, fy, cx, cy[, width, height]}`` mapping."""
+    from logogeo.camera import PinholeCamera
+
+    if isinstance(value, dict):
+        try:
+            fx, fy, cx, cy = (float(value[k]) for k in ("fx", "fy", "cx", "cy"))
+        except KeyError as exc:
+            raise SequenceError(f"{where}: intrinsics mapping lacks {exc.args[0]!r} (needs fx, fy, cx, cy)") from None
+        except (TypeError, ValueError):
+            raise SequenceError(f"{where}: intrinsics fx, fy, cx, cy must be numbers") from None
+        width = int(value.get("width", width) or 0) or width
+        height = int(value.get("height", height) or 0) or height
+    else:
+        try:
+            K = np.asarray(value, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise SequenceError(f"{where}: intrinsics must be a 3x3 matrix or a mapping with fx, fy, cx, cy") from None
+        if K.shape != (3, 3):
+            raise SequenceError(f"{where}: intrinsic matrix must be 3x3, got shape {K.shape}")
+        fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+    if width is None or height is None:
+        raise SequenceError(f"{where}: image size unknown")
+    try:
+        return PinholeCamera(float(fx), float(fy), float(cx), float(cy), int(width), int(height))
+    except (TypeError, ValueError) as exc:
+        raise SequenceError(f"{where}: invalid intrinsics: {exc}") from None
+
+
+def check_camera_option(camera: Any) -> None:
+    if camera is not None and not (hasattr(camera, "fx") and hasattr(camera, "width")):
+        raise TypeError(f"camera= must be a logogeo.camera.PinholeCamera, got {type(camera).__name__}")

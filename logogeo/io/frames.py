@@ -1,0 +1,473 @@
+"""What a dataset yields: :class:`RGBDFrame`, and the lazy :class:`Sequence` of them.
+
+Conventions (``docs/conventions.md``): timestamps in seconds, depth in float32 metres with 0
+meaning invalid, the camera frame is OpenCV's (x right, y down, z forward), and
+``T_world_cam`` is the pose of the camera in the world frame (it maps camera coordinates into
+world coordinates, ``p_world = T_world_cam @ p_cam``).
+
+A :class:`Sequence` knows its timestamps, its ground-truth poses, its camera and its mount when
+it is opened; the images of a frame are read from disk only when that frame is accessed, so a
+sequence of thousands of frames opens in milliseconds and iterating it holds one frame at a time.
+"""
+
+from __future__ import annotations
+
+import math
+import operator
+import os
+from abc import ABC, abstractmethod
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, overload
+
+import numpy as np
+
+if TYPE_CHECKING:  # pragma: no cover
+    from logogeo.camera import PinholeCamera
+    from logogeo.lie import SE3
+    from logogeo.mount import CameraMount
+    from logogeo.trajectory import Trajectory
+
+__all__ = ["RGBDFrame", "Sequence", "FileSequence", "InMemorySequence", "SequenceError"]
+
+
+class SequenceError(ValueError):
+    """A sequence folder, or a file in it, is malformed or of an unrecognised layout."""
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    view = a.view()
+    view.flags.writeable = False
+    return view
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class RGBDFrame:
+    """One RGB-D observation.
+
+    Attributes:
+        timestamp: acquisition time in seconds (float, finite).
+        rgb: ``(H, W, 3)`` ``uint8`` colour image in RGB order.
+        depth: ``(H, W)`` ``float32`` depth along the optical axis (z) in metres; 0 marks an
+            invalid pixel. Any floating dtype is accepted and converted to float32; integer
+            (raw) depth is rejected: convert it with :func:`logogeo.camera.depth_to_metres`.
+        camera: the :class:`~logogeo.camera.PinholeCamera` of the images (its width and height
+            must equal ``W`` and ``H``). Depth is assumed registered to the colour image.
+        T_world_cam: ground-truth pose of the camera in the world frame (an un-batched
+            :class:`~logogeo.lie.SE3`), or None where the dataset has none for this frame.
+        index: position of the frame in the sequence it was read from (a slice of a sequence
+            keeps the positions of the original).
+
+    The image arrays are stored as read-only views: a frame is immutable like the Lie group
+    types, so frames can be shared between a localizer and a planner safely. Copy an array
+    (``frame.depth.copy()``) to modify it.
+    """
+
+    timestamp: float
+    rgb: np.ndarray
+    depth: np.ndarray
+    camera: PinholeCamera
+    T_world_cam: SE3 | None = None
+    index: int = 0
+
+    def __post_init__(self) -> None:
+        try:
+            ts = float(self.timestamp)
+        except (TypeError, ValueError):
+            raise TypeError(f"RGBDFrame.timestamp must be a number of seconds, got {self.timestamp!r}") from None
+        if not math.isfinite(ts):
+            raise ValueError(f"RGBDFrame.timestamp must be finite, got {ts}")
+        object.__setattr__(self, "timestamp", ts)
+        try:
+            object.__setattr__(self, "index", operator.index(self.index))
+        except TypeError:
+            raise TypeError(f"RGBDFrame.index must be an integer, got {self.index!r}") from None
+
+        rgb = self.rgb
+        if not isinstance(rgb, np.ndarray):
+            raise TypeError(f"RGBDFrame.rgb must be a numpy array, got {type(rgb).__name__}")
+        if rgb.ndim != 3 or rgb.shape[2] != 3:
+            raise ValueError(f"RGBDFrame.rgb must have shape (H, W, 3), got {rgb.shape}")
+        if rgb.dtype != np.uint8:
+            raise ValueError(f"RGBDFrame.rgb must have dtype uint8, got {rgb.dtype}")
+        height, width = rgb.shape[:2]
+
+        depth = self.depth
+        if not isinstance(depth, np.ndarray):
+            raise TypeError(f"RGBDFrame.depth must be a numpy array, got {type(depth).__name__}")
+        if depth.shape != (height, width):
+            raise ValueError(
+                f"RGBDFrame.depth must have shape (H, W) = {(height, width)} like rgb, got {depth.shape}"
+            )
+        if not np.issubdtype(depth.dtype, np.floating):
+            raise ValueError(
+                f"RGBDFrame.depth must be float metres (float32), got dtype {depth.dtype}; "
+                "convert raw depth with logogeo.camera.depth_to_metres(raw, scale)"
+            )
+        if depth.dtype != np.float32:
+            depth = depth.astype(np.float32)
+        if depth.size and not (np.isfinite(depth).all() and depth.min() >= 0.0):
+            raise ValueError("RGBDFrame.depth must be finite and >= 0 metres (use 0 for invalid pixels)")
+
+        cam = self.camera
+        cam_w, cam_h = getattr(cam, "width", None), getattr(cam, "height", None)
+        if cam_w is None or cam_h is None:
+            raise TypeError(f"RGBDFrame.camera must be a PinholeCamera, got {type(cam).__name__}")
+        if (int(cam_w), int(cam_h)) != (width, height):
+            raise ValueError(
+                f"RGBDFrame.camera is {int(cam_w)}x{int(cam_h)} but the images are {width}x{height} (W x H)"
+            )
+
+        pose = self.T_world_cam
+        if pose is not None:
+            from logogeo.lie import SE3
+
+            if not isinstance(pose, SE3):
+                raise TypeError(f"RGBDFrame.T_world_cam must be an SE3 or None, got {type(pose).__name__}")
+            if tuple(pose.shape) != ():
+                raise ValueError(f"RGBDFrame.T_world_cam must be a single pose, got batch shape {tuple(pose.shape)}")
+
+        object.__setattr__(self, "rgb", _readonly(rgb))
+        object.__setattr__(self, "depth", _readonly(depth))
+
+    @property
+    def width(self) -> int:
+        """Image width W in pixels."""
+        return int(self.rgb.shape[1])
+
+    @property
+    def height(self) -> int:
+        """Image height H in pixels."""
+        return int(self.rgb.shape[0])
+
+    def __repr__(self) -> str:
+        pose = "None" if self.T_world_cam is None else "SE3"
+        return (
+            f"RGBDFrame(index={self.index}, timestamp={self.timestamp:.6f}, "
+            f"rgb={self.height}x{self.width}x3 uint8, depth={self.height}x{self.width} float32, "
+            f"T_world_cam={pose})"
+        )
+
+
+def _pose_from_matrix(m: np.ndarray) -> SE3:
+    from logogeo.lie import SE3
+
+    return SE3.from_matrix(np.asarray(m, dtype=np.float64), project=True)
+
+
+class Sequence(ABC):
+    """A lazy, indexable sequence of :class:`RGBDFrame` (abstract base).
+
+    ``len(seq)``, ``seq[i]`` (negative indices allowed), ``seq[a:b:c]`` (a lazy view, itself a
+    Sequence, whose frames keep their original ``index``) and ``for frame in seq`` read images
+    on access only.
+
+    Subclasses call ``Sequence.__init__`` with the per-frame metadata and implement
+    :meth:`_read_images`, which returns the colour image (``(H, W, 3)`` uint8 RGB) and the depth
+    (``(H, W)`` float32 metres) of frame ``i``.
+
+    Attributes:
+        name: a short name (by default the folder name).
+        camera: the :class:`~logogeo.camera.PinholeCamera` of every frame.
+        mount: the :class:`~logogeo.mount.CameraMount` of the camera on the chassis, or None
+            (hand-held data, or a mount that is not yaw-free).
+        meta: a dict of layout-specific information (always has ``"layout"``).
+        path: the folder it was read from, or None.
+        timestamps: ``(N,)`` float64 frame timestamps in seconds.
+    """
+
+    def __init__(
+        self,
+        *,
+        name: str,
+        camera: PinholeCamera,
+        timestamps: np.ndarray,
+        poses: np.ndarray | None = None,
+        mount: CameraMount | None = None,
+        meta: dict[str, Any] | None = None,
+        path: str | os.PathLike[str] | None = None,
+        indices: np.ndarray | None = None,
+    ) -> None:
+        """
+        Args:
+            name: the sequence's name.
+            camera: intrinsics and image size shared by all frames.
+            timestamps: ``(N,)`` seconds.
+            poses: ``(N, 4, 4)`` camera-to-world matrices ``T_world_cam``, rows of NaN where a
+                frame has no ground truth; None when there is no ground truth at all.
+            mount: the camera mount, or None.
+            meta: free-form information about the sequence.
+            path: the folder on disk, if any.
+            indices: ``(N,)`` the ``index`` reported by each frame (default ``0..N-1``).
+        """
+        ts = np.asarray(timestamps, dtype=np.float64).reshape(-1)
+        n = ts.shape[0]
+        if poses is not None:
+            poses = np.asarray(poses, dtype=np.float64)
+            if poses.shape != (n, 4, 4):
+                raise ValueError(f"poses must have shape (N, 4, 4) = {(n, 4, 4)}, got {poses.shape}")
+        self._name = str(name)
+        self._camera = camera
+        self._timestamps = _readonly(ts)
+        self._poses = poses
+        self._mount = mount
+        self._meta: dict[str, Any] = dict(meta or {})
+        self._path = None if path is None else Path(path)
+        self._indices = np.arange(n) if indices is None else np.asarray(indices, dtype=np.int64).reshape(-1)
+        if self._indices.shape != (n,):
+            raise ValueError(f"indices must have shape (N,) = ({n},), got {self._indices.shape}")
+
+    # -- what a subclass provides ---------------------------------------------------------
+    @abstractmethod
+    def _read_images(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        """Colour ``(H, W, 3)`` uint8 RGB and depth ``(H, W)`` float32 metres of frame ``i``
+        (``0 <= i < len(self)``)."""
+
+    # -- attributes ------------------------------------------------------------------------
+    @property
+    def name(self) -> str:
+        return self._name
+
+    @property
+    def camera(self) -> PinholeCamera:
+        return self._camera
+
+    @property
+    def mount(self) -> CameraMount | None:
+        return self._mount
+
+    @property
+    def meta(self) -> dict[str, Any]:
+        return self._meta
+
+    @property
+    def path(self) -> Path | None:
+        return self._path
+
+    @property
+    def timestamps(self) -> np.ndarray:
+        """``(N,)`` float64 frame timestamps in seconds (read-only)."""
+        return self._timestamps
+
+    @property
+    def has_groundtruth(self) -> bool:
+        """Whether at least one frame has a ground-truth pose."""
+        return self._poses is not None and bool(np.isfinite(self._poses[:, 0, 0]).any())
+
+    def pose(self, i: int) -> SE3 | None:
+        """Ground-truth ``T_world_cam`` of frame ``i`` without reading its images, or None."""
+        i = self._normalise_index(i)
+        if self._poses is None or not np.isfinite(self._poses[i, 0, 0]):
+            return None
+        return _pose_from_matrix(self._poses[i])
+
+    @cached_property
+    def groundtruth(self) -> Trajectory | None:
+        """Ground-truth camera poses ``T_world_cam`` at the frame timestamps, as a
+        :class:`~logogeo.trajectory.Trajectory` (only the frames that have one), or None."""
+        if not self.has_groundtruth:
+            return None
+        from logogeo.lie import SE3
+        from logogeo.trajectory import Trajectory
+
+        assert self._poses is not None
+        ok = np.isfinite(self._poses[:, 0, 0])
+        return Trajectory(np.array(self._timestamps[ok]), SE3.from_matrix(self._poses[ok], project=True))
+
+    # -- container protocol ----------------------------------------------------------------
+    def __len__(self) -> int:
+        return int(self._timestamps.shape[0])
+
+    def _normalise_index(self, i: int) -> int:
+        try:
+            i = operator.index(i)
+        except TypeError:
+            raise TypeError(f"sequence indices must be integers or slices, not {type(i).__name__}") from None
+        n = len(self)
+        if i < 0:
+            i += n
+        if not 0 <= i < n:
+            raise IndexError(f"frame index out of range for a sequence of {n} frames")
+        return i
+
+    @overload
+    def __getitem__(self, key: int) -> RGBDFrame: ...
+
+    @overload
+    def __getitem__(self, key: slice) -> Sequence: ...
+
+    def __getitem__(self, key: int | slice) -> RGBDFrame | Sequence:
+        if isinstance(key, slice):
+            return _SequenceSlice(self, np.arange(len(self))[key])
+        i = self._normalise_index(key)
+        rgb, depth = self._read_images(i)
+        return RGBDFrame(
+            timestamp=float(self._timestamps[i]),
+            rgb=rgb,
+            depth=depth,
+            camera=self._camera,
+            T_world_cam=self.pose(i),
+            index=int(self._indices[i]),
+        )
+
+    def __iter__(self) -> Iterator[RGBDFrame]:
+        for i in range(len(self)):
+            yield self[i]
+
+    def __repr__(self) -> str:
+        cam = self._camera
+        size = f"{getattr(cam, 'width', '?')}x{getattr(cam, 'height', '?')}"
+        return (
+            f"{type(self).__name__}(name={self._name!r}, frames={len(self)}, camera={size}, "
+            f"groundtruth={self.has_groundtruth}, mount={self._mount is not None}, "
+            f"layout={self._meta.get('layout')!r})"
+        )
+
+
+class _SequenceSlice(Sequence):
+    """A lazy view of some frames of another sequence."""
+
+    def __init__(self, parent: Sequence, positions: np.ndarray) -> None:
+        self._parent = parent
+        self._positions = positions
+        poses = None if parent._poses is None else parent._poses[positions]
+        super().__init__(
+            name=parent.name,
+            camera=parent.camera,
+            timestamps=np.asarray(parent.timestamps)[positions],
+            poses=poses,
+            mount=parent.mount,
+            meta=parent.meta,
+            path=parent.path,
+            indices=parent._indices[positions],
+        )
+
+    def _read_images(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        return self._parent._read_images(int(self._positions[i]))
+
+
+class InMemorySequence(Sequence):
+    """A sequence of frames already in memory (tests, simulation, small experiments).
+
+    Args:
+        frames: the frames, all with the same camera; each keeps its own ``index``.
+        name, mount, meta: as :class:`Sequence` (``meta["layout"]`` is ``"memory"``).
+    """
+
+    def __init__(
+        self,
+        frames: Iterable[RGBDFrame],
+        *,
+        name: str = "memory",
+        mount: CameraMount | None = None,
+        meta: dict[str, Any] | None = None,
+    ) -> None:
+        self._frames = list(frames)
+        if not self._frames:
+            raise ValueError("InMemorySequence needs at least one frame")
+        camera = self._frames[0].camera
+        for k, f in enumerate(self._frames):
+            if not isinstance(f, RGBDFrame):
+                raise TypeError(f"frame {k}: expected an RGBDFrame, got {type(f).__name__}")
+            if f.camera != camera:
+                raise ValueError(f"frame {k}: camera {f.camera} differs from the first frame's {camera}")
+        poses = None
+        if any(f.T_world_cam is not None for f in self._frames):
+            poses = np.full((len(self._frames), 4, 4), np.nan)
+            for k, f in enumerate(self._frames):
+                if f.T_world_cam is not None:
+                    poses[k] = np.asarray(f.T_world_cam.as_matrix(), dtype=np.float64)
+        super().__init__(
+            name=name,
+            camera=camera,
+            timestamps=np.array([f.timestamp for f in self._frames]),
+            poses=poses,
+            mount=mount,
+            meta={"layout": "memory", **(meta or {})},
+            indices=np.array([f.index for f in self._frames]),
+        )
+
+    def _read_images(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        f = self._frames[i]
+        return f.rgb, f.depth
+
+    def pose(self, i: int) -> SE3 | None:
+        return self._frames[self._normalise_index(i)].T_world_cam
+
+
+@dataclass(frozen=True)
+class _FrameFiles:
+    rgb: Path
+    depth: Path
+
+
+class FileSequence(Sequence):
+    """A sequence whose frames are image files on disk (every layout logogeo reads).
+
+    Args:
+        rgb_files, depth_files: one colour and one depth file per frame.
+        depth_scale: raw depth units per metre (``metres = raw / depth_scale``).
+        depth_invalid: raw values, besides 0, that mark invalid depth (e.g. 65535 in 7-Scenes).
+        other keyword arguments: as :class:`Sequence`.
+    """
+
+    def __init__(
+        self,
+        *,
+        rgb_files: list[Path],
+        depth_files: list[Path],
+        depth_scale: float,
+        depth_invalid: tuple[int, ...] = (),
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(**kwargs)
+        if not (len(rgb_files) == len(depth_files) == len(self)):
+            raise ValueError(
+                f"{len(rgb_files)} colour and {len(depth_files)} depth files for {len(self)} timestamps"
+            )
+        if not (depth_scale > 0 and math.isfinite(depth_scale)):
+            raise ValueError(f"depth_scale must be a positive number of units per metre, got {depth_scale}")
+        self._files = [_FrameFiles(Path(r), Path(d)) for r, d in zip(rgb_files, depth_files)]
+        self._depth_scale = float(depth_scale)
+        self._depth_invalid = tuple(int(v) for v in depth_invalid)
+
+    @property
+    def depth_scale(self) -> float:
+        """Raw depth units per metre of the depth files."""
+        return self._depth_scale
+
+    def files(self, i: int) -> tuple[Path, Path]:
+        """The colour and depth file of frame ``i``."""
+        f = self._files[self._normalise_index(i)]
+        return f.rgb, f.depth
+
+    def _read_images(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        from logogeo.camera import depth_to_metres
+
+        from ._images import read_depth_raw, read_rgb
+
+        f = self._files[i]
+        rgb = read_rgb(f.rgb)
+        raw = read_depth_raw(f.depth)
+        if self._depth_invalid:
+            raw = raw.copy()
+            raw[np.isin(raw, self._depth_invalid)] = 0
+        depth = np.asarray(depth_to_metres(raw, self._depth_scale), dtype=np.float32)
+        if depth.shape != rgb.shape[:2]:
+            raise SequenceError(
+                f"frame {int(self._indices[i])}: depth {f.depth.name} is {depth.shape[1]}x{depth.shape[0]} "
+                f"but colour {f.rgb.name} is {rgb.shape[1]}x{rgb.shape[0]}"
+            )
+        return rgb, depth
+
+
+def check_files_exist(paths: list[Path], what: str, folder: Path) -> None:
+    """Raise FileNotFoundError naming (up to 5 of) the missing files."""
+    missing = [p for p in paths if not p.is_file()]
+    if missing:
+        shown = ", ".join(str(p.relative_to(folder)) if p.is_relative_to(folder) else str(p) for p in missing[:5])
+        more = f" and {len(missing) - 5} more" if len(missing) > 5 else ""
+        raise FileNotFoundError(f"{folder}: {len(missing)} {what} file(s) missing: {shown}{more}")
+

@@ -1,0 +1,504 @@
+"""The project's own sequence layout: TUM RGB-D files plus a JSON sidecar ``logogeo.json``.
+
+Layout of a sequence folder written by :func:`write_sequence`::
+
+    <path>/
+      rgb/<ts>.png        colour, lossless 8-bit RGB PNG; <ts> = timestamp "%.6f" in seconds
+      depth/<ts>.png      depth, 16-bit grey PNG, metres * depth_scale (5000 by default), 0 = invalid
+      rgb.txt, depth.txt  "timestamp filename" per line, the same timestamps line by line
+      groundtruth.txt     T_world_cam of the frames that have one, TUM format
+                          "timestamp tx ty tz qx qy qz qw" (absent when no frame has a pose)
+      logogeo.json        the sidecar below
+
+So any TUM RGB-D tool reads the images and the ground truth; logogeo reads the rest from the
+sidecar. Timestamps are stored with 1 µs resolution (the frames read back carry the rounded
+times).
+
+Sidecar schema (``logogeo.json``, version 1)::
+
+    {
+      "format": "logogeo-sequence",     # identifies the layout
+      "version": 1,
+      "name": "episode_0001",           # default: the folder name
+      "num_frames": 120,                # frames listed in rgb.txt / depth.txt (completeness check)
+      "camera": {"fx": .., "fy": .., "cx": .., "cy": .., "width": W, "height": H},  # pixels
+      "depth_scale": 5000.0,            # raw depth units per metre in depth/*.png
+      "mount": {"height": m, "pitch": rad (positive = down), "forward": m} | null,
+      "scene": {"family": "apartment" | null, "seed": 7 | null},
+      "goal": [x, y] | [x, y, theta] | null,          # in the start chassis frame, metres/radians
+      "expert_path": [[x, y(, theta)], ...] | null,    # waypoints in the start chassis frame
+      "chassis_poses": [[x, y, theta], ...] | null,    # T_world_base (SE2) per frame, frame order
+      "extras": {...}                   # any other JSON-serialisable metadata
+    }
+
+``meta`` given to :func:`write_sequence` is a flat dict: the keys ``name``, ``mount``
+(a :class:`~logogeo.mount.CameraMount` or a ``{height, pitch, forward}`` dict), ``scene_family``,
+``seed``, ``goal``, ``expert_path`` and ``chassis_poses`` (an ``(N, 3)`` array, a batched
+:class:`~logogeo.lie.SE2` or a planar :class:`~logogeo.trajectory.Trajectory`, one pose per
+frame) fill the fields above; every other key goes to ``extras`` (numpy arrays and scalars are
+converted to lists and numbers); the keys ``layout``, ``format``, ``version``, ``num_frames``,
+``camera``, ``depth_scale``, ``rgb_files`` and ``depth_files`` are ignored (they describe the
+files and are recomputed). Reading gives back the same flat dict as ``Sequence.meta``:
+``layout="logogeo"``, ``depth_scale``, ``name``, ``scene_family``, ``seed``, ``goal``,
+``expert_path``, ``chassis_poses`` (numpy float64 arrays, or None) and the extras' keys;
+the mount is ``Sequence.mount``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import shutil
+from collections.abc import Iterable
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Literal
+
+import numpy as np
+
+from ._util import camera_from_intrinsics, check_camera_option, load_json
+from .frames import FileSequence, RGBDFrame, SequenceError
+
+if TYPE_CHECKING:  # pragma: no cover
+    from logogeo.camera import PinholeCamera
+    from logogeo.mount import CameraMount
+
+__all__ = [
+    "read_project",
+    "write_sequence",
+    "SIDECAR_NAME",
+    "SIDECAR_FORMAT",
+    "SIDECAR_VERSION",
+    "PROJECT_DEPTH_SCALE",
+    "is_temporary_folder",
+]
+
+SIDECAR_NAME = "logogeo.json"
+SIDECAR_FORMAT = "logogeo-sequence"
+SIDECAR_VERSION = 1
+PROJECT_DEPTH_SCALE = 5000.0
+"""Default raw depth units per metre (as TUM RGB-D): 0.2 mm steps, up to 13.1 m."""
+
+_IGNORED_KEYS = frozenset(
+    {"layout", "format", "version", "num_frames", "camera", "depth_scale", "rgb_files", "depth_files"}
+)
+_KNOWN_KEYS = ("name", "mount", "scene_family", "seed", "goal", "expert_path", "chassis_poses", "extras")
+_TMP_RE = re.compile(r"\.(tmp|old)-\d+$")
+_GT_MAX_DIFF = 5e-4  # s; the writer's stamps agree to 1 µs
+
+
+def is_temporary_folder(path: str | os.PathLike[str]) -> bool:
+    """Whether ``path`` is a temporary folder of an unfinished (or interrupted) :func:`write_sequence`."""
+    return bool(_TMP_RE.search(Path(path).name))
+
+
+# ------------------------------------------------------------------------------------------
+# JSON conversion
+# ------------------------------------------------------------------------------------------
+
+
+def _jsonable(value: Any, key: str) -> Any:
+    """Convert numpy types, tuples and paths for JSON; reject what JSON cannot hold."""
+    if value is None or isinstance(value, (bool, str)):
+        return value
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        v = float(value)
+        if not math.isfinite(v):
+            raise ValueError(f"meta[{key!r}]: non-finite number {v} cannot be stored in JSON")
+        return v
+    if isinstance(value, np.bool_):
+        return bool(value)
+    if isinstance(value, np.ndarray):
+        return _jsonable(value.tolist(), key)
+    if isinstance(value, os.PathLike):
+        return os.fspath(value)
+    if isinstance(value, dict):
+        out = {}
+        for k, v in value.items():
+            if not isinstance(k, str):
+                raise TypeError(f"meta[{key!r}]: dict keys must be strings for JSON, got {k!r}")
+            out[k] = _jsonable(v, f"{key}.{k}")
+        return out
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v, f"{key}[{i}]") for i, v in enumerate(value)]
+    raise TypeError(
+        f"meta[{key!r}]: {type(value).__name__} cannot be stored in JSON "
+        "(use numbers, strings, lists, dicts or numpy arrays)"
+    )
+
+
+def _points(value: Any, key: str, widths: tuple[int, ...], ndim: int) -> list[Any] | None:
+    if value is None:
+        return None
+    if hasattr(value, "xytheta"):  # SE2
+        value = value.xytheta
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.ndim != ndim or arr.shape[-1] not in widths:
+        shape = "(" + ("M, " if ndim == 2 else "") + "|".join(map(str, widths)) + ")"
+        raise ValueError(f"meta[{key!r}] must have shape {shape}, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"meta[{key!r}] must be finite")
+    return arr.tolist()
+
+
+def _chassis_poses(value: Any) -> list[list[float]] | None:
+    if value is None:
+        return None
+    poses = getattr(value, "poses", None)
+    if poses is not None and hasattr(value, "timestamps"):  # a Trajectory
+        if not getattr(value, "is_planar", False):
+            value = value.to_planar()
+        value = value.poses
+    return _points(value, "chassis_poses", (3,), 2)
+
+
+def _mount_dict(value: Any) -> dict[str, float] | None:
+    if value is None:
+        return None
+    if isinstance(value, dict):
+        try:
+            h, p = float(value["height"]), float(value["pitch"])
+        except KeyError as exc:
+            raise ValueError(f"meta['mount'] lacks {exc.args[0]!r} (needs height, pitch[, forward])") from None
+        f = float(value.get("forward", 0.0))
+    elif all(hasattr(value, a) for a in ("height", "pitch", "forward")):
+        h, p, f = float(value.height), float(value.pitch), float(value.forward)
+    else:
+        raise TypeError(f"meta['mount'] must be a CameraMount or a dict, got {type(value).__name__}")
+    if not all(math.isfinite(v) for v in (h, p, f)):
+        raise ValueError("meta['mount'] must be finite")
+    return {"height": h, "pitch": p, "forward": f}
+
+
+def _sidecar(meta: dict[str, Any], name: str) -> dict[str, Any]:
+    """The sidecar fields that come from ``meta`` (camera, counts and scale are added later)."""
+    if not isinstance(meta, dict):
+        raise TypeError(f"meta must be a dict, got {type(meta).__name__}")
+    extras: dict[str, Any] = {}
+    for k, v in meta.items():
+        if not isinstance(k, str):
+            raise TypeError(f"meta keys must be strings, got {k!r}")
+        if k in _KNOWN_KEYS or k in _IGNORED_KEYS:
+            continue
+        extras[k] = _jsonable(v, k)
+    if meta.get("extras") is not None:
+        if not isinstance(meta["extras"], dict):
+            raise TypeError("meta['extras'] must be a dict")
+        extras.update(_jsonable(meta["extras"], "extras"))
+    seed = meta.get("seed")
+    if seed is not None:
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
+            raise TypeError(f"meta['seed'] must be an integer, got {seed!r}")
+        seed = int(seed)
+    family = meta.get("scene_family")
+    if family is not None and not isinstance(family, str):
+        raise TypeError(f"meta['scene_family'] must be a string, got {family!r}")
+    return {
+        "name": str(meta.get("name") or name),
+        "mount": _mount_dict(meta.get("mount")),
+        "scene": {"family": family, "seed": seed},
+        "goal": _points(meta.get("goal"), "goal", (2, 3), 1),
+        "expert_path": _points(meta.get("expert_path"), "expert_path", (2, 3), 2),
+        "chassis_poses": _chassis_poses(meta.get("chassis_poses")),
+        "extras": extras,
+    }
+
+
+# ------------------------------------------------------------------------------------------
+# writing
+# ------------------------------------------------------------------------------------------
+
+
+def _camera_dict(camera: Any) -> dict[str, Any]:
+    return {
+        "fx": float(camera.fx),
+        "fy": float(camera.fy),
+        "cx": float(camera.cx),
+        "cy": float(camera.cy),
+        "width": int(camera.width),
+        "height": int(camera.height),
+    }
+
+
+def _format_sidecar(sidecar: dict[str, Any]) -> str:
+    """JSON text with one top-level key per line and one row per line for tables of numbers."""
+    items = []
+    for key, value in sidecar.items():
+        if isinstance(value, list) and value and all(isinstance(v, list) for v in value):
+            rows = ",\n  ".join(json.dumps(v, allow_nan=False) for v in value)
+            text = f"[\n  {rows}\n ]"
+        elif isinstance(value, dict) and key == "extras":
+            text = json.dumps(value, allow_nan=False, indent=2).replace("\n", "\n ")
+        else:
+            text = json.dumps(value, allow_nan=False)
+        items.append(f" {json.dumps(key)}: {text}")
+    return "{\n" + ",\n".join(items) + "\n}\n"
+
+
+def _to_raw_depth(depth: np.ndarray, scale: float, overflow: str) -> np.ndarray:
+    from logogeo.camera import depth_to_uint16
+
+    if overflow == "invalid":
+        limit = (np.iinfo(np.uint16).max + 0.5) / scale
+        depth = np.where(depth < limit, depth, np.float32(0.0))
+        return depth_to_uint16(depth, scale)
+    return depth_to_uint16(depth, scale, overflow=overflow)  # type: ignore[arg-type]
+
+
+def write_sequence(
+    path: str | os.PathLike[str],
+    frames: Iterable[RGBDFrame],
+    meta: dict[str, Any] | None = None,
+    depth_scale: float = PROJECT_DEPTH_SCALE,
+    *,
+    overwrite: bool = False,
+    depth_overflow: Literal["raise", "clip", "invalid"] = "raise",
+) -> Path:
+    """Write frames as a sequence in the project's layout (see the module docstring), atomically.
+
+    Frames are streamed: each is written as it comes, so a generator of frames never needs to
+    fit in memory. Everything is written into the sibling folder ``<path>.tmp-<pid>``, which is
+    renamed to ``path`` only once complete; on an error it is removed, and if the process dies
+    it is left behind under a name that :func:`read_sequence` refuses. So ``path`` either does
+    not exist or holds a whole sequence.
+
+    Args:
+        path: the sequence folder to create.
+        frames: the frames, in time order (strictly increasing timestamps, at least 1 µs apart),
+            all with the same camera. Frames without ``T_world_cam`` are left out of
+            groundtruth.txt.
+        meta: sidecar metadata (flat dict, see the module docstring), or None.
+        depth_scale: raw depth units per metre in the depth PNGs (5000: 0.2 mm steps, 13.1 m
+            range).
+        overwrite: replace an existing ``path`` (the old folder is removed only after the new
+            one is in place); otherwise an existing ``path`` raises FileExistsError.
+        depth_overflow: depth beyond the 16-bit range (65535 / depth_scale metres) raises
+            ValueError (``"raise"``), saturates (``"clip"``) or is stored as invalid, 0
+            (``"invalid"``).
+
+    Returns:
+        ``path`` as a Path.
+    """
+    from ._images import write_depth_png, write_rgb_png
+
+    path = Path(path)
+    meta = {} if meta is None else meta
+    depth_scale = float(depth_scale)
+    if not (depth_scale > 0 and math.isfinite(depth_scale)):
+        raise ValueError(f"depth_scale must be a positive number of units per metre, got {depth_scale}")
+    if depth_overflow not in ("raise", "clip", "invalid"):
+        raise ValueError(f"depth_overflow must be 'raise', 'clip' or 'invalid', got {depth_overflow!r}")
+    if is_temporary_folder(path):
+        raise ValueError(f"{path.name}: names ending in .tmp-<n> / .old-<n> are reserved for temporary folders")
+    if (path.exists() or path.is_symlink()) and not overwrite:
+        raise FileExistsError(f"{path} already exists (pass overwrite=True to replace it)")
+    sidecar_meta = _sidecar(meta, path.name)  # validate meta before writing any image
+    if not path.parent.is_dir():
+        raise FileNotFoundError(f"parent folder does not exist: {path.parent}")
+
+    tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    try:
+        (tmp / "rgb").mkdir(parents=True)
+        (tmp / "depth").mkdir()
+        stamps: list[str] = []
+        pose_stamps: list[float] = []
+        pose_mats: list[np.ndarray] = []
+        camera = None
+        for k, frame in enumerate(frames):
+            if not isinstance(frame, RGBDFrame):
+                raise TypeError(f"frame {k}: expected an RGBDFrame, got {type(frame).__name__}")
+            if camera is None:
+                camera = frame.camera
+            elif frame.camera != camera:
+                raise ValueError(f"frame {k}: camera {frame.camera} differs from the first frame's {camera}")
+            stamp = f"{frame.timestamp:.6f}"
+            if stamps and not float(stamp) > float(stamps[-1]):
+                raise ValueError(
+                    f"frame {k}: timestamp {frame.timestamp!r} s is not after the previous frame's "
+                    f"{stamps[-1]} s (timestamps must increase by at least 1 µs)"
+                )
+            write_rgb_png(tmp / "rgb" / f"{stamp}.png", np.asarray(frame.rgb))
+            write_depth_png(tmp / "depth" / f"{stamp}.png", _to_raw_depth(frame.depth, depth_scale, depth_overflow))
+            stamps.append(stamp)
+            if frame.T_world_cam is not None:
+                pose_stamps.append(float(stamp))
+                pose_mats.append(np.asarray(frame.T_world_cam.as_matrix(), dtype=np.float64))
+        if camera is None:
+            raise ValueError("write_sequence: no frames to write")
+        n = len(stamps)
+        chassis = sidecar_meta["chassis_poses"]
+        if chassis is not None and len(chassis) != n:
+            raise ValueError(f"meta['chassis_poses'] has {len(chassis)} poses for {n} frames")
+
+        if pose_mats:
+            from logogeo.trajectory import Trajectory, write_tum
+
+            write_tum(tmp / "groundtruth.txt", Trajectory.from_matrices(np.asarray(pose_stamps), np.stack(pose_mats)))
+        sidecar = {
+            "format": SIDECAR_FORMAT,
+            "version": SIDECAR_VERSION,
+            "name": sidecar_meta["name"],
+            "num_frames": n,
+            "camera": _camera_dict(camera),
+            "depth_scale": depth_scale,
+            **{k: sidecar_meta[k] for k in ("mount", "scene", "goal", "expert_path", "chassis_poses", "extras")},
+        }
+        (tmp / SIDECAR_NAME).write_text(_format_sidecar(sidecar))
+        # rgb.txt and depth.txt last: a folder is only complete once they exist.
+        for kind, what in (("rgb", "color images"), ("depth", "depth maps")):
+            lines = [f"# {what}\n", f"# logogeo sequence {sidecar_meta['name']}\n", "# timestamp filename\n"]
+            lines += [f"{s} {kind}/{s}.png\n" for s in stamps]
+            (tmp / f"{kind}.txt").write_text("".join(lines))
+
+        if path.exists() or path.is_symlink():
+            old = path.with_name(f"{path.name}.old-{os.getpid()}")
+            if old.exists():
+                shutil.rmtree(old)
+            os.rename(path, old)
+            try:
+                os.rename(tmp, path)
+            except BaseException:
+                os.rename(old, path)
+                raise
+            if old.is_dir() and not old.is_symlink():
+                shutil.rmtree(old, ignore_errors=True)
+            else:
+                old.unlink()
+        else:
+            os.rename(tmp, path)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return path
+
+
+# ------------------------------------------------------------------------------------------
+# reading
+# ------------------------------------------------------------------------------------------
+
+
+def _array_or_none(value: Any, where: str, ndim: int) -> np.ndarray | None:
+    if value is None:
+        return None
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise SequenceError(f"{where}: expected numbers") from None
+    if arr.ndim != ndim:
+        raise SequenceError(f"{where}: expected a {ndim}-D list, got shape {arr.shape}")
+    return arr
+
+
+def read_project(
+    path: str | os.PathLike[str],
+    *,
+    camera: PinholeCamera | None = None,
+    name: str | None = None,
+) -> FileSequence:
+    """Open a sequence in the project's own layout (lazy: images are read on access).
+
+    Args:
+        path: the folder holding ``logogeo.json`` (see the module docstring).
+        camera: intrinsics override (default: the sidecar's camera).
+        name: name override (default: the sidecar's name).
+    """
+    folder = Path(path)
+    if not folder.is_dir():
+        raise FileNotFoundError(f"sequence folder not found: {folder}")
+    check_camera_option(camera)
+    side_path = folder / SIDECAR_NAME
+    if not side_path.is_file():
+        raise SequenceError(f"{folder}: not a logogeo sequence: {SIDECAR_NAME} is missing")
+    side = load_json(side_path)
+    if not isinstance(side, dict):
+        raise SequenceError(f"{side_path}: expected a JSON object at the top level")
+    if side.get("format") != SIDECAR_FORMAT:
+        raise SequenceError(f"{side_path}: 'format' must be {SIDECAR_FORMAT!r}, got {side.get('format')!r}")
+    version = side.get("version")
+    if not isinstance(version, int) or version < 1 or version > SIDECAR_VERSION:
+        raise SequenceError(
+            f"{side_path}: unsupported sidecar version {version!r} (this logogeo reads up to {SIDECAR_VERSION})"
+        )
+    for key in ("camera", "depth_scale", "num_frames"):
+        if key not in side:
+            raise SequenceError(f"{side_path}: missing key {key!r}")
+    for required in ("rgb.txt", "depth.txt"):
+        if not (folder / required).is_file():
+            raise SequenceError(f"{folder}: incomplete logogeo sequence: {required} is missing")
+    if camera is None:
+        cam_value = side["camera"]
+        if not isinstance(cam_value, dict) or "width" not in cam_value or "height" not in cam_value:
+            raise SequenceError(f"{side_path}: 'camera' must be {{fx, fy, cx, cy, width, height}}")
+        camera = camera_from_intrinsics(cam_value, None, None, f"{side_path}: camera")
+    try:
+        depth_scale = float(side["depth_scale"])
+    except (TypeError, ValueError):
+        raise SequenceError(f"{side_path}: 'depth_scale' must be a number") from None
+    if not (depth_scale > 0 and math.isfinite(depth_scale)):
+        raise SequenceError(f"{side_path}: 'depth_scale' must be positive, got {depth_scale}")
+
+    mount = None
+    mount_value = side.get("mount")
+    if mount_value is not None:
+        from logogeo.mount import CameraMount
+
+        if not isinstance(mount_value, dict):
+            raise SequenceError(f"{side_path}: 'mount' must be {{height, pitch, forward}} or null")
+        try:
+            mount = CameraMount(
+                float(mount_value["height"]), float(mount_value["pitch"]), float(mount_value.get("forward", 0.0))
+            )
+        except KeyError as exc:
+            raise SequenceError(f"{side_path}: 'mount' lacks {exc.args[0]!r}") from None
+        except (TypeError, ValueError) as exc:
+            raise SequenceError(f"{side_path}: invalid 'mount': {exc}") from None
+
+    scene = side.get("scene") or {}
+    if not isinstance(scene, dict):
+        raise SequenceError(f"{side_path}: 'scene' must be {{family, seed}} or null")
+    extras = side.get("extras") or {}
+    if not isinstance(extras, dict):
+        raise SequenceError(f"{side_path}: 'extras' must be an object")
+    seq_name = name or side.get("name") or folder.resolve().name
+    meta: dict[str, Any] = dict(extras)
+    meta.update(
+        {
+            "layout": "logogeo",
+            "depth_scale": depth_scale,
+            "name": seq_name,
+            "scene_family": scene.get("family"),
+            "seed": scene.get("seed"),
+            "goal": _array_or_none(side.get("goal"), f"{side_path}: goal", 1),
+            "expert_path": _array_or_none(side.get("expert_path"), f"{side_path}: expert_path", 2),
+            "chassis_poses": _array_or_none(side.get("chassis_poses"), f"{side_path}: chassis_poses", 2),
+        }
+    )
+    from .tum_rgbd import open_tum_layout
+
+    seq = open_tum_layout(
+        folder,
+        camera=camera,
+        depth_scale=depth_scale,
+        max_diff=0.0,
+        gt_max_diff=_GT_MAX_DIFF,
+        layout="logogeo",
+        name=seq_name,
+        mount=mount,
+        meta=meta,
+        pair_by_order=True,
+    )
+    for k in ("rgb_files", "depth_files"):
+        seq.meta.pop(k, None)
+    n = side["num_frames"]
+    if n != len(seq):
+        raise SequenceError(f"{folder}: incomplete logogeo sequence: {SIDECAR_NAME} says {n} frames, rgb.txt lists {len(seq)}")
+    if meta["chassis_poses"] is not None and meta["chassis_poses"].shape != (len(seq), 3):
+        raise SequenceError(
+            f"{side_path}: chassis_poses must be {len(seq)} rows of [x, y, theta], got shape {meta['chassis_poses'].shape}"
+        )
+    return seq

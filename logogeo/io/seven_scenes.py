@@ -1,0 +1,154 @@
+"""Reader for the Microsoft 7-Scenes layout.
+
+A sequence folder (``seq-01`` of a scene, or the sample in ``shared/data/7scenes_500``) holds, per
+frame number ``XXXXXX`` (six digits, not necessarily starting at 0 or contiguous):
+
+- ``frame-XXXXXX.color.png`` (or ``.jpg``): 640x480 RGB;
+- ``frame-XXXXXX.depth.png``: 16-bit depth in millimetres; 0 and 65535 are invalid. 7-Scenes
+  depth is *not* registered to colour (the sensors are a few cm apart): the frame treats it as
+  registered, which is what the usual benchmarks do;
+- ``frame-XXXXXX.pose.txt``: a 4x4 camera-to-world matrix ``T_world_cam`` (KinectFusion).
+  Non-finite entries mean no pose for that frame.
+
+and optionally ``camera-intrinsics.txt`` (a 3x3 K); without it the published 7-Scenes
+intrinsics fx = fy = 585, cx = 320, cy = 240 are used. There are no timestamps: frame number n
+gets ``n / fps`` seconds (30 Hz). The camera is hand-held: there is no mount.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from ._util import camera_from_intrinsics, check_camera_option, check_pose_matrices
+from .frames import FileSequence, SequenceError, check_files_exist
+
+if TYPE_CHECKING:  # pragma: no cover
+    from logogeo.camera import PinholeCamera
+
+__all__ = ["read_seven_scenes", "SEVEN_SCENES_INTRINSICS", "SEVEN_SCENES_DEPTH_SCALE", "is_seven_scenes"]
+
+SEVEN_SCENES_DEPTH_SCALE = 1000.0
+"""Raw depth units per metre (millimetres)."""
+
+SEVEN_SCENES_INTRINSICS = (585.0, 585.0, 320.0, 240.0)
+"""(fx, fy, cx, cy) at 640x480, used where ``camera-intrinsics.txt`` is absent."""
+
+_COLOR_RE = re.compile(r"^frame-(\d+)\.color\.(png|jpg|jpeg)$", re.IGNORECASE)
+
+
+def _color_files(folder: Path) -> dict[int, Path]:
+    found: dict[int, Path] = {}
+    for entry in os.scandir(folder):
+        m = _COLOR_RE.match(entry.name)
+        if m and entry.is_file():
+            num = int(m.group(1))
+            if num in found:
+                raise SequenceError(f"{folder}: two colour images for frame {num}: {found[num].name}, {entry.name}")
+            found[num] = Path(entry.path)
+    return found
+
+
+def is_seven_scenes(folder: Path) -> bool:
+    """Whether ``folder`` looks like a 7-Scenes sequence (has ``frame-*.color.*`` files)."""
+    try:
+        return any(_COLOR_RE.match(e.name) for e in os.scandir(folder))
+    except OSError:
+        return False
+
+
+def _read_matrix(path: Path, shape: tuple[int, int]) -> np.ndarray:
+    try:
+        m = np.loadtxt(path, dtype=np.float64, ndmin=2)
+    except ValueError as exc:
+        raise SequenceError(f"{path}: not a {shape[0]}x{shape[1]} matrix of numbers ({exc})") from None
+    if m.shape != shape:
+        raise SequenceError(f"{path}: expected a {shape[0]}x{shape[1]} matrix, got shape {m.shape}")
+    return m
+
+
+def read_seven_scenes(
+    path: str | os.PathLike[str],
+    *,
+    camera: PinholeCamera | None = None,
+    fps: float = 30.0,
+    depth_scale: float = SEVEN_SCENES_DEPTH_SCALE,
+    name: str | None = None,
+) -> FileSequence:
+    """Open a 7-Scenes sequence folder (lazy: images are read when a frame is accessed).
+
+    Args:
+        path: the folder with ``frame-XXXXXX.{color.png|color.jpg,depth.png,pose.txt}``.
+        camera: intrinsics override (default: ``camera-intrinsics.txt`` or 585/585/320/240,
+            with the size of the first colour image).
+        fps: frame rate used to synthesise timestamps ``frame_number / fps``.
+        depth_scale: raw depth units per metre (1000: millimetres).
+        name: the sequence name (default: the folder name).
+
+    Frames are sorted by frame number. ``meta`` holds ``layout="7scenes"``, ``depth_scale``,
+    ``frame_numbers`` and ``camera_source`` (``"file"``, ``"default"`` or ``"option"``).
+    """
+    folder = Path(path)
+    if not folder.is_dir():
+        raise FileNotFoundError(f"7-Scenes folder not found: {folder}")
+    check_camera_option(camera)
+    if not (fps > 0):
+        raise ValueError(f"fps must be positive, got {fps}")
+    colors = _color_files(folder)
+    if not colors:
+        raise SequenceError(f"{folder}: not a 7-Scenes folder: no frame-XXXXXX.color.png/.jpg files")
+    numbers = sorted(colors)
+    rgb_files = [colors[n] for n in numbers]
+    depth_files = [folder / f"frame-{n:06d}.depth.png" for n in numbers]
+    pose_files = [folder / f"frame-{n:06d}.pose.txt" for n in numbers]
+    check_files_exist(depth_files, "depth image", folder)
+
+    have_pose = [p.is_file() for p in pose_files]
+    poses = None
+    if any(have_pose):
+        if not all(have_pose):
+            check_files_exist(pose_files, "pose", folder)
+        poses = np.stack([_read_matrix(p, (4, 4)) for p in pose_files])
+        poses = check_pose_matrices(poses, [str(p) for p in pose_files])
+
+    if camera is None:
+        from ._images import image_size
+
+        width, height = image_size(rgb_files[0])
+        k_path = folder / "camera-intrinsics.txt"
+        if k_path.is_file():
+            camera = camera_from_intrinsics(_read_matrix(k_path, (3, 3)), width, height, str(k_path))
+            source = "file"
+        else:
+            from logogeo.camera import PinholeCamera
+
+            camera = PinholeCamera(*SEVEN_SCENES_INTRINSICS, 640, 480)
+            if (width, height) != (640, 480):
+                camera = camera.resized(width, height)
+            source = "default"
+    else:
+        source = "option"
+
+    return FileSequence(
+        rgb_files=rgb_files,
+        depth_files=depth_files,
+        depth_scale=depth_scale,
+        depth_invalid=(65535,),
+        name=name or folder.resolve().name,
+        camera=camera,
+        timestamps=np.asarray(numbers, dtype=np.float64) / float(fps),
+        poses=poses,
+        mount=None,
+        meta={
+            "layout": "7scenes",
+            "depth_scale": float(depth_scale),
+            "frame_numbers": numbers,
+            "camera_source": source,
+            "fps": float(fps),
+        },
+        path=folder,
+    )

@@ -1,0 +1,676 @@
+"""Timestamped trajectories: the :class:`Trajectory` type, TUM files, association, alignment.
+
+A :class:`Trajectory` is a sequence of ``N`` timestamps (seconds) and ``N`` poses, either
+:class:`~logogeo.lie.SE3` (``T_world_body`` of a camera or a chassis in space) or
+:class:`~logogeo.lie.SE2` (a planar chassis trajectory on the ground plane ``z = 0``).
+Poses follow the project's naming convention: pose ``i`` maps body coordinates into the world
+frame, so its translation is the body's position in the world.
+
+This module is the one home of timestamp association and Umeyama alignment;
+:mod:`logogeo.metrics` builds ATE, RPE and drift on top of it. The definitions follow evo
+(https://github.com/MichaelGrupp/evo) so that figures agree with ``evo_ape`` / ``evo_rpe``:
+
+* :func:`associate` reproduces ``evo.core.sync.associate_trajectories`` (nearest timestamp of
+  the trajectory with fewer poses in the one with more poses, within ``max_diff``).
+* :func:`umeyama` is Umeyama's closed form (IEEE PAMI 1991) for ``dst ~ s R src + t``.
+* :func:`align` moves the estimate onto the reference (``se3``, ``sim3``, ``origin``, ``none``).
+
+Timestamps must be finite and **non-decreasing** (repeated stamps are allowed: real TUM ground
+truth files contain them, e.g. ``fr2_desk_groundtruth.txt``); a decreasing stamp is an error.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Literal, NamedTuple, Union
+
+import numpy as np
+
+if TYPE_CHECKING:  # pragma: no cover
+    from logogeo.lie import SE2, SE3
+
+__all__ = [
+    "Trajectory",
+    "TimedPose",
+    "Aligned",
+    "AlignmentError",
+    "TUMFormatError",
+    "read_tum",
+    "write_tum",
+    "associate",
+    "associate_indices",
+    "umeyama",
+    "align",
+]
+
+PathLike = Union[str, "os.PathLike[str]"]
+AlignMethod = Literal["se3", "sim3", "origin", "none"]
+
+
+class AlignmentError(ValueError):
+    """Raised when Umeyama alignment is impossible (too few points, collinear points...)."""
+
+
+class TUMFormatError(ValueError):
+    """Raised for a malformed TUM trajectory file; the message names the file and line."""
+
+
+class TimedPose(NamedTuple):
+    """One element of a trajectory: ``traj[i]`` returns ``(timestamp, pose)``."""
+
+    timestamp: float
+    pose: Any  # SE3 | SE2
+
+
+def _lie() -> Any:
+    # Imported lazily so that this module (and `import logogeo`) stays light.
+    from logogeo import lie
+
+    return lie
+
+
+# --------------------------------------------------------------------------------------------
+# numpy helpers on homogeneous matrices (N, d+1, d+1), d = 2 or 3
+# --------------------------------------------------------------------------------------------
+
+
+def _rigid_inverse(M: np.ndarray) -> np.ndarray:
+    """Inverse of rigid transforms ``(..., d+1, d+1)`` as ``[R^T, -R^T t]``."""
+    d = M.shape[-1] - 1
+    R = M[..., :d, :d]
+    t = M[..., :d, d]
+    out = np.zeros_like(M)
+    Rt = np.swapaxes(R, -1, -2)
+    out[..., :d, :d] = Rt
+    out[..., :d, d] = -np.einsum("...ij,...j->...i", Rt, t)
+    out[..., d, d] = 1.0
+    return out
+
+
+def _compose_left(T: np.ndarray, M: np.ndarray, scale: float = 1.0) -> np.ndarray:
+    """``x -> T (s x)`` applied to poses ``M``: rotations ``R_T R_i``, positions ``s R_T t_i + t_T``."""
+    d = M.shape[-1] - 1
+    R_T = T[:d, :d]
+    out = np.zeros_like(M)
+    out[:, :d, :d] = R_T @ M[:, :d, :d]
+    out[:, :d, d] = scale * (M[:, :d, d] @ R_T.T) + T[:d, d]
+    out[:, d, d] = 1.0
+    return out
+
+
+def _umeyama_np(
+    src: np.ndarray, dst: np.ndarray, with_scale: bool
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """Least-squares ``dst_i ~ s R src_i + t`` (Umeyama 1991, eqs. 34-43) for ``(N, d)`` inputs."""
+    src = np.asarray(src, dtype=np.float64)
+    dst = np.asarray(dst, dtype=np.float64)
+    if src.ndim != 2 or src.shape != dst.shape or src.shape[1] not in (2, 3):
+        raise ValueError(
+            f"umeyama: src and dst must both be (N, 3) or (N, 2) arrays, got {src.shape} and "
+            f"{dst.shape}"
+        )
+    n, d = src.shape
+    if not (np.all(np.isfinite(src)) and np.all(np.isfinite(dst))):
+        raise ValueError("umeyama: src and dst must be finite")
+    need = 3 if d == 3 else 2
+    if n < need:
+        raise AlignmentError(
+            f"umeyama: {d}-D alignment needs at least {need} point pairs, got {n}"
+        )
+    mu_src = src.mean(axis=0)
+    mu_dst = dst.mean(axis=0)
+    src_c = src - mu_src
+    dst_c = dst - mu_dst
+    var_src = float(np.sum(src_c * src_c)) / n
+    cov = dst_c.T @ src_c / n  # (d, d), sum_i (dst_i - mu)(src_i - mu)^T / n
+    U, D, Vt = np.linalg.svd(cov)
+    # The rotation is determined when the covariance has rank >= d - 1 (for d = 3: the points
+    # must not be collinear). Relative threshold, independent of the data's units.
+    tol = 1e-12 * max(float(D[0]), np.finfo(np.float64).tiny)
+    if D[0] <= np.finfo(np.float64).tiny or (d == 3 and D[1] <= tol):
+        raise AlignmentError(
+            "umeyama: degenerate point configuration (rank of the cross-covariance "
+            f"{int(np.sum(D > tol))} < {d - 1}: all points coincide"
+            + (" or are collinear)" if d == 3 else ")")
+        )
+    S = np.ones(d)
+    if np.linalg.det(U) * np.linalg.det(Vt) < 0.0:
+        S[-1] = -1.0  # reflection -> proper rotation
+    R = (U * S) @ Vt
+    if with_scale:
+        if var_src <= 0.0:
+            raise AlignmentError("umeyama: source points have zero variance, scale undefined")
+        s = float(np.sum(D * S)) / var_src
+    else:
+        s = 1.0
+    t = mu_dst - s * (R @ mu_src)
+    return R, t, s
+
+
+def _rotation_angles(R: np.ndarray) -> np.ndarray:
+    """Rotation angles in ``[0, pi]`` of ``(N, d, d)`` rotation matrices (d = 2 or 3).
+
+    Uses ``atan2(|sin|, cos)``, accurate near 0 and near pi (unlike ``arccos`` of the trace).
+    """
+    if R.shape[-1] == 2:
+        return np.abs(np.arctan2(R[..., 1, 0] - R[..., 0, 1], R[..., 0, 0] + R[..., 1, 1]))
+    w = np.stack(
+        [R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]],
+        axis=-1,
+    )
+    sin = 0.5 * np.linalg.norm(w, axis=-1)
+    cos = 0.5 * (np.trace(R, axis1=-2, axis2=-1) - 1.0)
+    return np.arctan2(sin, cos)
+
+
+def _nearest_matches(
+    s1: np.ndarray, s2: np.ndarray, max_diff: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """For each stamp of ``s1`` the nearest stamp of sorted ``s2`` within ``max_diff``.
+
+    Ties go to the earlier stamp of ``s2``; stamps of ``s1`` without a partner are dropped.
+    Returns the matched indices into ``s1`` (increasing) and ``s2`` (non-decreasing).
+    """
+    n2 = s2.size
+    if s1.size == 0 or n2 == 0:
+        empty = np.zeros(0, dtype=np.intp)
+        return empty, empty
+    inside = (s1 >= s2[0] - max_diff) & (s1 <= s2[-1] + max_diff)
+    upper = np.minimum(np.searchsorted(s2, s1, side="right"), n2 - 1)
+    lower = np.maximum(upper - 1, 0)
+    d_up = s2[upper] - s1
+    d_low = np.where(upper > 0, s1 - s2[lower], np.inf)
+    take_up = (d_up <= max_diff) & (d_up < d_low)
+    take_low = ~take_up & (d_low <= max_diff) & (d_low <= d_up)
+    ok = inside & (take_up | take_low)
+    idx1 = np.flatnonzero(ok)
+    idx2 = np.where(take_up, upper, lower)[ok]
+    return idx1.astype(np.intp), idx2.astype(np.intp)
+
+
+# --------------------------------------------------------------------------------------------
+# Trajectory
+# --------------------------------------------------------------------------------------------
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a = np.array(a, copy=True)
+    a.flags.writeable = False
+    return a
+
+
+class Trajectory:
+    """An immutable, timestamped sequence of poses (``SE3`` in space or ``SE2`` on the ground).
+
+    Args:
+        timestamps: ``(N,)`` seconds, finite and non-decreasing (repeated stamps are allowed,
+            as in real TUM ground-truth files; a decreasing stamp raises ``ValueError``).
+        poses: a batch of ``N`` poses, ``SE3`` or ``SE2`` with ``poses.shape == (N,)``;
+            pose ``i`` is ``T_world_body`` at ``timestamps[i]``.
+
+    ``len(traj)``, ``traj[i] -> TimedPose(timestamp, pose)``, ``traj[a:b]`` / ``traj[index_array]``
+    / ``traj[bool_mask] -> Trajectory``. Arrays returned by properties are read-only.
+    """
+
+    __slots__ = ("_timestamps", "_poses", "_matrices", "_cumdist")
+
+    def __init__(self, timestamps: Any, poses: SE3 | SE2) -> None:
+        lie = _lie()
+        if not isinstance(poses, (lie.SE3, lie.SE2)):
+            raise TypeError(
+                f"Trajectory poses must be logogeo.lie.SE3 or SE2, got {type(poses).__name__}"
+            )
+        ts = np.asarray(timestamps, dtype=np.float64)
+        if ts.ndim != 1:
+            raise ValueError(f"Trajectory timestamps must be 1-D (N,), got shape {ts.shape}")
+        if tuple(poses.shape) != (ts.shape[0],):
+            raise ValueError(
+                f"Trajectory needs one pose per timestamp: {ts.shape[0]} timestamps but poses "
+                f"of shape {tuple(poses.shape)} (expected ({ts.shape[0]},))"
+            )
+        if not np.all(np.isfinite(ts)):
+            bad = int(np.flatnonzero(~np.isfinite(ts))[0])
+            raise ValueError(f"Trajectory timestamps must be finite (index {bad} is {ts[bad]})")
+        if ts.size > 1:
+            dec = np.flatnonzero(np.diff(ts) < 0)
+            if dec.size:
+                i = int(dec[0])
+                raise ValueError(
+                    "Trajectory timestamps must be non-decreasing: "
+                    f"timestamps[{i + 1}] = {ts[i + 1]!r} < timestamps[{i}] = {ts[i]!r}"
+                )
+        M = np.asarray(poses.as_matrix(), dtype=np.float64)
+        if not np.all(np.isfinite(M)):
+            bad = int(np.flatnonzero(~np.all(np.isfinite(M.reshape(M.shape[0], -1)), axis=1))[0])
+            raise ValueError(f"Trajectory poses must be finite (pose {bad} is not)")
+        self._timestamps = _readonly(ts)
+        self._poses = poses
+        self._matrices = _readonly(M)
+        self._cumdist: np.ndarray | None = None
+
+    # -- construction ----------------------------------------------------------------------
+
+    @classmethod
+    def from_matrices(cls, timestamps: Any, matrices: Any, project: bool = False) -> Trajectory:
+        """Build from homogeneous matrices: ``(N, 4, 4)`` -> SE3, ``(N, 3, 3)`` -> SE2.
+
+        ``project=True`` re-orthonormalises slightly non-orthogonal rotations.
+        """
+        M = np.asarray(matrices, dtype=np.float64)
+        if M.ndim != 3 or M.shape[1:] not in ((4, 4), (3, 3)):
+            raise ValueError(f"matrices must be (N, 4, 4) or (N, 3, 3), got {M.shape}")
+        lie = _lie()
+        group = lie.SE3 if M.shape[1] == 4 else lie.SE2
+        return cls(timestamps, group.from_matrix(M, project=project))
+
+    # -- basic protocol --------------------------------------------------------------------
+
+    def __len__(self) -> int:
+        return int(self._timestamps.shape[0])
+
+    def __getitem__(self, index: Any) -> Any:
+        if isinstance(index, (int, np.integer)):
+            n = len(self)
+            i = int(index)
+            if not -n <= i < n:
+                raise IndexError(f"Trajectory index {i} out of range for length {n}")
+            i %= n
+            return TimedPose(float(self._timestamps[i]), self._poses[i])
+        if isinstance(index, slice):
+            idx = np.arange(len(self))[index]
+        else:
+            idx = np.asarray(index)
+            if idx.dtype == bool:
+                if idx.shape != (len(self),):
+                    raise IndexError(
+                        f"boolean mask of shape {idx.shape} for a trajectory of length {len(self)}"
+                    )
+                idx = np.flatnonzero(idx)
+            elif idx.ndim != 1 or not np.issubdtype(idx.dtype, np.integer):
+                raise IndexError(
+                    "Trajectory index must be an int, a slice, a 1-D integer array or a bool mask"
+                )
+        return self._take(idx)
+
+    def _take(self, idx: np.ndarray) -> Trajectory:
+        """Sub-trajectory at integer indices (exact: poses are indexed, not rebuilt)."""
+        idx = np.asarray(idx, dtype=np.intp)
+        out = object.__new__(Trajectory)
+        out._timestamps = _readonly(self._timestamps[idx])
+        out._poses = self._poses[idx]
+        out._matrices = _readonly(self._matrices[idx])
+        out._cumdist = None
+        return out
+
+    def _replace(self, timestamps: np.ndarray, matrices: np.ndarray) -> Trajectory:
+        """New trajectory of the same kind from computed rigid matrices (products of rotations
+        are re-projected onto the group, a change of ~1e-16)."""
+        return Trajectory.from_matrices(timestamps, matrices, project=True)
+
+    def __iter__(self) -> Any:
+        for i in range(len(self)):
+            yield self[i]
+
+    def __repr__(self) -> str:
+        kind = "SE2" if self.is_planar else "SE3"
+        if len(self) == 0:
+            return f"Trajectory({kind}, 0 poses)"
+        return (
+            f"Trajectory({kind}, {len(self)} poses, t = {self._timestamps[0]:.6f} .. "
+            f"{self._timestamps[-1]:.6f} s, path {self.path_length():.3f} m)"
+        )
+
+    # -- accessors -------------------------------------------------------------------------
+
+    @property
+    def timestamps(self) -> np.ndarray:
+        """``(N,)`` float64 seconds (read-only)."""
+        return self._timestamps
+
+    @property
+    def poses(self) -> Any:
+        """The poses, ``SE3`` or ``SE2`` of shape ``(N,)``."""
+        return self._poses
+
+    @property
+    def matrices(self) -> np.ndarray:
+        """Homogeneous matrices ``(N, 4, 4)`` (SE3) or ``(N, 3, 3)`` (SE2), read-only."""
+        return self._matrices
+
+    @property
+    def dim(self) -> int:
+        """3 for SE3 trajectories, 2 for planar SE2 trajectories."""
+        return self._matrices.shape[-1] - 1
+
+    @property
+    def is_planar(self) -> bool:
+        """True for an SE2 (planar chassis) trajectory."""
+        return self.dim == 2
+
+    @property
+    def positions(self) -> np.ndarray:
+        """``(N, 3)`` positions (SE3) or ``(N, 2)`` (SE2), read-only view."""
+        d = self.dim
+        return self._matrices[:, :d, d]
+
+    @property
+    def duration(self) -> float:
+        """Last minus first timestamp (0 for fewer than two poses)."""
+        return float(self._timestamps[-1] - self._timestamps[0]) if len(self) > 1 else 0.0
+
+    def cumulative_distances(self) -> np.ndarray:
+        """``(N,)`` distance travelled from the first pose (``[0, |p1-p0|, ...]``), read-only."""
+        if self._cumdist is None:
+            p = self.positions
+            if p.shape[0] == 0:
+                self._cumdist = _readonly(np.zeros(0))
+            else:
+                steps = np.linalg.norm(p[:-1] - p[1:], axis=1)
+                self._cumdist = _readonly(np.concatenate(([0.0], np.cumsum(steps))))
+        return self._cumdist
+
+    def path_length(self) -> float:
+        """Total distance travelled (sum of the distances between consecutive positions)."""
+        return float(self.cumulative_distances()[-1]) if len(self) else 0.0
+
+    # -- conversions -----------------------------------------------------------------------
+
+    def to_planar(self) -> Trajectory:
+        """SE3 -> SE2 (x, y of the translation and yaw of the rotation, via ``SE3.to_planar``).
+
+        A planar trajectory is returned unchanged.
+        """
+        if self.is_planar:
+            return self
+        return Trajectory(self._timestamps, self._poses.to_planar())
+
+    def to_se3(self) -> Trajectory:
+        """SE2 -> SE3 on the ground plane ``z = 0`` (via ``SE3.from_planar``); SE3 unchanged."""
+        if not self.is_planar:
+            return self
+        return Trajectory(self._timestamps, _lie().SE3.from_planar(self._poses))
+
+    def transform(self, T: Any) -> Trajectory:
+        """Left-multiply every pose: ``T @ pose_i`` (a change of world frame).
+
+        ``T`` is an ``SE3`` (``SE2`` for a planar trajectory) or its homogeneous matrix.
+        """
+        Tm = np.asarray(T.as_matrix() if hasattr(T, "as_matrix") else T, dtype=np.float64)
+        d = self.dim
+        if Tm.shape != (d + 1, d + 1):
+            raise ValueError(
+                f"transform of a {'SE2' if d == 2 else 'SE3'} trajectory needs a single "
+                f"{d + 1}x{d + 1} transform, got shape {Tm.shape}"
+            )
+        return self._replace(self._timestamps, _compose_left(Tm, self._matrices))
+
+    def scaled(self, s: float) -> Trajectory:
+        """Positions multiplied by ``s`` (rotations unchanged), as evo's ``scale``."""
+        s = float(s)
+        if not math.isfinite(s) or s <= 0.0:
+            raise ValueError(f"scale must be finite and > 0, got {s}")
+        d = self.dim
+        M = np.array(self._matrices)
+        M[:, :d, d] *= s
+        return self._replace(self._timestamps, M)
+
+    def with_timestamps(self, timestamps: Any) -> Trajectory:
+        """The same poses with new timestamps (e.g. shifted by a clock offset)."""
+        return Trajectory(timestamps, self._poses)
+
+
+# --------------------------------------------------------------------------------------------
+# TUM files
+# --------------------------------------------------------------------------------------------
+
+_TUM_COLUMNS = "timestamp tx ty tz qx qy qz qw"
+
+
+def read_tum(path: PathLike) -> Trajectory:
+    """Read a TUM RGB-D trajectory file (``timestamp tx ty tz qx qy qz qw`` per line) as SE3.
+
+    Lines starting with ``#`` (and anything after a ``#``) and blank lines are ignored; values
+    are separated by whitespace (commas are accepted too). Accepts ``str`` or ``Path``. Quaternions are normalised. Raises :class:`TUMFormatError`
+    (a ``ValueError``) naming the file and the 1-based line number for a row with the wrong
+    number of columns, a non-numeric or non-finite value, a zero quaternion or a timestamp
+    smaller than the previous one; ``FileNotFoundError`` if the file does not exist.
+    """
+    p = Path(path)
+    rows: list[list[float]] = []
+    linenos: list[int] = []
+    with open(p, encoding="utf-8-sig") as f:
+        for lineno, raw in enumerate(f, start=1):
+            line = raw.split("#", 1)[0].strip()
+            if not line:
+                continue
+            fields = line.replace(",", " ").split()
+            if len(fields) != 8:
+                raise TUMFormatError(
+                    f"{p}:{lineno}: expected 8 columns ({_TUM_COLUMNS}), got {len(fields)}: "
+                    f"{raw.rstrip()!r}"
+                )
+            try:
+                values = [float(x) for x in fields]
+            except ValueError:
+                bad = next(x for x in fields if not _is_float(x))
+                raise TUMFormatError(
+                    f"{p}:{lineno}: non-numeric value {bad!r} in column "
+                    f"{fields.index(bad) + 1} ({_TUM_COLUMNS.split()[fields.index(bad)]})"
+                ) from None
+            if not all(math.isfinite(v) for v in values):
+                col = next(i for i, v in enumerate(values) if not math.isfinite(v))
+                raise TUMFormatError(
+                    f"{p}:{lineno}: non-finite value {fields[col]!r} in column {col + 1} "
+                    f"({_TUM_COLUMNS.split()[col]})"
+                )
+            qn = math.sqrt(sum(v * v for v in values[4:]))
+            if qn < 1e-12:
+                raise TUMFormatError(f"{p}:{lineno}: zero quaternion (qx qy qz qw all 0)")
+            if rows and values[0] < rows[-1][0]:
+                raise TUMFormatError(
+                    f"{p}:{lineno}: timestamp {fields[0]} is smaller than the previous one "
+                    f"{rows[-1][0]!r} (line {linenos[-1]}); timestamps must be non-decreasing"
+                )
+            rows.append(values)
+            linenos.append(lineno)
+    if not rows:
+        raise TUMFormatError(f"{p}: no poses found (expected lines '{_TUM_COLUMNS}')")
+    data = np.asarray(rows, dtype=np.float64)
+    q = data[:, 4:8]
+    q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    poses = _lie().SE3.from_quat_xyzw(q, data[:, 1:4])
+    return Trajectory(data[:, 0], poses)
+
+
+def _is_float(x: str) -> bool:
+    try:
+        float(x)
+    except ValueError:
+        return False
+    return True
+
+
+def write_tum(path: PathLike, traj: Trajectory) -> None:
+    """Write ``traj`` as a TUM file, atomically (temporary file in the same folder + ``os.replace``).
+
+    Values are written with Python's shortest round-trip representation, so :func:`read_tum`
+    gives back the same timestamps and positions bit for bit (rotations to ~1e-16).
+    A planar (SE2) trajectory is written as SE3 on the ground plane ``z = 0``. A header comment
+    line names the columns.
+    """
+    if not isinstance(traj, Trajectory):
+        raise TypeError(f"write_tum needs a Trajectory, got {type(traj).__name__}")
+    t3 = traj.to_se3()
+    poses = t3.poses
+    q = np.asarray(poses.quat_xyzw, dtype=np.float64).reshape(len(t3), 4)
+    xyz = t3.positions
+    table = np.concatenate([t3.timestamps[:, None], xyz, q], axis=1).tolist()
+    lines = ["# " + _TUM_COLUMNS + "\n"]
+    lines.extend(" ".join(repr(v) for v in row) + "\n" for row in table)
+    p = Path(path)
+    directory = p.parent if str(p.parent) else Path(".")
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=directory)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.writelines(lines)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, p)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+
+
+# --------------------------------------------------------------------------------------------
+# association and alignment
+# --------------------------------------------------------------------------------------------
+
+
+def associate_indices(
+    ref_stamps: Any, est_stamps: Any, max_diff: float = 0.02, offset: float = 0.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """Indices ``(i_ref, i_est)`` of matched timestamps, as ``evo.core.sync.associate_trajectories``.
+
+    ``offset`` is added to the estimate's stamps before matching. The trajectory with fewer
+    stamps (the estimate on a tie) is matched pose by pose: each of its stamps takes the
+    nearest stamp of the other within ``max_diff`` (ties to the earlier one) or is dropped.
+    So every pose of the sparser trajectory appears at most once; a pose of the denser one can
+    in principle be taken twice (only when the sparser one is locally denser), exactly as evo.
+    Both index arrays are non-decreasing. Stamps must be sorted (non-decreasing).
+    """
+    ref = np.asarray(ref_stamps, dtype=np.float64)
+    est = np.asarray(est_stamps, dtype=np.float64)
+    if ref.ndim != 1 or est.ndim != 1:
+        raise ValueError("associate: timestamps must be 1-D")
+    for name, s in (("reference", ref), ("estimate", est)):
+        if s.size > 1 and np.any(np.diff(s) < 0):
+            raise ValueError(f"associate: {name} timestamps must be non-decreasing")
+    max_diff = float(max_diff)
+    offset = float(offset)
+    if not (max_diff >= 0.0 and math.isfinite(max_diff)) or not math.isfinite(offset):
+        raise ValueError(f"associate: need finite max_diff >= 0 and offset, got {max_diff}, {offset}")
+    if est.size > ref.size:
+        i_ref, i_est = _nearest_matches(ref, est + offset, max_diff)
+    else:
+        i_est, i_ref = _nearest_matches(est, ref - offset, max_diff)
+    return i_ref, i_est
+
+
+def associate(
+    ref: Trajectory, est: Trajectory, max_diff: float = 0.02, offset: float = 0.0
+) -> tuple[Trajectory, Trajectory]:
+    """Keep the poses of ``ref`` and ``est`` whose timestamps match (see :func:`associate_indices`).
+
+    Returns two trajectories of equal length; each keeps its own timestamps (the offset only
+    drives the matching). Raises ``ValueError`` when nothing matches.
+    """
+    i_ref, i_est = associate_indices(ref.timestamps, est.timestamps, max_diff, offset)
+    if i_ref.size == 0:
+        raise ValueError(
+            f"associate: no matching timestamps within max_diff = {max_diff} s "
+            f"(offset {offset} s): reference {_span(ref)}, estimate {_span(est)}"
+        )
+    return ref._take(i_ref), est._take(i_est)
+
+
+def _span(traj: Trajectory) -> str:
+    if len(traj) == 0:
+        return "empty"
+    return f"{len(traj)} poses in [{traj.timestamps[0]:.6f}, {traj.timestamps[-1]:.6f}] s"
+
+
+def umeyama(
+    src: Any, dst: Any, with_scale: bool = False
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """Umeyama's least-squares similarity ``dst_i ~ s R src_i + t`` between point sets.
+
+    Args:
+        src, dst: ``(N, 3)`` (or ``(N, 2)`` for planar alignment) corresponding points.
+        with_scale: estimate the scale ``s`` (Sim3 / Sim2); otherwise ``s = 1``.
+
+    Returns:
+        ``(R, t, s)``: rotation ``(d, d)`` with ``det R = +1``, translation ``(d,)``, scale.
+
+    Raises:
+        AlignmentError: (a ``ValueError``) in 3-D for fewer than 3 points or collinear points
+            (cross-covariance of rank < 2), in 2-D for fewer than 2 points or coincident points.
+            No silent fallback: the rotation would be arbitrary.
+    """
+    return _umeyama_np(src, dst, with_scale)
+
+
+class Aligned(NamedTuple):
+    """Result of :func:`align`: the moved estimate and the similarity that moved it.
+
+    ``trajectory`` has positions ``scale * R p + t`` and rotations ``R R_i`` where
+    ``transform = (R, t)`` is an ``SE3`` (``SE2`` for planar trajectories).
+    """
+
+    trajectory: Trajectory
+    transform: Any  # SE3 | SE2
+    scale: float
+
+
+def align(
+    ref: Trajectory,
+    est: Trajectory,
+    method: AlignMethod = "se3",
+    n: int | None = None,
+) -> Aligned:
+    """Align ``est`` onto ``ref`` (already associated: equal lengths, pose ``i`` <-> pose ``i``).
+
+    Methods (as evo's ``--align`` / ``--correct_scale`` / ``--align_origin``):
+
+    * ``"se3"``: rigid Umeyama on the positions (evo ``-a``);
+    * ``"sim3"``: Umeyama with scale (evo ``-as``);
+    * ``"origin"``: ``ref[0] @ est[0]^-1`` so that the first poses coincide;
+    * ``"none"``: identity.
+
+    ``n``: use only the first ``n`` pose pairs to estimate the alignment (evo ``--n_to_align``).
+    Planar (SE2) trajectories are aligned in the plane (2-D Umeyama, SE2 transform).
+    """
+    _check_pair(ref, est)
+    lie = _lie()
+    d = est.dim
+    group = lie.SE2 if d == 2 else lie.SE3
+    if method == "none":
+        return Aligned(est, group.identity(), 1.0)
+    if method == "origin":
+        if len(est) == 0:
+            raise AlignmentError("align: cannot align the origin of an empty trajectory")
+        Tm = ref.matrices[0] @ _rigid_inverse(est.matrices[0])
+        T = group.from_matrix(Tm, project=True)
+        return Aligned(est.transform(T), T, 1.0)
+    if method not in ("se3", "sim3"):
+        raise ValueError(f"align: unknown method {method!r} (use 'se3', 'sim3', 'origin', 'none')")
+    k = len(est) if n is None or n < 0 else min(int(n), len(est))
+    R, t, s = _umeyama_np(est.positions[:k], ref.positions[:k], with_scale=(method == "sim3"))
+    Tm = np.eye(d + 1)
+    Tm[:d, :d] = R
+    Tm[:d, d] = t
+    T = group.from_matrix(Tm, project=True)
+    moved = est._replace(est.timestamps, _compose_left(Tm, est.matrices, scale=s))
+    return Aligned(moved, T, float(s))
+
+
+def _check_pair(ref: Trajectory, est: Trajectory) -> None:
+    for name, tr in (("ref", ref), ("est", est)):
+        if not isinstance(tr, Trajectory):
+            raise TypeError(f"{name} must be a Trajectory, got {type(tr).__name__}")
+    if ref.is_planar != est.is_planar:
+        raise TypeError(
+            "ref and est must both be SE3 or both SE2 trajectories "
+            f"(got {'SE2' if ref.is_planar else 'SE3'} and {'SE2' if est.is_planar else 'SE3'}); "
+            "use Trajectory.to_planar() or to_se3()"
+        )
+    if len(ref) != len(est):
+        raise ValueError(
+            f"ref and est must be associated (equal lengths), got {len(ref)} and {len(est)}; "
+            "call associate(ref, est) first"
+        )
