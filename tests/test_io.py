@@ -31,12 +31,11 @@ from logogeo.lie import SE2, SE3
 from logogeo.mount import CameraMount
 from logogeo.trajectory import Trajectory, write_tum
 
+from _shared import require
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def shared_data() -> Path:
-    env = os.environ.get("LOGOGEO_SHARED_DATA")
-    return Path(env) if env else ROOT.parent / "shared" / "data"
 
 
 CAM = PinholeCamera(40.0, 41.0, 15.5, 11.5, 32, 24)
@@ -405,9 +404,7 @@ def test_associate_timestamps_is_one_to_one():
 
 @pytest.mark.data
 def test_seven_scenes_shared_data():
-    folder = shared_data() / "7scenes_500"
-    if not folder.is_dir():
-        pytest.skip(f"shared data not found at {folder} (set LOGOGEO_SHARED_DATA to ../shared/data)")
+    folder = require("7scenes_500")
     seq = read_sequence(folder)
     assert seq.meta["layout"] == "7scenes" and len(seq) == 500
     assert seq.camera == PinholeCamera(585.0, 585.0, 320.0, 240.0, 640, 480)

@@ -26,16 +26,10 @@ from evo.core.metrics import PoseRelation, StatisticsType, Unit  # noqa: E402
 from evo.core.trajectory import PoseTrajectory3D  # noqa: E402
 from evo.tools import file_interface as evo_files  # noqa: E402
 
-DATA_ROOT = Path(
-    os.environ.get(
-        "LOGOGEO_SHARED_DATA", Path(__file__).resolve().parents[1].parent / "shared" / "data"
-    )
-)
+from _shared import DATA_ROOT, needs  # noqa: E402
+
 TUM_DIR = DATA_ROOT / "tum_trajectories"
-needs_data = pytest.mark.skipif(
-    not TUM_DIR.is_dir(),
-    reason=f"shared TUM trajectories not found at {TUM_DIR} (set LOGOGEO_SHARED_DATA)",
-)
+needs_data = needs("tum_trajectories")
 
 # (ref, est, associated poses, ATE RMSE, RPE RMSE delta 1 m consecutive) from evo 1.38.1
 REFERENCE = [

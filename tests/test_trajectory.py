@@ -35,20 +35,14 @@ from evo.core import geometry as evo_geometry  # noqa: E402
 from evo.core.trajectory import PoseTrajectory3D  # noqa: E402
 from evo.tools import file_interface as evo_files  # noqa: E402
 
-DATA_ROOT = Path(
-    os.environ.get(
-        "LOGOGEO_SHARED_DATA", Path(__file__).resolve().parents[1].parent / "shared" / "data"
-    )
-)
+from _shared import DATA_ROOT, needs  # noqa: E402
+
 TUM_DIR = DATA_ROOT / "tum_trajectories"
 PAIRS = [
     ("freiburg1_xyz-groundtruth.txt", "freiburg1_xyz-rgbdslam.txt", 786),
     ("fr2_desk_groundtruth.txt", "fr2_desk_ORB.txt", 2225),
 ]
-needs_data = pytest.mark.skipif(
-    not TUM_DIR.is_dir(),
-    reason=f"shared TUM trajectories not found at {TUM_DIR} (set LOGOGEO_SHARED_DATA)",
-)
+needs_data = needs("tum_trajectories")
 
 SETTINGS = settings(
     max_examples=30, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
