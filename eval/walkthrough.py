@@ -25,7 +25,7 @@ def walkthrough(
     out: Path = typer.Option(Path("out/walkthrough"), help="Folder for the TUM files and the plot."),
     height: float = typer.Option(0.8, help="Camera height above the ground (m)."),
     pitch_deg: float = typer.Option(15.0, help="Camera pitch, down is positive (degrees)."),
-    drift_pct: float = typer.Option(2.0, help="Injected translational drift (% of distance)."),
+    step_noise_pct: float = typer.Option(2.0, help="Odometry noise per step (% of the step length), integrated as a random walk."),
     seed: int = typer.Option(0, help="Seed of the injected drift."),
 ) -> None:
     """Tour the geometry core: mount, planar decomposition, drift metrics, TUM files, a plot."""
@@ -55,7 +55,7 @@ def walkthrough(
     # A random-walk drift on the chassis increments: the way odometry errors accumulate.
     steps = T_world_base[:-1].between(T_world_base[1:])
     step_len = np.linalg.norm(steps.translation, axis=-1)
-    sigma = drift_pct / 100.0 * step_len[:, None]
+    sigma = step_noise_pct / 100.0 * step_len[:, None]
     noise = np.concatenate(
         [rng.normal(0, 1, (len(steps), 2)) * sigma, np.zeros((len(steps), 3)),
          rng.normal(0, 1, (len(steps), 1)) * sigma * 0.02],
@@ -105,5 +105,5 @@ def walkthrough(
 def demo() -> None:
     """The main job on the embedded default (until the drift study exists: the walkthrough)."""
     walkthrough(
-        out=Path("out/walkthrough"), height=0.8, pitch_deg=15.0, drift_pct=2.0, seed=0
+        out=Path("out/walkthrough"), height=0.8, pitch_deg=15.0, step_noise_pct=2.0, seed=0
     )
