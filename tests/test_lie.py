@@ -193,7 +193,7 @@ def test_exp_log_roundtrip(case: Case, rng: np.random.Generator) -> None:
     back = np_(g.log())
     scale = 1.0 + np.max(np.abs(xi), axis=-1, keepdims=True) if xi.size else 1.0
     err = np.abs(back - xi) / scale
-    assert (err <= case.tight * 3).all(), f"log(exp(xi)) error {err.max():.3g}"
+    assert (err <= case.tight).all(), f"log(exp(xi)) error {err.max():.3g}"
     a = case.element(rng)
     close(case.group.exp(a.log()).as_matrix(), mat(a), case.tol * 10, "exp(log(a))")
 
@@ -384,7 +384,7 @@ def test_rotation_edge_angles(group: type, dtype: str, theta: float) -> None:
     # the same rotation always
     close(group.exp(back).as_matrix(), g.as_matrix(), tol * 10, "exp(log(g))")
     if (th < math.pi).all():
-        close(back, w, tol * 3, f"log(exp) theta={theta}")
+        close(back, w, tol, f"log(exp) theta={theta}")
 
 
 def test_log_near_pi_from_matrix() -> None:

@@ -7,8 +7,6 @@ ground plane and theta the heading (x forward, y left, counter-clockwise positiv
 
 from __future__ import annotations
 
-from typing import Any
-
 from logogeo._array import Array, as_float_array, namespace
 from logogeo.lie._base import SEBase, check_finite, check_last_dim, matrix_from_rows, stack_last
 from logogeo.lie.so2 import SO2
@@ -69,6 +67,3 @@ class SE2(SEBase):
         c, s, x, y = self._comps()
         z = xp.zeros_like(c)
         return matrix_from_rows(xp, [[c, -s, y], [s, c, -x], [z, z, z + 1.0]])
-
-    def _unused(self) -> Any:  # pragma: no cover
-        return None

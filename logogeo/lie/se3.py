@@ -7,10 +7,8 @@ T_a_c``. ``exp(v, omega) = (exp(omega), V(omega) v)`` with ``V`` the left Jacobi
 
 from __future__ import annotations
 
-from typing import Any
-
 from logogeo._array import Array, as_float_array, namespace
-from logogeo.lie._base import SEBase, check_finite, check_last_dim, stack_last
+from logogeo.lie._base import SEBase, check_finite, check_last_dim
 from logogeo.lie.se2 import SE2
 from logogeo.lie.so3 import SO3
 
@@ -102,6 +100,3 @@ class SE3(SEBase):
         top = xp.concat([R, tR], axis=-1)
         bottom = xp.concat([zero, R], axis=-1)
         return xp.concat([top, bottom], axis=-2)
-
-    def _unused(self) -> Any:  # pragma: no cover
-        return stack_last

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from logogeo._array import Array, any_nan, as_float_array, namespace
+from logogeo._array import Array, as_float_array, namespace
 from logogeo.lie._base import (
     Comps,
     SOBase,
@@ -377,5 +377,3 @@ class SO3(SOBase):
         inv = 1.0 / xp.sqrt(w * w + x * x + y * y + z * z)
         return [w * inv, x * inv, y * inv, z * inv]
 
-
-_ = (any_nan, np)
