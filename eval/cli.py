@@ -18,10 +18,11 @@ app = typer.Typer(
 
 
 def _register() -> None:
-    from eval import walkthrough
+    from eval import drift, walkthrough
 
     app.command("walkthrough", help=walkthrough.walkthrough.__doc__)(walkthrough.walkthrough)
     app.command("demo", help=walkthrough.demo.__doc__)(walkthrough.demo)
+    app.command("drift", help=drift.drift_command.__doc__)(drift.drift_command)
 
 
 _register()

@@ -23,11 +23,12 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal, NamedTuple, Union
 
 import numpy as np
+
+from logogeo.atomic import atomic_write
 
 if TYPE_CHECKING:  # pragma: no cover
     from logogeo.lie import SE2, SE3
@@ -494,7 +495,8 @@ def _is_float(x: str) -> bool:
 
 
 def write_tum(path: PathLike, traj: Trajectory) -> None:
-    """Write ``traj`` as a TUM file, atomically (temporary file in the same folder + ``os.replace``).
+    """Write ``traj`` as a TUM file, atomically (:func:`logogeo.atomic.atomic_write`; parent folders
+    are created).
 
     Values are written with Python's shortest round-trip representation, so :func:`read_tum`
     gives back the same timestamps and positions bit for bit (rotations to ~1e-16).
@@ -510,21 +512,7 @@ def write_tum(path: PathLike, traj: Trajectory) -> None:
     table = np.concatenate([t3.timestamps[:, None], xyz, q], axis=1).tolist()
     lines = ["# " + _TUM_COLUMNS + "\n"]
     lines.extend(" ".join(repr(v) for v in row) + "\n" for row in table)
-    p = Path(path)
-    directory = p.parent if str(p.parent) else Path(".")
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=directory)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.writelines(lines)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, p)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    atomic_write(path, "".join(lines))
 
 
 # --------------------------------------------------------------------------------------------

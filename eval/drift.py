@@ -1,0 +1,355 @@
+"""The drift study: every localizer on every sequence, with evo-style metrics, tables and plots.
+
+``logogeo drift`` (or ``python -m eval.drift``) runs a grid of localizers × sequences. With no
+arguments it runs the embedded default: a fixed, seeded set of home, commercial and loop
+sequences rendered by :mod:`logogeo.sim` (generated into a cache on first use), with every
+classical localizer. ``--dataset`` points it at a TUM RGB-D, 7-Scenes or logogeo folder instead.
+
+Per sequence and localizer it reports (``results.json`` / ``results.csv`` rows):
+
+- ``ate_rmse_m``: ATE RMSE of the camera poses after SE3 Umeyama alignment (the figure TUM
+  tables quote);
+- ``ate_planar_m``: ATE RMSE of the planar chassis poses (SE2 alignment), where a mount exists;
+- ``rpe_trans_pct`` and ``rpe_rot_deg_per_m``: the RPE over 1 m segments of travelled path, in
+  percent of the distance and degrees per metre (:func:`logogeo.metrics.drift`);
+- ``final_drift_m`` / ``final_drift_pct``: the end-point error with the first poses coinciding;
+- ``ms_per_frame`` (mean update time), ``realtime_factor`` (frame period / update time),
+  ``lost_frames``.
+
+Rows are written atomically as each job finishes; a rerun with the same ``--out`` resumes.
+Estimated trajectories are written in TUM format (readable by evo) under ``trajectories/``, and
+plots under ``plots/``: top-down trajectories (over the occupancy map for embedded sequences)
+and the position error along the travelled distance.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections.abc import Sequence as Seq
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import typer
+
+from eval.results import ResultsTable, markdown_table
+
+__all__ = ["DriftJob", "run_job", "run_study", "default_sequences", "drift_command", "COLUMNS"]
+
+COLUMNS: list[tuple[str, str, str]] = [
+    ("sequence", "sequence", ""),
+    ("localizer", "localizer", ""),
+    ("frames", "frames", "d"),
+    ("ate_rmse_m", "ATE (m)", ".4f"),
+    ("ate_planar_m", "ATE planar (m)", ".4f"),
+    ("rpe_trans_pct", "drift (%)", ".2f"),
+    ("rpe_rot_deg_per_m", "drift (deg/m)", ".3f"),
+    ("final_drift_m", "final (m)", ".3f"),
+    ("ms_per_frame", "ms/frame", ".1f"),
+    ("realtime_factor", "× real time", ".1f"),
+    ("lost_frames", "lost", "d"),
+]
+
+DEFAULT_LOCALIZERS = ("oracle", "dead-reckoning", "open3d-rgbd", "kiss-icp", "pose-graph")
+
+
+@dataclass(frozen=True)
+class DriftJob:
+    """One localizer on one sequence."""
+
+    sequence: str  # folder of the sequence
+    name: str  # short name of the sequence in tables
+    localizer: str
+    max_frames: int | None = None
+    config: tuple[tuple[str, Any], ...] = ()
+
+
+def _safe(fn: Any, *args: Any, **kwargs: Any) -> Any:
+    """Call a metric; None where the trajectory is too short for it."""
+    try:
+        return fn(*args, **kwargs)
+    except ValueError:
+        return None
+
+
+def run_job(job: DriftJob, out: str | os.PathLike[str]) -> dict[str, Any]:
+    """Run one localizer over one sequence and measure it; returns the result row.
+
+    The estimated and ground-truth camera trajectories are written (TUM format) to
+    ``out/trajectories/<sequence>/``.
+    """
+    import localizers
+    from logogeo import SE3, Trajectory, metrics, read_sequence
+    from logogeo.trajectory import write_tum
+
+    seq = read_sequence(job.sequence)
+    frames = seq if job.max_frames is None else seq[: job.max_frames]
+    loc = localizers.create(job.localizer, **dict(job.config))
+    loc.reset(seq.camera, seq.mount)
+    stamps: list[float] = []
+    est_poses: list[Any] = []
+    gt_poses: list[Any] = []
+    seconds: list[float] = []
+    planar: list[Any] = []
+    lost = 0
+    mount_estimated = False
+    for frame in frames:
+        est = loc.update(frame)
+        seconds.append(est.seconds)
+        lost += int(est.status.name == "LOST")
+        mount_estimated = mount_estimated or est.mount_estimated
+        if frame.T_world_cam is None:
+            continue
+        stamps.append(frame.timestamp)
+        est_poses.append(est.T_world_cam)
+        gt_poses.append(frame.T_world_cam)
+        planar.append(est.planar)
+    if len(stamps) < 2:
+        raise ValueError(f"{job.name}: fewer than two frames with ground truth")
+    ts = np.asarray(stamps)
+    gt = Trajectory(ts, SE3.stack(gt_poses))
+    est_traj = Trajectory(ts, SE3.stack(est_poses))
+
+    from logogeo.trajectory import AlignmentError
+
+    try:
+        ate, ate_align = metrics.ate(gt, est_traj, align="se3", associate=False), "se3"
+    except AlignmentError:  # a straight path leaves the rotation about it undetermined
+        ate, ate_align = metrics.ate(gt, est_traj, align="origin", associate=False), "origin"
+    dr = _safe(metrics.drift, gt, est_traj, 1.0, associate=False)
+    origin = metrics.ate(gt, est_traj, align="origin", associate=False)
+    length = gt.path_length()
+    ate_planar = None
+    if seq.mount is not None and all(p is not None for p in planar):
+        from logogeo import SE2
+
+        gt_planar = Trajectory(ts, seq.mount.base_from_camera(gt.poses).to_planar())
+        est_planar = Trajectory(ts, SE2.stack(planar))
+        ate_planar = metrics.ate(gt_planar, est_planar, align=ate_align, associate=False).rmse
+
+    period = float(np.median(np.diff(ts))) if len(ts) > 1 else math.nan
+    mean_s = float(np.mean(seconds))
+    folder = Path(out) / "trajectories" / job.name
+    write_tum(folder / f"{job.localizer}.txt", est_traj)
+    if not (folder / "groundtruth.txt").exists():
+        write_tum(folder / "groundtruth.txt", gt)
+    return {
+        "sequence": job.name,
+        "localizer": job.localizer,
+        "frames": len(seconds),
+        "path_length_m": length,
+        "ate_rmse_m": ate.rmse,
+        "ate_alignment": ate_align,
+        "ate_planar_m": ate_planar,
+        "rpe_trans_pct": None if dr is None else dr.trans_pct,
+        "rpe_rot_deg_per_m": None if dr is None else dr.rot_deg_per_m,
+        "final_drift_m": float(origin.errors[-1]),
+        "final_drift_pct": 100.0 * float(origin.errors[-1]) / length if length > 0 else None,
+        "ms_per_frame": 1000.0 * mean_s,
+        "ms_per_frame_median": 1000.0 * float(np.median(seconds)),
+        "realtime_factor": period / mean_s if mean_s > 0 else None,
+        "lost_frames": lost,
+        "mount_estimated": mount_estimated,
+        "sequence_path": str(job.sequence),
+    }
+
+
+#: The embedded default: (group, family, scenes, loop). Seeds are fixed, so every machine renders
+#: the same frames; the loop episodes revisit their start for the pose graph's loop closures.
+DEFAULT_SET: tuple[tuple[str, str, int, bool], ...] = (
+    ("home", "home", 2, False),
+    ("commercial", "commercial", 2, False),
+    ("home-loop", "home", 1, True),
+    ("commercial-loop", "commercial", 1, True),
+)
+DEFAULT_SEED = 7
+
+
+def default_sequences(cache: Path | None = None, progress: bool = True) -> list[Path]:
+    """The embedded default sequences (:data:`DEFAULT_SET`), generated into ``cache`` on first use.
+
+    ``cache`` defaults to ``$LOGOGEO_CACHE`` or ``~/.cache/logogeo``. Each sequence is written
+    atomically, so an interrupted generation is completed by the next call.
+    """
+    from logogeo.sim import generate
+    from logogeo.sim.dataset import GENERATOR_VERSION
+
+    if cache is None:
+        cache = Path(os.environ.get("LOGOGEO_CACHE", Path.home() / ".cache" / "logogeo"))
+    root = Path(cache) / f"drift-default-v{GENERATOR_VERSION}"
+    paths: list[Path] = []
+    for k, (group, family, scenes, loop) in enumerate(DEFAULT_SET):
+        folder = root / group
+        expected = [folder / f"{family}_s{i:03d}_e00" for i in range(scenes)]
+        if not all((p / "logogeo.json").exists() for p in expected):
+            generate(folder, family=family, scenes=scenes, episodes=1, seed=DEFAULT_SEED + k,
+                     loop=loop, overwrite=True, progress=progress)
+        paths.extend(expected)
+    return paths
+
+
+def _run_ray(jobs: list[DriftJob], out: Path, address: str | None) -> Any:
+    import ray
+
+    ray.init(address=address, ignore_reinit_error=True, include_dashboard=False,
+             log_to_driver=False)
+    remote = ray.remote(run_job)
+    pending = {remote.remote(j, str(out)): j for j in jobs}
+    while pending:
+        ready, _ = ray.wait(list(pending), num_returns=1)
+        for ref in ready:
+            job = pending.pop(ref)
+            try:
+                yield job, ray.get(ref), None
+            except Exception as exc:  # the row records the failure, the sweep goes on
+                yield job, None, exc
+
+
+def _run_local(jobs: list[DriftJob], out: Path, workers: int) -> Any:
+    if workers <= 1:
+        for j in jobs:
+            try:
+                yield j, run_job(j, out), None
+            except Exception as exc:
+                yield j, None, exc
+        return
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+        futures = {pool.submit(run_job, j, str(out)): j for j in jobs}
+        for fut in as_completed(futures):
+            j = futures[fut]
+            try:
+                yield j, fut.result(), None
+            except Exception as exc:
+                yield j, None, exc
+
+
+def run_study(
+    sequences: Seq[Path],
+    localizer_names: Seq[str],
+    out: Path,
+    engine: str = "local",
+    workers: int = 1,
+    address: str | None = None,
+    max_frames: int | None = None,
+    plots: bool = True,
+    progress: bool = True,
+) -> list[dict[str, Any]]:
+    """Run localizers × sequences, resuming from ``out/results.json``; returns all rows."""
+    from tqdm import tqdm
+
+    import localizers
+
+    unknown = sorted(set(localizer_names) - set(localizers.available()))
+    if unknown:
+        raise typer.BadParameter(
+            f"unknown localizer(s) {unknown}; available: {', '.join(localizers.available())}"
+        )
+    out.mkdir(parents=True, exist_ok=True)
+    table = ResultsTable(out, key=("sequence", "localizer"))
+    done = table.done()
+    names = _unique_names(sequences)
+    jobs = [
+        DriftJob(str(p), n, loc, max_frames)
+        for p, n in zip(sequences, names, strict=True)
+        for loc in localizer_names
+        if (n, loc) not in done
+    ]
+    if engine == "ray":
+        results = _run_ray(jobs, out, address)
+    elif engine == "local":
+        results = _run_local(jobs, out, workers)
+    else:
+        raise typer.BadParameter(f"--engine must be 'local' or 'ray', got {engine!r}")
+    failures = []
+    bar = tqdm(total=len(jobs), desc="drift", unit="run", disable=not progress or not jobs)
+    for job, row, exc in results:
+        bar.update(1)
+        if exc is not None:
+            failures.append(f"{job.name} × {job.localizer}: {type(exc).__name__}: {exc}")
+            continue
+        table.add(row)
+        bar.set_postfix_str(f"{job.name} {job.localizer} ATE {row['ate_rmse_m']:.3f} m")
+    bar.close()
+    for f in failures:
+        typer.echo(f"failed: {f}", err=True)
+    if plots:
+        from eval.plots import plot_drift_study
+
+        plot_drift_study(table.rows, out)
+    return table.rows
+
+
+def _unique_names(paths: Seq[Path]) -> list[str]:
+    names: list[str] = []
+    for p in paths:
+        resolved = Path(p).resolve()
+        base = resolved.name
+        if resolved.parent.name.endswith("-loop"):
+            base = f"{base}-loop"
+        name, k = base, 2
+        while name in names:
+            name, k = f"{base}-{k}", k + 1
+        names.append(name)
+    return names
+
+
+def summarize(rows: list[dict[str, Any]]) -> str:
+    """The terminal report: every row, then the mean per localizer."""
+    rows = sorted(rows, key=lambda r: (r["sequence"], r["localizer"]))
+    text = markdown_table(rows, COLUMNS)
+    by_loc: dict[str, list[dict[str, Any]]] = {}
+    for r in rows:
+        by_loc.setdefault(r["localizer"], []).append(r)
+    means = []
+    for loc, rs in by_loc.items():
+        m: dict[str, Any] = {"sequence": f"mean of {len(rs)}", "localizer": loc,
+                             "frames": int(sum(r["frames"] for r in rs))}
+        for f, _, _ in COLUMNS[3:]:
+            vals = [r[f] for r in rs if r.get(f) is not None]
+            m[f] = (int(sum(vals)) if f == "lost_frames" else float(np.mean(vals))) if vals else None
+        means.append(m)
+    return text + "\n\n" + markdown_table(means, COLUMNS)
+
+
+def drift_command(
+    dataset: list[Path] = typer.Option(
+        None, "--dataset", "-d", help="Sequence folder(s): TUM RGB-D, 7-Scenes or logogeo. "
+        "Default: the embedded default sequences (generated into the cache on first use)."),
+    localizers_: str = typer.Option(
+        ",".join(DEFAULT_LOCALIZERS), "--localizers", "-l",
+        help="Comma-separated localizer names (see `logogeo localizers`)."),
+    out: Path = typer.Option(Path("out/drift"), "--out", "-o", help="Output folder (resumable)."),
+    engine: str = typer.Option("local", help="local (a process pool) or ray (one task per run)."),
+    workers: int = typer.Option(1, help="Processes for --engine local (1 = in this process, "
+                                "which gives the cleanest per-frame timings)."),
+    address: str = typer.Option(None, help="Ray cluster address for --engine ray (default: a "
+                                "local Ray instance)."),
+    max_frames: int = typer.Option(None, help="Use only the first N frames of each sequence."),
+    cache: Path = typer.Option(None, help="Cache folder for the embedded default sequences "
+                               "(default: $LOGOGEO_CACHE or ~/.cache/logogeo)."),
+    no_plots: bool = typer.Option(False, "--no-plots", help="Skip the PNG plots."),
+) -> None:
+    """Localization drift of each localizer on each sequence: ATE, RPE per metre, timing."""
+    t0 = time.perf_counter()
+    sequences = list(dataset) if dataset else default_sequences(cache)
+    for p in sequences:
+        if not Path(p).exists():
+            raise typer.BadParameter(f"sequence folder {p} does not exist")
+    names = [s.strip() for s in localizers_.split(",") if s.strip()]
+    rows = run_study(sequences, names, out, engine=engine, workers=workers, address=address,
+                     max_frames=max_frames, plots=not no_plots)
+    wanted = {(n, loc) for n in _unique_names(sequences) for loc in names}
+    typer.echo(summarize([r for r in rows if (r["sequence"], r["localizer"]) in wanted]))
+    typer.echo(f"\nresults: {out / 'results.json'}, {out / 'results.csv'}; "
+               f"trajectories: {out / 'trajectories'}; plots: {out / 'plots'} "
+               f"({time.perf_counter() - t0:.0f} s)")
+
+
+if __name__ == "__main__":  # pragma: no cover
+    typer.run(drift_command)
