@@ -1,0 +1,57 @@
+"""``logogeo generate``: render episodes of the embedded world as sequences (TUM RGB-D layout + sidecar).
+
+Registered by :mod:`eval.cli` as ``logogeo generate --family home --scenes 3 --episodes 2 --seed 0 --out DIR``.
+MuJoCo is imported inside the command only.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+
+def generate(
+    family: str = typer.Option("home", help="Scene family: home (rooms, doors, clutter) or commercial "
+                               "(office, supermarket, hospital, library halls)."),
+    scenes: int = typer.Option(3, min=1, help="Number of scenes."),
+    episodes: int = typer.Option(2, min=1, help="Episodes (sequences) per scene."),
+    seed: int = typer.Option(0, help="Run seed: the same seed gives byte-identical scenes and frames."),
+    out: Path = typer.Option(Path("out/sequences"), "--out", "-o", help="Output folder; one sequence folder "
+                             "per episode: <family>_s<scene>_e<episode>/."),
+    width: int = typer.Option(160, min=8, help="Image width in pixels."),
+    height: int = typer.Option(120, min=8, help="Image height in pixels."),
+    noise: bool = typer.Option(False, "--noise/--no-noise", help="Add Kinect-style depth noise, dropouts "
+                               "and RGB noise (wheel odometry in the sidecar is always noisy)."),
+    loop: bool = typer.Option(False, "--loop/--no-loop", help="Loop episodes that come back to their start "
+                              "(for loop-closure tests) instead of start-goal episodes."),
+    low_texture: bool = typer.Option(False, "--low-texture/--textured", help="Flat unmarked textures (a "
+                                     "hard case for photometric odometry)."),
+    layout: str = typer.Option(None, help="Commercial layout: office, supermarket, hospital or library "
+                               "(default: drawn per scene)."),
+    max_frames: int = typer.Option(None, min=1, help="Cap on frames per sequence (default: the whole "
+                                   "expert episode, 4-10 m at 10 Hz)."),
+    fovy: float = typer.Option(58.0, help="Vertical field of view in degrees."),
+    rate: float = typer.Option(10.0, help="Frame rate in Hz."),
+    previews: bool = typer.Option(True, "--previews/--no-previews", help="Write contact_sheet.png and "
+                                  "map.png into each sequence folder."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace existing sequence folders."),
+) -> None:
+    """Generate home or commercial sequences from the embedded MuJoCo world (CPU, no download).
+
+    Each episode is written in the TUM RGB-D layout (rgb/, depth/ 16-bit PNG at 5000 units per metre,
+    rgb.txt, depth.txt, groundtruth.txt of camera poses) with a logogeo.json sidecar (intrinsics, mount,
+    scene family, seed and MJCF, goal, expert path, chassis poses, actions, noisy odometry), plus a
+    contact sheet and a top-down map with the expert path.
+    """
+    from logogeo.sim import Limits
+    from logogeo.sim import generate as sim_generate
+
+    if family not in ("home", "commercial"):
+        raise typer.BadParameter(f"family must be home or commercial, got {family!r}", param_hint="--family")
+    paths = sim_generate(out, family=family, scenes=scenes, episodes=episodes, seed=seed, width=width,
+                         height=height, noise=noise, loop=loop, low_texture=low_texture, layout=layout,
+                         max_frames=max_frames, fovy_deg=fovy, limits=Limits(rate=rate), previews=previews,
+                         overwrite=overwrite, progress=True)
+    for p in paths:
+        typer.echo(str(p))
