@@ -102,8 +102,12 @@ def walkthrough(
     typer.echo(f"\nwrote {out}/groundtruth.txt, estimate.txt (TUM, readable by evo) and trajectories.png")
 
 
-def demo() -> None:
-    """The main job on the embedded default (until the drift study exists: the walkthrough)."""
-    walkthrough(
-        out=Path("out/walkthrough"), height=0.8, pitch_deg=15.0, step_noise_pct=2.0, seed=0
-    )
+def demo(
+    out: Path = typer.Option(Path("out/drift"), "--out", "-o", help="Output folder (resumable)."),
+) -> None:
+    """The main job: the drift study on the embedded default (every classical localizer on the
+    seeded home, commercial and loop sequences), with its table, files and plots."""
+    from eval.drift import DEFAULT_LOCALIZERS, drift_command
+
+    drift_command(dataset=[], localizers_=",".join(DEFAULT_LOCALIZERS), out=out, engine="local",
+                  workers=1, address=None, max_frames=None, cache=None, no_plots=False)
