@@ -18,12 +18,13 @@ app = typer.Typer(
 
 
 def _register() -> None:
-    from eval import drift, generate, walkthrough
+    from eval import drift, generate, navigate, walkthrough
 
     app.command("walkthrough", help=walkthrough.walkthrough.__doc__)(walkthrough.walkthrough)
     app.command("demo", help=walkthrough.demo.__doc__)(walkthrough.demo)
     app.command("drift", help=drift.drift_command.__doc__)(drift.drift_command)
     app.command("generate", help=generate.generate.__doc__)(generate.generate)
+    app.command("navigate", help=navigate.navigate_command.__doc__)(navigate.navigate_command)
 
 
 _register()

@@ -1,1 +1,34 @@
-"""Planners behind one protocol (see ``planners.base``)."""
+"""Planners behind one protocol (see ``planners.base``).
+
+``planners.create("astar")`` makes a planner by name; ``planners.available()`` lists the names
+whose modules and dependencies are present. Only ``planners.base`` (numpy) is imported here;
+each planner's module is imported by :func:`create`.
+"""
+
+from planners.base import (
+    BasePlanner,
+    ConfigError,
+    Plan,
+    Planner,
+    PlannerConfig,
+    PlanStatus,
+    available,
+    config_class,
+    create,
+    register,
+    registered,
+)
+
+__all__ = [
+    "BasePlanner",
+    "ConfigError",
+    "Plan",
+    "Planner",
+    "PlannerConfig",
+    "PlanStatus",
+    "available",
+    "config_class",
+    "create",
+    "register",
+    "registered",
+]

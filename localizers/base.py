@@ -1,0 +1,524 @@
+"""The localizer protocol, its result type, the shared tracking skeleton and the registry.
+
+A localizer turns a stream of :class:`~logogeo.io.RGBDFrame` into camera poses::
+
+    loc = localizers.create("kiss-icp", voxel_size=0.04)
+    loc.reset(camera, mount)            # mount may be None
+    for frame in sequence:
+        est = loc.update(frame)         # never raises on bad data: est.status says LOST
+
+World frame (the same for every localizer)
+------------------------------------------
+- With a mount (given to :meth:`Localizer.reset`, or estimated from the first frame's ground
+  plane), the world frame is the **start chassis frame** (x forward, y left, z up, ground z = 0):
+  the first pose is ``T_world_cam = mount.T_base_cam``.
+- Without a mount, the **first camera frame** is the world origin: the first pose is identity.
+
+Internally every localizer tracks ``T_odom_cam``, the camera in its first camera frame ("odom");
+:class:`TrackingLocalizer` maps it to the world with ``T_world_cam = T_world_odom @ T_odom_cam``
+where ``T_world_odom = mount.T_base_cam`` (or identity without a mount).
+
+Bad frames
+----------
+A frame with no usable depth (empty, all invalid, NaN), or one whose registration fails or jumps
+implausibly, gets status :attr:`Status.LOST` and a constant-velocity prediction; nothing is
+raised and the run goes on. The next good frame is :attr:`Status.RECOVERED`.
+
+This module imports numpy and logogeo only; each backend (open3d, kiss_icp, gtsam) is imported
+lazily by the one module that wraps it.
+"""
+
+from __future__ import annotations
+
+import abc
+import dataclasses
+import enum
+import importlib
+import importlib.util
+import math
+import time
+import types
+import typing
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, ClassVar, Protocol, runtime_checkable
+
+import numpy as np
+
+if TYPE_CHECKING:  # pragma: no cover
+    from logogeo.camera import PinholeCamera
+    from logogeo.io import RGBDFrame
+    from logogeo.lie import SE2, SE3
+    from logogeo.mount import CameraMount
+
+__all__ = [
+    "Status",
+    "Estimate",
+    "Localizer",
+    "LocalizerConfig",
+    "TrackingLocalizer",
+    "ConfigError",
+    "RegistrationFailed",
+    "register",
+    "create",
+    "available",
+    "registered",
+    "config_class",
+    "make_config",
+]
+
+
+# ---------------------------------------------------------------------------------- results
+class Status(enum.Enum):
+    """Tracking status of one :class:`Estimate`."""
+
+    TRACKING = "tracking"  #: registered normally
+    LOST = "lost"  #: bad frame or failed registration: the pose is a constant-velocity prediction
+    RECOVERED = "recovered"  #: the first good frame after one or more LOST frames
+
+
+@dataclass(frozen=True, eq=False)
+class Estimate:
+    """What a localizer says about one frame.
+
+    Attributes:
+        T_world_cam: the camera pose in the localizer's world frame (see the module docstring).
+        status: TRACKING, LOST (prediction only) or RECOVERED.
+        seconds: wall-clock time :meth:`Localizer.update` took for this frame.
+        T_world_base: the chassis pose ``T_world_cam @ mount.T_cam_base``, None without a mount.
+        planar: ``T_world_base.to_planar()`` (x, y, yaw on the ground), None without a mount.
+        mount: the mount in use (given or estimated), or None.
+        mount_estimated: True when the mount was estimated from depth (none was given).
+        index, timestamp: copied from the frame.
+        info: backend diagnostics (fitness, inlier RMSE, loop closures, the failure reason...).
+    """
+
+    T_world_cam: SE3
+    status: Status
+    seconds: float
+    T_world_base: SE3 | None = None
+    planar: SE2 | None = None
+    mount: CameraMount | None = None
+    mount_estimated: bool = False
+    index: int = -1
+    timestamp: float = math.nan
+    info: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        """True unless the status is LOST."""
+        return self.status is not Status.LOST
+
+
+@runtime_checkable
+class Localizer(Protocol):
+    """What every localizer provides (structural: any object with these methods qualifies)."""
+
+    def reset(self, camera: PinholeCamera, mount: CameraMount | None) -> None:
+        """Start a new run. ``mount=None`` means unknown: estimate it from depth or go without."""
+        ...
+
+    def update(self, frame: RGBDFrame) -> Estimate:
+        """Localize one frame; never raises on bad frame data (the status says LOST)."""
+        ...
+
+
+# ---------------------------------------------------------------------------------- configs
+class ConfigError(ValueError):
+    """An unknown key or a wrongly typed value in a localizer configuration."""
+
+
+class RegistrationFailed(RuntimeError):
+    """Raised by a backend inside ``_track`` when a frame cannot be registered (becomes LOST)."""
+
+
+@dataclass
+class LocalizerConfig:
+    """Options every localizer shares (each localizer's config dataclass extends this).
+
+    Attributes:
+        estimate_mount: when :meth:`reset` gets ``mount=None``, estimate the mount from the
+            first good frame's ground plane (``CameraMount.estimate_from_depth``); when no ground
+            plane is found the run continues without a mount. Default True.
+        min_valid_fraction: a frame with fewer valid depth pixels than this fraction is LOST.
+            Default 0.01.
+        max_step_translation: a registration whose result differs from the constant-velocity
+            prediction by more than this many metres (in one frame) is rejected as failed
+            (LOST). Default 0.5 m.
+        max_step_rotation: the same for rotation, radians. Default 0.6 rad (about 34 degrees).
+    """
+
+    estimate_mount: bool = True
+    min_valid_fraction: float = 0.01
+    max_step_translation: float = 0.5
+    max_step_rotation: float = 0.6
+
+    def validate(self) -> None:
+        """Raise :class:`ConfigError` for out-of-range values (subclasses extend this)."""
+        if not 0.0 <= self.min_valid_fraction <= 1.0:
+            raise ConfigError(f"min_valid_fraction must be in [0, 1], got {self.min_valid_fraction}")
+        if self.max_step_translation <= 0 or self.max_step_rotation <= 0:
+            raise ConfigError("max_step_translation and max_step_rotation must be positive")
+
+
+def _check_type(cls: type, name: str, value: Any, hint: Any) -> Any:
+    """Light type checking/coercion for config values (int -> float, list -> tuple)."""
+    origin = typing.get_origin(hint)
+    args = typing.get_args(hint)
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        for a in args:
+            if a is type(None):
+                continue
+            try:
+                return _check_type(cls, name, value, a)
+            except ConfigError:
+                pass
+        raise ConfigError(f"{cls.__name__}.{name}: {value!r} does not match {hint}")
+    if hint is bool:
+        if not isinstance(value, (bool, np.bool_)):
+            raise ConfigError(f"{cls.__name__}.{name} must be a bool, got {value!r}")
+        return bool(value)
+    if hint is int:
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+            raise ConfigError(f"{cls.__name__}.{name} must be an int, got {value!r}")
+        return int(value)
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+            raise ConfigError(f"{cls.__name__}.{name} must be a number, got {value!r}")
+        return float(value)
+    if hint is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{cls.__name__}.{name} must be a str, got {value!r}")
+        return value
+    if origin is tuple:
+        if not isinstance(value, (tuple, list)):
+            raise ConfigError(f"{cls.__name__}.{name} must be a tuple, got {value!r}")
+        inner = args[0] if args else Any
+        return tuple(_check_type(cls, name, v, inner) if inner is not Any else v for v in value)
+    if origin is dict or hint is dict:
+        if not isinstance(value, dict):
+            raise ConfigError(f"{cls.__name__}.{name} must be a dict, got {value!r}")
+        return dict(value)
+    return value
+
+
+def make_config(cls: type[LocalizerConfig], config: Any = None, overrides: dict[str, Any] | None = None,
+                *, owner: str | None = None) -> LocalizerConfig:
+    """Build a config of type ``cls`` from an instance, a dict and/or keyword overrides.
+
+    Unknown keys raise :class:`ConfigError` naming the valid ones; values are type-checked
+    against the field annotations (ints are accepted for floats, lists for tuples).
+    """
+    overrides = dict(overrides or {})
+    base: dict[str, Any] = {}
+    if config is None:
+        pass
+    elif isinstance(config, cls):
+        base = dataclasses.asdict(config)
+    elif isinstance(config, dict):
+        base = dict(config)
+    else:
+        raise ConfigError(f"config must be a {cls.__name__} or a dict, got {type(config).__name__}")
+    base.update(overrides)
+    names = [f.name for f in dataclasses.fields(cls)]
+    unknown = sorted(set(base) - set(names))
+    what = f"{owner!r} ({cls.__name__})" if owner else cls.__name__
+    if unknown:
+        raise ConfigError(
+            f"unknown config key(s) {', '.join(map(repr, unknown))} for {what}; "
+            f"valid keys: {', '.join(names)}"
+        )
+    hints = typing.get_type_hints(cls)
+    checked = {k: _check_type(cls, k, v, hints.get(k, Any)) for k, v in base.items()}
+    cfg = cls(**checked)
+    cfg.validate()
+    return cfg
+
+
+# ---------------------------------------------------------------------------------- SE3 glue
+def as_matrix(T: Any) -> np.ndarray:
+    """A 4x4 float64 matrix from an SE3 (``.as_matrix()``) or an array."""
+    if hasattr(T, "as_matrix"):
+        T = T.as_matrix()
+    M = np.asarray(T, dtype=np.float64)
+    if M.shape != (4, 4):
+        raise ValueError(f"expected a single 4x4 pose, got shape {M.shape}")
+    return M
+
+
+def to_se3(M: np.ndarray) -> SE3:
+    """An :class:`~logogeo.lie.SE3` from a 4x4 matrix (the rotation is re-orthonormalised)."""
+    from logogeo.lie import SE3
+
+    return SE3.from_matrix(np.asarray(M, dtype=np.float64), project=True)
+
+
+def inv_se3(T: np.ndarray) -> np.ndarray:
+    """Inverse of a 4x4 rigid transform."""
+    R, t = T[:3, :3], T[:3, 3]
+    out = np.eye(4)
+    out[:3, :3] = R.T
+    out[:3, 3] = -R.T @ t
+    return out
+
+
+def rotation_angle(R: np.ndarray) -> float:
+    """Angle (radians) of a 3x3 rotation matrix."""
+    c = (np.trace(R[:3, :3]) - 1.0) / 2.0
+    return float(np.arccos(np.clip(c, -1.0, 1.0)))
+
+
+def orthonormalize(T: np.ndarray) -> np.ndarray:
+    """Project the rotation block of a 4x4 transform back onto SO(3) (SVD)."""
+    U, _, Vt = np.linalg.svd(T[:3, :3])
+    R = U @ Vt
+    if np.linalg.det(R) < 0:
+        U[:, -1] *= -1
+        R = U @ Vt
+    out = np.array(T, dtype=np.float64, copy=True)
+    out[:3, :3] = R
+    out[3] = (0.0, 0.0, 0.0, 1.0)
+    return out
+
+
+# ---------------------------------------------------------------------------------- skeleton
+class TrackingLocalizer(abc.ABC):
+    """Shared skeleton: world frame, mount estimation, timing, bad frames, constant velocity.
+
+    A subclass sets ``name`` and ``Config`` and implements
+
+    - ``_reset()``: clear backend state (``self.camera``, ``self.mount``, ``self.config`` are set);
+    - ``_start(frame, depth) -> None``: take the first good frame as the reference (pose identity
+      in the odom frame, i.e. the first camera frame);
+    - ``_track(frame, depth, guess) -> T_odom_cam`` (4x4): register a good frame; ``guess`` is the
+      constant-velocity prediction ``T_odom_cam`` (4x4). Raise :class:`RegistrationFailed` (or
+      anything) when it fails: the frame becomes LOST.
+
+    and may override ``_on_lost(frame, predicted)`` (called for every LOST frame) and
+    ``needs_depth`` (False: a frame with bad depth is still passed to ``_track``).
+    ``depth`` is the frame's depth as float32 metres with NaN/inf/negatives set to 0.
+    """
+
+    name: ClassVar[str] = "?"
+    Config: ClassVar[type[LocalizerConfig]] = LocalizerConfig
+    needs_depth: ClassVar[bool] = True
+
+    def __init__(self, config: LocalizerConfig | dict[str, Any] | None = None, **overrides: Any) -> None:
+        self.config = make_config(self.Config, config, overrides, owner=self.name)
+        self.camera: PinholeCamera | None = None
+        self.mount: CameraMount | None = None
+        self.mount_estimated = False
+
+    # -- protocol ---------------------------------------------------------------------
+    def reset(self, camera: PinholeCamera, mount: CameraMount | None = None) -> None:
+        """Start a new run with this camera and (optionally) mount."""
+        self.camera = camera
+        self.mount = mount
+        self.mount_estimated = False
+        self._mount_tried = mount is not None
+        self._T_world_odom = as_matrix(mount.T_base_cam) if mount is not None else np.eye(4)
+        self._T_odom_cam = np.eye(4)
+        self._velocity = np.eye(4)  # T_prev_cur of the last frame pair
+        self._started = False
+        self._lost = False
+        self._n_frames = 0
+        self._reset()
+
+    def update(self, frame: RGBDFrame) -> Estimate:
+        """Localize one frame (see the module docstring for the world frame and LOST)."""
+        t0 = time.perf_counter()
+        if self.camera is None:
+            raise RuntimeError(f"{type(self).__name__}.update() called before reset(camera, mount)")
+        self._n_frames += 1
+        predicted = self._T_odom_cam @ self._velocity if self._started else self._T_odom_cam
+        info: dict[str, Any] = {}
+        depth, reason = self._clean_depth(frame)
+        status = Status.TRACKING
+        was_started = self._started
+        try:
+            if depth is None and self.needs_depth:
+                raise RegistrationFailed(reason)
+            if not self._started:
+                if not self._mount_tried:
+                    self._try_estimate_mount(depth, info)
+                self._start(frame, depth)
+                T = predicted  # identity: nothing moves before the first good frame
+                self._started = True
+            else:
+                T = np.asarray(self._track(frame, depth, predicted), dtype=np.float64)
+                if T.shape != (4, 4) or not np.isfinite(T).all():
+                    raise RegistrationFailed("registration returned a non-finite pose")
+                dev = inv_se3(predicted) @ T
+                dt, dr = float(np.linalg.norm(dev[:3, 3])), rotation_angle(dev)
+                if not (dt <= self.config.max_step_translation and dr <= self.config.max_step_rotation):
+                    raise RegistrationFailed(
+                        f"registration jumped {dt:.3f} m / {math.degrees(dr):.1f} deg from the prediction"
+                    )
+            if self._lost:
+                status = Status.RECOVERED
+            self._lost = False
+        except Exception as exc:  # a bad frame never stops the run
+            status = Status.LOST
+            info["reason"] = f"{type(exc).__name__}: {exc}"
+            T = predicted
+            self._lost = True
+            try:
+                self._on_lost(frame, predicted)
+            except Exception as exc2:  # pragma: no cover - defensive
+                info["on_lost_error"] = repr(exc2)
+        if not np.isfinite(T).all():  # defensive: never hand out a non-finite pose
+            T, self._velocity = self._T_odom_cam, np.eye(4)
+        # keep rotations on SO(3): backends may return slightly non-orthonormal matrices, and a
+        # constant-velocity loop feeds them back (the error then grows geometrically)
+        T = orthonormalize(T)
+        # constant velocity: the last frame-to-frame motion (a LOST frame keeps it)
+        self._velocity = orthonormalize(inv_se3(self._T_odom_cam) @ T) if was_started else np.eye(4)
+        self._T_odom_cam = T
+        info.update(self._info())
+        return self._estimate(frame, T, status, time.perf_counter() - t0, info)
+
+    # -- hooks ------------------------------------------------------------------------
+    def _reset(self) -> None:  # pragma: no cover - trivial
+        pass
+
+    @abc.abstractmethod
+    def _start(self, frame: RGBDFrame, depth: np.ndarray | None) -> None: ...
+
+    @abc.abstractmethod
+    def _track(self, frame: RGBDFrame, depth: np.ndarray | None, guess: np.ndarray) -> np.ndarray: ...
+
+    def _on_lost(self, frame: RGBDFrame, predicted: np.ndarray) -> None:
+        pass
+
+    def _info(self) -> dict[str, Any]:
+        """Per-frame diagnostics merged into :attr:`Estimate.info`."""
+        return {}
+
+    # -- helpers ----------------------------------------------------------------------
+    @property
+    def T_world_odom(self) -> np.ndarray:
+        """The odom (first camera) frame in the world frame, 4x4."""
+        return self._T_world_odom
+
+    def _clean_depth(self, frame: Any) -> tuple[np.ndarray | None, str]:
+        depth = getattr(frame, "depth", None)
+        if depth is None:
+            return None, "frame has no depth"
+        depth = np.asarray(depth)
+        cam = self.camera
+        if depth.ndim != 2 or depth.size == 0:
+            return None, f"depth has shape {depth.shape}"
+        if cam is not None and depth.shape != (cam.height, cam.width):
+            return None, f"depth is {depth.shape}, camera is {(cam.height, cam.width)}"
+        if not np.issubdtype(depth.dtype, np.floating):
+            return None, f"depth must be float metres, got {depth.dtype}"
+        depth = depth.astype(np.float32, copy=False)
+        finite = np.isfinite(depth)
+        if not finite.all() or (depth < 0).any():
+            depth = np.where(finite & (depth > 0), depth, np.float32(0.0)).astype(np.float32)
+        n_valid = int(np.count_nonzero(depth > 0))
+        if n_valid < max(1, self.config.min_valid_fraction * depth.size):
+            return None, f"only {n_valid} valid depth pixels"
+        return depth, ""
+
+    def _try_estimate_mount(self, depth: np.ndarray | None, info: dict[str, Any]) -> None:
+        self._mount_tried = True
+        if not self.config.estimate_mount or depth is None:
+            return
+        try:
+            from logogeo.mount import CameraMount
+
+            mount = CameraMount.estimate_from_depth(depth, self.camera, rng=np.random.default_rng(0))
+        except Exception as exc:  # no ground plane: go on without a mount
+            info["mount_error"] = f"{type(exc).__name__}: {exc}"
+            return
+        if mount is None:
+            info["mount_error"] = "no ground plane found"
+            return
+        self.mount = mount
+        self.mount_estimated = True
+        self._T_world_odom = as_matrix(mount.T_base_cam)
+
+    def _estimate(self, frame: Any, T_odom_cam: np.ndarray, status: Status, seconds: float,
+                  info: dict[str, Any]) -> Estimate:
+        T_world_cam = to_se3(self._T_world_odom @ T_odom_cam)
+        T_world_base = planar = None
+        if self.mount is not None:
+            T_world_base = T_world_cam @ self.mount.T_cam_base
+            planar = T_world_base.to_planar()
+        return Estimate(
+            T_world_cam=T_world_cam,
+            status=status,
+            seconds=float(seconds),
+            T_world_base=T_world_base,
+            planar=planar,
+            mount=self.mount,
+            mount_estimated=self.mount_estimated,
+            index=int(getattr(frame, "index", -1)),
+            timestamp=float(getattr(frame, "timestamp", math.nan)),
+            info=info,
+        )
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({self.config!r})"
+
+
+# ---------------------------------------------------------------------------------- registry
+# name -> ("module:Class", (optional dependency modules,))
+_REGISTRY: dict[str, tuple[str, tuple[str, ...]]] = {
+    "oracle": ("localizers.oracle:OracleLocalizer", ()),
+    "dead-reckoning": ("localizers.dead_reckoning:DeadReckoningLocalizer", ()),
+    "open3d-rgbd": ("localizers.open3d_rgbd:Open3DRGBDLocalizer", ("open3d",)),
+    "kiss-icp": ("localizers.kiss_icp:KissICPLocalizer", ("kiss_icp",)),
+    "pose-graph": ("localizers.pose_graph:PoseGraphLocalizer", ("gtsam", "open3d")),
+    "drifted": ("localizers.drifted:DriftedLocalizer", ()),
+}
+
+
+def register(name: str, target: str, requires: tuple[str, ...] = ()) -> None:
+    """Register a localizer class by ``"module:Class"`` path (imported on first :func:`create`)."""
+    if ":" not in target:
+        raise ValueError(f"target must be 'module:Class', got {target!r}")
+    _REGISTRY[name] = (target, tuple(requires))
+
+
+def _resolve(name: str) -> type:
+    if name not in _REGISTRY:
+        raise KeyError(f"unknown localizer {name!r}; registered: {', '.join(sorted(_REGISTRY))}")
+    target, requires = _REGISTRY[name]
+    missing = [r for r in requires if importlib.util.find_spec(r) is None]
+    if missing:
+        raise ImportError(
+            f"localizer {name!r} needs {', '.join(missing)}: pip install 'logogeo[{missing[0].replace('_', '-')}]'"
+        )
+    module, cls = target.split(":")
+    return getattr(importlib.import_module(module), cls)
+
+
+def config_class(name: str) -> type[LocalizerConfig]:
+    """The config dataclass of a registered localizer."""
+    return _resolve(name).Config
+
+
+def create(name: str, config: LocalizerConfig | dict[str, Any] | None = None, **overrides: Any) -> TrackingLocalizer:
+    """Make a localizer by registry name, e.g. ``create("open3d-rgbd", method="intensity")``.
+
+    ``config`` may be the localizer's config dataclass or a dict; keyword ``overrides`` go on
+    top. Unknown keys raise :class:`ConfigError` listing the valid ones; an unknown name raises
+    KeyError listing the registered ones.
+    """
+    cls = _resolve(name)
+    return cls(config, **overrides)
+
+
+def registered() -> list[str]:
+    """All registered names, whether or not their dependencies are installed."""
+    return sorted(_REGISTRY)
+
+
+def available() -> list[str]:
+    """Registered names whose optional dependencies are installed (checked without importing)."""
+    return sorted(
+        n for n, (_, req) in _REGISTRY.items() if all(importlib.util.find_spec(r) is not None for r in req)
+    )

@@ -1,0 +1,276 @@
+"""Open3D RGB-D odometry, frame to frame (or frame to keyframe), with a constant-velocity guess.
+
+Methods (``Open3DRGBDConfig.method``):
+
+=================  ========  ===============================================================
+name               API       what it minimises
+=================  ========  ===============================================================
+``hybrid``         tensor    photometric + depth (default: the most accurate measured on 7-Scenes)
+``intensity``      tensor    photometric error (fastest; more drift on 7-Scenes)
+``point-to-plane`` tensor    depth only (ICP on the projective association)
+``legacy-color``   legacy    photometric (``RGBDOdometryJacobianFromColorTerm``)
+``legacy-hybrid``  legacy    photometric + depth (``RGBDOdometryJacobianFromHybridTerm``)
+=================  ========  ===============================================================
+
+The tensor API is about 5x faster on CPU than the legacy one. Depth is passed as float32 metres
+with ``depth_scale = 1`` and an explicit ``depth_max``; colour is converted to float32 in [0, 1].
+The initial guess is the constant-velocity prediction, which the frame-to-frame photometric
+methods need once the camera turns more than a few degrees per frame.
+
+This is the only module that imports open3d; :func:`make_cloud` and :func:`icp` serve the
+pose graph's loop-closure verification.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from localizers.base import (
+    ConfigError,
+    LocalizerConfig,
+    RegistrationFailed,
+    TrackingLocalizer,
+    inv_se3,
+    orthonormalize,
+    rotation_angle,
+)
+
+__all__ = ["Open3DRGBDConfig", "Open3DRGBDLocalizer", "METHODS", "make_cloud", "icp"]
+
+METHODS = ("intensity", "hybrid", "point-to-plane", "legacy-color", "legacy-hybrid")
+
+_o3d: Any = None
+
+
+def _open3d() -> Any:
+    global _o3d
+    if _o3d is None:
+        import open3d as o3d
+
+        o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
+        _o3d = o3d
+    return _o3d
+
+
+@dataclass
+class Open3DRGBDConfig(LocalizerConfig):
+    """Open3D RGB-D odometry options.
+
+    Attributes:
+        method: one of :data:`METHODS`. Default ``"hybrid"`` (tensor photometric + depth: the
+            most accurate measured on 7-Scenes, ATE 0.022 m on frames 0-299 against 0.033 m
+            for ``"intensity"``).
+        depth_min: depths below this (metres) are ignored. 0.1.
+        depth_max: depths beyond this (metres) are ignored (passed to Open3D). 3.0.
+        iterations: Gauss-Newton iterations per pyramid level, finest level first (Open3D's
+            order for both APIs); the number of entries is the number of levels. (10, 5, 3).
+        depth_outlier_trunc, depth_huber_delta, intensity_huber_delta: tensor loss parameters
+            (Open3D defaults 0.07, 0.05, 0.1; intensity in [0, 1]).
+        depth_diff_max: legacy correspondence depth gate in metres. 0.03.
+        min_fitness: tensor results with a lower fitness (fraction of pixels with a valid
+            correspondence) are a failed registration (LOST). 0.05.
+        keyframe_translation, keyframe_rotation: register against a keyframe that is replaced
+            once the camera moved more than this many metres / radians from it (or the fitness
+            drops below ``keyframe_min_fitness``); 0 and 0 = plain frame to frame. 0.0, 0.0.
+        keyframe_min_fitness: see above. 0.0.
+        downsample: register images shrunk by this integer factor (block-mean colour, depth
+            sampled at block centres, intrinsics from ``camera.resized``): about n^2 times
+            cheaper. 0 = automatic, ``max(1, width // 320)``: 2 at 640x480 (as accurate on
+            7-Scenes and 2-3x cheaper), 1 at 160x120. 0.
+        device: Open3D device for the tensor API. "CPU:0".
+    """
+
+    method: str = "hybrid"
+    depth_min: float = 0.1
+    depth_max: float = 3.0
+    iterations: tuple[int, ...] = (10, 5, 3)
+    depth_outlier_trunc: float = 0.07
+    depth_huber_delta: float = 0.05
+    intensity_huber_delta: float = 0.1
+    depth_diff_max: float = 0.03
+    min_fitness: float = 0.05
+    keyframe_translation: float = 0.0
+    keyframe_rotation: float = 0.0
+    keyframe_min_fitness: float = 0.0
+    downsample: int = 0
+    device: str = "CPU:0"
+
+    def validate(self) -> None:
+        super().validate()
+        if self.method not in METHODS:
+            raise ConfigError(f"method must be one of {', '.join(METHODS)}; got {self.method!r}")
+        if not 0 <= self.depth_min < self.depth_max:
+            raise ConfigError(f"need 0 <= depth_min < depth_max, got {self.depth_min}, {self.depth_max}")
+        if self.downsample < 0:
+            raise ConfigError(f"downsample must be >= 0 (0 = automatic), got {self.downsample}")
+        if not self.iterations or any(i < 1 for i in self.iterations):
+            raise ConfigError(f"iterations must be a non-empty tuple of positive ints, got {self.iterations}")
+
+
+class Open3DRGBDLocalizer(TrackingLocalizer):
+    """Open3D RGB-D odometry (tensor or legacy API) behind the Localizer protocol."""
+
+    name = "open3d-rgbd"
+    Config = Open3DRGBDConfig
+
+    def _reset(self) -> None:
+        o3d = _open3d()
+        cfg = self.config
+        self._legacy = cfg.method.startswith("legacy")
+        n = self._n = cfg.downsample or max(1, self.camera.width // 320)
+        cam = self.camera if n == 1 else self.camera.resized(self.camera.width // n, self.camera.height // n)
+        self._cam = cam
+        K = cam.K
+        if self._legacy:
+            self._intrinsic = o3d.camera.PinholeCameraIntrinsic(
+                cam.width, cam.height, K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+            )
+            self._jacobian = (
+                o3d.pipelines.odometry.RGBDOdometryJacobianFromColorTerm()
+                if cfg.method == "legacy-color"
+                else o3d.pipelines.odometry.RGBDOdometryJacobianFromHybridTerm()
+            )
+            self._option = o3d.pipelines.odometry.OdometryOption(
+                iteration_number_per_pyramid_level=o3d.utility.IntVector(list(cfg.iterations)),
+                depth_diff_max=cfg.depth_diff_max,
+                depth_min=cfg.depth_min,
+                depth_max=cfg.depth_max,
+            )
+        else:
+            odo = o3d.t.pipelines.odometry
+            self._device = o3d.core.Device(cfg.device)
+            self._K = o3d.core.Tensor(K, o3d.core.float64)
+            self._criteria = [odo.OdometryConvergenceCriteria(int(i)) for i in cfg.iterations]
+            self._method = {
+                "intensity": odo.Method.Intensity,
+                "hybrid": odo.Method.Hybrid,
+                "point-to-plane": odo.Method.PointToPlane,
+            }[cfg.method]
+            self._params = odo.OdometryLossParams(
+                cfg.depth_outlier_trunc, cfg.depth_huber_delta, cfg.intensity_huber_delta
+            )
+        self._ref: Any = None  # the reference RGB-D image (previous frame or keyframe)
+        self._T_odom_ref = np.eye(4)
+        self._last: dict[str, Any] = {}
+
+    def _image(self, frame: Any, depth: np.ndarray) -> tuple[Any, tuple[np.ndarray, ...]]:
+        """The Open3D RGB-D image of a frame, with the numpy buffers it may share."""
+        o3d = _open3d()
+        cfg = self.config
+        d = depth
+        rgb = np.asarray(frame.rgb)
+        n = self._n
+        if n > 1:
+            H, W = self._cam.height, self._cam.width
+            d = d[n // 2 :: n, n // 2 :: n][:H, :W]
+            rgb = rgb[: H * n, : W * n].reshape(H, n, W, n, 3).mean(axis=(1, 3), dtype=np.float32)
+            rgb = np.round(rgb).astype(np.uint8)
+        if cfg.depth_min > 0:
+            d = np.where(d >= cfg.depth_min, d, np.float32(0.0))
+        d = np.ascontiguousarray(d, dtype=np.float32)
+        rgb = np.ascontiguousarray(rgb)
+        if self._legacy:
+            img = o3d.geometry.RGBDImage.create_from_color_and_depth(
+                o3d.geometry.Image(rgb), o3d.geometry.Image(d), depth_scale=1.0,
+                depth_trunc=cfg.depth_max, convert_rgb_to_intensity=True,
+            )
+            return img, (rgb, d)
+        color = np.ascontiguousarray(rgb, dtype=np.float32) * np.float32(1.0 / 255.0)
+        if d is depth:
+            d = d.copy()  # o3d.t.geometry.Image shares memory with its array: own it
+        img = o3d.t.geometry.RGBDImage(o3d.t.geometry.Image(color), o3d.t.geometry.Image(d))
+        if self.config.device.upper() != "CPU:0":
+            img = img.to(self._device)
+        return img, (color, d)  # the image shares these buffers: keep them alive with it
+
+    def register(self, source: Any, target: Any, init_target_source: np.ndarray) -> tuple[np.ndarray, float, float]:
+        """Register RGB-D image ``source`` to ``target``: returns ``(T_target_source, fitness, rmse)``.
+
+        For the legacy API fitness is 1.0 on success (0.0 on failure) and rmse is NaN.
+        """
+        o3d = _open3d()
+        init = np.ascontiguousarray(init_target_source, dtype=np.float64)
+        if self._legacy:
+            ok, T, _ = o3d.pipelines.odometry.compute_rgbd_odometry(
+                source, target, self._intrinsic, init, self._jacobian, self._option
+            )
+            return np.asarray(T), (1.0 if ok else 0.0), math.nan
+        res = o3d.t.pipelines.odometry.rgbd_odometry_multi_scale(
+            source, target, self._K, o3d.core.Tensor(init), 1.0, self.config.depth_max,
+            self._criteria, self._method, self._params,
+        )
+        return res.transformation.cpu().numpy().astype(np.float64), float(res.fitness), float(res.inlier_rmse)
+
+    def _start(self, frame: Any, depth: np.ndarray | None) -> None:
+        self._ref = self._image(frame, depth)
+        self._T_odom_ref = np.eye(4)
+
+    def _track(self, frame: Any, depth: np.ndarray | None, guess: np.ndarray) -> np.ndarray:
+        cfg = self.config
+        cur = self._image(frame, depth)
+        T_ref_cur, fitness, rmse = self.register(cur[0], self._ref[0], inv_se3(self._T_odom_ref) @ guess)
+        self._last = {"fitness": fitness, "inlier_rmse": rmse}
+        if not np.isfinite(T_ref_cur).all() or fitness < (cfg.min_fitness if not self._legacy else 0.5):
+            raise RegistrationFailed(f"RGB-D odometry failed (fitness {fitness:.3f})")
+        # keep every stored pose on SE(3): inv_se3 of a drifting matrix feeds back through the
+        # initial guess and the error then doubles per frame
+        T_ref_cur = orthonormalize(T_ref_cur)
+        T = orthonormalize(self._T_odom_ref @ T_ref_cur)
+        use_kf = cfg.keyframe_translation > 0 or cfg.keyframe_rotation > 0
+        if not use_kf:
+            new_ref = True
+        else:
+            moved_t = float(np.linalg.norm(T_ref_cur[:3, 3]))
+            moved_r = rotation_angle(T_ref_cur)
+            new_ref = (
+                (cfg.keyframe_translation > 0 and moved_t > cfg.keyframe_translation)
+                or (cfg.keyframe_rotation > 0 and moved_r > cfg.keyframe_rotation)
+                or fitness < cfg.keyframe_min_fitness
+            )
+        if new_ref:
+            self._ref, self._T_odom_ref = cur, T
+        return T
+
+    def _on_lost(self, frame: Any, predicted: np.ndarray) -> None:
+        self._last = {}
+
+    def _info(self) -> dict[str, Any]:
+        return dict(self._last)
+
+
+# ---------------------------------------------------------------------------------- ICP helpers
+def make_cloud(points: np.ndarray, voxel: float, normal_radius: float | None = None) -> Any:
+    """An Open3D point cloud (legacy) from (N, 3) points, voxel-downsampled, with normals."""
+    o3d = _open3d()
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, dtype=np.float64)))
+    if voxel > 0:
+        pc = pc.voxel_down_sample(voxel)
+    r = normal_radius if normal_radius is not None else max(3 * voxel, 0.05)
+    pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=r, max_nn=30))
+    return pc
+
+
+def cloud_size(cloud: Any) -> int:
+    """Number of points of a cloud made by :func:`make_cloud`."""
+    return len(cloud.points)
+
+
+def icp(source: Any, target: Any, init_target_source: np.ndarray, max_distance: float,
+        iterations: int = 30, point_to_plane: bool = True) -> tuple[np.ndarray, float, float]:
+    """Point-to-plane (or point-to-point) ICP: returns ``(T_target_source, fitness, inlier_rmse)``.
+
+    ``fitness`` is the fraction of source points with a target point within ``max_distance``.
+    """
+    o3d = _open3d()
+    reg = o3d.pipelines.registration
+    est = (reg.TransformationEstimationPointToPlane() if point_to_plane
+           else reg.TransformationEstimationPointToPoint())
+    res = reg.registration_icp(
+        source, target, max_distance, np.ascontiguousarray(init_target_source, dtype=np.float64), est,
+        reg.ICPConvergenceCriteria(max_iteration=int(iterations)),
+    )
+    return np.asarray(res.transformation, dtype=np.float64), float(res.fitness), float(res.inlier_rmse)

@@ -1,0 +1,58 @@
+"""The oracle: ground truth re-expressed in the localizer's world frame.
+
+``T_world_cam_k = T_world_odom @ inverse(G_ref) @ G_k`` where ``G_k = frame.T_world_cam`` is the
+dataset's ground truth and ``G_ref`` the ground truth of the first good frame; so the oracle's
+world frame follows the same rule as every localizer (start chassis frame with a mount, first
+camera frame without one). A frame without ground truth is LOST (constant-velocity prediction).
+Depth is not needed (``needs_depth = False``), except to estimate a missing mount.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from localizers.base import LocalizerConfig, RegistrationFailed, TrackingLocalizer, as_matrix, inv_se3
+
+__all__ = ["OracleConfig", "OracleLocalizer"]
+
+
+@dataclass
+class OracleConfig(LocalizerConfig):
+    """The oracle has only the shared options (see :class:`~localizers.base.LocalizerConfig`).
+
+    ``max_step_translation`` / ``max_step_rotation`` default to effectively unlimited here:
+    ground truth is never rejected as a jump.
+    """
+
+    max_step_translation: float = 1e9
+    max_step_rotation: float = 1e9
+
+
+def _ground_truth(frame: Any) -> np.ndarray:
+    T = getattr(frame, "T_world_cam", None)
+    if T is None:
+        raise RegistrationFailed("frame has no ground-truth pose (T_world_cam is None)")
+    M = as_matrix(T)
+    if not np.isfinite(M).all():
+        raise RegistrationFailed("ground-truth pose is not finite")
+    return M
+
+
+class OracleLocalizer(TrackingLocalizer):
+    """Ground truth as a localizer: the upper bound every other localizer is compared against."""
+
+    name = "oracle"
+    Config = OracleConfig
+    needs_depth = False
+
+    def _reset(self) -> None:
+        self._inv_ref: np.ndarray | None = None
+
+    def _start(self, frame: Any, depth: np.ndarray | None) -> None:
+        self._inv_ref = inv_se3(_ground_truth(frame))
+
+    def _track(self, frame: Any, depth: np.ndarray | None, guess: np.ndarray) -> np.ndarray:
+        return self._inv_ref @ _ground_truth(frame)

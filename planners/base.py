@@ -1,0 +1,388 @@
+"""The planner protocol, its result type :class:`Plan`, a shared base class and the registry.
+
+A planner turns the current RGB-D frame and the localizer's estimate into a short plan::
+
+    planner = planners.create("astar", history=40)
+    planner.reset(camera, mount, goal_start)   # goal (x, y) in the start chassis frame
+    for frame in stream:
+        est = localizer.update(frame)           # localizers.base.Estimate
+        plan = planner.plan(frame, est)         # Plan: SE2 waypoints in the current chassis frame
+
+Frames (``docs/conventions.md``)
+--------------------------------
+- The goal is given once, in the **start chassis frame** (x forward, y left, ground z = 0), which is
+  also the localizers' world frame when a mount is known. "The goal in the current frame" is
+  ``inverse(T_start_base_i)`` applied to it (:func:`logogeo.mount.goal_in_current`) with the
+  localizer's planar chassis pose ``estimate.planar``: a drifting localizer moves the goal.
+- :attr:`Plan.waypoints` are SE2 poses ``(x, y, theta)`` in the **current chassis frame** (the robot
+  is at the origin, facing +x), in metres and radians, ordered along the path.
+
+Configuration
+-------------
+Every planner has one typed config dataclass (a subclass of :class:`PlannerConfig`);
+:func:`create` builds it from a dict and/or keyword overrides, rejects unknown keys (naming the
+valid ones) and type-checks the values.
+
+Registry
+--------
+Planners are made by name (``create("astar")``); a name maps to ``"module:Class"`` and the optional
+dependencies it needs, and nothing is imported before :func:`create`. The learned planners
+(``diffusion``, ``logoplanner``) are listed here and become :func:`available` once their modules
+exist and their dependencies are installed; :func:`register` adds or replaces an entry.
+
+This module imports numpy and logogeo only. Planners never import ``eval``.
+"""
+
+from __future__ import annotations
+
+import abc
+import dataclasses
+import importlib
+import importlib.util
+import types
+import typing
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, ClassVar, Protocol, runtime_checkable
+
+import numpy as np
+
+if TYPE_CHECKING:  # pragma: no cover
+    from localizers.base import Estimate
+    from logogeo.camera import PinholeCamera
+    from logogeo.io import RGBDFrame
+    from logogeo.lie import SE2
+    from logogeo.mount import CameraMount
+
+__all__ = [
+    "Plan",
+    "PlanStatus",
+    "Planner",
+    "PlannerConfig",
+    "BasePlanner",
+    "ConfigError",
+    "register",
+    "create",
+    "available",
+    "registered",
+    "config_class",
+    "make_config",
+    "goal_in_current_frame",
+]
+
+
+class PlanStatus:
+    """String constants for :attr:`Plan.status`."""
+
+    OK = "ok"  #: a path towards the goal
+    REACHED = "reached"  #: the (estimated) goal is within the planner's tolerance: stop
+    NO_PATH = "no_path"  #: no path found: the waypoints turn the robot in place
+    NO_POSE = "no_pose"  #: the estimate has no planar pose (no mount): nothing can be planned
+
+
+@dataclass(eq=False)
+class Plan:
+    """What a planner returns for one frame.
+
+    Attributes:
+        waypoints: ``(N, 3)`` SE2 poses ``(x, y, theta)`` in the current chassis frame, metres and
+            radians, ordered along the path (the first is at or near the origin). A turn in place
+            is a few waypoints at ``(0, 0)`` with changing ``theta``.
+        candidates: ``(C, N_c, 3)`` every sampled candidate trajectory (same frame), ``(0, 0, 3)`` when
+            the planner samples none (``astar``).
+        scores: ``(C,)`` critic scores of the candidates (higher is better), empty for ``astar``.
+        goal: ``(2,)`` the goal in the current chassis frame as the planner saw it.
+        status: one of :class:`PlanStatus` (``"ok"``, ``"reached"``, ``"no_path"``, ``"no_pose"``).
+        cost: the planner's cost of the chosen path (metres for ``astar``), NaN when not defined.
+        seconds: wall-clock time of :meth:`Planner.plan`.
+        info: planner diagnostics (grid size, number of fused points, ...).
+    """
+
+    waypoints: np.ndarray
+    candidates: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 3)))
+    scores: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    goal: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))
+    status: str = PlanStatus.OK
+    cost: float = float("nan")
+    seconds: float = 0.0
+    info: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        w = np.asarray(self.waypoints, dtype=np.float64)
+        if w.ndim != 2 or w.shape[1] != 3:
+            raise ValueError(f"Plan.waypoints must be (N, 3) SE2 poses (x, y, theta), got shape {w.shape}")
+        if len(w) == 0:
+            w = np.zeros((1, 3))
+        self.waypoints = w
+        c = np.asarray(self.candidates, dtype=np.float64)
+        if c.size == 0:
+            c = np.zeros((0, 0, 3))
+        if c.ndim != 3 or c.shape[-1] != 3:
+            raise ValueError(f"Plan.candidates must be (C, N, 3), got shape {c.shape}")
+        self.candidates = c
+        s = np.asarray(self.scores, dtype=np.float64).reshape(-1)
+        if len(s) != len(c):
+            raise ValueError(f"Plan.scores has {len(s)} entries for {len(c)} candidates")
+        self.scores = s
+        self.goal = np.asarray(self.goal, dtype=np.float64).reshape(2)
+
+    @property
+    def se2(self) -> SE2:
+        """The waypoints as a batched :class:`~logogeo.lie.SE2` of shape ``(N,)``."""
+        from logogeo.lie import SE2
+
+        w = self.waypoints
+        return SE2.from_xytheta(w[:, 0], w[:, 1], w[:, 2])
+
+    @property
+    def end(self) -> np.ndarray:
+        """``(2,)`` the last waypoint's position (current chassis frame)."""
+        return self.waypoints[-1, :2].copy()
+
+    @property
+    def length(self) -> float:
+        """Length of the waypoint polyline, metres."""
+        return float(np.linalg.norm(np.diff(self.waypoints[:, :2], axis=0), axis=1).sum())
+
+
+@runtime_checkable
+class Planner(Protocol):
+    """What every planner provides (structural: any object with these methods qualifies)."""
+
+    def reset(self, camera: PinholeCamera, mount: CameraMount | None, goal_start: np.ndarray) -> None:
+        """Start an episode: the camera, its mount (None: take the estimate's) and the goal ``(x, y)`` in
+        the start chassis frame."""
+        ...
+
+    def plan(self, frame: RGBDFrame, estimate: Estimate) -> Plan:
+        """Plan from this frame and the localizer's estimate of it."""
+        ...
+
+
+# ---------------------------------------------------------------------------------- configs
+class ConfigError(ValueError):
+    """An unknown key or a wrongly typed value in a planner configuration."""
+
+
+@dataclass
+class PlannerConfig:
+    """Options every planner shares (each planner's config dataclass extends this).
+
+    Attributes:
+        goal_tolerance: when the goal in the current frame is closer than this (metres), the plan
+            is :attr:`PlanStatus.REACHED` (stop). Default 0.25 m.
+    """
+
+    goal_tolerance: float = 0.25
+
+    def validate(self) -> None:
+        """Raise :class:`ConfigError` for out-of-range values (subclasses extend this)."""
+        if not self.goal_tolerance >= 0:
+            raise ConfigError(f"goal_tolerance must be >= 0, got {self.goal_tolerance}")
+
+
+def _check_type(cls: type, name: str, value: Any, hint: Any) -> Any:
+    """Light type checking/coercion of one config value (int -> float, list -> tuple)."""
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    where = f"{cls.__name__}.{name}"
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        for a in args:
+            if a is type(None):
+                continue
+            try:
+                return _check_type(cls, name, value, a)
+            except ConfigError:
+                pass
+        raise ConfigError(f"{where}: {value!r} does not match {hint}")
+    if hint is bool:
+        if not isinstance(value, (bool, np.bool_)):
+            raise ConfigError(f"{where} must be a bool, got {value!r}")
+        return bool(value)
+    if hint is int:
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+            raise ConfigError(f"{where} must be an int, got {value!r}")
+        return int(value)
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+            raise ConfigError(f"{where} must be a number, got {value!r}")
+        return float(value)
+    if hint is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{where} must be a str, got {value!r}")
+        return value
+    if origin is tuple:
+        if not isinstance(value, (tuple, list)):
+            raise ConfigError(f"{where} must be a tuple, got {value!r}")
+        inner = args[0] if args else Any
+        return tuple(v if inner is Any else _check_type(cls, name, v, inner) for v in value)
+    return value
+
+
+def make_config(cls: type[PlannerConfig], config: Any = None, overrides: dict[str, Any] | None = None,
+                *, owner: str | None = None) -> PlannerConfig:
+    """Build a config of type ``cls`` from an instance, a dict and/or keyword overrides.
+
+    Unknown keys raise :class:`ConfigError` naming the valid ones; values are type-checked against
+    the field annotations (ints are accepted for floats, lists for tuples).
+    """
+    base: dict[str, Any]
+    if config is None:
+        base = {}
+    elif isinstance(config, cls):
+        base = dataclasses.asdict(config)
+    elif isinstance(config, dict):
+        base = dict(config)
+    else:
+        raise ConfigError(f"config must be a {cls.__name__} or a dict, got {type(config).__name__}")
+    base.update(overrides or {})
+    names = [f.name for f in dataclasses.fields(cls)]
+    unknown = sorted(set(base) - set(names))
+    what = f"{owner!r} ({cls.__name__})" if owner else cls.__name__
+    if unknown:
+        raise ConfigError(f"unknown config key(s) {', '.join(map(repr, unknown))} for {what}; "
+                          f"valid keys: {', '.join(names)}")
+    hints = typing.get_type_hints(cls)
+    cfg = cls(**{k: _check_type(cls, k, v, hints.get(k, Any)) for k, v in base.items()})
+    cfg.validate()
+    return cfg
+
+
+# ---------------------------------------------------------------------------------- base class
+def goal_in_current_frame(estimate: Estimate, goal_start: np.ndarray) -> np.ndarray | None:
+    """The goal ``(2,)`` in the current chassis frame from the estimate's planar pose (None without one)."""
+    from logogeo.mount import goal_in_current
+
+    if estimate.planar is None:
+        return None
+    return np.asarray(goal_in_current(estimate.planar, np.asarray(goal_start, float)[:2]), dtype=np.float64)
+
+
+class BasePlanner(abc.ABC):
+    """Shared skeleton: config handling, episode state, the goal in the current frame, timing.
+
+    A subclass sets ``name`` and ``Config``, implements ``_plan(frame, estimate, goal) -> Plan``
+    (``goal`` is the goal in the current chassis frame) and may override ``_reset()``.
+    :meth:`plan` handles the cases every planner shares: no planar pose (``no_pose``: stay) and a
+    goal within ``goal_tolerance`` (``reached``: stay), and fills in ``goal`` and ``seconds``.
+    """
+
+    name: ClassVar[str] = "?"
+    Config: ClassVar[type[PlannerConfig]] = PlannerConfig
+
+    def __init__(self, config: PlannerConfig | dict[str, Any] | None = None, **overrides: Any) -> None:
+        self.config = make_config(self.Config, config, overrides, owner=self.name)
+        self.camera: PinholeCamera | None = None
+        self.mount: CameraMount | None = None
+        self.goal_start = np.full(2, np.nan)
+        self.steps = 0
+
+    def reset(self, camera: PinholeCamera, mount: CameraMount | None, goal_start: np.ndarray) -> None:
+        """Start an episode (see :class:`Planner`)."""
+        g = np.asarray(goal_start, dtype=np.float64).reshape(-1)
+        if g.shape[0] < 2 or not np.isfinite(g[:2]).all():
+            raise ValueError(f"goal_start must be a finite (x, y) in the start chassis frame, got {goal_start!r}")
+        self.camera = camera
+        self.mount = mount
+        self.goal_start = g[:2].copy()
+        self.steps = 0
+        self._reset()
+
+    def plan(self, frame: RGBDFrame, estimate: Estimate) -> Plan:
+        """Plan from one frame and its estimate (see :class:`Planner`)."""
+        import time
+
+        if self.camera is None:
+            raise RuntimeError(f"{type(self).__name__}.plan() called before reset(camera, mount, goal_start)")
+        t0 = time.perf_counter()
+        self.steps += 1
+        goal = goal_in_current_frame(estimate, self.goal_start)
+        if goal is None:
+            p = Plan(np.zeros((1, 3)), status=PlanStatus.NO_POSE, info={"reason": "estimate has no planar pose"})
+        elif float(np.hypot(*goal)) <= self.config.goal_tolerance:
+            p = Plan(np.zeros((1, 3)), goal=goal, status=PlanStatus.REACHED, cost=0.0)
+            self._observe(frame, estimate)
+        else:
+            p = self._plan(frame, estimate, goal)
+            p.goal = goal
+        p.seconds = time.perf_counter() - t0
+        return p
+
+    def _reset(self) -> None:  # pragma: no cover - trivial
+        pass
+
+    def _observe(self, frame: RGBDFrame, estimate: Estimate) -> None:
+        """Take in a frame without planning (e.g. a map update while the goal is reached)."""
+
+    @abc.abstractmethod
+    def _plan(self, frame: RGBDFrame, estimate: Estimate, goal: np.ndarray) -> Plan: ...
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({self.config!r})"
+
+
+# ---------------------------------------------------------------------------------- registry
+# name -> ("module:Class", (optional dependency modules,))
+_REGISTRY: dict[str, tuple[str, tuple[str, ...]]] = {
+    "astar": ("planners.astar:AStarPlanner", ()),
+    "diffusion": ("planners.diffusion:DiffusionPlanner", ("torch",)),
+    "logoplanner": ("planners.logoplanner:LoGoPlanner", ("torch",)),
+}
+
+
+def register(name: str, target: str, requires: tuple[str, ...] = ()) -> None:
+    """Register (or replace) a planner class by ``"module:Class"`` path, imported on first :func:`create`."""
+    if ":" not in target:
+        raise ValueError(f"target must be 'module:Class', got {target!r}")
+    _REGISTRY[name] = (target, tuple(requires))
+
+
+def _module_exists(module: str) -> bool:
+    try:
+        return importlib.util.find_spec(module) is not None
+    except (ImportError, ValueError):
+        return False
+
+
+def _resolve(name: str) -> type:
+    if name not in _REGISTRY:
+        raise KeyError(f"unknown planner {name!r}; registered: {', '.join(sorted(_REGISTRY))}")
+    target, requires = _REGISTRY[name]
+    module, cls = target.split(":")
+    if not _module_exists(module):
+        raise ImportError(f"planner {name!r} is registered as {target!r} but module {module!r} does not exist "
+                          f"(not built yet?); available: {', '.join(available())}")
+    missing = [r for r in requires if not _module_exists(r)]
+    if missing:
+        raise ImportError(f"planner {name!r} needs {', '.join(missing)}: "
+                          f"pip install 'logogeo[{missing[0].replace('_', '-')}]'")
+    return getattr(importlib.import_module(module), cls)
+
+
+def config_class(name: str) -> type[PlannerConfig]:
+    """The config dataclass of a registered planner."""
+    return _resolve(name).Config
+
+
+def create(name: str, config: PlannerConfig | dict[str, Any] | None = None, **overrides: Any) -> BasePlanner:
+    """Make a planner by registry name, e.g. ``create("astar", history=40)``.
+
+    ``config`` may be the planner's config dataclass or a dict; keyword ``overrides`` go on top.
+    Unknown keys raise :class:`ConfigError` listing the valid ones; an unknown name raises KeyError
+    listing the registered ones; a planner whose module or dependencies are missing raises ImportError.
+    """
+    return _resolve(name)(config, **overrides)
+
+
+def registered() -> list[str]:
+    """All registered names, whether or not their modules and dependencies exist."""
+    return sorted(_REGISTRY)
+
+
+def available() -> list[str]:
+    """Registered names whose module and optional dependencies exist (checked without importing them)."""
+    out = []
+    for n, (target, req) in _REGISTRY.items():
+        if _module_exists(target.split(":")[0]) and all(_module_exists(r) for r in req):
+            out.append(n)
+    return sorted(out)

@@ -1,0 +1,101 @@
+"""The drift study end to end on a small generated sequence: rows, files, resume, errors."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from logogeo import SE2, SE3, CameraMount, PinholeCamera
+from logogeo.io import RGBDFrame, write_sequence
+
+from eval.results import ResultsTable, markdown_table
+
+
+def _straight_sequence(path: Path, n: int = 30) -> Path:
+    """A robot driving 0.1 m per frame along a gentle arc with a mounted camera, at 10 Hz."""
+    cam = PinholeCamera.from_fov(32, 24, np.deg2rad(58.0))
+    mount = CameraMount(height=0.5, pitch=np.deg2rad(10.0))
+    rng = np.random.default_rng(0)
+    base = SE3.from_planar(SE2.from_xytheta(0.1 * np.arange(n), 0.004 * np.arange(n) ** 2, 0.02 * np.arange(n)))
+    T_world_cam = mount.camera_from_base(base)
+    frames = [
+        RGBDFrame(
+            timestamp=0.1 * i,
+            rgb=rng.integers(0, 255, (24, 32, 3), dtype=np.uint8),
+            depth=np.full((24, 32), 2.0, np.float32),
+            camera=cam,
+            T_world_cam=T_world_cam[i],
+            index=i,
+        )
+        for i in range(n)
+    ]
+    return write_sequence(path, frames, {"name": path.name, "mount": mount})
+
+
+def test_results_table_resumes_and_replaces(tmp_path: Path) -> None:
+    t = ResultsTable(tmp_path, key=("a", "b"))
+    t.add({"a": "s1", "b": "x", "v": 1.0})
+    t.add({"a": "s1", "b": "y", "v": float("nan")})
+    t.add({"a": "s1", "b": "x", "v": 3.0})
+    again = ResultsTable(tmp_path, key=("a", "b"))
+    assert again.done() == {("s1", "x"), ("s1", "y")}
+    rows = {r["b"]: r for r in again.rows}
+    assert rows["x"]["v"] == 3.0 and rows["y"]["v"] is None
+    assert (tmp_path / "results.csv").read_text().splitlines()[0] == "a,b,v"
+    assert not list(tmp_path.glob(".*tmp"))
+
+
+def test_results_table_rejects_corrupt_file(tmp_path: Path) -> None:
+    (tmp_path / "results.json").write_text("{not json")
+    with pytest.raises(ValueError, match="not valid JSON"):
+        ResultsTable(tmp_path, key=("a",))
+
+
+def test_markdown_table_formats_missing_values() -> None:
+    text = markdown_table([{"x": 1.23456, "y": None}], [("x", "X", ".2f"), ("y", "Y", ".1f")])
+    assert text.splitlines() == ["| X | Y |", "|---|---|", "| 1.23 | – |"]
+
+
+def test_drift_study_oracle_end_to_end_and_resume(tmp_path: Path) -> None:
+    from eval.drift import run_study, summarize
+
+    seq = _straight_sequence(tmp_path / "straight")
+    out = tmp_path / "out"
+    rows = run_study([seq], ["oracle"], out, progress=False)
+    assert len(rows) == 1
+    row = rows[0]
+    assert row["sequence"] == "straight" and row["localizer"] == "oracle"
+    assert row["frames"] == 30 and row["lost_frames"] == 0
+    assert row["ate_rmse_m"] < 1e-3 and row["ate_planar_m"] < 1e-3
+    assert abs(row["rpe_trans_pct"]) < 0.1 and row["final_drift_m"] < 1e-3
+    assert row["realtime_factor"] > 1.0
+    saved = json.loads((out / "results.json").read_text())
+    assert saved[0]["ate_rmse_m"] == pytest.approx(row["ate_rmse_m"])
+    assert (out / "trajectories" / "straight" / "oracle.txt").exists()
+    assert (out / "plots" / "straight.png").exists()
+    # a rerun finds the job done and runs nothing: the row is the same object on disk
+    before = (out / "results.json").read_text()
+    rows2 = run_study([seq], ["oracle"], out, progress=False, plots=False)
+    assert rows2 == saved and (out / "results.json").read_text() == before
+    assert "oracle" in summarize(rows2)
+
+
+def test_drift_study_unknown_localizer(tmp_path: Path) -> None:
+    import typer
+
+    from eval.drift import run_study
+
+    with pytest.raises(typer.BadParameter, match="unknown localizer"):
+        run_study([tmp_path], ["no-such-localizer"], tmp_path / "out", progress=False)
+
+
+def test_drift_cli_help() -> None:
+    from typer.testing import CliRunner
+
+    from eval.cli import app
+
+    result = CliRunner().invoke(app, ["drift", "--help"])
+    assert result.exit_code == 0 and "--localizers" in result.output

@@ -1,0 +1,165 @@
+"""The closed loop (eval.navigate): metrics, resume, outputs, CLI wiring; one short real episode."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+pytest.importorskip("mujoco")
+
+from eval import navigate as nav  # noqa: E402
+
+
+def _row(planner="astar", localizer="oracle", family="home", scene=0, pair=0, success=True, spl=0.9, steps=10):
+    return {"planner": planner, "localizer": localizer, "family": family, "scene": scene, "pair": pair,
+            "success": success, "spl": spl if success else 0.0, "ne_m": 0.5, "pe_m": 0.1, "collisions": 0,
+            "ms_per_step": 20.0, "loc_ms_per_step": 1.0, "steps": steps, "outcome": "success" if success else "stuck",
+            "drift_pct": None}
+
+
+def test_parse_localizer():
+    assert nav.parse_localizer("kiss-icp") == ("kiss-icp", {}, None)
+    assert nav.parse_localizer("drifted@5") == ("drifted", {"strength_pct": 5.0}, 5.0)
+    with pytest.raises(ValueError):
+        nav.parse_localizer("oracle@3")
+    with pytest.raises(ValueError):
+        nav.parse_localizer("drifted@x")
+
+
+def test_bootstrap_and_summary():
+    lo, hi = nav.bootstrap_ci([1.0] * 10)
+    assert lo == hi == 1.0
+    lo, hi = nav.bootstrap_ci([0.0, 1.0] * 10)
+    assert 0.2 < lo < 0.5 < hi < 0.8
+    assert all(math.isnan(x) for x in nav.bootstrap_ci([]))
+    rows = [_row(pair=0), _row(pair=1, success=False), _row(family="commercial"), _row(localizer="kiss-icp")]
+    summ = nav.summarize(rows)
+    keys = {(r["planner"], r["localizer"], r["family"]) for r in summ}
+    assert keys == {("astar", "oracle", "home"), ("astar", "oracle", "commercial"), ("astar", "kiss-icp", "home")}
+    home = next(r for r in summ if r["family"] == "home" and r["localizer"] == "oracle")
+    assert home["episodes"] == 2 and home["sr"] == 0.5 and home["spl"] == pytest.approx(0.45)
+    for k in ("planner", "localizer", "family", "episodes", "sr", "spl", "ne_m", "pe_m", "collisions", "ms_per_step"):
+        assert k in home
+    table = nav.table_one(summ)
+    assert "Home SR" in table and "Commercial SPL" in table and "✓" in table and "×" in table
+
+
+def test_stuck_rule():
+    s = nav.NavSettings()
+    still = [np.array([0.0, 0.0, 0.0])] * 40
+    assert nav._stuck(still, s)
+    turning = [np.array([0.0, 0.0, 0.05 * k]) for k in range(40)]
+    assert not nav._stuck(turning, s)  # turning on the spot towards a new heading is not stuck ...
+    spinning = [np.array([0.0, 0.0, 0.05 * k]) for k in range(130)]
+    assert nav._stuck(spinning, s)  # ... spinning for 12 s is
+    assert nav._stuck(turning, nav.NavSettings(stuck_turn=0.0))  # the plain rule
+    moving = [np.array([0.01 * k, 0.0, 0.0]) for k in range(40)]
+    assert not nav._stuck(moving, s)
+
+
+def test_episode_spec_is_deterministic_and_held_out():
+    a = nav.make_episode(nav.EpisodeSpec("home", 0, 1, 0))
+    b = nav.make_episode(nav.EpisodeSpec("home", 0, 1, 0))
+    np.testing.assert_array_equal(a[1].start, b[1].start)
+    assert a[2] == b[2]
+    from logogeo.sim import scene_seed
+
+    assert a[0].seed == nav.heldout_scene_seed(0, 0) != scene_seed(0, 0)
+    c = nav.make_episode(nav.EpisodeSpec("home", 0, 2, 0))
+    assert not np.array_equal(a[1].start, c[1].start)
+
+
+def test_unknown_names_give_clear_errors(tmp_path):
+    import typer
+
+    with pytest.raises(typer.BadParameter, match="available"):
+        nav.run_navigation(["nope"], ["oracle"], tmp_path)
+    with pytest.raises(typer.BadParameter, match="available"):
+        nav.run_navigation(["astar"], ["nope"], tmp_path)
+    with pytest.raises(typer.BadParameter, match="family"):
+        nav.run_navigation(["astar"], ["oracle"], tmp_path, families=["moon"])
+
+
+def test_ray_engine_error_names_the_install(tmp_path, monkeypatch):
+    import builtins
+
+    import typer
+
+    real = builtins.__import__
+
+    def fake(name, *a, **k):
+        if name == "ray":
+            raise ImportError("no ray")
+        return real(name, *a, **k)
+
+    monkeypatch.setattr(builtins, "__import__", fake)
+    with pytest.raises(typer.BadParameter, match="pip install ray"):
+        nav.run_navigation(["astar"], ["oracle"], tmp_path, engine="ray")
+
+
+def test_one_episode_end_to_end_and_resume(tmp_path):
+    """A real closed-loop run (one short home episode, two localizers), then a resume that runs nothing."""
+    settings = nav.NavSettings(max_seconds=3.0)
+    rows, summ = nav.run_navigation(["astar"], ["oracle", "drifted@5"], tmp_path, families=["home"], scenes=1,
+                                    pairs=1, settings=settings, progress=False)
+    assert len(rows) == 2 and len(summ) == 2
+    for r in rows:
+        assert r["outcome"] in ("success", "timeout", "stuck", "collision")
+        assert r["steps"] >= 1 and r["ms_per_step"] > 0
+        assert r["geodesic_m"] >= 4.0 - 1e-6
+        assert r["geodesic_m"] - 1.0 - 0.1 <= r["shortest_m"] <= r["geodesic_m"]  # into the 1 m disc
+    drifted = next(r for r in rows if r["localizer"] == "drifted@5")
+    assert drifted["drift_pct"] == 5.0
+    out = json.loads((tmp_path / "results.json").read_text())
+    assert {r["localizer"] for r in out} == {"oracle", "drifted@5"}
+    assert (tmp_path / "results.csv").exists() and (tmp_path / "table.md").exists()
+    assert (tmp_path / "episode.gif").exists()
+    assert len(list((tmp_path / "paths").glob("*.png"))) == 2
+    assert (tmp_path / "drift_sweep.png").exists()
+    mtime = (tmp_path / "episodes" / "results.json").stat().st_mtime_ns
+    rows2, _ = nav.run_navigation(["astar"], ["oracle", "drifted@5"], tmp_path, families=["home"], scenes=1,
+                                  pairs=1, settings=settings, progress=False)
+    assert (tmp_path / "episodes" / "results.json").stat().st_mtime_ns == mtime  # nothing re-run
+    assert [r["steps"] for r in rows2] == [r["steps"] for r in rows]
+    import typer
+
+    with pytest.raises(typer.BadParameter, match="other settings"):
+        nav.run_navigation(["astar"], ["oracle"], tmp_path, families=["home"], scenes=1, pairs=1,
+                           settings=nav.NavSettings(max_seconds=5.0), progress=False)
+
+
+def test_navigate_command_is_a_typer_command(tmp_path):
+    import typer
+    from typer.testing import CliRunner
+
+    app = typer.Typer()
+    app.command("navigate")(nav.navigate_command)
+    app.command("other")(lambda: None)
+    res = CliRunner().invoke(app, ["navigate", "--help"])
+    assert res.exit_code == 0
+    for opt in ("--planners", "--localizers", "--scenes", "--pairs", "--seed", "--out", "--engine", "--drift-sweep",
+                "--allow-contacts"):
+        assert opt in res.output
+    res = CliRunner().invoke(app, ["navigate", "--planners", "astar", "--localizers", "oracle", "--families", "home",
+                                   "--scenes", "1", "--pairs", "1", "--max-seconds", "1", "--no-gif",
+                                   "--out", str(tmp_path)])
+    assert res.exit_code == 0, res.output
+    assert "Home SR" in res.output
+
+
+@pytest.mark.slow
+def test_astar_oracle_reaches_home_goals():
+    """The world is navigable: astar with oracle poses succeeds on a few home episodes (the full bar is measured
+    by ``logogeo navigate``)."""
+    runner = nav.EpisodeRunner(["astar"])
+    try:
+        rows = [runner.run(nav.NavJob("astar", "oracle", nav.EpisodeSpec("home", i, 0, 0))) for i in range(2)]
+    finally:
+        runner.close()
+    assert sum(r["success"] for r in rows) >= 1
+    for r in rows:
+        if r["success"]:
+            assert 0.5 < r["spl"] <= 1.0 and r["ne_m"] <= 1.0
