@@ -17,14 +17,20 @@ app = typer.Typer(
 )
 
 
+train_app = typer.Typer(help="Train the learned models (implicit localizer, planners).",
+                        no_args_is_help=True)
+app.add_typer(train_app, name="train")
+
+
 def _register() -> None:
-    from eval import drift, generate, navigate, walkthrough
+    from eval import drift, generate, navigate, train, walkthrough
 
     app.command("walkthrough", help=walkthrough.walkthrough.__doc__)(walkthrough.walkthrough)
     app.command("demo", help=walkthrough.demo.__doc__)(walkthrough.demo)
     app.command("drift", help=drift.drift_command.__doc__)(drift.drift_command)
     app.command("generate", help=generate.generate.__doc__)(generate.generate)
     app.command("navigate", help=navigate.navigate_command.__doc__)(navigate.navigate_command)
+    train_app.command("localizer", help=train.train_localizer.__doc__)(train.train_localizer)
 
 
 _register()

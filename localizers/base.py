@@ -145,12 +145,18 @@ class LocalizerConfig:
             prediction by more than this many metres (in one frame) is rejected as failed
             (LOST). Default 0.5 m.
         max_step_rotation: the same for rotation, radians. Default 0.6 rad (about 34 degrees).
+        planar: with a mount (given or estimated), constrain every pose to planar chassis motion
+            over flat ground: the chassis pose is projected onto ``z = roll = pitch = 0``
+            (SE3 -> SE2 -> SE3) before the backend stores it, so the camera keeps its height
+            and pitch. A ground robot's 3 missing degrees of freedom then cannot drift. Default
+            True; it has no effect without a mount.
     """
 
     estimate_mount: bool = True
     min_valid_fraction: float = 0.01
     max_step_translation: float = 0.5
     max_step_rotation: float = 0.6
+    planar: bool = True
 
     def validate(self) -> None:
         """Raise :class:`ConfigError` for out-of-range values (subclasses extend this)."""
@@ -349,6 +355,7 @@ class TrackingLocalizer(abc.ABC):
                 T = np.asarray(self._track(frame, depth, predicted), dtype=np.float64)
                 if T.shape != (4, 4) or not np.isfinite(T).all():
                     raise RegistrationFailed("registration returned a non-finite pose")
+                T = self._planarize(T)
                 dev = inv_se3(predicted) @ T
                 dt, dr = float(np.linalg.norm(dev[:3, 3])), rotation_angle(dev)
                 if not (dt <= self.config.max_step_translation and dr <= self.config.max_step_rotation):
@@ -400,6 +407,19 @@ class TrackingLocalizer(abc.ABC):
     def T_world_odom(self) -> np.ndarray:
         """The odom (first camera) frame in the world frame, 4x4."""
         return self._T_world_odom
+
+    def _planarize(self, T_odom_cam: np.ndarray) -> np.ndarray:
+        """Project a camera pose onto planar chassis motion (``config.planar`` with a mount)."""
+        if self.mount is None or not self.config.planar:
+            return T_odom_cam
+        T_cam_base = as_matrix(self.mount.T_cam_base)
+        B = self._T_world_odom @ T_odom_cam @ T_cam_base
+        yaw = math.atan2(B[1, 0], B[0, 0])
+        c, s = math.cos(yaw), math.sin(yaw)
+        P = np.eye(4)
+        P[:2, :2] = ((c, -s), (s, c))
+        P[:2, 3] = B[:2, 3]
+        return inv_se3(self._T_world_odom) @ P @ inv_se3(T_cam_base)
 
     def _clean_depth(self, frame: Any) -> tuple[np.ndarray | None, str]:
         depth = getattr(frame, "depth", None)
@@ -473,6 +493,7 @@ _REGISTRY: dict[str, tuple[str, tuple[str, ...]]] = {
     "kiss-icp": ("localizers.kiss_icp:KissICPLocalizer", ("kiss_icp",)),
     "pose-graph": ("localizers.pose_graph:PoseGraphLocalizer", ("gtsam", "open3d")),
     "drifted": ("localizers.drifted:DriftedLocalizer", ()),
+    "implicit": ("localizers.implicit:ImplicitLocalizer", ("torch", "safetensors")),
 }
 
 

@@ -1,0 +1,212 @@
+"""``logogeo train localizer``: train the implicit localizer (and, for its docs, evaluate it).
+
+The command function :func:`train_localizer` is registered by ``eval.cli`` as
+``logogeo train localizer``; it runs :func:`localizers.implicit.train.train` (the same code as
+``python -m localizers.implicit.train`` and ``torchrun ... -m localizers.implicit.train``).
+torch is imported inside the command only.
+
+:func:`evaluate_implicit` is the study behind docs/implicit.md: held-out embedded sequences at
+three mounts, the implicit localizer beside the classical ones, drift of the planar chassis
+trajectory and of the camera trajectory (``logogeo.metrics.drift``), ATE, timing, the world-point
+reconstruction error and a point-cloud figure.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import typer
+
+__all__ = ["train_localizer", "evaluate_implicit", "EVAL_MOUNTS", "EVAL_SEED"]
+
+EVAL_SEED = 60_606
+"""Run seed of the held-out evaluation sequences (training scenes use 50505, validation 50506)."""
+
+EVAL_MOUNTS: dict[str, tuple[float, float]] = {"low": (0.25, 0.0), "mid": (0.75, 15.0), "high": (1.25, 30.0)}
+"""Mount extremes and middle: name -> (height m, pitch degrees)."""
+
+
+def train_localizer(
+    minutes: float = typer.Option(14.0, help="Training time budget in minutes (the step count is fixed from "
+                                  "the speed of the first steps unless --steps is given)."),
+    out: Path = typer.Option(Path("runs/implicit"), help="Output folder: model.safetensors, last.pt (resume), "
+                             "metrics.jsonl, curves.png."),
+    seed: int = typer.Option(0, help="Seed of the initialisation and of the batch order."),
+    no_points: bool = typer.Option(False, "--no-points", help="Ablation: no local/world point losses."),
+    no_goal: bool = typer.Option(False, "--no-goal", help="Ablation: no goal loss."),
+    no_odometry: bool = typer.Option(False, "--no-odometry", help="Ablation: no chassis-odometry loss (the "
+                                     "localizer then derives the chassis motion from the camera poses)."),
+    steps: int = typer.Option(0, help="Fixed number of steps (0: as many as fit in --minutes); fixed steps "
+                              "make a run reproducible."),
+    data: Path = typer.Option(None, help="Cache folder of the rendered windows (default: "
+                              "$LOGOGEO_CACHE/implicit/<key>); built once."),
+    batch: int = typer.Option(16, help="Global batch size (split across torchrun processes)."),
+    lr: float = typer.Option(1.5e-3, help="Peak learning rate (AdamW, warm-up then cosine)."),
+    threads: int = typer.Option(1, help="torch CPU threads per process (1 is fastest on a shared 2-core machine)."),
+    scenes: int = typer.Option(36, help="Training scenes (both families)."),
+    val_scenes: int = typer.Option(4, help="Held-out validation scenes."),
+    episodes: int = typer.Option(3, help="Episodes per scene, each with a random mount."),
+    max_frames: int = typer.Option(120, help="Frames per episode."),
+    eval_every: int = typer.Option(200, help="Validate every N steps."),
+    ship: bool = typer.Option(False, "--ship", help="Copy the result over the checkpoint shipped in the package."),
+) -> None:
+    """Train the implicit (learned) localizer on windows rendered in the embedded world.
+
+    Resumable (rerun with the same --out), deterministic for a fixed --steps and --seed; run it with
+    ``torchrun --nproc_per_node K -m localizers.implicit.train`` for data-parallel training.
+    """
+    import shutil
+
+    from localizers.implicit.checkpoint import DEFAULT_CHECKPOINT
+    from localizers.implicit.train import config_from, train
+
+    cfg = config_from(minutes, steps, seed, batch, lr, threads, scenes, val_scenes, episodes, max_frames,
+                      eval_every=eval_every, no_points=no_points, no_goal=no_goal, no_odometry=no_odometry)
+    t0 = time.perf_counter()
+    res = train(cfg, out, data)
+    v = res["validation"]
+    typer.echo(f"trained {res['step']} steps in {res['train_seconds'] / 60:.1f} min "
+               f"(data {res['data_seconds']:.0f} s, total {(time.perf_counter() - t0) / 60:.1f} min): "
+               + ", ".join(f"{k} {x:.4g}" for k, x in v.items() if isinstance(x, float)))
+    typer.echo(f"weights: {Path(out) / 'model.safetensors'}; curves: {Path(out) / 'curves.png'}")
+    if ship:
+        shutil.copyfile(Path(out) / "model.safetensors", DEFAULT_CHECKPOINT)
+        typer.echo(f"shipped as {DEFAULT_CHECKPOINT}")
+
+
+# ----------------------------------------------------------------------------------- evaluation
+def eval_sequences(folder: Path, scenes: int = 2, max_frames: int = 200) -> dict[str, list[Path]]:
+    """Held-out sequences per mount (same scenes and paths at every mount), generated once."""
+    from logogeo.sim import generate
+    from logogeo.sim.config import MountRange
+
+    out: dict[str, list[Path]] = {}
+    for name, (h, p) in EVAL_MOUNTS.items():
+        paths: list[Path] = []
+        for fam in ("home", "commercial"):
+            mr = MountRange(height=(h, h), pitch=(math.radians(p), math.radians(p)))
+            have = sorted((folder / name).glob(f"{fam}_s*"))
+            if len(have) >= scenes:
+                paths += have[:scenes]
+                continue
+            paths += generate(folder / name, family=fam, scenes=scenes, episodes=1, seed=EVAL_SEED, mount_range=mr,
+                              previews=False, progress=False, max_frames=max_frames)
+        out[name] = paths
+    return out
+
+
+def run_localizer(name: str, seq_path: Path, **config: Any) -> dict[str, Any]:
+    """One localizer over one sequence: ATE and drift of the camera and of the planar chassis trajectory."""
+    import localizers
+    from localizers.base import register
+    from logogeo import SE2, SE3, Trajectory, metrics, read_sequence
+
+    register("implicit", "localizers.implicit:ImplicitLocalizer", ("torch", "safetensors"))
+    seq = read_sequence(seq_path)
+    loc = localizers.create(name, **config)
+    loc.reset(seq.camera, seq.mount)
+    ts, est_c, gt_c, est_p, secs, lost = [], [], [], [], [], 0
+    for fr in seq:
+        e = loc.update(fr)
+        secs.append(e.seconds)
+        lost += int(e.status.name == "LOST")
+        ts.append(fr.timestamp)
+        est_c.append(e.T_world_cam)
+        gt_c.append(fr.T_world_cam)
+        est_p.append(e.planar if e.planar is not None else seq.mount.planar_from_camera(e.T_world_cam))
+    t = np.asarray(ts)
+    gt = Trajectory(t, SE3.stack(gt_c))
+    est = Trajectory(t, SE3.stack(est_c))
+    gtp = Trajectory(t, seq.mount.base_from_camera(gt.poses).to_planar())
+    estp = Trajectory(t, SE2.stack(est_p))
+    dc = metrics.drift(gt, est, 1.0, associate=False)
+    dp = metrics.drift(gtp, estp, 1.0, associate=False)
+    return {"sequence": f"{Path(seq_path).parent.name}/{Path(seq_path).name}", "localizer": name, "frames": len(t),
+            "path_m": gt.path_length(),
+            "ate_m": metrics.ate(gt, est, align="se3", associate=False).rmse,
+            "ate_planar_m": metrics.ate(gtp, estp, align="se3", associate=False).rmse,
+            "drift_pct": dp.trans_pct, "drift_deg_per_m": dp.rot_deg_per_m,
+            "cam_drift_pct": dc.trans_pct, "cam_drift_deg_per_m": dc.rot_deg_per_m,
+            "ms_per_frame": 1000 * float(np.mean(secs[1:] if len(secs) > 1 else secs)), "lost": lost,
+            "mount_est": None if getattr(loc, "mount", None) is None else
+            [float(loc.mount.height), float(math.degrees(loc.mount.pitch))]}
+
+
+def evaluate_implicit(out: Path = Path("runs/implicit_eval"), checkpoint: str = "",
+                      localizer_names: tuple[str, ...] = ("implicit", "dead-reckoning", "open3d-rgbd", "kiss-icp"),
+                      sequences: Path = Path("runs/implicit_eval/sequences")) -> list[dict[str, Any]]:
+    """The docs/implicit.md study (see the module docstring); rows also go to ``out/rows.json``."""
+    import localizers
+
+    out.mkdir(parents=True, exist_ok=True)
+    seqs = eval_sequences(sequences)
+    rows: list[dict[str, Any]] = []
+    avail = set(localizers.available()) | {"implicit"}
+    for mount, paths in seqs.items():
+        for p in paths:
+            for name in localizer_names:
+                if name not in avail:
+                    continue
+                cfg = {"checkpoint": checkpoint} if name == "implicit" and checkpoint else {}
+                try:
+                    r = run_localizer(name, p, **cfg)
+                except Exception as exc:  # a failing classical backend is reported, not fatal
+                    r = {"sequence": f"{mount}/{Path(p).name}", "localizer": name, "error": repr(exc)}
+                r["mount"] = mount
+                rows.append(r)
+                (out / "rows.json").write_text(json.dumps(rows, indent=1))
+    return rows
+
+
+def reconstruction_study(checkpoint: str, cache: Path, out_png: Path, windows: int = 192) -> dict[str, float]:
+    """World-point error on held-out windows (median metres) and a predicted-vs-true point-cloud figure."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import torch
+
+    from localizers.implicit.checkpoint import load_model
+    from localizers.implicit.data import WindowCache, make_batch
+
+    model, _ = load_model(checkpoint or None)
+    c = WindowCache(cache, model.config.window)
+    st = c.windows(1)
+    st = st[np.linspace(0, len(st) - 1, min(windows, len(st))).astype(int)]
+    errs, rel = [], []
+    with torch.inference_mode():
+        for i in range(0, len(st), 32):
+            b = make_batch(c, st[i:i + 32], rng=None)
+            o = model(torch.from_numpy(b["rgb"]), torch.from_numpy(b["depth"]), torch.from_numpy(b["rays"]),
+                      torch.from_numpy(b["goal_in"]))
+            e = np.linalg.norm(o["world_points"].numpy() - b["world_points"], axis=-1)
+            errs.append(e[b["valid"]])
+            rng_ = np.linalg.norm(b["world_points"], axis=-1)[b["valid"]]
+            rel.append(e[b["valid"]] / np.maximum(rng_, 0.1))
+            if i == 0:
+                first = (o["world_points"][0].numpy(), b["world_points"][0], b["valid"][0], b["rgb"][0])
+    errs_a, rel_a = np.concatenate(errs), np.concatenate(rel)
+    pred, true, valid, rgb = first
+    fig = plt.figure(figsize=(11, 4.2))
+    for k, (pts, title) in enumerate(((true, "true (unprojected depth)"), (pred, "predicted (world-point head)"))):
+        ax = fig.add_subplot(1, 2, k + 1)
+        P = pts[valid]
+        C = rgb[valid]
+        s = slice(None, None, 2)
+        ax.scatter(P[s, 1] * -1, P[s, 0], c=C[s], s=2)  # top-down: x forward up, y left to the left
+        ax.set_xlabel("-y (m, right)")
+        ax.set_ylabel("x (m, forward)")
+        ax.set_title(f"{title}, last chassis frame, {model.config.window} frames")
+        ax.set_aspect("equal")
+    fig.suptitle(f"held-out window: median world-point error {np.median(errs_a):.3f} m")
+    fig.tight_layout()
+    out_png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out_png, dpi=90)
+    plt.close(fig)
+    return {"median_m": float(np.median(errs_a)), "mean_m": float(errs_a.mean()),
+            "p90_m": float(np.percentile(errs_a, 90)), "median_rel": float(np.median(rel_a))}

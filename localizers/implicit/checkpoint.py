@@ -1,0 +1,75 @@
+"""Checkpoints: weights as safetensors with the model config as JSON metadata; no pickle.
+
+- ``save_weights(model, path, extra)``: every parameter and buffer (the normalisation statistics
+  included) as a tensor; the metadata holds ``{"model_config": <json>, "format": "logogeo-implicit/1",
+  ...extra}`` (values are strings, as safetensors requires).
+- ``load_model(path)``: rebuild the model from the metadata and load the tensors (strict).
+- Training resume state (``last.pt``) is a dict of tensors and plain numbers written with
+  ``torch.save`` and read back with ``torch.load(weights_only=True)`` (see ``train.py``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from localizers.implicit.model import ImplicitGeometryModel, ModelConfig
+
+__all__ = ["save_weights", "load_model", "read_metadata", "DEFAULT_CHECKPOINT", "FORMAT"]
+
+FORMAT = "logogeo-implicit/1"
+DEFAULT_CHECKPOINT = Path(__file__).with_name("default.safetensors")
+"""The checkpoint shipped inside the package (see docs/implicit.md for how it was trained)."""
+
+
+def save_weights(model: ImplicitGeometryModel, path: str | os.PathLike[str], extra: dict[str, Any] | None = None) -> Path:
+    """Write ``model``'s state (parameters and persistent buffers) to ``path`` atomically."""
+    from safetensors.torch import save_file
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    state = {k: v.detach().to("cpu").contiguous() for k, v in model.state_dict().items()}
+    meta = {"format": FORMAT, "model_config": model.config.to_json()}
+    for k, v in (extra or {}).items():
+        meta[k] = v if isinstance(v, str) else json.dumps(v, sort_keys=True)
+    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    save_file(state, str(tmp), metadata=meta)
+    os.replace(tmp, path)
+    return path
+
+
+def read_metadata(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """The metadata of a checkpoint, JSON values decoded."""
+    from safetensors import safe_open
+
+    with safe_open(str(path), framework="pt") as f:
+        meta = dict(f.metadata() or {})
+    out: dict[str, Any] = {}
+    for k, v in meta.items():
+        try:
+            out[k] = json.loads(v)
+        except (TypeError, ValueError):
+            out[k] = v
+    return out
+
+
+def load_model(path: str | os.PathLike[str] | None = None, device: str = "cpu") -> tuple[ImplicitGeometryModel, dict[str, Any]]:
+    """Load a checkpoint (default: the shipped one); returns ``(model in eval mode, metadata)``."""
+    from safetensors.torch import load_file
+
+    path = Path(path) if path else DEFAULT_CHECKPOINT
+    if not path.exists():
+        raise FileNotFoundError(f"no implicit-model checkpoint at {path}; train one with `logogeo train localizer`")
+    meta = read_metadata(path)
+    if meta.get("format") != FORMAT:
+        raise ValueError(f"{path} is not a logogeo implicit checkpoint (format {meta.get('format')!r})")
+    cfg = meta["model_config"]
+    config = ModelConfig.from_json(json.dumps(cfg) if isinstance(cfg, dict) else cfg)
+    model = ImplicitGeometryModel(config)
+    model.load_state_dict(load_file(str(path), device=device), strict=True)
+    model.to(device).eval()
+    return model, meta

@@ -1,0 +1,300 @@
+"""Training data for the implicit model: windows rendered in the embedded world, cached on disk once.
+
+Cache layout (one folder, written atomically by renaming a temporary folder)::
+
+    meta.json     the data config, the camera (at model resolution), counts, timing
+    rgb.npy       (F, H, W, 3) uint8   frames at the model's input size
+    depth.npy     (F, H, W)    float16 metres (0 = invalid)
+    pose.npy      (F, 3)       float64 chassis pose (x, y, yaw) in the scene's world frame
+    mount.npy     (F, 2)       float64 camera mount (height m, pitch rad) of the frame's episode
+    goal.npy      (F, 2)       float64 the episode's goal (world frame)
+    episode.npy   (F,)         int32   global episode index
+    split.npy     (F,)         int8    0 = train scene, 1 = held-out (validation) scene
+
+Frames are rendered at 160x120 (the world's default, as the drift sequences are) and resampled to
+the model size with :func:`localizers.implicit.preprocess.resize_rgbd`, the same function the
+localizer applies at inference. Scenes alternate between the two families (home, commercial);
+every episode draws its own mount (height 0.25-1.25 m, pitch 0-30 degrees); half of the scenes
+are rendered with sensor noise.
+
+Targets are derived on the fly (:func:`make_batch`), all in the last frame's chassis ``L``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from localizers.implicit.preprocess import ray_grid, resize_rgbd
+
+__all__ = ["DataConfig", "WindowCache", "build_cache", "make_batch", "planar_between", "TRAIN_SEED"]
+
+TRAIN_SEED = 50_505
+"""Run seed of the training scenes (``logogeo.sim.scene_seed(TRAIN_SEED, i)``), away from the small
+seeds that the drift and demo sequences use."""
+
+
+@dataclass(frozen=True)
+class DataConfig:
+    """What the cache holds.
+
+    Attributes:
+        scenes: training scenes (families alternate: home, commercial, ...).
+        val_scenes: held-out scenes for validation (a different run seed).
+        episodes: episodes per scene (each with its own random mount).
+        max_frames: frames kept per episode (the first ``max_frames`` of the expert path).
+        width, height: model input size; render_width, render_height: render size.
+        fovy_deg: vertical field of view.
+        noisy_fraction: fraction of scenes rendered with sensor noise.
+        seed: run seed of the training scenes (validation uses ``seed + 1``).
+    """
+
+    scenes: int = 36
+    val_scenes: int = 4
+    episodes: int = 3
+    max_frames: int = 120
+    width: int = 80
+    height: int = 60
+    render_width: int = 160
+    render_height: int = 120
+    fovy_deg: float = 58.0
+    noisy_fraction: float = 0.5
+    seed: int = TRAIN_SEED
+
+    def key(self) -> str:
+        import hashlib
+
+        return hashlib.sha1(json.dumps(asdict(self), sort_keys=True).encode()).hexdigest()[:10]
+
+
+def default_cache_dir() -> Path:
+    return Path(os.environ.get("LOGOGEO_CACHE", Path.home() / ".cache" / "logogeo")) / "implicit"
+
+
+def build_cache(folder: str | os.PathLike[str], cfg: DataConfig = DataConfig(), progress: bool = True) -> Path:
+    """Render the windows' frames into ``folder`` (skipped when a complete cache with this config exists)."""
+    from logogeo.camera import PinholeCamera
+    from logogeo.sim import World, make_scene, navigation_grid, sample_episode, sample_mount, scene_seed
+    from logogeo.sim.config import NoiseSpec
+
+    folder = Path(folder)
+    if (folder / "meta.json").exists():
+        meta = json.loads((folder / "meta.json").read_text())
+        if meta.get("config") == asdict(cfg):
+            return folder
+        raise FileExistsError(f"{folder} holds a cache with another data config; choose another --data folder")
+    t0 = time.perf_counter()
+    cam = PinholeCamera.from_fov(cfg.render_width, cfg.render_height, math.radians(cfg.fovy_deg))
+    small = cam.resized(cfg.width, cfg.height)
+    rgbs, depths, poses, mounts, goals, eps, splits = [], [], [], [], [], [], []
+    jobs = [(0, i) for i in range(cfg.scenes)] + [(1, i) for i in range(cfg.val_scenes)]
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(jobs), desc="render training scenes", unit="scene")
+    n_ep = 0
+    families = ("home", "commercial")
+    for split, i in jobs:
+        run_seed = cfg.seed + split
+        family = families[i % 2]
+        noisy = (i % 4) >= 4 * (1 - cfg.noisy_fraction) if cfg.noisy_fraction < 1 else True
+        rng = np.random.default_rng(np.random.SeedSequence([run_seed, i]))
+        try:
+            scene = make_scene(family, scene_seed(run_seed, i))
+        except Exception:  # pragma: no cover - a failed layout: skip the scene
+            continue
+        world = World(scene, camera=cam, noise=NoiseSpec() if noisy else None, seed=int(rng.integers(2**31)))
+        grid = navigation_grid(scene)
+        try:
+            for _ in range(cfg.episodes):
+                mount = sample_mount(rng)
+                world.set_mount(mount)
+                ep = None
+                for _try in range(5):
+                    try:
+                        cand = sample_episode(grid, rng)
+                    except Exception:
+                        break
+                    if not any(world.collides(p) for p in cand.poses[: cfg.max_frames]):
+                        ep = cand
+                        break
+                if ep is None:
+                    continue
+                K = min(len(ep), cfg.max_frames)
+                for k in range(K):
+                    world.set_pose(ep.poses[k])
+                    rgb, depth = world.render()
+                    r, d = resize_rgbd(rgb, depth, cfg.width, cfg.height)
+                    rgbs.append(r)
+                    depths.append(d.astype(np.float16))
+                    poses.append(ep.poses[k])
+                    mounts.append((mount.height, mount.pitch))
+                    goals.append(ep.goal)
+                    eps.append(n_ep)
+                    splits.append(split)
+                n_ep += 1
+        finally:
+            world.close()
+        if bar is not None:
+            bar.update(1)
+    if bar is not None:
+        bar.close()
+    tmp = folder.with_name(folder.name + f".tmp{os.getpid()}")
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir(parents=True)
+    np.save(tmp / "rgb.npy", np.stack(rgbs))
+    np.save(tmp / "depth.npy", np.stack(depths))
+    np.save(tmp / "pose.npy", np.asarray(poses, np.float64))
+    np.save(tmp / "mount.npy", np.asarray(mounts, np.float64))
+    np.save(tmp / "goal.npy", np.asarray(goals, np.float64))
+    np.save(tmp / "episode.npy", np.asarray(eps, np.int32))
+    np.save(tmp / "split.npy", np.asarray(splits, np.int8))
+    meta = {"config": asdict(cfg), "frames": len(rgbs), "episodes": n_ep,
+            "camera": {"fx": small.fx, "fy": small.fy, "cx": small.cx, "cy": small.cy,
+                       "width": small.width, "height": small.height},
+            "seconds": time.perf_counter() - t0}
+    (tmp / "meta.json").write_text(json.dumps(meta, indent=1))
+    if folder.exists():
+        shutil.rmtree(folder)
+    os.replace(tmp, folder)
+    return folder
+
+
+# ------------------------------------------------------------------------------ geometry helpers
+def planar_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a^-1 b`` of planar poses ``(..., 3)`` (x, y, yaw): pose b in frame a."""
+    dx, dy = b[..., 0] - a[..., 0], b[..., 1] - a[..., 1]
+    c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
+    th = np.arctan2(np.sin(b[..., 2] - a[..., 2]), np.cos(b[..., 2] - a[..., 2]))
+    return np.stack([c * dx + s * dy, -s * dx + c * dy, th], axis=-1)
+
+
+def planar_matrix(p: np.ndarray) -> np.ndarray:
+    """``(..., 3)`` planar poses -> ``(..., 4, 4)`` SE3 matrices on z = 0."""
+    M = np.zeros(p.shape[:-1] + (4, 4))
+    c, s = np.cos(p[..., 2]), np.sin(p[..., 2])
+    M[..., 0, 0], M[..., 0, 1], M[..., 1, 0], M[..., 1, 1] = c, -s, s, c
+    M[..., 2, 2] = M[..., 3, 3] = 1.0
+    M[..., 0, 3], M[..., 1, 3] = p[..., 0], p[..., 1]
+    return M
+
+
+def mount_matrix(height: np.ndarray, pitch: np.ndarray) -> np.ndarray:
+    """``T_base_cam`` ``(..., 4, 4)`` of yaw-free mounts (see ``logogeo.mount``)."""
+    sp, cp = np.sin(pitch), np.cos(pitch)
+    M = np.zeros(np.shape(height) + (4, 4))
+    # columns: x_c = (0,-1,0), y_c = (-sin, 0, -cos), z_c = (cos, 0, -sin)
+    M[..., 1, 0] = -1.0
+    M[..., 0, 1], M[..., 2, 1] = -sp, -cp
+    M[..., 0, 2], M[..., 2, 2] = cp, -sp
+    M[..., 2, 3] = height
+    M[..., 3, 3] = 1.0
+    return M
+
+
+# ------------------------------------------------------------------------------ the cache
+class WindowCache:
+    """The cached frames (memory-mapped) and the valid windows of a split."""
+
+    def __init__(self, folder: str | os.PathLike[str], window: int) -> None:
+        folder = Path(folder)
+        self.folder = folder
+        self.meta = json.loads((folder / "meta.json").read_text())
+        self.rgb = np.load(folder / "rgb.npy", mmap_mode="r")
+        self.depth = np.load(folder / "depth.npy", mmap_mode="r")
+        self.pose = np.load(folder / "pose.npy")
+        self.mount = np.load(folder / "mount.npy")
+        self.goal = np.load(folder / "goal.npy")
+        self.episode = np.load(folder / "episode.npy")
+        self.split = np.load(folder / "split.npy")
+        self.window = window
+        c = self.meta["camera"]
+        from logogeo.camera import PinholeCamera
+
+        self.camera = PinholeCamera(c["fx"], c["fy"], c["cx"], c["cy"], c["width"], c["height"])
+        self.rays = ray_grid(self.camera)
+        F = len(self.episode)
+        starts = np.arange(max(0, F - window + 1))
+        same = self.episode[starts] == self.episode[starts + window - 1]
+        self.starts = {s: starts[same & (self.split[starts] == s)] for s in (0, 1)}
+
+    def windows(self, split: int) -> np.ndarray:
+        return self.starts[split]
+
+    def statistics(self, n: int = 4000, seed: int = 0) -> dict[str, np.ndarray]:
+        """Per-index mean/std of the chassis and camera-translation targets over training windows."""
+        rng = np.random.default_rng(seed)
+        st = self.windows(0)
+        pick = st[rng.integers(len(st), size=min(n, len(st)))]
+        b = make_batch(self, pick, rng=rng, with_images=False)  # with mirroring: y and yaw centred
+        ch, ct = b["chassis"].astype(np.float64), b["T_L_cam"][..., :3, 3].astype(np.float64)
+        floor = np.array([0.005, 0.005, math.radians(0.2)])
+        cs = np.maximum(ch.std(0), floor)
+        cs[-1] = 1.0
+        return {"chassis_mean": ch.mean(0) * np.array([1, 0, 0]), "chassis_std": cs,
+                "cam_t_mean": ct.mean(0) * np.array([1, 0, 1]), "cam_t_std": np.maximum(ct.std(0), 0.005)}
+
+
+def make_batch(cache: WindowCache, starts: np.ndarray, rng: np.random.Generator | None,
+               with_images: bool = True) -> dict[str, np.ndarray]:
+    """Inputs and targets for windows starting at ``starts`` (numpy, float32 images).
+
+    With ``rng`` (training) the windows are augmented: a horizontal mirror (the chassis y and yaw
+    change sign), a brightness/contrast jitter, and now and then a "start of run" window whose
+    first frames repeat (as the localizer pads its first windows).
+    """
+    N = cache.window
+    B = len(starts)
+    idx = starts[:, None] + np.arange(N)[None, :]
+    flip = np.zeros(B, bool)
+    if rng is not None:
+        pad = rng.random(B) < 0.05
+        for b in np.nonzero(pad)[0]:
+            k = int(rng.integers(1, N))
+            idx[b, :k] = idx[b, k]
+        flip = rng.random(B) < 0.5
+    P = cache.pose[idx]  # (B, N, 3)
+    rel = planar_between(P[:, -1:], P)  # (B, N, 3) pose of frame i in L
+    rel[flip, :, 1:] *= -1.0
+    h, pitch = cache.mount[idx[:, 0], 0], cache.mount[idx[:, 0], 1]
+    T_base_cam = mount_matrix(h, pitch)  # (B, 4, 4)
+    T_L_cam = planar_matrix(rel) @ T_base_cam[:, None]
+    g_world = cache.goal[idx[:, 0]]
+    if rng is not None:
+        g_world = g_world + rng.normal(0.0, 1.0, g_world.shape)
+    g0 = planar_between(P[:, 0], np.concatenate([g_world, np.zeros((B, 1))], -1))[:, :2]
+    gL = planar_between(P[:, -1], np.concatenate([g_world, np.zeros((B, 1))], -1))[:, :2]
+    g0[flip, 1] *= -1
+    gL[flip, 1] *= -1
+    out: dict[str, np.ndarray] = {"chassis": rel.astype(np.float32), "T_L_cam": T_L_cam.astype(np.float32),
+                                  "goal_in": g0.astype(np.float32), "goal": gL.astype(np.float32),
+                                  "mount": np.stack([h, pitch], -1).astype(np.float32)}
+    if not with_images:
+        return out
+    rgb = cache.rgb[idx.reshape(-1)].reshape(B, N, *cache.rgb.shape[1:]).astype(np.float32) / 255.0
+    depth = cache.depth[idx.reshape(-1)].reshape(B, N, *cache.depth.shape[1:]).astype(np.float32)
+    if flip.any():
+        rgb[flip] = rgb[flip][:, :, :, ::-1]
+        depth[flip] = depth[flip][:, :, :, ::-1]
+    if rng is not None:
+        gain = rng.uniform(0.8, 1.2, (B, 1, 1, 1, 1)).astype(np.float32)
+        bias = rng.uniform(-0.08, 0.08, (B, 1, 1, 1, 1)).astype(np.float32)
+        rgb = np.clip(rgb * gain + bias, 0.0, 1.0)
+    rays = cache.rays  # symmetric about the centre: a mirrored image has the same rays
+    local = np.concatenate([depth[..., None] * rays, depth[..., None]], axis=-1)  # (B,N,H,W,3)
+    R, t = T_L_cam[:, :, None, None, :3, :3], T_L_cam[:, :, None, None, :3, 3]
+    world = (R @ local[..., None])[..., 0] + t
+    out.update({"rgb": np.ascontiguousarray(rgb), "depth": np.ascontiguousarray(depth), "rays": rays,
+                "local_points": local.astype(np.float32), "world_points": world.astype(np.float32),
+                "valid": depth > 0})
+    return out

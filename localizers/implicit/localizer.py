@@ -1,0 +1,239 @@
+"""``localizers.create("implicit")``: the learned geometry model behind the :class:`~localizers.base.Localizer` protocol.
+
+Each :meth:`ImplicitLocalizer.update`:
+
+1. resamples the frame to the model's input size (:func:`~localizers.implicit.preprocess.resize_rgbd`)
+   and appends it to the frame history (the first windows repeat the first frame);
+2. runs the window of the last ``N`` frames through the model;
+3. chains the chassis increment ``T_k_{k-1}`` (the previous frame's chassis pose in the current
+   chassis, from the chassis head; from the camera head when the checkpoint was trained
+   ``--no-odometry``) into the planar trajectory ``T_world_base_k = T_world_base_{k-1} @ inverse(T_k_{k-1})``;
+4. reads the mount off the last frame's predicted camera pose (height and pitch, a running mean
+   over the run: no calibration is used), and returns
+   ``T_world_cam = T_world_base @ T_base_cam``, the planar chassis pose, the goal in the current
+   chassis frame and the model's features (``Estimate.info``).
+
+World frame: the start chassis frame (x forward, y left, z up, the ground z = 0), as for every
+localizer with a mount. The mount passed to :meth:`reset` is ignored unless ``use_given_mount``.
+
+``Estimate.info`` holds ``goal_current`` (the model's goal head, when a goal was set with
+:meth:`set_goal`), ``goal_current_geometric`` (the goal moved with the chained pose),
+``pose_features`` ``(N, C)``, ``point_features`` ``(N, P, C)``, ``goal_features`` ``(C,)`` (numpy),
+``T_L_cam`` ``(N, 4, 4)`` and ``increment`` ``(dx, dy, dtheta)``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from localizers.base import ConfigError, Estimate, LocalizerConfig, Status, make_config
+
+__all__ = ["ImplicitConfig", "ImplicitLocalizer"]
+
+
+@dataclass
+class ImplicitConfig(LocalizerConfig):
+    """Options of the implicit localizer.
+
+    Attributes:
+        checkpoint: path of a ``.safetensors`` checkpoint; empty = the one shipped in the package.
+        threads: torch CPU threads (0 = leave torch's setting; 1 is fastest on a busy 2-core machine).
+        use_given_mount: use the mount given to :meth:`reset` instead of the predicted one.
+        features: copy the model's features into ``Estimate.info`` (off saves a little time).
+        max_step_translation, max_step_rotation: an increment beyond these is LOST (constant velocity).
+    """
+
+    checkpoint: str = ""
+    threads: int = 1
+    use_given_mount: bool = False
+    features: bool = True
+    estimate_mount: bool = False
+
+    def validate(self) -> None:
+        super().validate()
+        if self.threads < 0:
+            raise ConfigError(f"threads must be >= 0, got {self.threads}")
+
+
+def _planar_compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    c, s = math.cos(a[2]), math.sin(a[2])
+    th = a[2] + b[2]
+    return np.array([a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], math.atan2(math.sin(th), math.cos(th))])
+
+
+def _planar_inverse(a: np.ndarray) -> np.ndarray:
+    c, s = math.cos(a[2]), math.sin(a[2])
+    return np.array([-(c * a[0] + s * a[1]), -(-s * a[0] + c * a[1]), -a[2]])
+
+
+class ImplicitLocalizer:
+    """The learned (LoGoPlanner-style) localizer; see the module docstring."""
+
+    name = "implicit"
+    Config = ImplicitConfig
+
+    def __init__(self, config: ImplicitConfig | dict[str, Any] | None = None, **overrides: Any) -> None:
+        import torch
+
+        from localizers.implicit.checkpoint import load_model
+
+        self.config: ImplicitConfig = make_config(ImplicitConfig, config, overrides, owner=self.name)  # type: ignore[assignment]
+        if self.config.threads > 0:
+            torch.set_num_threads(self.config.threads)
+        self.model, self.meta = load_model(self.config.checkpoint or None)
+        self.odometry_head = bool(self.meta.get("heads", {}).get("odometry", True))
+        self.camera = None
+        self.mount = None
+        self._goal_start: np.ndarray | None = None
+
+    # -- protocol -------------------------------------------------------------------------
+    def reset(self, camera: Any, mount: Any = None) -> None:
+        """Start a run; ``mount`` is ignored unless ``use_given_mount`` (no calibration is needed)."""
+        from localizers.implicit.preprocess import ray_grid
+
+        import torch
+
+        cfg = self.model.config
+        self.camera = camera
+        self.given_mount = mount
+        self._small = camera.resized(cfg.width, cfg.height)
+        self._rays = torch.from_numpy(ray_grid(self._small))
+        self._hist: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=cfg.window)
+        self._pose = np.zeros(3)  # T_world_base (x, y, yaw)
+        self._velocity = np.zeros(3)
+        self._poses: list[np.ndarray] = []  # chassis pose of every good frame in the history
+        self._mount_sum = np.zeros(2)
+        self._mount_n = 0
+        self._lost = False
+        self.mount = mount if (self.config.use_given_mount and mount is not None) else None
+
+    def set_goal(self, goal_start: Any) -> None:
+        """The navigation goal ``(x, y)`` in the start chassis frame (None clears it)."""
+        self._goal_start = None if goal_start is None else np.asarray(goal_start, float).reshape(2)
+
+    def update(self, frame: Any) -> Estimate:
+        """Localize one frame (never raises on bad frame data: a LOST status instead)."""
+        import torch
+
+        t0 = time.perf_counter()
+        if self.camera is None:
+            raise RuntimeError("ImplicitLocalizer.update() called before reset(camera, mount)")
+        info: dict[str, Any] = {}
+        status = Status.TRACKING
+        try:
+            rgb, depth = self._prepare(frame)
+            first = len(self._hist) == 0
+            self._hist.append((rgb, depth))
+            N = self.model.config.window
+            items = list(self._hist)
+            items = [items[0]] * (N - len(items)) + items
+            r = torch.from_numpy(np.stack([i[0] for i in items])[None]).float().div_(255.0)
+            d = torch.from_numpy(np.stack([i[1] for i in items])[None])
+            goal_in = None
+            if self._goal_start is not None and self._poses:
+                # the goal in the chassis frame of the window's first frame (from the chained poses)
+                k0 = max(0, len(self._poses) - (N - 1))
+                p0 = self._poses[k0] if not first else self._pose
+                goal_in = self._goal_in(p0)
+            with torch.inference_mode():
+                out = self.model(r, d, self._rays, None if goal_in is None else torch.tensor(goal_in[None], dtype=torch.float32))
+            T_L_cam = out["T_L_cam"][0].double().numpy()
+            if self.odometry_head:
+                chassis = out["chassis"][0].double().numpy()
+            else:
+                M = T_L_cam[-1]
+                T = T_L_cam @ np.linalg.inv(M)
+                chassis = np.stack([T[:, 0, 3], T[:, 1, 3], np.arctan2(T[:, 1, 0], T[:, 0, 0])], -1)
+            if first:
+                inc = np.zeros(3)
+            else:
+                inc = _planar_inverse(chassis[-2])  # T_{k-1}_k
+                if not (np.all(np.isfinite(inc)) and math.hypot(inc[0], inc[1]) <= self.config.max_step_translation
+                        and abs(inc[2]) <= self.config.max_step_rotation):
+                    raise ValueError(f"implausible increment {inc}")
+            self._pose = _planar_compose(self._pose, inc)
+            self._velocity = inc
+            self._update_mount(T_L_cam[-1])
+            if goal_in is not None:
+                info["goal_current"] = out["goal"][0].double().numpy()
+            if self.config.features:
+                info["pose_features"] = out["pose_features"][0].numpy()
+                info["point_features"] = out["point_features"][0].numpy()
+                info["goal_features"] = out["goal_features"][0].numpy()
+            info["T_L_cam"] = T_L_cam
+            info["increment"] = inc
+            if self._lost:
+                status = Status.RECOVERED
+            self._lost = False
+        except Exception as exc:  # a bad frame never stops the run: constant velocity
+            status = Status.LOST
+            info["reason"] = f"{type(exc).__name__}: {exc}"
+            self._pose = _planar_compose(self._pose, self._velocity)
+            self._lost = True
+        self._poses.append(self._pose.copy())
+        if self._goal_start is not None:
+            info["goal_current_geometric"] = self._goal_in(self._pose)
+        return self._estimate(frame, status, time.perf_counter() - t0, info)
+
+    # -- helpers --------------------------------------------------------------------------
+    def _prepare(self, frame: Any) -> tuple[np.ndarray, np.ndarray]:
+        from localizers.implicit.preprocess import resize_rgbd
+
+        depth = np.asarray(getattr(frame, "depth", None), dtype=np.float32)
+        rgb = np.asarray(getattr(frame, "rgb", None))
+        if depth.ndim != 2 or rgb.shape[:2] != depth.shape or depth.shape != (self.camera.height, self.camera.width):
+            raise ValueError(f"frame images {rgb.shape}/{depth.shape} do not match the camera")
+        good = np.isfinite(depth) & (depth > 0)
+        if good.mean() < max(self.config.min_valid_fraction, 1e-9):
+            raise ValueError(f"only {int(good.sum())} valid depth pixels")
+        cfg = self.model.config
+        return resize_rgbd(rgb, depth, cfg.width, cfg.height)
+
+    def _goal_in(self, pose: np.ndarray) -> np.ndarray:
+        g = self._goal_start
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        d = g - pose[:2]
+        return np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1]])
+
+    def _update_mount(self, T_base_cam: np.ndarray) -> None:
+        if self.config.use_given_mount and self.given_mount is not None:
+            return
+        from logogeo.mount import CameraMount
+
+        h = float(T_base_cam[2, 3])
+        pitch = float(np.arcsin(np.clip(-T_base_cam[2, 2], -1.0, 1.0)))  # z_c = (cos p, 0, -sin p)
+        if not (math.isfinite(h) and math.isfinite(pitch)):
+            return
+        self._mount_sum += (h, pitch)
+        self._mount_n += 1
+        h, pitch = self._mount_sum / self._mount_n
+        self.mount = CameraMount(height=float(max(h, 0.0)), pitch=float(np.clip(pitch, -1.5, 1.5)))
+
+    def _estimate(self, frame: Any, status: Status, seconds: float, info: dict[str, Any]) -> Estimate:
+        from logogeo.lie import SE2, SE3
+        from logogeo.mount import CameraMount
+
+        planar = SE2.from_xytheta(*self._pose)
+        T_world_base = SE3.from_planar(planar)
+        mount = self.mount if self.mount is not None else CameraMount(0.5, 0.0)
+        return Estimate(
+            T_world_cam=mount.camera_from_base(T_world_base),
+            status=status,
+            seconds=float(seconds),
+            T_world_base=T_world_base,
+            planar=planar,
+            mount=mount,
+            mount_estimated=not (self.config.use_given_mount and self.given_mount is not None),
+            index=int(getattr(frame, "index", -1)),
+            timestamp=float(getattr(frame, "timestamp", math.nan)),
+            info=info,
+        )
+
+    def __repr__(self) -> str:
+        return f"ImplicitLocalizer({self.config!r})"

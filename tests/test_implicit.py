@@ -1,0 +1,302 @@
+"""The implicit (learned) localizer: preprocessing, targets, model, checkpoints, training, the localizer."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+pytest.importorskip("safetensors")
+
+from localizers.implicit.data import (DataConfig, WindowCache, build_cache, make_batch, mount_matrix,  # noqa: E402
+                                      planar_between)
+from localizers.implicit.model import (ImplicitGeometryModel, ModelConfig, inverse_world_point_transform,  # noqa: E402
+                                       world_point_transform)
+from localizers.implicit.preprocess import ray_grid, resize_rgbd  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = ModelConfig(dim=32, heads=2, pairs=1)
+TINY_DATA = DataConfig(scenes=1, val_scenes=1, episodes=1, max_frames=24)
+
+
+@pytest.fixture(scope="module")
+def cache_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    pytest.importorskip("mujoco")
+    return build_cache(tmp_path_factory.mktemp("implicit") / "cache", TINY_DATA, progress=False)
+
+
+# ------------------------------------------------------------------------------ preprocessing
+def test_resize_block_mean_ignores_invalid_depth() -> None:
+    rgb = np.zeros((4, 4, 3), np.uint8)
+    rgb[:2, :2] = 200
+    depth = np.array([[1, 0, 2, 2], [3, 0, 2, 2], [0, 0, 5, 5], [0, 0, 5, 5]], np.float32)
+    r, d = resize_rgbd(rgb, depth, 2, 2)
+    assert r.shape == (2, 2, 3) and r.dtype == np.uint8 and r[0, 0, 0] == 200 and r[1, 1, 0] == 0
+    np.testing.assert_allclose(d, [[2.0, 2.0], [0.0, 5.0]])  # the mean of the valid pixels; none valid -> 0
+
+
+def test_resize_general_matches_block_path() -> None:
+    rng = np.random.default_rng(0)
+    rgb = rng.integers(0, 255, (12, 16, 3)).astype(np.uint8)
+    depth = rng.uniform(0.5, 4, (12, 16)).astype(np.float32)
+    depth[rng.random(depth.shape) < 0.2] = np.nan
+    r1, d1 = resize_rgbd(rgb, depth, 8, 6)  # block path
+    from localizers.implicit import preprocess
+
+    Wy, Wx = preprocess._area_weights(12, 6), preprocess._area_weights(16, 8)
+    assert np.allclose(Wy.sum(1), 1) and np.allclose(Wx.sum(1), 1)
+    r2, d2 = resize_rgbd(rgb[:, :15], depth[:, :15], 8, 6)  # general path on a non-divisible width
+    assert r2.shape == (6, 8, 3) and np.isfinite(d2).all() and (d2 >= 0).all()
+    assert np.abs(d1[:, :4] - d2[:, :4]).max() < 0.6
+
+
+def test_ray_grid_matches_camera_unproject() -> None:
+    from logogeo.camera import PinholeCamera
+
+    cam = PinholeCamera.from_fov(8, 6, math.radians(58))
+    rays = ray_grid(cam)
+    pts, _ = cam.unproject(np.full((6, 8), 2.0, np.float32))
+    np.testing.assert_allclose(2.0 * rays, pts[..., :2], atol=1e-5)
+
+
+# ------------------------------------------------------------------------------ targets
+def test_mount_matrix_matches_camera_mount() -> None:
+    from logogeo.mount import CameraMount
+
+    for h, p in [(0.25, 0.0), (0.75, 0.26), (1.25, 0.52)]:
+        np.testing.assert_allclose(mount_matrix(np.array(h), np.array(p)), CameraMount(h, p).matrix_base_cam, atol=1e-12)
+
+
+def test_planar_between_matches_se2() -> None:
+    from logogeo.lie import SE2
+
+    rng = np.random.default_rng(1)
+    a, b = rng.normal(size=(5, 3)), rng.normal(size=(5, 3))
+    ref = SE2.from_xytheta(a[:, 0], a[:, 1], a[:, 2]).between(SE2.from_xytheta(b[:, 0], b[:, 1], b[:, 2])).xytheta
+    np.testing.assert_allclose(planar_between(a, b), ref, atol=1e-12)
+
+
+def test_batch_targets_are_consistent(cache_dir: Path) -> None:
+    c = WindowCache(cache_dir, 4)
+    st = c.windows(0)
+    assert len(st) > 0 and len(c.windows(1)) > 0
+    b = make_batch(c, st[:6], rng=None)
+    np.testing.assert_allclose(b["chassis"][:, -1], 0.0, atol=1e-6)  # the last chassis is the origin
+    np.testing.assert_allclose(b["T_L_cam"][:, -1, 2, 3], b["mount"][:, 0], atol=1e-6)  # its camera: the mount
+    # world points of a static scene agree across the window: a pixel of frame 0 lands near a point of frame 3
+    w0 = b["world_points"][0, 0][b["valid"][0, 0]]
+    w3 = b["world_points"][0, 3][b["valid"][0, 3]]
+    from scipy.spatial import cKDTree
+
+    d, _ = cKDTree(w3).query(w0[::7])
+    assert np.median(d) < 0.05
+    # the mirror augmentation flips y and yaw and keeps x
+    rng = np.random.default_rng(3)
+    bm = make_batch(c, np.repeat(st[:1], 16), rng=rng)
+    xs = bm["chassis"][:, 0, 0]
+    assert np.allclose(xs, xs[0], atol=1e-6) or np.ptp(xs) < 0.05  # padded windows change x, mirrors do not
+    assert bm["rgb"].min() >= 0 and bm["rgb"].max() <= 1
+
+
+def test_chassis_from_camera_recovers_chassis(cache_dir: Path) -> None:
+    from localizers.implicit.train import chassis_from_camera
+
+    c = WindowCache(cache_dir, 4)
+    b = make_batch(c, c.windows(0)[:5], rng=None, with_images=False)
+    ch = chassis_from_camera(torch.from_numpy(b["T_L_cam"]).double()).numpy()
+    np.testing.assert_allclose(ch, b["chassis"], atol=1e-5)
+
+
+# ------------------------------------------------------------------------------ the model
+def _inputs(cfg: ModelConfig, B: int = 2, seed: int = 0) -> tuple[torch.Tensor, ...]:
+    g = torch.Generator().manual_seed(seed)
+    rgb = torch.rand(B, cfg.window, cfg.height, cfg.width, 3, generator=g)
+    depth = torch.rand(B, cfg.window, cfg.height, cfg.width, generator=g) * 4
+    rays = torch.zeros(cfg.height, cfg.width, 2)
+    return rgb, depth, rays
+
+
+def test_model_outputs_and_shapes() -> None:
+    torch.manual_seed(0)
+    m = ImplicitGeometryModel(TINY)
+    rgb, depth, rays = _inputs(TINY)
+    out = m(rgb, depth, rays, torch.zeros(2, 2))
+    N, P, C = TINY.window, TINY.patches, TINY.dim
+    assert out["T_L_cam"].shape == (2, N, 4, 4) and out["chassis"].shape == (2, N, 3)
+    assert out["local_points"].shape == (2, N, TINY.height, TINY.width, 3)
+    assert out["world_points"].shape == out["local_points"].shape
+    assert out["goal"].shape == (2, 2) and out["goal_features"].shape == (2, C)
+    assert out["pose_features"].shape == (2, N, C) and out["point_features"].shape == (2, N, P, C)
+    R = out["T_L_cam"][..., :3, :3]
+    np.testing.assert_allclose((R.transpose(-1, -2) @ R).detach().numpy(), np.broadcast_to(np.eye(3), R.shape), atol=1e-5)
+    assert torch.all(out["chassis"][:, -1] == 0)
+    z = torch.linspace(-3, 3, 13)
+    np.testing.assert_allclose(inverse_world_point_transform(world_point_transform(z)).numpy(), z.numpy(), atol=1e-5)
+
+
+def test_every_frame_sees_the_reference() -> None:
+    """Full attention in the window: the first frame's pose depends on the last (reference) frame."""
+    torch.manual_seed(0)
+    m = ImplicitGeometryModel(TINY)
+    rgb, depth, rays = _inputs(TINY, B=1)
+    rgb.requires_grad_(True)
+    out = m(rgb, depth, rays)
+    out["chassis_norm"][0, 0].sum().backward()
+    assert rgb.grad[0, -1].abs().sum() > 0
+    with pytest.raises(ValueError):
+        m(rgb[:, :2], depth[:, :2], rays)
+
+
+def test_checkpoint_roundtrip_is_safetensors(tmp_path: Path) -> None:
+    from localizers.implicit.checkpoint import load_model, read_metadata, save_weights
+
+    torch.manual_seed(0)
+    m = ImplicitGeometryModel(TINY)
+    m.chassis_std.fill_(0.5)
+    p = save_weights(m, tmp_path / "w.safetensors", {"note": {"a": 1}})
+    meta = read_metadata(p)
+    assert meta["model_config"]["dim"] == 32 and meta["note"] == {"a": 1}
+    m2, _ = load_model(p)
+    rgb, depth, rays = _inputs(TINY)
+    m.eval()
+    with torch.no_grad():
+        np.testing.assert_allclose(m(rgb, depth, rays)["chassis"].numpy(), m2(rgb, depth, rays)["chassis"].numpy(), atol=1e-6)
+    assert float(m2.chassis_std[0, 0]) == 0.5  # normalisation statistics travel as tensors
+    assert p.read_bytes()[:8] != b"\x80\x02\x8a\x0al\xfc\x9cF"  # not a pickle
+
+
+def test_shipped_checkpoint_exists_and_is_small() -> None:
+    from localizers.implicit.checkpoint import DEFAULT_CHECKPOINT, read_metadata
+
+    assert DEFAULT_CHECKPOINT.exists(), "the default checkpoint must ship inside the package"
+    assert DEFAULT_CHECKPOINT.stat().st_size <= 10 * 2**20
+    meta = read_metadata(DEFAULT_CHECKPOINT)
+    assert meta["format"] == "logogeo-implicit/1" and "train_config" in meta
+
+
+# ------------------------------------------------------------------------------ training
+def _tiny_train(out: Path, cache: Path, steps: int, **kw: object) -> dict:
+    from localizers.implicit.train import TrainConfig, train
+
+    cfg = TrainConfig(steps=steps, minutes=5, batch=4, eval_every=1000, eval_windows=8, model=TINY, data=TINY_DATA,
+                      warmup=2, **kw)
+    return train(cfg, out, cache, progress=False)
+
+
+def test_training_is_deterministic_and_resumable(tmp_path: Path, cache_dir: Path) -> None:
+    a = _tiny_train(tmp_path / "a", cache_dir, 6)
+    b = _tiny_train(tmp_path / "b", cache_dir, 6)
+    assert a["digest"] == b["digest"]
+    _tiny_train(tmp_path / "c", cache_dir, 3)
+    # resume the 3-step run to 6 steps: the same weights as the straight run
+    from localizers.implicit.train import TrainConfig, train
+
+    st = torch.load(tmp_path / "c" / "last.pt", weights_only=True)  # no pickle of anything but tensors/numbers
+    assert st["step"] == 3
+    cfg = TrainConfig(steps=6, minutes=5, batch=4, eval_every=1000, eval_windows=8, model=TINY, data=TINY_DATA, warmup=2)
+    st["total_steps"] = 6
+    torch.save(st, tmp_path / "c" / "last.pt")
+    c = train(cfg, tmp_path / "c", cache_dir, progress=False)
+    assert c["step"] == 6 and c["digest"] == a["digest"]
+    for f in ("model.safetensors", "last.pt", "metrics.jsonl", "curves.png"):
+        assert (tmp_path / "a" / f).exists(), f
+    v = json.loads((tmp_path / "a" / "metrics.jsonl").read_text().splitlines()[-1])
+    assert {"inc_trans_mm", "inc_yaw_deg", "world_points_median_m", "mount_height_cm"} <= set(v)
+
+
+def test_ablation_switches(tmp_path: Path, cache_dir: Path) -> None:
+    from localizers.implicit.checkpoint import read_metadata
+
+    r = _tiny_train(tmp_path / "abl", cache_dir, 2, points=False, goal=False, odometry=False)
+    assert r["step"] == 2
+    meta = read_metadata(tmp_path / "abl" / "model.safetensors")
+    assert meta["heads"] == {"points": False, "goal": False, "odometry": False}
+
+
+def test_train_command(tmp_path: Path, cache_dir: Path) -> None:
+    typer = pytest.importorskip("typer")
+    from typer.testing import CliRunner
+
+    from eval.train import train_localizer
+
+    app = typer.Typer()
+    app.command()(train_localizer)
+    res = CliRunner().invoke(app, ["--steps", "2", "--out", str(tmp_path / "cli"), "--data", str(cache_dir),
+                                   "--scenes", "1", "--val-scenes", "1", "--episodes", "1", "--max-frames", "24",
+                                   "--batch", "2", "--eval-every", "1000", "--no-goal"])
+    # the CLI uses the default model size: the cache is shared, the config key differs only in the model
+    assert res.exit_code == 0, res.output
+    assert (tmp_path / "cli" / "model.safetensors").exists()
+
+
+@pytest.mark.slow
+def test_torchrun_two_cpu_ranks_stay_in_sync(tmp_path: Path, cache_dir: Path) -> None:
+    out = tmp_path / "ddp"
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--standalone",
+           "-m", "localizers.implicit.train", "--steps", "4", "--out", str(out), "--data", str(cache_dir),
+           "--scenes", "1", "--val-scenes", "1", "--episodes", "1", "--max-frames", "24", "--dim", "32",
+           "--pairs", "1", "--batch", "4", "--eval-every", "1000", "--quiet"]
+    env = {**os.environ, "LOGOGEO_CPU": "1", "OMP_NUM_THREADS": "1"}
+    p = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=170)
+    assert p.returncode == 0, p.stdout[-2000:] + p.stderr[-4000:]
+    r0 = json.loads((out / "rank0.json").read_text())
+    r1 = json.loads((out / "rank1.json").read_text())
+    assert r0["world_size"] == r1["world_size"] == 2
+    assert r0["step"] == r1["step"] == 4
+    assert r0["digest"] == r1["digest"]  # every rank holds the same weights after all-reduced steps
+
+
+# ------------------------------------------------------------------------------ the localizer
+def _frames(cache_dir: Path, n: int = 12) -> list:
+    """Frames of the tiny cache's first episode, as RGBDFrames at the model size (a 80x60 camera)."""
+    from logogeo.io import RGBDFrame
+
+    c = WindowCache(cache_dir, 4)
+    idx = np.nonzero(c.episode == c.episode[0])[0][:n]
+    return [RGBDFrame(timestamp=0.1 * k, rgb=np.asarray(c.rgb[i]), depth=np.asarray(c.depth[i], np.float32),
+                      camera=c.camera, T_world_cam=None, index=k) for k, i in enumerate(idx)], c.camera
+
+
+def test_localizer_protocol(cache_dir: Path) -> None:
+    import localizers
+    from localizers.base import Localizer, Status, register
+
+    register("implicit", "localizers.implicit:ImplicitLocalizer", ("torch", "safetensors"))
+    loc = localizers.create("implicit")
+    assert isinstance(loc, Localizer)
+    frames, cam = _frames(cache_dir)
+    loc.reset(cam, None)
+    loc.set_goal([3.0, 1.0])
+    ests = [loc.update(f) for f in frames]
+    assert all(e.status is Status.TRACKING for e in ests)
+    np.testing.assert_allclose(ests[0].planar.xytheta, 0.0)
+    e = ests[-1]
+    assert e.mount is not None and e.mount_estimated and 0.0 < e.mount.height < 2.0
+    np.testing.assert_allclose(e.T_world_cam.as_matrix(), (e.T_world_base @ e.mount.T_base_cam).as_matrix(), atol=1e-9)
+    assert e.info["pose_features"].shape == (4, loc.model.config.dim)
+    assert e.info["goal_current"].shape == (2,) and e.info["goal_current_geometric"].shape == (2,)
+    # a bad frame is LOST (constant velocity), the next good one RECOVERED
+    from logogeo.io import RGBDFrame
+
+    bad = RGBDFrame(timestamp=9.0, rgb=frames[0].rgb, depth=np.zeros_like(frames[0].depth), camera=cam, index=99)
+    assert loc.update(bad).status is Status.LOST
+    assert loc.update(frames[-1]).status is Status.RECOVERED
+    with pytest.raises(Exception):
+        localizers.create("implicit", no_such_option=1)
+
+
+def test_imports_stay_in_their_layer() -> None:
+    code = ("import sys, logogeo, localizers, localizers.base, localizers.implicit; "
+            "assert 'torch' not in sys.modules, 'torch imported too early'")
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
+    for f in (ROOT / "localizers" / "implicit").glob("*.py"):
+        text = f.read_text()
+        assert "import planners" not in text and "from planners" not in text, f
+        assert "import eval" not in text and "from eval" not in text, f
