@@ -66,6 +66,7 @@ class DeadReckoningConfig(LocalizerConfig):
     seed: int = 0
     max_step_translation: float = 1e9
     max_step_rotation: float = 1e9
+    planar: bool = False  # the odometry is planar already
 
     def validate(self) -> None:
         super().validate()

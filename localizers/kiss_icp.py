@@ -125,6 +125,7 @@ class KissICPLocalizer(TrackingLocalizer):
         new_pose = np.asarray(new_pose, dtype=np.float64)
         if not np.isfinite(new_pose).all():
             raise RegistrationFailed("ICP diverged")
+        new_pose = self._planarize(new_pose)  # planar chassis motion with a mount (config.planar)
         # the caller may still reject the pose (jump check): commit only in _commit
         self._pending = (new_pose, guess, frame_downsample)
         self._last = {"threshold": float(sigma), "points": int(source.shape[0])}

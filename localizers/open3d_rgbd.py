@@ -62,8 +62,7 @@ class Open3DRGBDConfig(LocalizerConfig):
 
     Attributes:
         method: one of :data:`METHODS`. Default ``"hybrid"`` (tensor photometric + depth: the
-            most accurate measured on 7-Scenes, ATE 0.022 m on frames 0-299 against 0.033 m
-            for ``"intensity"``).
+            most accurate measured, on 7-Scenes and on the embedded world).
         depth_min: depths below this (metres) are ignored. 0.1.
         depth_max: depths beyond this (metres) are ignored (passed to Open3D). 3.0.
         iterations: Gauss-Newton iterations per pyramid level, finest level first (Open3D's
@@ -75,7 +74,10 @@ class Open3DRGBDConfig(LocalizerConfig):
             correspondence) are a failed registration (LOST). 0.05.
         keyframe_translation, keyframe_rotation: register against a keyframe that is replaced
             once the camera moved more than this many metres / radians from it (or the fitness
-            drops below ``keyframe_min_fitness``); 0 and 0 = plain frame to frame. 0.0, 0.0.
+            drops below ``keyframe_min_fitness``); 0 and 0 = plain frame to frame. 0.1, 0.1.
+            Keyframes cut the drift of a slow ground robot at 10 Hz by about 8x (embedded world:
+            0.7 % instead of 5.5 %); on hand-held 7-Scenes at 30 Hz frame to frame is better
+            (``keyframe_translation=0, keyframe_rotation=0``: ATE 0.022 m on frames 0-299).
         keyframe_min_fitness: see above. 0.0.
         downsample: register images shrunk by this integer factor (block-mean colour, depth
             sampled at block centres, intrinsics from ``camera.resized``): about n^2 times
@@ -93,8 +95,8 @@ class Open3DRGBDConfig(LocalizerConfig):
     intensity_huber_delta: float = 0.1
     depth_diff_max: float = 0.03
     min_fitness: float = 0.05
-    keyframe_translation: float = 0.0
-    keyframe_rotation: float = 0.0
+    keyframe_translation: float = 0.1
+    keyframe_rotation: float = 0.1
     keyframe_min_fitness: float = 0.0
     downsample: int = 0
     device: str = "CPU:0"
@@ -219,7 +221,8 @@ class Open3DRGBDLocalizer(TrackingLocalizer):
         # keep every stored pose on SE(3): inv_se3 of a drifting matrix feeds back through the
         # initial guess and the error then doubles per frame
         T_ref_cur = orthonormalize(T_ref_cur)
-        T = orthonormalize(self._T_odom_ref @ T_ref_cur)
+        T = self._planarize(orthonormalize(self._T_odom_ref @ T_ref_cur))
+        T_ref_cur = inv_se3(self._T_odom_ref) @ T
         use_kf = cfg.keyframe_translation > 0 or cfg.keyframe_rotation > 0
         if not use_kf:
             new_ref = True

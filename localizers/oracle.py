@@ -23,12 +23,13 @@ __all__ = ["OracleConfig", "OracleLocalizer"]
 class OracleConfig(LocalizerConfig):
     """The oracle has only the shared options (see :class:`~localizers.base.LocalizerConfig`).
 
-    ``max_step_translation`` / ``max_step_rotation`` default to effectively unlimited here:
-    ground truth is never rejected as a jump.
+    ``max_step_translation`` / ``max_step_rotation`` default to effectively unlimited and
+    ``planar`` to False here: ground truth is never rejected as a jump nor projected.
     """
 
     max_step_translation: float = 1e9
     max_step_rotation: float = 1e9
+    planar: bool = False
 
 
 def _ground_truth(frame: Any) -> np.ndarray:

@@ -62,12 +62,12 @@ class PoseGraphConfig(LocalizerConfig):
     """Pose-graph options.
 
     Attributes:
-        front_end: registry name of the odometry front-end. "kiss-icp".
+        front_end: registry name of the odometry front-end. "open3d-rgbd".
         front_end_config: config dict of the front-end (``estimate_mount`` is forced off). {}.
         keyframe_translation, keyframe_rotation: keyframe spacing, metres / radians. 0.1, 0.2.
         odometry_sigma_translation, odometry_sigma_rotation: std of an odometry edge, metres /
             radians per edge. 0.01, 0.01.
-        loop_distance, loop_angle: loop candidate gates on the estimated poses. 0.6 m, 0.7 rad.
+        loop_distance, loop_angle: loop candidate gates on the estimated poses. 1.0 m, 0.8 rad.
         loop_min_gap: minimum keyframe index gap of a loop. 15.
         loop_max_candidates: candidates verified per new keyframe (nearest first). 2.
         loop_cooldown: after an accepted loop, skip the loop search for this many keyframes
@@ -75,7 +75,7 @@ class PoseGraphConfig(LocalizerConfig):
         loop_voxel: voxel size of the keyframe clouds, metres. 0.04.
         loop_icp_distances: ICP correspondence distances, coarse to fine, metres. (0.2, 0.06).
         loop_min_fitness: minimum ICP fitness (fraction of points with a match at the finest
-            distance). 0.6.
+            distance). 0.4.
         loop_max_rmse: maximum ICP inlier RMSE, metres. 0.025.
         loop_max_correction_translation, loop_max_correction_rotation: maximum change ICP may
             make to the estimated relative pose, metres / radians. 0.5, 0.5.
@@ -89,20 +89,20 @@ class PoseGraphConfig(LocalizerConfig):
         extra_iterations: extra iSAM2 updates after a loop closure. 2.
     """
 
-    front_end: str = "kiss-icp"
+    front_end: str = "open3d-rgbd"
     front_end_config: dict[str, Any] = field(default_factory=dict)
     keyframe_translation: float = 0.1
     keyframe_rotation: float = 0.2
     odometry_sigma_translation: float = 0.01
     odometry_sigma_rotation: float = 0.01
-    loop_distance: float = 0.6
-    loop_angle: float = 0.7
+    loop_distance: float = 1.0
+    loop_angle: float = 0.8
     loop_min_gap: int = 15
     loop_max_candidates: int = 2
     loop_cooldown: int = 3
     loop_voxel: float = 0.04
     loop_icp_distances: tuple[float, ...] = (0.2, 0.06)
-    loop_min_fitness: float = 0.6
+    loop_min_fitness: float = 0.4
     loop_max_rmse: float = 0.025
     loop_max_correction_translation: float = 0.5
     loop_max_correction_rotation: float = 0.5
@@ -118,6 +118,7 @@ class PoseGraphConfig(LocalizerConfig):
     extra_iterations: int = 2
     max_step_translation: float = 1e9  # the front-end applies its own jump checks
     max_step_rotation: float = 1e9
+    planar: bool = False  # the graph has its planar prior; the front-end has its own ``planar``
 
     def validate(self) -> None:
         super().validate()

@@ -463,7 +463,8 @@ def test_seven_scenes_first_frames(name: str, cfg: dict) -> None:
 def test_seven_scenes_bar_300_frames() -> None:
     """The bar: the best classical localizer reaches ATE <= 0.03 m on frames 0-299 at 640x480."""
     frames, cam = _seven(300, factor=1)
-    loc = localizers.create("open3d-rgbd", method="hybrid", estimate_mount=False)
+    loc = localizers.create("open3d-rgbd", method="hybrid", keyframe_translation=0.0, keyframe_rotation=0.0,
+                            estimate_mount=False)
     loc.reset(cam, None)
     from logogeo import metrics
     from logogeo.trajectory import Trajectory
