@@ -8,7 +8,9 @@ classical localizer. ``--dataset`` points it at a TUM RGB-D, 7-Scenes or logogeo
 Per sequence and localizer it reports (``results.json`` / ``results.csv`` rows):
 
 - ``ate_rmse_m``: ATE RMSE of the camera poses after SE3 Umeyama alignment (the figure TUM
-  tables quote);
+  tables quote), of the localizer's final trajectory: for a smoother (the pose graph, whose loop
+  closures revise earlier frames) that is its optimised trajectory; ``ate_online_m`` is the ATE
+  of the poses as they were returned frame by frame;
 - ``ate_planar_m``: ATE RMSE of the planar chassis poses (SE2 alignment), where a mount exists;
 - ``rpe_trans_pct`` and ``rpe_rot_deg_per_m``: the RPE over 1 m segments of travelled path, in
   percent of the distance and degrees per metre (:func:`logogeo.metrics.drift`);
@@ -48,12 +50,13 @@ COLUMNS: list[tuple[str, str, str]] = [
     ("rpe_trans_pct", "drift (%)", ".2f"),
     ("rpe_rot_deg_per_m", "drift (deg/m)", ".3f"),
     ("final_drift_m", "final (m)", ".3f"),
+    ("ate_online_m", "ATE online (m)", ".4f"),
     ("ms_per_frame", "ms/frame", ".1f"),
     ("realtime_factor", "× real time", ".1f"),
     ("lost_frames", "lost", "d"),
 ]
 
-DEFAULT_LOCALIZERS = ("oracle", "dead-reckoning", "open3d-rgbd", "kiss-icp", "pose-graph")
+DEFAULT_LOCALIZERS = ("oracle", "dead-reckoning", "open3d-rgbd", "kiss-icp", "pose-graph", "implicit")
 
 
 @dataclass(frozen=True)
@@ -89,29 +92,38 @@ def run_job(job: DriftJob, out: str | os.PathLike[str]) -> dict[str, Any]:
     frames = seq if job.max_frames is None else seq[: job.max_frames]
     loc = localizers.create(job.localizer, **dict(job.config))
     loc.reset(seq.camera, seq.mount)
+    odometry = seq.meta.get("odometry")
+    if odometry is not None and hasattr(loc, "set_odometry"):
+        loc.set_odometry(odometry)  # the world's recorded (noisy) wheel odometry
     stamps: list[float] = []
     est_poses: list[Any] = []
     gt_poses: list[Any] = []
     seconds: list[float] = []
-    planar: list[Any] = []
+    est_mount = None
     lost = 0
     mount_estimated = False
-    for frame in frames:
+    with_gt: list[int] = []
+    for k, frame in enumerate(frames):
         est = loc.update(frame)
         seconds.append(est.seconds)
         lost += int(est.status.name == "LOST")
         mount_estimated = mount_estimated or est.mount_estimated
+        est_mount = est.mount or est_mount
         if frame.T_world_cam is None:
             continue
+        with_gt.append(k)
         stamps.append(frame.timestamp)
         est_poses.append(est.T_world_cam)
         gt_poses.append(frame.T_world_cam)
-        planar.append(est.planar)
     if len(stamps) < 2:
         raise ValueError(f"{job.name}: fewer than two frames with ground truth")
     ts = np.asarray(stamps)
     gt = Trajectory(ts, SE3.stack(gt_poses))
-    est_traj = Trajectory(ts, SE3.stack(est_poses))
+    online = Trajectory(ts, SE3.stack(est_poses))
+    # A smoother (the pose graph) revises earlier frames after a loop closure: its final
+    # trajectory is what it outputs, as a SLAM system's is; the online one is kept beside it.
+    smoothed = hasattr(loc, "trajectory")
+    est_traj = Trajectory(ts, loc.trajectory()[np.asarray(with_gt)]) if smoothed else online
 
     from logogeo.trajectory import AlignmentError
 
@@ -123,11 +135,10 @@ def run_job(job: DriftJob, out: str | os.PathLike[str]) -> dict[str, Any]:
     origin = metrics.ate(gt, est_traj, align="origin", associate=False)
     length = gt.path_length()
     ate_planar = None
-    if seq.mount is not None and all(p is not None for p in planar):
-        from logogeo import SE2
-
+    if seq.mount is not None and est_mount is not None:
+        # each side through its own mount: the localizer's may be estimated (or learned)
         gt_planar = Trajectory(ts, seq.mount.base_from_camera(gt.poses).to_planar())
-        est_planar = Trajectory(ts, SE2.stack(planar))
+        est_planar = Trajectory(ts, est_mount.base_from_camera(est_traj.poses).to_planar())
         ate_planar = metrics.ate(gt_planar, est_planar, align=ate_align, associate=False).rmse
 
     period = float(np.median(np.diff(ts))) if len(ts) > 1 else math.nan
@@ -143,6 +154,9 @@ def run_job(job: DriftJob, out: str | os.PathLike[str]) -> dict[str, Any]:
         "path_length_m": length,
         "ate_rmse_m": ate.rmse,
         "ate_alignment": ate_align,
+        "ate_online_m": _safe(metrics.ate, gt, online, align=ate_align, associate=False).rmse
+        if smoothed else ate.rmse,
+        "smoothed": smoothed,
         "ate_planar_m": ate_planar,
         "rpe_trans_pct": None if dr is None else dr.trans_pct,
         "rpe_rot_deg_per_m": None if dr is None else dr.rot_deg_per_m,

@@ -31,12 +31,14 @@ class KissICPConfig(LocalizerConfig):
         voxel_size: map voxel size in metres (KISS-ICP: ``mapping.voxel_size``). 0.05.
         max_points_per_voxel: points kept per map voxel. 5.
         max_range, min_range: depth range in metres (``data.max_range/min_range``). 8.0, 0.1.
-        initial_threshold: initial correspondence threshold in metres. 0.5.
+        initial_threshold: initial correspondence threshold in metres. 0.1 (0.5 let the
+            first frames of the embedded world drift: 3.7 -> 3.3 % on home, 11.8 -> 6.6 % on a loop).
         min_motion_th: motion below which the adaptive threshold is not updated. 0.01.
         fixed_threshold: a fixed correspondence threshold instead of the adaptive one. None.
         max_num_iterations: ICP iterations per frame. 20.
         convergence_criterion: ICP convergence criterion. 1e-4.
-        max_num_threads: KISS-ICP threads (0 = all cores). 0.
+        max_num_threads: KISS-ICP threads (0 = all cores). 1: on a small, shared CPU one thread
+            was faster (59 -> 37 ms per frame at 160x120).
         pixel_stride: use every n-th pixel in both directions; 0 = automatic
             (``max(1, width // 320)``: 2 at 640x480, 1 at 160x120). 0.
         min_points: frames with fewer valid points after subsampling are LOST. 200.
@@ -46,12 +48,12 @@ class KissICPConfig(LocalizerConfig):
     max_points_per_voxel: int = 5
     max_range: float = 8.0
     min_range: float = 0.1
-    initial_threshold: float = 0.5
+    initial_threshold: float = 0.1
     min_motion_th: float = 0.01
     fixed_threshold: float | None = None
     max_num_iterations: int = 20
     convergence_criterion: float = 1e-4
-    max_num_threads: int = 0
+    max_num_threads: int = 1
     pixel_stride: int = 0
     min_points: int = 200
 

@@ -158,11 +158,15 @@ def test_goal_episode_is_valid(family: str) -> None:
         _check_limits(ep.poses, limits)
 
 
-def test_loop_episode_returns_to_start() -> None:
+def test_loop_episode_returns_to_start_and_repeats_its_first_leg() -> None:
     scene = make_scene("home", 4)
     ep = sample_episode(scene, np.random.default_rng(1), kind="loop")
-    assert ep.kind == "loop" and len(ep.waypoints) == 3
-    np.testing.assert_allclose(ep.poses[-1, :2], ep.start[:2], atol=0.06)
+    assert ep.kind == "loop" and len(ep.waypoints) == 4
+    np.testing.assert_allclose(ep.waypoints[2], ep.start[:2], atol=1e-9)
+    np.testing.assert_allclose(ep.waypoints[3], ep.waypoints[0], atol=1e-9)
+    back = np.linalg.norm(ep.poses[:, :2] - ep.start[:2], axis=1)
+    assert back[len(back) // 2 :].min() < 0.06  # passes the start again on the way
+    np.testing.assert_allclose(ep.poses[-1, :2], ep.waypoints[0], atol=0.06)
     far = np.linalg.norm(ep.poses[:, :2] - ep.start[:2], axis=1).max()
     assert far > 1.0
     assert navigation_grid(scene).is_free(ep.path).all()

@@ -29,7 +29,7 @@ from logogeo.sim.scene import FAMILIES, Scene, make_scene
 __all__ = ["GenerateConfig", "generate", "scene_seed", "render_episode", "episode_meta", "contact_sheet",
            "plot_episode_map"]
 
-GENERATOR_VERSION = 1
+GENERATOR_VERSION = 2
 
 
 def scene_seed(seed: int, index: int) -> int:

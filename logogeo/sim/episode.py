@@ -5,9 +5,11 @@ Two kinds:
 - ``"goal"``: start and goal in the same free component, geodesic distance in ``distance`` (4-10 m by
   default); the expert path is the planned path (:func:`logogeo.sim.planning.plan_path`); the initial
   heading is the path's.
-- ``"loop"``: a path that comes back to its start through two waypoints (start -> w1 -> w2 -> start,
-  each leg 2-5 m geodesic): the revisits that pose-graph loop closure needs. Turns on the spot join
-  the legs where the heading jumps.
+- ``"loop"``: a path that comes back to its start through two waypoints and then drives its first
+  leg once more (start -> w1 -> w2 -> start -> w1, each leg 2-5 m geodesic). The second pass over
+  the first leg sees the same places from the same direction: the revisits that pose-graph loop
+  closure needs (arriving back at the start from w2 alone faces another way). Turns on the spot
+  join the legs where the heading jumps.
 """
 
 from __future__ import annotations
@@ -142,9 +144,9 @@ def sample_episode(
             w2 = _pick(rng, grid, ok & (D1 >= 2.0) & (D1 <= 5.0) & (D >= 1.5) & (D <= 5.0) & (d12 >= 1.5))
             if w2 is None:
                 continue
-            legs = [w1, w2, start]
+            legs = [w1, w2, start, w1]
             c1, c2 = tuple(grid.world_to_cell(w1)[::-1]), tuple(grid.world_to_cell(w2)[::-1])
-            shortest = float(D[c1] + D1[c2] + D[c2])
+            shortest = float(2.0 * D[c1] + D1[c2] + D[c2])
         pts: list[np.ndarray] = []
         prev = start
         failed = False
@@ -161,7 +163,7 @@ def sample_episode(
         if not grid.is_free(path).all():
             continue
         tp = time_parameterize(path, limits)
-        goal_xy = legs[-1] if kind == "loop" else legs[0]
+        goal_xy = start if kind == "loop" else legs[0]
         return Episode(kind, tp.poses[0].copy(), np.asarray(goal_xy, float), np.array(legs), path, shortest, tp.t,
                        tp.poses, tp.v, tp.w)
     raise EpisodeError(f"no valid {kind!r} episode after {tries} tries")
