@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 import typer
 
+from eval.options import load_name_configs, split_names
 from eval.results import ResultsTable, markdown_table
 
 __all__ = ["DriftJob", "run_job", "run_study", "default_sequences", "drift_command", "COLUMNS"]
@@ -68,6 +69,13 @@ class DriftJob:
     localizer: str
     max_frames: int | None = None
     config: tuple[tuple[str, Any], ...] = ()
+
+
+def _config_text(config: tuple[tuple[str, Any], ...]) -> str:
+    """The job's localizer options as canonical JSON (part of the resume key)."""
+    import json
+
+    return json.dumps(dict(config), sort_keys=True)
 
 
 def _safe(fn: Any, *args: Any, **kwargs: Any) -> Any:
@@ -157,6 +165,7 @@ def run_job(job: DriftJob, out: str | os.PathLike[str]) -> dict[str, Any]:
         "ate_online_m": _safe(metrics.ate, gt, online, align=ate_align, associate=False).rmse
         if smoothed else ate.rmse,
         "smoothed": smoothed,
+        "config": _config_text(job.config),
         "ate_planar_m": ate_planar,
         "rpe_trans_pct": None if dr is None else dr.trans_pct,
         "rpe_rot_deg_per_m": None if dr is None else dr.rot_deg_per_m,
@@ -253,6 +262,7 @@ def run_study(
     max_frames: int | None = None,
     plots: bool = True,
     progress: bool = True,
+    configs: dict[str, dict[str, Any]] | None = None,
 ) -> list[dict[str, Any]]:
     """Run localizers × sequences, resuming from ``out/results.json``; returns all rows."""
     from tqdm import tqdm
@@ -265,14 +275,17 @@ def run_study(
             f"unknown localizer(s) {unknown}; available: {', '.join(localizers.available())}"
         )
     out.mkdir(parents=True, exist_ok=True)
-    table = ResultsTable(out, key=("sequence", "localizer"))
+    # the options are part of the key: a rerun with other options is a new job, not a resume
+    table = ResultsTable(out, key=("sequence", "localizer", "config"))
     done = table.done()
     names = _unique_names(sequences)
     jobs = [
-        DriftJob(str(p), n, loc, max_frames)
+        job
         for p, n in zip(sequences, names, strict=True)
         for loc in localizer_names
-        if (n, loc) not in done
+        for job in [DriftJob(str(p), n, loc, max_frames,
+                             tuple(sorted((configs or {}).get(loc, {}).items())))]
+        if (n, loc, _config_text(job.config)) not in done
     ]
     if engine == "ray":
         results = _run_ray(jobs, out, address)
@@ -348,6 +361,8 @@ def drift_command(
     cache: Path = typer.Option(None, help="Cache folder for the embedded default sequences "
                                "(default: $LOGOGEO_CACHE or ~/.cache/logogeo)."),
     no_plots: bool = typer.Option(False, "--no-plots", help="Skip the PNG plots."),
+    config: str = typer.Option(None, "--config", help="JSON (or a JSON file) of per-localizer "
+                               "options, e.g. '{\"open3d-rgbd\": {\"keyframe_translation\": 0}}'."),
 ) -> None:
     """Localization drift of each localizer on each sequence: ATE, RPE per metre, timing."""
     t0 = time.perf_counter()
@@ -355,11 +370,15 @@ def drift_command(
     for p in sequences:
         if not Path(p).exists():
             raise typer.BadParameter(f"sequence folder {p} does not exist")
-    names = [s.strip() for s in localizers_.split(",") if s.strip()]
+    names = split_names(localizers_)
     rows = run_study(sequences, names, out, engine=engine, workers=workers, address=address,
-                     max_frames=max_frames, plots=not no_plots)
-    wanted = {(n, loc) for n in _unique_names(sequences) for loc in names}
-    typer.echo(summarize([r for r in rows if (r["sequence"], r["localizer"]) in wanted]))
+                     max_frames=max_frames, plots=not no_plots, configs=load_name_configs(config))
+
+    configs = load_name_configs(config)
+    wanted = {(n, loc, _config_text(tuple(sorted(configs.get(loc, {}).items()))))
+              for n in _unique_names(sequences) for loc in names}
+    typer.echo(summarize([r for r in rows
+                          if (r["sequence"], r["localizer"], r.get("config")) in wanted]))
     typer.echo(f"\nresults: {out / 'results.json'}, {out / 'results.csv'}; "
                f"trajectories: {out / 'trajectories'}; plots: {out / 'plots'} "
                f"({time.perf_counter() - t0:.0f} s)")

@@ -62,6 +62,7 @@ import numpy as np
 import typer
 
 from eval.controller import PurePursuit, PurePursuitConfig
+from eval.options import load_name_configs, split_names
 from eval.results import ResultsTable, markdown_table
 
 __all__ = [
@@ -842,25 +843,6 @@ def run_navigation(
     return rows, summary
 
 
-def _split(s: str | None) -> list[str]:
-    return [x.strip() for x in (s or "").split(",") if x.strip()]
-
-
-def _load_configs(text: str | None) -> dict[str, dict[str, Any]]:
-    if not text:
-        return {}
-    p = Path(text)
-    raw = p.read_text() if p.exists() else text
-    try:
-        cfg = json.loads(raw)
-    except json.JSONDecodeError as exc:
-        raise typer.BadParameter(f"--config must be JSON (or a JSON file) like "
-                                 f"'{{\"astar\": {{\"history\": 30}}}}': {exc}") from None
-    if not isinstance(cfg, dict) or not all(isinstance(v, dict) for v in cfg.values()):
-        raise typer.BadParameter("--config must map planner/localizer names to dicts of options")
-    return cfg
-
-
 def navigate_command(
     planners_: str = typer.Option("astar", "--planners", "-p", help="Comma-separated planner names "
                                   "(see planners.available(); learned ones plug in by name)."),
@@ -892,20 +874,20 @@ def navigate_command(
 ) -> None:
     """Closed-loop navigation benchmark: SR, SPL, NE, PE, collisions, ms/step per planner × localizer × family."""
     t0 = time.perf_counter()
-    locs = _split(localizers_)
-    for s in _split(drift_sweep):
+    locs = split_names(localizers_)
+    for s in split_names(drift_sweep):
         try:
             v = float(s)
         except ValueError:
             raise typer.BadParameter(f"--drift-sweep takes numbers (percent per metre), got {s!r}") from None
         locs.append(f"drifted@{v:g}")
-    names = _split(planners_)
+    names = split_names(planners_)
     if not names or not locs:
         raise typer.BadParameter("need at least one planner and one localizer")
     settings = NavSettings(allow_contacts=allow_contacts, noise=noise, max_seconds=max_seconds,
                            stuck_turn=stuck_turn)
-    rows, summary = run_navigation(names, list(dict.fromkeys(locs)), out, families=_split(families), scenes=scenes,
-                                   pairs=pairs, seed=seed, settings=settings, configs=_load_configs(config),
+    rows, summary = run_navigation(names, list(dict.fromkeys(locs)), out, families=split_names(families), scenes=scenes,
+                                   pairs=pairs, seed=seed, settings=settings, configs=load_name_configs(config),
                                    engine=engine, workers=workers, address=address, gif=gif, fresh=fresh)
     typer.echo(table_one(summary))
     typer.echo("")

@@ -110,4 +110,5 @@ def demo(
     from eval.drift import DEFAULT_LOCALIZERS, drift_command
 
     drift_command(dataset=[], localizers_=",".join(DEFAULT_LOCALIZERS), out=out, engine="local",
-                  workers=1, address=None, max_frames=None, cache=None, no_plots=False)
+                  workers=1, address=None, max_frames=None, cache=None, no_plots=False,
+                  config=None)

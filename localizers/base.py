@@ -145,11 +145,15 @@ class LocalizerConfig:
             prediction by more than this many metres (in one frame) is rejected as failed
             (LOST). Default 0.5 m.
         max_step_rotation: the same for rotation, radians. Default 0.6 rad (about 34 degrees).
-        planar: with a mount (given or estimated), constrain every pose to planar chassis motion
-            over flat ground: the chassis pose is projected onto ``z = roll = pitch = 0``
-            (SE3 -> SE2 -> SE3) before the backend stores it, so the camera keeps its height
-            and pitch. A ground robot's 3 missing degrees of freedom then cannot drift. Default
-            True; it has no effect without a mount.
+        planar: with a given mount, constrain every pose to planar chassis motion over flat
+            ground: the chassis pose is projected onto ``z = roll = pitch = 0`` (SE3 -> SE2 ->
+            SE3) before the backend stores it, so the camera keeps its height and pitch. A ground
+            robot's 3 missing degrees of freedom then cannot drift. Default True; it has no
+            effect without a mount.
+        planar_with_estimated_mount: apply ``planar`` also when the mount was estimated from the
+            first frame's ground plane. Default False: a floor in view does not make the camera a
+            ground robot's (a hand-held 7-Scenes camera sees one too, and the constraint then
+            ruins its trajectory: ATE 0.024 -> 0.072 m on frames 0-299).
     """
 
     estimate_mount: bool = True
@@ -157,6 +161,7 @@ class LocalizerConfig:
     max_step_translation: float = 0.5
     max_step_rotation: float = 0.6
     planar: bool = True
+    planar_with_estimated_mount: bool = False
 
     def validate(self) -> None:
         """Raise :class:`ConfigError` for out-of-range values (subclasses extend this)."""
@@ -411,6 +416,8 @@ class TrackingLocalizer(abc.ABC):
     def _planarize(self, T_odom_cam: np.ndarray) -> np.ndarray:
         """Project a camera pose onto planar chassis motion (``config.planar`` with a mount)."""
         if self.mount is None or not self.config.planar:
+            return T_odom_cam
+        if self.mount_estimated and not self.config.planar_with_estimated_mount:
             return T_odom_cam
         T_cam_base = as_matrix(self.mount.T_cam_base)
         B = self._T_world_odom @ T_odom_cam @ T_cam_base

@@ -174,6 +174,8 @@ class PoseGraphLocalizer(TrackingLocalizer):
 
     @property
     def _planar(self) -> bool:
+        if self.mount_estimated and not self.config.planar_with_estimated_mount:
+            return False  # see LocalizerConfig.planar_with_estimated_mount
         return self.mount is not None and self.config.planar_prior
 
     def _T_cam_x(self) -> np.ndarray:
@@ -293,6 +295,7 @@ class PoseGraphLocalizer(TrackingLocalizer):
     def _start(self, frame: Any, depth: np.ndarray | None) -> None:
         if self._fe.mount is not self.mount:  # the mount was just estimated: restart the front-end
             self._fe.reset(self.camera, self.mount)
+            self._fe.mount_estimated = self.mount_estimated  # estimated, not given: no planar rule
             if self._odometry is not None and hasattr(self._fe, "set_odometry"):
                 self._fe.set_odometry(self._odometry)
         C = self._front_end(frame)
