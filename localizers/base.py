@@ -31,18 +31,17 @@ lazily by the one module that wraps it.
 from __future__ import annotations
 
 import abc
-import dataclasses
 import enum
 import importlib
 import importlib.util
 import math
 import time
-import types
-import typing
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
+
+from logogeo.config import ConfigError, make_config
 
 if TYPE_CHECKING:  # pragma: no cover
     from logogeo.camera import PinholeCamera
@@ -123,10 +122,6 @@ class Localizer(Protocol):
 
 
 # ---------------------------------------------------------------------------------- configs
-class ConfigError(ValueError):
-    """An unknown key or a wrongly typed value in a localizer configuration."""
-
-
 class RegistrationFailed(RuntimeError):
     """Raised by a backend inside ``_track`` when a frame cannot be registered (becomes LOST)."""
 
@@ -169,82 +164,6 @@ class LocalizerConfig:
             raise ConfigError(f"min_valid_fraction must be in [0, 1], got {self.min_valid_fraction}")
         if self.max_step_translation <= 0 or self.max_step_rotation <= 0:
             raise ConfigError("max_step_translation and max_step_rotation must be positive")
-
-
-def _check_type(cls: type, name: str, value: Any, hint: Any) -> Any:
-    """Light type checking/coercion for config values (int -> float, list -> tuple)."""
-    origin = typing.get_origin(hint)
-    args = typing.get_args(hint)
-    if origin in (typing.Union, types.UnionType):
-        if value is None and type(None) in args:
-            return None
-        for a in args:
-            if a is type(None):
-                continue
-            try:
-                return _check_type(cls, name, value, a)
-            except ConfigError:
-                pass
-        raise ConfigError(f"{cls.__name__}.{name}: {value!r} does not match {hint}")
-    if hint is bool:
-        if not isinstance(value, (bool, np.bool_)):
-            raise ConfigError(f"{cls.__name__}.{name} must be a bool, got {value!r}")
-        return bool(value)
-    if hint is int:
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-            raise ConfigError(f"{cls.__name__}.{name} must be an int, got {value!r}")
-        return int(value)
-    if hint is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-            raise ConfigError(f"{cls.__name__}.{name} must be a number, got {value!r}")
-        return float(value)
-    if hint is str:
-        if not isinstance(value, str):
-            raise ConfigError(f"{cls.__name__}.{name} must be a str, got {value!r}")
-        return value
-    if origin is tuple:
-        if not isinstance(value, (tuple, list)):
-            raise ConfigError(f"{cls.__name__}.{name} must be a tuple, got {value!r}")
-        inner = args[0] if args else Any
-        return tuple(_check_type(cls, name, v, inner) if inner is not Any else v for v in value)
-    if origin is dict or hint is dict:
-        if not isinstance(value, dict):
-            raise ConfigError(f"{cls.__name__}.{name} must be a dict, got {value!r}")
-        return dict(value)
-    return value
-
-
-def make_config(cls: type[LocalizerConfig], config: Any = None, overrides: dict[str, Any] | None = None,
-                *, owner: str | None = None) -> LocalizerConfig:
-    """Build a config of type ``cls`` from an instance, a dict and/or keyword overrides.
-
-    Unknown keys raise :class:`ConfigError` naming the valid ones; values are type-checked
-    against the field annotations (ints are accepted for floats, lists for tuples).
-    """
-    overrides = dict(overrides or {})
-    base: dict[str, Any] = {}
-    if config is None:
-        pass
-    elif isinstance(config, cls):
-        base = dataclasses.asdict(config)
-    elif isinstance(config, dict):
-        base = dict(config)
-    else:
-        raise ConfigError(f"config must be a {cls.__name__} or a dict, got {type(config).__name__}")
-    base.update(overrides)
-    names = [f.name for f in dataclasses.fields(cls)]
-    unknown = sorted(set(base) - set(names))
-    what = f"{owner!r} ({cls.__name__})" if owner else cls.__name__
-    if unknown:
-        raise ConfigError(
-            f"unknown config key(s) {', '.join(map(repr, unknown))} for {what}; "
-            f"valid keys: {', '.join(names)}"
-        )
-    hints = typing.get_type_hints(cls)
-    checked = {k: _check_type(cls, k, v, hints.get(k, Any)) for k, v in base.items()}
-    cfg = cls(**checked)
-    cfg.validate()
-    return cfg
 
 
 # ---------------------------------------------------------------------------------- SE3 glue

@@ -36,15 +36,14 @@ This module imports numpy and logogeo only. Planners never import ``eval``.
 from __future__ import annotations
 
 import abc
-import dataclasses
 import importlib
 import importlib.util
-import types
-import typing
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
+
+from logogeo.config import ConfigError, make_config
 
 if TYPE_CHECKING:  # pragma: no cover
     from localizers.base import Estimate
@@ -159,10 +158,6 @@ class Planner(Protocol):
 
 
 # ---------------------------------------------------------------------------------- configs
-class ConfigError(ValueError):
-    """An unknown key or a wrongly typed value in a planner configuration."""
-
-
 @dataclass
 class PlannerConfig:
     """Options every planner shares (each planner's config dataclass extends this).
@@ -178,74 +173,6 @@ class PlannerConfig:
         """Raise :class:`ConfigError` for out-of-range values (subclasses extend this)."""
         if not self.goal_tolerance >= 0:
             raise ConfigError(f"goal_tolerance must be >= 0, got {self.goal_tolerance}")
-
-
-def _check_type(cls: type, name: str, value: Any, hint: Any) -> Any:
-    """Light type checking/coercion of one config value (int -> float, list -> tuple)."""
-    origin, args = typing.get_origin(hint), typing.get_args(hint)
-    where = f"{cls.__name__}.{name}"
-    if origin in (typing.Union, types.UnionType):
-        if value is None and type(None) in args:
-            return None
-        for a in args:
-            if a is type(None):
-                continue
-            try:
-                return _check_type(cls, name, value, a)
-            except ConfigError:
-                pass
-        raise ConfigError(f"{where}: {value!r} does not match {hint}")
-    if hint is bool:
-        if not isinstance(value, (bool, np.bool_)):
-            raise ConfigError(f"{where} must be a bool, got {value!r}")
-        return bool(value)
-    if hint is int:
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-            raise ConfigError(f"{where} must be an int, got {value!r}")
-        return int(value)
-    if hint is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-            raise ConfigError(f"{where} must be a number, got {value!r}")
-        return float(value)
-    if hint is str:
-        if not isinstance(value, str):
-            raise ConfigError(f"{where} must be a str, got {value!r}")
-        return value
-    if origin is tuple:
-        if not isinstance(value, (tuple, list)):
-            raise ConfigError(f"{where} must be a tuple, got {value!r}")
-        inner = args[0] if args else Any
-        return tuple(v if inner is Any else _check_type(cls, name, v, inner) for v in value)
-    return value
-
-
-def make_config(cls: type[PlannerConfig], config: Any = None, overrides: dict[str, Any] | None = None,
-                *, owner: str | None = None) -> PlannerConfig:
-    """Build a config of type ``cls`` from an instance, a dict and/or keyword overrides.
-
-    Unknown keys raise :class:`ConfigError` naming the valid ones; values are type-checked against
-    the field annotations (ints are accepted for floats, lists for tuples).
-    """
-    base: dict[str, Any]
-    if config is None:
-        base = {}
-    elif isinstance(config, cls):
-        base = dataclasses.asdict(config)
-    elif isinstance(config, dict):
-        base = dict(config)
-    else:
-        raise ConfigError(f"config must be a {cls.__name__} or a dict, got {type(config).__name__}")
-    base.update(overrides or {})
-    names = [f.name for f in dataclasses.fields(cls)]
-    unknown = sorted(set(base) - set(names))
-    what = f"{owner!r} ({cls.__name__})" if owner else cls.__name__
-    if unknown:
-        raise ConfigError(f"unknown config key(s) {', '.join(map(repr, unknown))} for {what}; "
-                          f"valid keys: {', '.join(names)}")
-    hints = typing.get_type_hints(cls)
-    cfg = cls(**{k: _check_type(cls, k, v, hints.get(k, Any)) for k, v in base.items()})
-    cfg.validate()
-    return cfg
 
 
 # ---------------------------------------------------------------------------------- base class
