@@ -26,6 +26,7 @@ and the position error along the travelled distance.
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import time
@@ -37,6 +38,7 @@ from typing import Any
 import numpy as np
 import typer
 
+from eval.engines import import_ray, process_pool
 from eval.options import load_name_configs, split_names
 from eval.results import ResultsTable, markdown_table
 
@@ -215,8 +217,7 @@ def default_sequences(cache: Path | None = None, progress: bool = True) -> list[
 
 
 def _run_ray(jobs: list[DriftJob], out: Path, address: str | None) -> Any:
-    import ray
-
+    ray = import_ray()
     ray.init(address=address, ignore_reinit_error=True, include_dashboard=False,
              log_to_driver=False)
     remote = ray.remote(run_job)
@@ -239,17 +240,7 @@ def _run_local(jobs: list[DriftJob], out: Path, workers: int) -> Any:
             except Exception as exc:
                 yield j, None, exc
         return
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-
-    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
-        futures = {pool.submit(run_job, j, str(out)): j for j in jobs}
-        for fut in as_completed(futures):
-            j = futures[fut]
-            try:
-                yield j, fut.result(), None
-            except Exception as exc:
-                yield j, None, exc
+    yield from process_pool(functools.partial(run_job, out=str(out)), jobs, workers)
 
 
 def run_study(

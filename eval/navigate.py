@@ -62,6 +62,7 @@ import numpy as np
 import typer
 
 from eval.controller import PurePursuit, PurePursuitConfig
+from eval.engines import import_ray, process_pool
 from eval.options import load_name_configs, split_names
 from eval.results import ResultsTable, markdown_table
 
@@ -662,34 +663,15 @@ def _run_local(jobs: list[NavJob], planner_names: list[str], settings: NavSettin
         finally:
             runner.close()
         return
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-
-    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"), initializer=_pool_init,
-                             initargs=(planner_names, settings, configs, str(out))) as pool:
-        futures = {pool.submit(_pool_run, j): j for j in jobs}
-        for fut in as_completed(futures):
-            j = futures[fut]
-            try:
-                yield j, fut.result(), None
-            except Exception as exc:
-                yield j, None, exc
-
-
-def _import_ray() -> Any:
-    try:
-        import ray
-    except ImportError:
-        raise typer.BadParameter("--engine ray needs Ray, which is not installed: pip install ray "
-                                 "(or pip install 'logogeo[ray]'); or use --engine local") from None
-    return ray
+    yield from process_pool(_pool_run, jobs, workers, initializer=_pool_init,
+                            initargs=(planner_names, settings, configs, str(out)))
 
 
 def _run_ray(jobs: list[NavJob], planner_names: list[str], settings: NavSettings, configs: dict[str, Any],
              out: Path, workers: int, address: str | None
              ) -> Iterator[tuple[NavJob, dict[str, Any] | None, BaseException | None]]:
     """One actor per worker; each loads its planners (and their checkpoints) once and runs many episodes."""
-    ray = _import_ray()
+    ray = import_ray()
     ray.init(address=address, ignore_reinit_error=True, include_dashboard=False, log_to_driver=False)
 
     @ray.remote
@@ -788,7 +770,7 @@ def run_navigation(
     if engine not in ("local", "ray"):
         raise typer.BadParameter(f"--engine must be 'local' or 'ray', got {engine!r}")
     if engine == "ray":
-        _import_ray()
+        import_ray()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     stamp = {"seed": int(seed), "settings": settings.to_dict(), "configs": configs,

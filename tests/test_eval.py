@@ -99,3 +99,29 @@ def test_drift_cli_help() -> None:
 
     result = CliRunner().invoke(app, ["drift", "--help"])
     assert result.exit_code == 0 and "--localizers" in result.output
+
+
+def test_drift_study_process_pool_matches_in_process(tmp_path: Path) -> None:
+    from eval.drift import run_study
+
+    seq = _straight_sequence(tmp_path / "straight", n=12)
+    one = run_study([seq], ["oracle", "dead-reckoning"], tmp_path / "a", progress=False, plots=False)
+    two = run_study([seq], ["oracle", "dead-reckoning"], tmp_path / "b", workers=2,
+                    progress=False, plots=False)
+    key = lambda r: r["localizer"]  # noqa: E731
+    for r1, r2 in zip(sorted(one, key=key), sorted(two, key=key), strict=True):
+        assert r1["ate_rmse_m"] == pytest.approx(r2["ate_rmse_m"], abs=1e-12)
+
+
+def test_drift_ray_engine_without_ray_says_how_to_install(tmp_path: Path) -> None:
+    import importlib.util
+
+    import typer
+
+    from eval.drift import run_study
+
+    if importlib.util.find_spec("ray") is not None:
+        pytest.skip("ray is installed")
+    seq = _straight_sequence(tmp_path / "straight", n=5)
+    with pytest.raises(typer.BadParameter, match="pip install ray"):
+        run_study([seq], ["oracle"], tmp_path / "out", engine="ray", progress=False)
