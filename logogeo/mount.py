@@ -28,14 +28,13 @@ current chassis frame.
 from __future__ import annotations
 
 import math
-import numbers
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from logogeo.camera import PinholeCamera
+from logogeo.camera import PinholeCamera, _check_finite
 from logogeo.lie import SE2, SE3
 
 __all__ = [
@@ -50,15 +49,6 @@ __all__ = [
 
 # Pitch at which the camera looks straight down/up; the decomposition is singular there.
 _MAX_ABS_PITCH = math.pi / 2
-
-
-def _finite(name: str, value: object) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise TypeError(f"{name} must be a real number, got {type(value).__name__} {value!r}")
-    v = float(value)
-    if not math.isfinite(v):
-        raise ValueError(f"{name} must be finite, got {v!r}")
-    return v
 
 
 def _rotation_base_cam(pitch: float) -> NDArray[np.float64]:
@@ -120,9 +110,9 @@ class CameraMount:
     forward: float = 0.0
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "height", _finite("height", self.height))
-        object.__setattr__(self, "pitch", _finite("pitch", self.pitch))
-        object.__setattr__(self, "forward", _finite("forward", self.forward))
+        object.__setattr__(self, "height", _check_finite("height", self.height))
+        object.__setattr__(self, "pitch", _check_finite("pitch", self.pitch))
+        object.__setattr__(self, "forward", _check_finite("forward", self.forward))
         if not abs(self.pitch) < _MAX_ABS_PITCH:
             raise ValueError(
                 f"pitch must be in (-pi/2, pi/2) radians (positive = down), got {self.pitch!r}"
@@ -293,7 +283,7 @@ def decompose(T_world_cam: SE3, forward: float = 0.0) -> MountDecomposition:
     returned SE2 is float64 numpy).
     """
     T_world_cam = _check_se3("T_world_cam", T_world_cam)
-    forward = _finite("forward", forward)
+    forward = _check_finite("forward", forward)
     M = _to_numpy(T_world_cam.as_matrix())
     R = M[..., :3, :3]
     p = M[..., :3, 3]

@@ -27,6 +27,7 @@ from evo.core.trajectory import PoseTrajectory3D  # noqa: E402
 from evo.tools import file_interface as evo_files  # noqa: E402
 
 from _shared import DATA_ROOT, needs  # noqa: E402
+from test_trajectory import random_matrices  # noqa: E402
 
 TUM_DIR = DATA_ROOT / "tum_trajectories"
 needs_data = needs("tum_trajectories")
@@ -45,13 +46,6 @@ STATS = ("rmse", "mean", "median", "std", "min", "max")
 # ---------------------------------------------------------------------------------------------
 
 
-def random_matrices(rng: np.random.Generator, n: int, step: float = 0.1) -> np.ndarray:
-    rv = np.cumsum(rng.normal(scale=0.05, size=(n, 3)), axis=0)
-    pos = np.cumsum(rng.normal(scale=step, size=(n, 3)), axis=0)
-    M = np.tile(np.eye(4), (n, 1, 1))
-    M[:, :3, :3] = Rotation.from_rotvec(rv).as_matrix()
-    M[:, :3, 3] = pos
-    return M
 
 
 def noisy_pair(
