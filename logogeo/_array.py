@@ -142,3 +142,10 @@ def any_nan(xp: Any, x: Array) -> bool:
     if xp is np:
         return bool(np.isnan(x).any())
     return bool(xp.any(xp.isnan(x)))
+
+
+def max_abs(xp: Any, x: Array) -> float:
+    """``max(|x|)`` as a Python float, for validity checks (outside autograd: no grad warning)."""
+    if is_torch(x):
+        x = x.detach()
+    return float(xp.max(xp.abs(x)))

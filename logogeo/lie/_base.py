@@ -35,9 +35,10 @@ import numpy as np
 from logogeo._array import (
     Array,
     any_nan,
-    device_of,
     as_float_array,
+    device_of,
     make_readonly,
+    max_abs,
     namespace,
     resolve_dtype,
 )
@@ -560,7 +561,7 @@ class SEBase(LieGroup):
             err = 0.0
             if math.prod(M.shape[:-2]) > 0:
                 expect = xp.asarray([0.0] * n + [1.0], dtype=M.dtype, device=device_of(M))
-                err = float(xp.max(xp.abs(M[..., n, :] - expect)))
+                err = max_abs(xp, M[..., n, :] - expect)
             if err > tol:
                 raise ValueError(f"{cls.__name__}.from_matrix: last row must be [0 ... 0 1] (max deviation {err:.3g} > atol {tol:.3g}); pass project=True to ignore it")
         rot = cls.Rot.from_matrix(M[..., :n, :n], project=project, atol=atol)

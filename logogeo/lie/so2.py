@@ -11,7 +11,7 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
-from logogeo._array import Array, as_float_array, namespace
+from logogeo._array import Array, as_float_array, max_abs, namespace
 from logogeo.lie._base import (
     Comps,
     SOBase,
@@ -82,9 +82,9 @@ class SO2(SOBase):
             if math.prod(R.shape):
                 tol = default_atol(R.dtype) if atol is None else atol
                 err = max(
-                    float(xp.max(xp.abs(r00 - r11))),
-                    float(xp.max(xp.abs(r01 + r10))),
-                    float(xp.max(xp.abs(r00 * r00 + r10 * r10 - 1.0))),
+                    max_abs(xp, r00 - r11),
+                    max_abs(xp, r01 + r10),
+                    max_abs(xp, r00 * r00 + r10 * r10 - 1.0),
                 )
                 if err > tol:
                     raise ValueError(f"SO2.from_matrix: not a rotation matrix (deviation {err:.3g} > atol {tol:.3g}); pass project=True to project onto SO(2)")

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from logogeo._array import Array, as_float_array, namespace
+from logogeo._array import Array, as_float_array, max_abs, namespace
 from logogeo.lie._base import (
     Comps,
     SOBase,
@@ -187,8 +187,8 @@ class SO3(SOBase):
             tol = default_atol(R.dtype) if atol is None else atol
             RtR = xp.matrix_transpose(R) @ R if hasattr(xp, "matrix_transpose") else xp.linalg.matrix_transpose(R) @ R
             eye = xp.eye(3, dtype=R.dtype, device=None if xp is np else R.device)
-            err = float(xp.max(xp.abs(RtR - eye)))
-            det_err = float(xp.max(xp.abs(xp.linalg.det(R) - 1.0)))
+            err = max_abs(xp, RtR - eye)
+            det_err = max_abs(xp, xp.linalg.det(R) - 1.0)
             if err > tol or det_err > tol:
                 raise ValueError(
                     f"SO3.from_matrix: not a rotation matrix (max |R^T R - I| = {err:.3g}, max |det R - 1| = {det_err:.3g}, atol {tol:.3g}); pass project=True to project onto SO(3)"
