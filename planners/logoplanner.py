@@ -1,0 +1,209 @@
+"""``logoplanner``: the end-to-end LoGoPlanner, no external localizer.
+
+The implicit localizer's geometry backbone (:mod:`localizers.implicit.model`, a transformer over a
+window of the last ``N`` = 4 RGB-D frames) is bundled inside this planner's checkpoint (its weights
+under ``backbone.``; stage 1 of the training), so the planner is self-contained. One call of
+:meth:`LoGoPlanner.plan`, top to bottom:
+
+1. the frame is resampled to the backbone's input (:func:`localizers.implicit.preprocess.resize_rgbd`)
+   and appended to the window (the first windows repeat the first frame);
+2. the backbone gives **pose features** ``(N, C_b)`` (one per frame), **point features** ``(N, P, C_b)``
+   (one per image patch) and its point-cloud head's world points, in the current chassis frame;
+3. its odometry head (the chassis pose of the previous frame in the current one; the camera head for a
+   backbone trained ``--no-odometry``) is chained into the planner's own planar pose, and the goal,
+   given **once in the start chassis frame and never updated** (the official evaluation), is moved
+   into the current chassis frame with it. The ``estimate`` handed to :meth:`plan` is ignored;
+4. **state queries** cross-attend to the pose features, **geometry queries** to the last frame's point
+   features (each with an embedding of its patch's mean predicted 3-D point), and with the goal
+   embedding they form the planning context of the same diffusion head and critic as ``diffusion``
+   (:mod:`planners._learned`): 16 DDIM samples, ranked by the critic, turn in place below ``min_score``.
+
+torch is imported by this module; the backbone comes from :mod:`localizers.implicit` (the one place a
+planner imports a localizer).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from planners._learned import HeadConfig, LearnedConfig, LearnedPlanner, PlanningHead, goal_token_features
+from planners.base import Plan, PlanStatus
+
+__all__ = ["LoGoConfig", "LoGoPlanner", "LoGoModel", "backbone_features", "patch_points"]
+
+
+def patch_points(world_points: torch.Tensor, depth: torch.Tensor, patch: int) -> torch.Tensor:
+    """Mean predicted 3-D point of every patch over its valid pixels: ``(B, H, W, 3)``, ``(B, H, W)`` -> ``(B, P, 3)``."""
+    B, H, W, _ = world_points.shape
+    r, c = H // patch, W // patch
+    v = (depth > 0).to(world_points.dtype)[..., None]
+    s = (world_points * v).view(B, r, patch, c, patch, 3).sum(dim=(2, 4))
+    n = v.view(B, r, patch, c, patch, 1).sum(dim=(2, 4)).clamp(min=1.0)
+    return (s / n).reshape(B, r * c, 3)
+
+
+def backbone_features(backbone: nn.Module, rgb: torch.Tensor, depth: torch.Tensor, rays: torch.Tensor,
+                      odometry_head: bool = True) -> dict[str, torch.Tensor]:
+    """The backbone's outputs the planner uses, for windows ``rgb (B, N, H, W, 3)`` in [0, 1] and ``depth (B, N, H, W)``.
+
+    Returns ``pose_features (B, N, C_b)``, ``point_features (B, P, C_b)`` (last frame),
+    ``patch_points (B, P, 3)`` (last frame, metres, current chassis frame) and ``previous (B, 3)``:
+    the previous frame's chassis pose ``(x, y, yaw)`` in the current chassis frame.
+    """
+    out = backbone(rgb, depth, rays)
+    p = backbone.config.patch
+    if odometry_head:
+        prev = out["chassis"][:, -2]
+    else:  # derive the chassis motion from the camera head (as the implicit localizer does)
+        T = out["T_L_cam"]
+        rel = T[:, -2] @ torch.linalg.inv(T[:, -1])
+        prev = torch.stack([rel[:, 0, 3], rel[:, 1, 3], torch.atan2(rel[:, 1, 0], rel[:, 0, 0])], -1)
+    return {"pose_features": out["pose_features"], "point_features": out["point_features"][:, -1],
+            "patch_points": patch_points(out["world_points"][:, -1], depth[:, -1], p), "previous": prev}
+
+
+class LoGoModel(nn.Module):
+    """Backbone + query encoders + the shared :class:`PlanningHead`.
+
+    :meth:`context` takes cached backbone features (training: the backbone is frozen, its features
+    are computed once); :meth:`features` runs the backbone.
+    """
+
+    def __init__(self, head: HeadConfig, backbone_config: Any) -> None:
+        super().__init__()
+        from localizers.implicit.model import ImplicitGeometryModel
+
+        self.backbone = ImplicitGeometryModel(backbone_config)
+        Cb, C = backbone_config.dim, head.dim
+        self.pose_in = nn.Sequential(nn.LayerNorm(Cb), nn.Linear(Cb, C))
+        self.pose_pos = nn.Parameter(torch.randn(backbone_config.window, C) * 0.02)
+        self.point_in = nn.Sequential(nn.LayerNorm(Cb), nn.Linear(Cb, C))
+        self.xyz_in = nn.Sequential(nn.Linear(3, C), nn.GELU(), nn.Linear(C, C))
+        self.point_pos = nn.Parameter(torch.randn(backbone_config.patches, C) * 0.02)
+        self.head = PlanningHead(head)
+
+    def context(self, pose_features: torch.Tensor, point_features: torch.Tensor, patch_xyz: torch.Tensor,
+                goal: torch.Tensor) -> torch.Tensor:
+        state = self.pose_in(pose_features) + self.pose_pos
+        geom = self.point_in(point_features) + self.xyz_in(patch_xyz.clamp(-10.0, 10.0) / 3.0) + self.point_pos
+        return self.head.context(state, geom, goal)
+
+
+def _compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    c, s = math.cos(a[2]), math.sin(a[2])
+    th = a[2] + b[2]
+    return np.array([a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], math.atan2(math.sin(th), math.cos(th))])
+
+
+def _inverse(a: np.ndarray) -> np.ndarray:
+    c, s = math.cos(a[2]), math.sin(a[2])
+    return np.array([-(c * a[0] + s * a[1]), -(-s * a[0] + c * a[1]), -a[2]])
+
+
+@dataclass
+class LoGoConfig(LearnedConfig):
+    """Options of ``logoplanner`` (see :class:`planners._learned.LearnedConfig`).
+
+    Attributes:
+        max_step_translation, max_step_rotation: a backbone increment beyond these (metres, radians per
+            frame) is replaced by the previous one (constant velocity).
+    """
+
+    max_step_translation: float = 0.2
+    max_step_rotation: float = 0.3
+
+
+class LoGoPlanner(LearnedPlanner):
+    """End-to-end planner on the implicit backbone (see the module docstring). Ignores the estimate."""
+
+    name = "logoplanner"
+    variant = "logoplanner"
+    Config = LoGoConfig
+
+    def __init__(self, config: LoGoConfig | dict[str, Any] | None = None, **overrides: Any) -> None:
+        from localizers.implicit.model import ModelConfig
+
+        super().__init__(config, **overrides)
+        state, meta = self._load()
+        self.meta = meta
+        bcfg = meta["backbone_config"]
+        self.model = LoGoModel(HeadConfig.from_dict(meta["head"]), ModelConfig(**bcfg))
+        self.model.load_state_dict(state, strict=True)
+        self.model.eval()
+        self.odometry_head = bool(meta.get("backbone_heads", {}).get("odometry", True))
+        self._reset()
+
+    def _reset(self) -> None:
+        super()._reset()
+        self._hist: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=self.model.backbone.config.window)
+        self.pose = np.zeros(3)  # the planner's own T_start_base (x, y, yaw), from the backbone's odometry
+        self._velocity = np.zeros(3)
+        self._rays = None
+
+    def plan(self, frame: Any, estimate: Any = None) -> Plan:
+        """Plan from the frame alone (``estimate`` is ignored: no external localizer)."""
+        if self.camera is None:
+            raise RuntimeError("LoGoPlanner.plan() called before reset(camera, mount, goal_start)")
+        t0 = time.perf_counter()
+        self.steps += 1
+        with torch.inference_mode():
+            feats = self._features(frame)
+        goal = self.goal_current()
+        if feats is None:
+            p = self._turn_in_place(goal, np.zeros((0, 0, 3)), np.zeros(0), {"reason": "bad frame"})
+        elif float(np.hypot(*goal)) <= self.config.goal_tolerance:
+            p = Plan(np.zeros((1, 3)), status=PlanStatus.REACHED, cost=0.0)
+        else:
+            with torch.inference_mode():
+                hc = self.model.head.cfg
+                ctx = self.model.context(feats["pose_features"], feats["point_features"], feats["patch_points"],
+                                         torch.from_numpy(goal_token_features(goal, hc.goal_scale))[None])
+                p = self._select(ctx, goal, {"pose": self.pose.copy()})
+        p.goal = goal
+        p.info.setdefault("pose", self.pose.copy())
+        p.seconds = time.perf_counter() - t0
+        return p
+
+    def goal_current(self) -> np.ndarray:
+        """The goal in the current chassis frame through the planner's own odometry."""
+        c, s = math.cos(self.pose[2]), math.sin(self.pose[2])
+        d = self.goal_start - self.pose[:2]
+        return np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1]])
+
+    def _features(self, frame: Any) -> dict[str, torch.Tensor] | None:
+        from localizers.implicit.preprocess import ray_grid, resize_rgbd
+
+        bb = self.model.backbone
+        cfg = bb.config
+        try:
+            depth = np.asarray(frame.depth, dtype=np.float32)
+            rgb, d = resize_rgbd(np.asarray(frame.rgb), depth, cfg.width, cfg.height)
+        except Exception:
+            self.pose = _compose(self.pose, self._velocity)
+            return None
+        if self._rays is None:
+            self._rays = torch.from_numpy(ray_grid(self.camera.resized(cfg.width, cfg.height)))
+        first = len(self._hist) == 0
+        self._hist.append((rgb, d))
+        items = list(self._hist)
+        items = [items[0]] * (cfg.window - len(items)) + items
+        r = torch.from_numpy(np.stack([i[0] for i in items])[None]).float().div_(255.0)
+        dd = torch.from_numpy(np.stack([i[1] for i in items])[None])
+        f = backbone_features(bb, r, dd, self._rays, self.odometry_head)
+        if not first:
+            inc = _inverse(f["previous"][0].double().numpy())  # T_{k-1}_k
+            c: LoGoConfig = self.config  # type: ignore[assignment]
+            if not (np.isfinite(inc).all() and math.hypot(inc[0], inc[1]) <= c.max_step_translation
+                    and abs(inc[2]) <= c.max_step_rotation):
+                inc = self._velocity
+            self.pose = _compose(self.pose, inc)
+            self._velocity = inc
+        return f

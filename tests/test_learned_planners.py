@@ -1,0 +1,292 @@
+"""The learned planners (``diffusion``, ``logoplanner``): action algebra, schedule, sampling, geometry tokens,
+critic negatives, the shipped checkpoints, a planning step, and (slow) training, resuming and a closed loop."""
+
+from __future__ import annotations
+
+import math
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+pytest.importorskip("safetensors")
+torch.set_num_threads(1)
+
+import planners  # noqa: E402
+from planners import _learned as L  # noqa: E402
+from planners.base import Plan, PlanStatus  # noqa: E402
+
+CKPT = Path(L.CHECKPOINTS)
+
+
+def _camera():
+    from logogeo.camera import PinholeCamera
+
+    return PinholeCamera.from_fov(160, 120, math.radians(58.0))
+
+
+def _mount():
+    from logogeo.mount import CameraMount
+
+    return CameraMount(height=0.6, pitch=math.radians(10.0))
+
+
+def _wall_depth(camera, mount, wall_x: float, y_range=(-10.0, 10.0)) -> np.ndarray:
+    """Depth of a flat floor plus a wall ``x = wall_x`` (chassis frame) over ``y_range``, 2 m tall."""
+    R = mount.R_base_cam
+    t = np.array([mount.forward, 0.0, mount.height])
+    rays = camera.rays.astype(np.float64) @ R.T
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s_floor = np.where(rays[..., 2] < 0, -t[2] / rays[..., 2], np.inf)
+        s_wall = np.where(rays[..., 0] > 0, (wall_x - t[0]) / rays[..., 0], np.inf)
+    hit = t + s_wall[..., None] * rays
+    ok = (hit[..., 1] >= y_range[0]) & (hit[..., 1] <= y_range[1]) & (hit[..., 2] <= 2.0) & (hit[..., 2] >= 0)
+    s = np.minimum(s_floor, np.where(ok, s_wall, np.inf))
+    return np.where(np.isfinite(s) & (s < 20), s, 0.0).astype(np.float32)
+
+
+def _frame_and_estimate(depth, camera, mount, xytheta=(0.0, 0.0, 0.0), index=0):
+    from localizers.base import Estimate, Status
+    from logogeo.io import RGBDFrame
+    from logogeo.lie import SE2, SE3
+
+    T_world_base = SE3.from_planar(SE2.from_xytheta(*xytheta))
+    T_world_cam = mount.camera_from_base(T_world_base)
+    rng = np.random.default_rng(index)
+    rgb = rng.integers(0, 255, depth.shape + (3,), dtype=np.uint8)
+    frame = RGBDFrame(timestamp=0.1 * index, rgb=rgb, depth=depth, camera=camera, T_world_cam=T_world_cam, index=index)
+    est = Estimate(T_world_cam=T_world_cam, status=Status.TRACKING, seconds=0.0, T_world_base=T_world_base,
+                   planar=T_world_base.to_planar(), mount=mount, index=index)
+    return frame, est
+
+
+# ------------------------------------------------------------------------------ actions, negatives, labels
+def test_actions_poses_round_trip():
+    rng = np.random.default_rng(0)
+    a = np.stack([rng.uniform(0, 0.2, 8), rng.uniform(-0.02, 0.02, 8), rng.uniform(-0.2, 0.2, 8)], -1)
+    P = L.actions_to_poses(a)
+    assert P.shape == (9, 3) and np.allclose(P[0], 0)
+    assert np.allclose(L.poses_to_actions(P), a, atol=1e-12)
+    # batched and in torch (the critic's chain) the same
+    Pt = L._chain(torch.tensor(a[None], dtype=torch.float64))[0].numpy()
+    assert np.allclose(Pt[:, :2], P[1:, :2], atol=1e-9)
+
+
+def test_straight_actions_go_forward_and_turns_stay_in_place():
+    P = L.actions_to_poses(np.tile([0.2, 0.0, 0.0], (4, 1)))
+    assert np.allclose(P[-1], [0.8, 0.0, 0.0])
+    P = L.actions_to_poses(np.tile([0.0, 0.0, 0.2], (4, 1)))
+    assert np.allclose(P[-1, :2], 0.0) and math.isclose(P[-1, 2], 0.8)
+
+
+def test_rotated_negatives_leave_smoothly_and_turn_by_at_most_60_degrees():
+    rng = np.random.default_rng(1)
+    expert = np.tile([0.2, 0.0, 0.0], (8, 1))
+    neg = L.rotated_negatives(expert, rng, 50)
+    assert neg.shape == (50, 8, 3)
+    P = L.actions_to_poses(neg)
+    end = np.degrees(np.arctan2(P[:, -1, 1], P[:, -1, 0]))
+    assert (np.abs(end) <= 60.0 + 1e-6).all() and (np.abs(end) >= 10.0 - 1e-6).all()
+    assert (end > 0).any() and (end < 0).any()  # both sides
+    assert np.allclose(np.linalg.norm(P[:, -1, :2], axis=1), 1.6, atol=1e-6)  # rotation keeps the distance
+    assert np.all(np.abs(P[:, 1, 2]) < math.radians(31))  # the first step bends gently
+
+
+def test_clearance_label_is_zero_at_contact_and_one_when_clear():
+    lab = L.clearance_label(np.array([0.0, 0.25, 0.4, 0.55, 2.0]))
+    assert lab[0] == 0 and lab[1] == 0 and 0 < lab[2] < 1 and lab[3] == pytest.approx(1.0) and lab[4] == 1
+
+
+# ------------------------------------------------------------------------------ schedule and sampling
+def test_cosine_schedule_is_monotone_from_clean_to_noise():
+    s = L.CosineSchedule(100)
+    ab = s.alpha_bar.numpy()
+    assert ab.shape == (100,) and ab[0] > 0.99 and ab[-1] < 1e-3 and (np.diff(ab) < 0).all()
+    assert s.ddim_levels(10)[0] == 99 and s.ddim_levels(10)[-1] == 0 and len(s.ddim_levels(10)) == 10
+
+
+def test_ddim_samples_are_clipped_and_the_head_trains():
+    torch.manual_seed(0)
+    cfg = L.HeadConfig(dim=32, heads=2, horizon=4, diffusion_steps=20, sample_steps=4)
+    head = L.PlanningHead(cfg)
+    ctx = head.context(torch.randn(2, 5, 32), torch.randn(2, 7, 32), torch.randn(2, 5))
+    assert ctx.shape == (2, cfg.n_state + cfg.n_geometry + 1, 32)
+    x = head.sample(ctx[:1], 16)
+    assert x.shape == (16, 4, 3) and x.abs().max() <= 1.0
+    # a fixed target is learnt: the loss falls
+    a = torch.full((8, 4, 3), 0.5)
+    cands, labels = a[:, None].repeat(1, 2, 1, 1), torch.tensor([[1.0, 0.0]]).repeat(8, 1)
+    cands[:, 1] = -0.5
+    opt = torch.optim.Adam(head.parameters(), 3e-3)
+    mem_s, mem_g, goal = torch.randn(8, 5, 32), torch.randn(8, 7, 32), torch.randn(8, 5)
+    first = None
+    for _ in range(40):
+        los = head.losses(head.context(mem_s, mem_g, goal), a, cands, labels)
+        tot = los["diffusion"] + los["critic"]
+        first = first if first is not None else float(tot.detach())
+        opt.zero_grad()
+        tot.backward()
+        opt.step()
+    assert float(tot.detach()) < 0.5 * first
+    with torch.no_grad():
+        ctx = head.context(mem_s[:1], mem_g[:1], goal[:1])
+        s = head.score(ctx, torch.stack([a[0], cands[0, 1]]))
+    assert s[0] > s[1]
+
+
+# ------------------------------------------------------------------------------ geometry tokens
+def test_bev_grid_places_a_wall_ahead_and_floor_around():
+    from planners.diffusion import GeometryConfig, bev_grid, frame_points
+
+    cam, mount, g = _camera(), _mount(), GeometryConfig()
+    depth = _wall_depth(cam, mount, 2.0)
+    obst, floor = frame_points(depth, cam.rays, mount.matrix_base_cam, g)
+    assert len(obst) > 10 and np.allclose(obst[:, 0], 2.0, atol=0.05)
+    assert len(floor) > 10 and (floor[:, 0] <= 2.0 + 1e-3).all()
+    bev = bev_grid([(obst, floor)], np.zeros((1, 3)), g)
+    col = int((2.0 - g.x_min) / g.resolution)
+    assert bev.shape == (2, 32, 32) and bev[0, :, col].max() > 0.5 and bev[0, :, :col - 1].max() == 0.0
+    # the same points seen from a frame 1 m further back land 1 m closer in the current frame
+    bev2 = bev_grid([(obst, floor)], np.array([[-1.0, 0.0, 0.0]]), g)
+    assert bev2[0, :, int((1.0 - g.x_min) / g.resolution)].max() > 0.5
+
+
+# ------------------------------------------------------------------------------ shipped checkpoints
+@pytest.mark.parametrize("variant", ["diffusion", "logoplanner"])
+def test_shipped_checkpoint_is_small_safetensors_with_config(variant):
+    path = CKPT / f"{variant}.safetensors"
+    assert path.exists(), f"{path} missing: train with `logogeo train planner --variant {variant} --ship`"
+    assert path.stat().st_size <= 10 * 2**20
+    meta = L.read_metadata(path)
+    assert meta["format"] == L.FORMAT and meta["variant"] == variant
+    assert meta["head"]["horizon"] >= 8 and meta["summary"]["train_seconds"] <= 30 * 60
+
+
+def test_registry_creates_both_learned_planners():
+    assert {"diffusion", "logoplanner"} <= set(planners.available())
+    with pytest.raises(planners.ConfigError):
+        planners.create("diffusion", no_such_key=1)
+    with pytest.raises(ValueError, match="planner checkpoint"):
+        planners.create("diffusion", checkpoint=str(CKPT / "logoplanner.safetensors"))
+
+
+def _run_steps(name: str, steps: int = 6, wall_x: float = 3.0, goal=(5.0, 0.0)):
+    cam, mount = _camera(), _mount()
+    p = planners.create(name, seed=0)
+    p.reset(cam, mount, np.asarray(goal))
+    depth = _wall_depth(cam, mount, wall_x, (-0.6, 0.6))
+    plans, ms = [], []
+    for k in range(steps):
+        f, e = _frame_and_estimate(depth, cam, mount, index=k)
+        t0 = time.perf_counter()
+        plans.append(p.plan(f, e))
+        ms.append((time.perf_counter() - t0) * 1e3)
+    return p, plans, ms
+
+
+@pytest.mark.parametrize("name", ["diffusion", "logoplanner"])
+def test_a_planning_step_gives_16_ranked_candidates(name):
+    p, plans, ms = _run_steps(name)
+    pl = plans[-1]
+    assert isinstance(pl, Plan) and pl.status in (PlanStatus.OK, PlanStatus.NO_PATH)
+    hc = p.model.head.cfg
+    assert pl.candidates.shape == (16, hc.horizon + 1, 3) and pl.scores.shape == (16,)
+    assert ((pl.scores >= 0) & (pl.scores <= 1)).all()
+    assert np.allclose(pl.candidates[:, 0], 0.0)  # every candidate starts at the robot
+    assert np.isfinite(pl.waypoints).all() and np.allclose(pl.waypoints[0], 0.0)
+    if pl.status == PlanStatus.OK:  # the chosen plan is a candidate (possibly trimmed at the goal)
+        assert any(np.allclose(pl.waypoints, c[: len(pl.waypoints)]) for c in pl.candidates)
+    # steps are plausible unicycle motions: at most the top speed over a token
+    step = np.linalg.norm(np.diff(pl.candidates[..., :2], axis=1), axis=-1)
+    assert step.max() <= hc.action_scale[0] * math.sqrt(2) + 1e-6
+    assert statistics.median(ms[1:]) < 250  # the 50 ms bar is measured by bench/learned_planners.py
+
+
+def test_planning_is_seeded_and_reset_restores_the_noise():
+    _, a, _ = _run_steps("diffusion", steps=2)
+    _, b, _ = _run_steps("diffusion", steps=2)
+    assert np.allclose(a[-1].candidates, b[-1].candidates)
+
+
+def test_low_critic_scores_turn_in_place():
+    p = planners.create("diffusion", min_score=1.01)  # nothing passes: turn in place towards the goal
+    cam, mount = _camera(), _mount()
+    p.reset(cam, mount, np.array([0.0, 4.0]))
+    f, e = _frame_and_estimate(_wall_depth(cam, mount, 3.0), cam, mount)
+    pl = p.plan(f, e)
+    assert pl.status == PlanStatus.NO_PATH and np.allclose(pl.waypoints[:, :2], 0) and pl.waypoints[-1, 2] > 0
+
+
+def test_diffusion_follows_the_localizer_goal_and_logoplanner_ignores_it():
+    cam, mount = _camera(), _mount()
+    depth = _wall_depth(cam, mount, 6.0)
+    for name in ("diffusion", "logoplanner"):
+        p = planners.create(name)
+        p.reset(cam, mount, np.array([3.0, 0.0]))
+        f, e = _frame_and_estimate(depth, cam, mount, xytheta=(0.0, 0.0, math.pi / 2))
+        pl = p.plan(f, e)
+        if name == "diffusion":  # the estimate says we face +y: the goal is to the right
+            assert np.allclose(pl.goal, [0.0, -3.0], atol=1e-9)
+        else:  # its own odometry starts at the start frame: the goal is ahead, whatever the estimate
+            assert np.allclose(pl.goal, [3.0, 0.0], atol=1e-9)
+        pl = p.plan(f, None) if name == "logoplanner" else pl
+        assert np.isfinite(pl.waypoints).all()
+
+
+def test_diffusion_reaches_and_stops():
+    cam, mount = _camera(), _mount()
+    p = planners.create("diffusion")
+    p.reset(cam, mount, np.array([0.1, 0.0]))
+    f, e = _frame_and_estimate(_wall_depth(cam, mount, 3.0), cam, mount)
+    assert p.plan(f, e).status == PlanStatus.REACHED
+
+
+# ------------------------------------------------------------------------------ training (slow)
+@pytest.mark.slow
+def test_tiny_training_run_resumes_and_loads_into_the_planner(tmp_path):
+    from planners.train import DataConfig, TrainConfig, train
+
+    data = DataConfig(scenes=1, val_scenes=1, episodes=1, sample_every=8)
+    cfg = TrainConfig(variant="diffusion", steps=4, eval_every=4, batch=8, warmup=2, data=data)
+    r = train(cfg, tmp_path / "run", tmp_path / "data", progress=False)
+    assert r["step"] == 4 and (tmp_path / "run" / "model.safetensors").exists()
+    assert (tmp_path / "run" / "curves.png").exists() and (tmp_path / "run" / "metrics.jsonl").exists()
+    cfg2 = TrainConfig(variant="diffusion", steps=6, eval_every=100, batch=8, warmup=2, data=data)
+    r2 = train(cfg2, tmp_path / "run", tmp_path / "data", progress=False)  # resumes from last.pt
+    assert r2["step"] == 6
+    p = planners.create("diffusion", checkpoint=str(tmp_path / "run" / "model.safetensors"))
+    cam, mount = _camera(), _mount()
+    p.reset(cam, mount, np.array([4.0, 0.0]))
+    f, e = _frame_and_estimate(_wall_depth(cam, mount, 3.0), cam, mount)
+    assert p.plan(f, e).candidates.shape[0] == 16
+
+
+@pytest.mark.slow
+def test_tiny_logoplanner_stage2_bundles_the_backbone(tmp_path):
+    from planners.train import DataConfig, TrainConfig, train
+
+    data = DataConfig(scenes=1, val_scenes=1, episodes=1, sample_every=8)
+    cfg = TrainConfig(variant="logoplanner", steps=3, eval_every=3, batch=8, warmup=2, data=data)
+    train(cfg, tmp_path / "run", tmp_path / "data", progress=False)
+    meta = L.read_metadata(tmp_path / "run" / "model.safetensors")
+    assert meta["variant"] == "logoplanner" and meta["backbone_config"]["window"] == 4
+    p = planners.create("logoplanner", checkpoint=str(tmp_path / "run" / "model.safetensors"))
+    bb = p.model.backbone.state_dict()
+    from localizers.implicit.checkpoint import load_model
+
+    ref, _ = load_model(tmp_path / "data" / "backbone.safetensors")
+    assert all(torch.equal(bb[k], v) for k, v in ref.state_dict().items())  # stage 2 leaves the backbone frozen
+
+
+@pytest.mark.slow
+def test_diffusion_closed_loop_episode_runs():
+    from eval.navigate import EpisodeRunner, EpisodeSpec, NavJob, NavSettings
+
+    r = EpisodeRunner(["diffusion"], NavSettings(max_seconds=6.0))
+    row = r.run(NavJob("diffusion", "oracle", EpisodeSpec("home", 0, 0)))
+    r.close()
+    assert row["outcome"] in ("success", "timeout", "collision", "stuck") and row["steps"] > 0
+    assert row["path_length_m"] > 0.2  # it moves
