@@ -125,3 +125,17 @@ def test_drift_ray_engine_without_ray_says_how_to_install(tmp_path: Path) -> Non
     seq = _straight_sequence(tmp_path / "straight", n=5)
     with pytest.raises(typer.BadParameter, match="pip install ray"):
         run_study([seq], ["oracle"], tmp_path / "out", engine="ray", progress=False)
+
+
+def test_cli_lists_every_command_and_forwards_train_planner_help() -> None:
+    from typer.testing import CliRunner
+
+    from eval.cli import app
+
+    runner = CliRunner()
+    top = runner.invoke(app, ["--help"])
+    assert top.exit_code == 0
+    for name in ("demo", "drift", "generate", "navigate", "train", "walkthrough"):
+        assert name in top.output
+    sub = runner.invoke(app, ["train", "planner", "--help"])
+    assert sub.exit_code == 0 and "--variant" in sub.output
