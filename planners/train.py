@@ -60,6 +60,7 @@ import typer
 
 from planners._learned import (
     CHECKPOINTS,
+    actions_to_poses,
     HeadConfig,
     clearance_label,
     goal_token_features,
@@ -68,6 +69,7 @@ from planners._learned import (
     rotated_negatives,
     save_checkpoint,
 )
+from planners._learned import _chain
 from planners.diffusion import DiffusionModel, GeometryConfig, bev_grid, frame_points, relative_poses
 
 __all__ = ["DataConfig", "TrainConfig", "build_data", "train", "train_planner", "TRAIN_SEED", "VARIANTS"]
@@ -253,8 +255,6 @@ def build_data(folder: str | os.PathLike[str], cfg: DataConfig = DataConfig(), b
                 acts = poses_to_actions(fut)
                 negs = rotated_negatives(acts, rng, cfg.negatives)
                 cands = np.concatenate([acts[None], negs])  # (M+1, K, 3)
-                from planners._learned import actions_to_poses
-
                 wps = actions_to_poses(cands)  # (M+1, K+1, 3) current frame
                 mid = 0.5 * (wps[:, 1:, :2] + wps[:, :-1, :2])
                 xy = np.concatenate([wps[:, 1:, :2], mid], 1)
@@ -397,8 +397,6 @@ def _validate(step_mod: _Step, data: _Data, rng_seed: int) -> dict[str, float]:
     else:
         ctx = m.context(b["pose_features"][sub], b["point_features"][sub], b["patch_points"][sub], gf[sub])
     a = m.head.sample(ctx, ctx.shape[0], generator=g) * scale
-    from planners._learned import _chain
-
     pa, pe = _chain(a)[..., :2], _chain(b["actions"][sub])[..., :2]
     err = (pa - pe).norm(dim=-1)
     out["val_ade_m"] = float(err.mean())
