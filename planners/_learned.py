@@ -34,7 +34,6 @@ torch is imported by this module (and the two planner modules) only.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from dataclasses import asdict, dataclass, fields
@@ -46,6 +45,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from logogeo.checkpoint import read_metadata, save_state_dict
 from planners.base import BasePlanner, ConfigError, Plan, PlannerConfig, PlanStatus
 
 __all__ = [
@@ -392,33 +392,7 @@ class PlanningHead(nn.Module):
 # ====================================================================================== checkpoints
 def save_checkpoint(model: nn.Module, path: str | os.PathLike[str], metadata: dict[str, Any]) -> Path:
     """Write ``model``'s state dict as safetensors (atomically) with JSON ``metadata`` (+ ``format``)."""
-    from safetensors.torch import save_file
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    state = {k: v.detach().to("cpu").contiguous() for k, v in model.state_dict().items()}
-    meta = {"format": FORMAT}
-    for k, v in metadata.items():
-        meta[k] = v if isinstance(v, str) else json.dumps(v, sort_keys=True)
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    save_file(state, str(tmp), metadata=meta)
-    os.replace(tmp, path)
-    return path
-
-
-def read_metadata(path: str | os.PathLike[str]) -> dict[str, Any]:
-    """The metadata of a planner checkpoint, JSON values decoded."""
-    from safetensors import safe_open
-
-    with safe_open(str(path), framework="pt") as f:
-        meta = dict(f.metadata() or {})
-    out: dict[str, Any] = {}
-    for k, v in meta.items():
-        try:
-            out[k] = json.loads(v)
-        except (TypeError, ValueError):
-            out[k] = v
-    return out
+    return save_state_dict(model, path, {"format": FORMAT, **metadata})
 
 
 def load_checkpoint(path: str | os.PathLike[str], variant: str) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:

@@ -18,6 +18,7 @@ from typing import Any
 import torch
 
 from localizers.implicit.model import ImplicitGeometryModel, ModelConfig
+from logogeo.checkpoint import read_metadata, save_state_dict
 
 __all__ = ["save_weights", "load_model", "read_metadata", "DEFAULT_CHECKPOINT", "FORMAT"]
 
@@ -28,33 +29,7 @@ DEFAULT_CHECKPOINT = Path(__file__).with_name("default.safetensors")
 
 def save_weights(model: ImplicitGeometryModel, path: str | os.PathLike[str], extra: dict[str, Any] | None = None) -> Path:
     """Write ``model``'s state (parameters and persistent buffers) to ``path`` atomically."""
-    from safetensors.torch import save_file
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    state = {k: v.detach().to("cpu").contiguous() for k, v in model.state_dict().items()}
-    meta = {"format": FORMAT, "model_config": model.config.to_json()}
-    for k, v in (extra or {}).items():
-        meta[k] = v if isinstance(v, str) else json.dumps(v, sort_keys=True)
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    save_file(state, str(tmp), metadata=meta)
-    os.replace(tmp, path)
-    return path
-
-
-def read_metadata(path: str | os.PathLike[str]) -> dict[str, Any]:
-    """The metadata of a checkpoint, JSON values decoded."""
-    from safetensors import safe_open
-
-    with safe_open(str(path), framework="pt") as f:
-        meta = dict(f.metadata() or {})
-    out: dict[str, Any] = {}
-    for k, v in meta.items():
-        try:
-            out[k] = json.loads(v)
-        except (TypeError, ValueError):
-            out[k] = v
-    return out
+    return save_state_dict(model, path, {"format": FORMAT, "model_config": model.config.to_json(), **(extra or {})})
 
 
 def load_model(path: str | os.PathLike[str] | None = None, device: str = "cpu") -> tuple[ImplicitGeometryModel, dict[str, Any]]:

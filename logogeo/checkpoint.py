@@ -1,0 +1,52 @@
+"""Model checkpoints as safetensors with JSON metadata: one writer and reader for every model.
+
+Weights are tensors only (no pickle). safetensors metadata values must be strings, so every
+non-string value is stored as JSON and decoded on reading. Writes are atomic (a temporary file
+next to the destination, then :func:`os.replace`). torch and safetensors are imported when a
+function is called, never by ``import logogeo``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+__all__ = ["save_state_dict", "read_metadata"]
+
+
+def save_state_dict(model: Any, path: str | os.PathLike[str], metadata: dict[str, Any]) -> Path:
+    """Write ``model.state_dict()`` (parameters and persistent buffers) to ``path`` atomically,
+    with ``metadata`` (strings kept, other values JSON-encoded). Returns the path."""
+    from safetensors.torch import save_file
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    state = {k: v.detach().to("cpu").contiguous() for k, v in model.state_dict().items()}
+    meta = {k: v if isinstance(v, str) else json.dumps(v, sort_keys=True) for k, v in metadata.items()}
+    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    try:
+        save_file(state, str(tmp), metadata=meta)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return path
+
+
+def read_metadata(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """The metadata of a checkpoint, JSON values decoded (other strings as they are)."""
+    from safetensors import safe_open
+
+    if not Path(path).is_file():
+        raise FileNotFoundError(f"checkpoint {path} does not exist")
+    with safe_open(str(path), framework="pt") as f:
+        meta = dict(f.metadata() or {})
+    out: dict[str, Any] = {}
+    for k, v in meta.items():
+        try:
+            out[k] = json.loads(v)
+        except (TypeError, ValueError):
+            out[k] = v
+    return out
