@@ -29,28 +29,13 @@ sys.path.insert(0, str(_ROOT))
 
 
 def _frames(family: str, n: int) -> tuple[list, list, object, object, np.ndarray]:
-    """Rendered frames and oracle estimates along the expert path of the benchmark's first episode."""
-    import localizers
-    from eval.navigate import EpisodeSpec, make_episode
-    from logogeo.io import RGBDFrame
-    from logogeo.sim import World
+    """The first ``n`` consecutive frames of bench/planners.py's episode, with oracle estimates."""
+    import importlib.util
 
-    spec = EpisodeSpec(family, 0, 0, 0)
-    scene, ep, mount = make_episode(spec)
-    world = World(scene, mount=mount)
-    loc = localizers.create("oracle")
-    loc.reset(world.camera, mount)
-    frames, ests = [], []
-    idx = np.arange(min(n, len(ep.poses)))  # consecutive frames: the planners' windows see real motion
-    for k, i in enumerate(idx):
-        world.set_pose(ep.poses[i])
-        rgb, depth = world.render()
-        f = RGBDFrame(timestamp=0.1 * k, rgb=rgb, depth=depth, camera=world.camera, T_world_cam=world.T_world_cam,
-                      index=k)
-        frames.append(f)
-        ests.append(loc.update(f))
-    world.close()
-    return frames, ests, world.camera, mount, ep.to_start_frame(ep.goal)
+    spec = importlib.util.spec_from_file_location("bench_planners", Path(__file__).with_name("planners.py"))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module._frames(family, n, consecutive=True)
 
 
 class _Timer:

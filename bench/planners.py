@@ -26,8 +26,10 @@ _ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(_ROOT))
 
 
-def _frames(family: str, n: int) -> tuple[list, list, object, object, np.ndarray]:
-    """Rendered frames and oracle estimates along the expert path of the benchmark's first episode."""
+def _frames(family: str, n: int, consecutive: bool = False) -> tuple[list, list, object, object, np.ndarray]:
+    """Rendered frames and oracle estimates along the expert path of the benchmark's first episode:
+    ``n`` frames spread over the path, or the first ``n`` in a row (``consecutive``: the learned
+    planners' windows then see real motion)."""
     import localizers
     from eval.navigate import EpisodeSpec, make_episode
     from logogeo.io import RGBDFrame
@@ -39,7 +41,8 @@ def _frames(family: str, n: int) -> tuple[list, list, object, object, np.ndarray
     loc = localizers.create("oracle")
     loc.reset(world.camera, mount)
     frames, ests = [], []
-    idx = np.linspace(0, len(ep.poses) - 1, min(n, len(ep.poses))).round().astype(int)
+    m = min(n, len(ep.poses))
+    idx = np.arange(m) if consecutive else np.linspace(0, len(ep.poses) - 1, m).round().astype(int)
     for k, i in enumerate(idx):
         world.set_pose(ep.poses[i])
         rgb, depth = world.render()
