@@ -167,6 +167,18 @@ class LocalizerConfig:
 
 
 # ---------------------------------------------------------------------------------- SE3 glue
+def planar_matrix(x: float, y: float, theta: float) -> np.ndarray:
+    """The 4x4 pose on the ground plane of a planar chassis pose (x, y, yaw)."""
+    from logogeo.lie import SE2, SE3
+
+    return np.asarray(SE3.from_planar(SE2.from_xytheta(x, y, theta)).as_matrix())
+
+
+def flatten_matrix(T: np.ndarray) -> np.ndarray:
+    """The planar part (x, y, yaw) of a 4x4 chassis pose, back on the ground plane (4x4)."""
+    return planar_matrix(T[0, 3], T[1, 3], math.atan2(T[1, 0], T[0, 0]))
+
+
 def as_matrix(T: Any) -> np.ndarray:
     """A 4x4 float64 matrix from an SE3 (``.as_matrix()``) or an array."""
     if hasattr(T, "as_matrix"):

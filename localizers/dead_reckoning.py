@@ -40,7 +40,9 @@ from localizers.base import (
     TrackingLocalizer,
     as_matrix,
     inv_se3,
+    planar_matrix,
 )
+from logogeo.lie import SO3
 
 __all__ = ["DeadReckoningConfig", "DeadReckoningLocalizer", "perturb_increment"]
 
@@ -75,23 +77,6 @@ class DeadReckoningConfig(LocalizerConfig):
                 raise ConfigError(f"{k} must be >= 0, got {getattr(self, k)}")
 
 
-def _planar_matrix(x: float, y: float, th: float) -> np.ndarray:
-    c, s = math.cos(th), math.sin(th)
-    T = np.eye(4)
-    T[:2, :2] = ((c, -s), (s, c))
-    T[0, 3], T[1, 3] = x, y
-    return T
-
-
-def _rotvec_matrix(r: np.ndarray) -> np.ndarray:
-    th = float(np.linalg.norm(r))
-    if th < 1e-12:
-        return np.eye(3)
-    k = r / th
-    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + math.sin(th) * K + (1 - math.cos(th)) * K @ K
-
-
 def perturb_increment(T_rel: np.ndarray, cfg: DeadReckoningConfig, rng: np.random.Generator,
                       planar: bool) -> np.ndarray:
     """Corrupt one relative motion (4x4) with the noise model of :class:`DeadReckoningConfig`."""
@@ -102,7 +87,7 @@ def perturb_increment(T_rel: np.ndarray, cfg: DeadReckoningConfig, rng: np.rando
         s_t = cfg.trans_noise_per_m * math.sqrt(d)
         s_r = cfg.rot_noise_per_rad * math.sqrt(abs(dth)) + cfg.rot_noise_per_m * math.sqrt(d)
         n = rng.standard_normal(3)
-        return _planar_matrix(
+        return planar_matrix(
             dx * (1 + cfg.scale_error) + s_t * n[0],
             dy * (1 + cfg.scale_error) + s_t * n[1],
             dth + cfg.yaw_drift_per_m * d + s_r * n[2],
@@ -114,7 +99,7 @@ def perturb_increment(T_rel: np.ndarray, cfg: DeadReckoningConfig, rng: np.rando
     s_r = cfg.rot_noise_per_rad * math.sqrt(ang) + cfg.rot_noise_per_m * math.sqrt(d)
     n = rng.standard_normal(6)
     out = np.eye(4)
-    out[:3, :3] = _rotvec_matrix(s_r * n[3:] + np.array([0, cfg.yaw_drift_per_m * d, 0])) @ T_rel[:3, :3]
+    out[:3, :3] = np.asarray(SO3.from_rotvec(s_r * n[3:] + np.array([0, cfg.yaw_drift_per_m * d, 0])).as_matrix()) @ T_rel[:3, :3]
     out[:3, 3] = t * (1 + cfg.scale_error) + s_t * n[:3]
     return out
 
@@ -125,7 +110,7 @@ def _odometry_increment(odo: Any) -> np.ndarray:
     a = np.asarray(odo, dtype=np.float64).reshape(-1)
     if a.shape != (3,) or not np.isfinite(a).all():
         raise RegistrationFailed(f"frame.odometry must be a finite (dx, dy, dtheta), got {odo!r}")
-    return _planar_matrix(*a)
+    return planar_matrix(*a)
 
 
 class DeadReckoningLocalizer(TrackingLocalizer):

@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from localizers.base import ConfigError, as_matrix, inv_se3
+from localizers.base import ConfigError, as_matrix, flatten_matrix, inv_se3, planar_matrix
 from localizers.oracle import OracleConfig, OracleLocalizer
 
 __all__ = ["DriftedConfig", "DriftedLocalizer"]
@@ -61,19 +61,6 @@ class DriftedConfig(OracleConfig):
             raise ConfigError(f"strength_pct must be a finite number >= 0, got {self.strength_pct}")
         if not self.rot_deg_per_pct >= 0:
             raise ConfigError(f"rot_deg_per_pct must be >= 0, got {self.rot_deg_per_pct}")
-
-
-def _planar(x: float, y: float, th: float) -> np.ndarray:
-    c, s = math.cos(th), math.sin(th)
-    T = np.eye(4)
-    T[:2, :2] = ((c, -s), (s, c))
-    T[0, 3], T[1, 3] = x, y
-    return T
-
-
-def _flatten(T: np.ndarray) -> np.ndarray:
-    """The planar part (x, y, yaw) of a 4x4 chassis pose as a 4x4 on the ground plane."""
-    return _planar(T[0, 3], T[1, 3], math.atan2(T[1, 0], T[0, 0]))
 
 
 def _rotvec(r: np.ndarray) -> np.ndarray:
@@ -103,7 +90,7 @@ class DriftedLocalizer(OracleLocalizer):
         T_odom_cam = super()._track(frame, None, np.eye(4))
         if self.mount is None:
             return T_odom_cam
-        return _flatten(self.T_world_odom @ T_odom_cam @ as_matrix(self.mount.T_cam_base))
+        return flatten_matrix(self.T_world_odom @ T_odom_cam @ as_matrix(self.mount.T_cam_base))
 
     def _start(self, frame: Any, depth: np.ndarray | None) -> None:
         super()._start(frame, depth)
@@ -122,7 +109,7 @@ class DriftedLocalizer(OracleLocalizer):
         s_r = math.radians(c.rot_deg_per_pct * c.strength_pct) * math.sqrt(d)
         if self.mount is not None:
             n = self._rng.standard_normal(3)
-            self._est = self._est @ rel @ _planar(s_t * n[0], s_t * n[1], s_r * n[2])
+            self._est = self._est @ rel @ planar_matrix(s_t * n[0], s_t * n[1], s_r * n[2])
             return inv_se3(self.T_world_odom) @ self._est @ as_matrix(self.mount.T_base_cam)
         n = self._rng.standard_normal(6)
         noise = np.eye(4)
