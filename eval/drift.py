@@ -154,7 +154,12 @@ def run_job(job: DriftJob, out: str | os.PathLike[str]) -> dict[str, Any]:
     period = float(np.median(np.diff(ts))) if len(ts) > 1 else math.nan
     mean_s = float(np.mean(seconds))
     folder = Path(out) / "trajectories" / job.name
-    write_tum(folder / f"{job.localizer}.txt", est_traj)
+    stem = job.localizer
+    if job.config:  # options in the name: runs of one localizer with other options do not collide
+        import hashlib
+
+        stem += "-" + hashlib.sha1(_config_text(job.config).encode()).hexdigest()[:8]
+    write_tum(folder / f"{stem}.txt", est_traj)
     if not (folder / "groundtruth.txt").exists():
         write_tum(folder / "groundtruth.txt", gt)
     return {
@@ -168,6 +173,7 @@ def run_job(job: DriftJob, out: str | os.PathLike[str]) -> dict[str, Any]:
         if smoothed else ate.rmse,
         "smoothed": smoothed,
         "config": _config_text(job.config),
+        "trajectory_file": f"{stem}.txt",
         "ate_planar_m": ate_planar,
         "rpe_trans_pct": None if dr is None else dr.trans_pct,
         "rpe_rot_deg_per_m": None if dr is None else dr.rot_deg_per_m,

@@ -78,7 +78,7 @@ def plot_drift_study(rows: list[dict[str, Any]], out: Path) -> list[Path]:
         ax_map.plot(gt.positions[:, 0], gt.positions[:, 1], "k-", lw=2, label="ground truth")
         dist = gt.cumulative_distances()
         for r in sorted(rs, key=lambda r: r["localizer"]):
-            p = folder / f"{r['localizer']}.txt"
+            p = folder / r.get("trajectory_file", f"{r['localizer']}.txt")
             if not p.exists():
                 continue
             est = read_tum(p)
