@@ -57,7 +57,7 @@ class ResultsTable:
 
     def key_of(self, row: dict[str, Any]) -> tuple[Any, ...]:
         """The job key of a row (or of a job description with the key fields)."""
-        return tuple(row[k] for k in self.key)
+        return tuple(row.get(k) for k in self.key)  # a row from an older key scheme never matches
 
     def done(self) -> set[tuple[Any, ...]]:
         """Keys of the jobs already in the table."""
