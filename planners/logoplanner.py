@@ -31,6 +31,8 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+
+from logogeo.lie import SE2
 import torch
 from torch import nn
 
@@ -95,17 +97,6 @@ class LoGoModel(nn.Module):
         state = self.pose_in(pose_features) + self.pose_pos
         geom = self.point_in(point_features) + self.xyz_in(patch_xyz.clamp(-10.0, 10.0) / 3.0) + self.point_pos
         return self.head.context(state, geom, goal)
-
-
-def _compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    c, s = math.cos(a[2]), math.sin(a[2])
-    th = a[2] + b[2]
-    return np.array([a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], math.atan2(math.sin(th), math.cos(th))])
-
-
-def _inverse(a: np.ndarray) -> np.ndarray:
-    c, s = math.cos(a[2]), math.sin(a[2])
-    return np.array([-(c * a[0] + s * a[1]), -(-s * a[0] + c * a[1]), -a[2]])
 
 
 @dataclass
@@ -187,7 +178,7 @@ class LoGoPlanner(LearnedPlanner):
             depth = np.asarray(frame.depth, dtype=np.float32)
             rgb, d = resize_rgbd(np.asarray(frame.rgb), depth, cfg.width, cfg.height)
         except Exception:
-            self.pose = _compose(self.pose, self._velocity)
+            self.pose = (SE2.from_xytheta(self.pose) @ SE2.from_xytheta(self._velocity)).xytheta
             return None
         if self._rays is None:
             self._rays = torch.from_numpy(ray_grid(self.camera.resized(cfg.width, cfg.height)))
@@ -199,11 +190,11 @@ class LoGoPlanner(LearnedPlanner):
         dd = torch.from_numpy(np.stack([i[1] for i in items])[None])
         f = backbone_features(bb, r, dd, self._rays, self.odometry_head)
         if not first:
-            inc = _inverse(f["previous"][0].double().numpy())  # T_{k-1}_k
+            inc = SE2.from_xytheta(f["previous"][0].double().numpy()).inverse().xytheta  # T_{k-1}_k
             c: LoGoConfig = self.config  # type: ignore[assignment]
             if not (np.isfinite(inc).all() and math.hypot(inc[0], inc[1]) <= c.max_step_translation
                     and abs(inc[2]) <= c.max_step_rotation):
                 inc = self._velocity
-            self.pose = _compose(self.pose, inc)
+            self.pose = (SE2.from_xytheta(self.pose) @ SE2.from_xytheta(inc)).xytheta
             self._velocity = inc
         return f

@@ -32,6 +32,8 @@ from typing import Any
 
 import numpy as np
 
+from logogeo.lie import SE2
+
 from localizers.base import ConfigError, Estimate, LocalizerConfig, Status, make_config
 
 __all__ = ["ImplicitConfig", "ImplicitLocalizer"]
@@ -59,17 +61,6 @@ class ImplicitConfig(LocalizerConfig):
         super().validate()
         if self.threads < 0:
             raise ConfigError(f"threads must be >= 0, got {self.threads}")
-
-
-def _planar_compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    c, s = math.cos(a[2]), math.sin(a[2])
-    th = a[2] + b[2]
-    return np.array([a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], math.atan2(math.sin(th), math.cos(th))])
-
-
-def _planar_inverse(a: np.ndarray) -> np.ndarray:
-    c, s = math.cos(a[2]), math.sin(a[2])
-    return np.array([-(c * a[0] + s * a[1]), -(-s * a[0] + c * a[1]), -a[2]])
 
 
 class ImplicitLocalizer:
@@ -153,11 +144,11 @@ class ImplicitLocalizer:
             if first:
                 inc = np.zeros(3)
             else:
-                inc = _planar_inverse(chassis[-2])  # T_{k-1}_k
+                inc = SE2.from_xytheta(chassis[-2]).inverse().xytheta  # T_{k-1}_k
                 if not (np.all(np.isfinite(inc)) and math.hypot(inc[0], inc[1]) <= self.config.max_step_translation
                         and abs(inc[2]) <= self.config.max_step_rotation):
                     raise ValueError(f"implausible increment {inc}")
-            self._pose = _planar_compose(self._pose, inc)
+            self._pose = (SE2.from_xytheta(self._pose) @ SE2.from_xytheta(inc)).xytheta
             self._velocity = inc
             self._update_mount(T_L_cam[-1])
             if goal_in is not None:
@@ -174,7 +165,7 @@ class ImplicitLocalizer:
         except Exception as exc:  # a bad frame never stops the run: constant velocity
             status = Status.LOST
             info["reason"] = f"{type(exc).__name__}: {exc}"
-            self._pose = _planar_compose(self._pose, self._velocity)
+            self._pose = (SE2.from_xytheta(self._pose) @ SE2.from_xytheta(self._velocity)).xytheta
             self._lost = True
         self._poses.append(self._pose.copy())
         if self._goal_start is not None:
@@ -216,7 +207,7 @@ class ImplicitLocalizer:
         self.mount = CameraMount(height=float(max(h, 0.0)), pitch=float(np.clip(pitch, -1.5, 1.5)))
 
     def _estimate(self, frame: Any, status: Status, seconds: float, info: dict[str, Any]) -> Estimate:
-        from logogeo.lie import SE2, SE3
+        from logogeo.lie import SE3
         from logogeo.mount import CameraMount
 
         planar = SE2.from_xytheta(*self._pose)
