@@ -59,6 +59,9 @@ COLUMNS: list[tuple[str, str, str]] = [
     ("lost_frames", "lost", "d"),
 ]
 
+RESUME_KEY = ("sequence", "localizer", "config", "weights")
+"""The fields that identify a drift job in ``results.json``."""
+
 DEFAULT_LOCALIZERS = ("oracle", "dead-reckoning", "open3d-rgbd", "kiss-icp", "pose-graph", "implicit")
 
 
@@ -71,6 +74,7 @@ class DriftJob:
     localizer: str
     max_frames: int | None = None
     config: tuple[tuple[str, Any], ...] = ()
+    weights: str | None = None  # digest of a learned localizer's checkpoint (part of the resume key)
 
 
 def _config_text(config: tuple[tuple[str, Any], ...]) -> str:
@@ -159,6 +163,8 @@ def run_job(job: DriftJob, out: str | os.PathLike[str]) -> dict[str, Any]:
         import hashlib
 
         stem += "-" + hashlib.sha1(_config_text(job.config).encode()).hexdigest()[:8]
+    if job.weights:  # so do runs of other checkpoints
+        stem += f"-w{job.weights[:8]}"
     write_tum(folder / f"{stem}.txt", est_traj)
     if not (folder / "groundtruth.txt").exists():
         write_tum(folder / "groundtruth.txt", gt)
@@ -173,6 +179,7 @@ def run_job(job: DriftJob, out: str | os.PathLike[str]) -> dict[str, Any]:
         if smoothed else ate.rmse,
         "smoothed": smoothed,
         "config": _config_text(job.config),
+        "weights": job.weights,
         "trajectory_file": f"{stem}.txt",
         "ate_planar_m": ate_planar,
         "rpe_trans_pct": None if dr is None else dr.trans_pct,
@@ -261,7 +268,7 @@ def run_study(
     progress: bool = True,
     configs: dict[str, dict[str, Any]] | None = None,
 ) -> list[dict[str, Any]]:
-    """Run localizers × sequences, resuming from ``out/results.json``; returns all rows."""
+    """Run localizers × sequences, resuming from ``out/results.json``; returns the rows of these jobs."""
     from tqdm import tqdm
 
     import localizers
@@ -273,17 +280,15 @@ def run_study(
         )
     out.mkdir(parents=True, exist_ok=True)
     # the options are part of the key: a rerun with other options is a new job, not a resume
-    table = ResultsTable(out, key=("sequence", "localizer", "config"))
+    # and so are a learned localizer's weights: a retrained checkpoint is a new job
+    table = ResultsTable(out, key=RESUME_KEY)
     done = table.done()
     names = _unique_names(sequences)
-    jobs = [
-        job
-        for p, n in zip(sequences, names, strict=True)
-        for loc in localizer_names
-        for job in [DriftJob(str(p), n, loc, max_frames,
-                             tuple(sorted((configs or {}).get(loc, {}).items())))]
-        if (n, loc, _config_text(job.config)) not in done
-    ]
+    digests = {loc: localizers.weights_digest(loc, (configs or {}).get(loc, {})) for loc in localizer_names}
+    all_jobs = [DriftJob(str(p), n, loc, max_frames, tuple(sorted((configs or {}).get(loc, {}).items())), digests[loc])
+                for p, n in zip(sequences, names, strict=True) for loc in localizer_names]
+    wanted = {(j.name, j.localizer, _config_text(j.config), j.weights) for j in all_jobs}
+    jobs = [j for j in all_jobs if (j.name, j.localizer, _config_text(j.config), j.weights) not in done]
     if engine == "ray":
         results = _run_ray(jobs, out, address)
     elif engine == "local":
@@ -302,11 +307,12 @@ def run_study(
     bar.close()
     for f in failures:
         typer.echo(f"failed: {f}", err=True)
+    rows = [r for r in table.rows if table.key_of(r) in wanted]  # not older runs with other options or weights
     if plots:
         from eval.plots import plot_drift_study
 
-        plot_drift_study(table.rows, out)
-    return table.rows
+        plot_drift_study(rows, out)
+    return rows
 
 
 def _unique_names(paths: Seq[Path]) -> list[str]:
@@ -370,12 +376,7 @@ def drift_command(
     names = split_names(localizers_)
     rows = run_study(sequences, names, out, engine=engine, workers=workers, address=address,
                      max_frames=max_frames, plots=not no_plots, configs=load_name_configs(config))
-
-    configs = load_name_configs(config)
-    wanted = {(n, loc, _config_text(tuple(sorted(configs.get(loc, {}).items()))))
-              for n in _unique_names(sequences) for loc in names}
-    typer.echo(summarize([r for r in rows
-                          if (r["sequence"], r["localizer"], r.get("config")) in wanted]))
+    typer.echo(summarize(rows))
     typer.echo(f"\nresults: {out / 'results.json'}, {out / 'results.csv'}; "
                f"trajectories: {out / 'trajectories'}; plots: {out / 'plots'} "
                f"({time.perf_counter() - t0:.0f} s)")

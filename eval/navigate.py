@@ -84,7 +84,7 @@ __all__ = [
 HELDOUT_SEED_OFFSET = 1 << 20
 """Scene seeds of the benchmark are ``scene_seed(seed + HELDOUT_SEED_OFFSET, i)``: held out from training."""
 
-EPISODE_KEY = ("planner", "localizer", "family", "scene", "pair")
+EPISODE_KEY = ("planner", "localizer", "family", "scene", "pair", "weights")
 SUMMARY_KEY = ("planner", "localizer", "family")
 DEFAULT_FAMILIES = ("home", "commercial")
 
@@ -140,12 +140,19 @@ class NavJob:
     localizer: str  # a registry name, or "drifted@S"
     episode: EpisodeSpec
     record: bool = False  # keep the frames for the GIF
+    weights: str | None = None  # digests of the learned checkpoints in the loop ("diffusion:1a2b..."), else None
 
     @property
     def key(self) -> tuple[Any, ...]:
-        """The episode-table key."""
+        """The episode-table key (a retrained checkpoint makes a new job, never a resume)."""
         e = self.episode
-        return (self.planner, self.localizer, e.family, e.scene, e.pair)
+        return (self.planner, self.localizer, e.family, e.scene, e.pair, self.weights)
+
+
+NO_LOCALIZER = "none"
+"""The localizer label of an end-to-end planner's rows (``planners.uses_localizer(name)`` is False): such a
+planner runs once per episode whatever ``--localizers`` and ``--drift-sweep`` say, since it never reads
+the estimate; the drift-sweep plot draws it as a flat line."""
 
 
 def parse_localizer(label: str) -> tuple[str, dict[str, Any], float | None]:
@@ -162,6 +169,8 @@ def parse_localizer(label: str) -> tuple[str, dict[str, Any], float | None]:
         return "drifted", {"strength_pct": strength}, strength
     if label == "drifted":
         return "drifted", {}, 1.0
+    if label == NO_LOCALIZER:  # an end-to-end planner: the loop runs the oracle beside it, unread
+        return "oracle", {}, None
     return label, {}, None
 
 
@@ -349,7 +358,7 @@ class EpisodeRunner:
             final_err = float(np.hypot(*(est_xy[-1] - P[len(est_xy) - 1, :2])))
         row: dict[str, Any] = {
             "planner": job.planner, "localizer": job.localizer, "family": spec.family, "scene": spec.scene,
-            "pair": spec.pair, "seed": spec.seed, "scene_seed": int(scene.seed), "layout": scene.layout,
+            "pair": spec.pair, "weights": job.weights, "seed": spec.seed, "scene_seed": int(scene.seed), "layout": scene.layout,
             "drift_pct": drift, "mount_height_m": mount.height, "mount_pitch_deg": math.degrees(mount.pitch),
             "geodesic_m": geo, "euclidean_m": float(np.hypot(*(ep.start[:2] - goal_w))),
             "outcome": outcome, "success": success,
@@ -519,12 +528,22 @@ def plot_drift_sweep(rows: list[dict[str, Any]], path: Path) -> Path | None:
     pts = [r for r in rows if r.get("drift_pct") is not None]
     if not pts:
         return None
+    flat = [r for r in rows if r.get("localizer") == NO_LOCALIZER]
     plt = _plt()
     fig, ax = plt.subplots(figsize=(5.5, 3.6), dpi=120)
-    planners_ = sorted({r["planner"] for r in pts})
+    planners_ = sorted({r["planner"] for r in pts} | {r["planner"] for r in flat})
     fams = sorted({r["family"] for r in pts})
     styles = {"home": "-o", "commercial": "--s"}
+    x_range = (min(r["drift_pct"] for r in pts), max(r["drift_pct"] for r in pts))
     for k, p in enumerate(planners_):
+        for fam in fams:  # an end-to-end planner reads no localizer: one result, flat across the sweep
+            r = next((r for r in flat if r["planner"] == p and r["family"] == fam), None)
+            if r is None:
+                continue
+            ls = "-" if fam == "home" else "--"
+            ax.hlines(100 * r["sr"], *x_range, colors=f"C{k}", linestyles=ls, lw=1.3,
+                      label=f"{p} ({fam}, no localizer)")
+            ax.fill_between(x_range, 100 * r["sr_lo"], 100 * r["sr_hi"], color=f"C{k}", alpha=0.08, lw=0)
         color = f"C{k}"
         for fam in fams:
             rs = sorted((r for r in pts if r["planner"] == p and r["family"] == fam), key=lambda r: r["drift_pct"])
@@ -621,7 +640,8 @@ def table_one(summary: Sequence[dict[str, Any]]) -> str:
     rows = []
     for (p, loc), fams in by.items():
         drift = next(iter(fams.values())).get("drift_pct")
-        row: dict[str, Any] = {"method": p, "oracle": "✓" if loc == "oracle" else "×", "localizer": loc,
+        row: dict[str, Any] = {"method": p, "oracle": "✓" if loc == "oracle" else "×",
+                               "localizer": "none (end to end)" if loc == NO_LOCALIZER else loc,
                                "_order": (-1.0 if drift is None else float(drift), loc)}
         for fam, tag in (("home", "home"), ("commercial", "comm")):
             r = fams.get(fam)
@@ -704,6 +724,23 @@ def _run_ray(jobs: list[NavJob], planner_names: list[str], settings: NavSettings
 
 
 # ------------------------------------------------------------------------------------ the study
+def _weights_of(planner: str, localizer_label: str, configs: dict[str, dict[str, Any]]) -> str | None:
+    """``"planner:digest|localizer:digest"`` over the learned checkpoints a job loads (None: none)."""
+    import localizers
+    import planners
+
+    parts = []
+    d = planners.weights_digest(planner, configs.get(planner, {}))
+    if d:
+        parts.append(f"{planner}:{d}")
+    if localizer_label != NO_LOCALIZER:
+        name, _, _ = parse_localizer(localizer_label)
+        d = localizers.weights_digest(name, configs.get(name, {}))
+        if d:
+            parts.append(f"{name}:{d}")
+    return "|".join(parts) or None
+
+
 def _check_settings(out: Path, stamp: dict[str, Any], fresh: bool) -> None:
     from logogeo.atomic import atomic_write
 
@@ -755,6 +792,9 @@ def run_navigation(
                                  f"available: {', '.join(planners.available())}"
                                  f" (registered: {', '.join(planners.registered())})")
     for lab in localizer_labels:
+        if lab == NO_LOCALIZER:
+            raise typer.BadParameter(f"{NO_LOCALIZER!r} is not a localizer: it labels the rows of end-to-end planners "
+                                     "(e.g. logoplanner), which run beside no localizer whatever --localizers says")
         try:
             name, _, _ = parse_localizer(lab)
         except ValueError as exc:
@@ -778,9 +818,10 @@ def run_navigation(
     _check_settings(out, json.loads(json.dumps(stamp)), fresh)
     episodes = ResultsTable(out / "episodes", key=EPISODE_KEY)
     done = episodes.done()
-    all_jobs = [NavJob(p, loc, EpisodeSpec(fam, i, j, int(seed)))
+    labels_of = {p: (list(localizer_labels) if planners.uses_localizer(p) else [NO_LOCALIZER]) for p in planner_names}
+    all_jobs = [NavJob(p, loc, EpisodeSpec(fam, i, j, int(seed)), weights=_weights_of(p, loc, configs))
                 for fam in families for i in range(scenes) for j in range(pairs)
-                for p in planner_names for loc in localizer_labels]
+                for p in planner_names for loc in labels_of[p]]
     wanted = {j.key for j in all_jobs}
     jobs = [j for j in all_jobs if j.key not in done]
     if gif and jobs and not (out / "episode.gif").exists():
@@ -864,8 +905,10 @@ def navigate_command(
             raise typer.BadParameter(f"--drift-sweep takes numbers (percent per metre), got {s!r}") from None
         locs.append(f"drifted@{v:g}")
     names = split_names(planners_)
-    if not names or not locs:
-        raise typer.BadParameter("need at least one planner and one localizer")
+    import planners
+
+    if not names or (not locs and any(planners.uses_localizer(n) for n in names if n in planners.available())):
+        raise typer.BadParameter("need at least one planner, and one localizer for each planner that reads one")
     settings = NavSettings(allow_contacts=allow_contacts, noise=noise, max_seconds=max_seconds,
                            stuck_turn=stuck_turn)
     rows, summary = run_navigation(names, list(dict.fromkeys(locs)), out, families=split_names(families), scenes=scenes,

@@ -51,7 +51,11 @@ def train_localizer(
     scenes: int = typer.Option(36, help="Training scenes (both families)."),
     val_scenes: int = typer.Option(4, help="Held-out validation scenes."),
     episodes: int = typer.Option(3, help="Episodes per scene, each with a random mount."),
-    max_frames: int = typer.Option(120, help="Frames per episode."),
+    max_frames: int = typer.Option(120, help="Frames per start-goal episode."),
+    loop_episodes: int = typer.Option(1, help="Loop episodes per scene (out and back, with turns on the spot)."),
+    loop_max_frames: int = typer.Option(240, help="Frames per loop episode."),
+    mount_margin: float = typer.Option(0.1, help="Widen the mount range (height 0.25-1.25 m, pitch 0-30 deg) by "
+                                       "this fraction of its span at both ends."),
     eval_every: int = typer.Option(200, help="Validate every N steps."),
     ship: bool = typer.Option(False, "--ship", help="Copy the result over the checkpoint shipped in the package."),
 ) -> None:
@@ -66,7 +70,8 @@ def train_localizer(
     from localizers.implicit.train import config_from, train
 
     cfg = config_from(minutes, steps, seed, batch, lr, threads, scenes, val_scenes, episodes, max_frames,
-                      eval_every=eval_every, no_points=no_points, no_goal=no_goal, no_odometry=no_odometry)
+                      eval_every=eval_every, no_points=no_points, no_goal=no_goal, no_odometry=no_odometry,
+                      loop_episodes=loop_episodes, loop_max_frames=loop_max_frames, mount_margin=mount_margin)
     t0 = time.perf_counter()
     res = train(cfg, out, data)
     v = res["validation"]

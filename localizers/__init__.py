@@ -36,6 +36,7 @@ from localizers.base import (
     create,
     register,
     registered,
+    weights_digest,
 )
 
 __all__ = [
@@ -50,4 +51,5 @@ __all__ = [
     "create",
     "register",
     "registered",
+    "weights_digest",
 ]

@@ -63,6 +63,7 @@ __all__ = [
     "registered",
     "config_class",
     "make_config",
+    "weights_digest",
 ]
 
 
@@ -458,6 +459,13 @@ def _resolve(name: str) -> type:
 def config_class(name: str) -> type[LocalizerConfig]:
     """The config dataclass of a registered localizer."""
     return _resolve(name).Config
+
+
+def weights_digest(name: str, config: dict[str, Any] | None = None) -> str | None:
+    """Digest of the checkpoint the localizer ``name`` loads with ``config`` (None: no learned weights)."""
+    from logogeo.checkpoint import weights_digest as _digest
+
+    return _digest(_resolve(name), config)
 
 
 def create(name: str, config: LocalizerConfig | dict[str, Any] | None = None, **overrides: Any) -> TrackingLocalizer:

@@ -13,7 +13,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-__all__ = ["save_state_dict", "read_metadata"]
+__all__ = ["save_state_dict", "read_metadata", "file_digest", "weights_digest"]
 
 
 def save_state_dict(model: Any, path: str | os.PathLike[str], metadata: dict[str, Any]) -> Path:
@@ -50,3 +50,30 @@ def read_metadata(path: str | os.PathLike[str]) -> dict[str, Any]:
         except (TypeError, ValueError):
             out[k] = v
     return out
+
+
+def file_digest(path: str | os.PathLike[str], length: int = 12) -> str:
+    """The first ``length`` hex digits of the SHA-1 of a file's bytes (identifies a checkpoint)."""
+    import hashlib
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no checkpoint at {path}")
+    h = hashlib.sha1()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()[:length]
+
+
+def weights_digest(cls: type, config: dict[str, Any] | None = None) -> str | None:
+    """Digest of the checkpoint that the localizer or planner class ``cls`` loads with ``config``.
+
+    A class with learned weights has a ``weights_file(config) -> Path`` classmethod (read without
+    importing torch); any other class gives None. Experiments put the digest into their resume keys,
+    so a retrained checkpoint is a new job and never resumes from another model's results.
+    """
+    fn = getattr(cls, "weights_file", None)
+    if fn is None:
+        return None
+    return file_digest(fn(dict(config or {})))

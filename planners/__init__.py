@@ -17,6 +17,8 @@ from planners.base import (
     create,
     register,
     registered,
+    uses_localizer,
+    weights_digest,
 )
 
 __all__ = [
@@ -31,4 +33,6 @@ __all__ = [
     "create",
     "register",
     "registered",
+    "uses_localizer",
+    "weights_digest",
 ]

@@ -454,12 +454,16 @@ class LearnedPlanner(BasePlanner):
 
     variant = "?"
 
+    @classmethod
+    def weights_file(cls, config: dict[str, Any]) -> Path:
+        """The checkpoint that ``config`` loads (its ``checkpoint``, else the shipped one)."""
+        return Path(config.get("checkpoint") or CHECKPOINTS / f"{cls.variant}.safetensors")
+
     def _load(self) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
         c: LearnedConfig = self.config  # type: ignore[assignment]
         if c.threads > 0:
             torch.set_num_threads(c.threads)
-        path = c.checkpoint or str(CHECKPOINTS / f"{self.variant}.safetensors")
-        return load_checkpoint(path, self.variant)
+        return load_checkpoint(self.weights_file({"checkpoint": c.checkpoint}), self.variant)
 
     def _reset(self) -> None:
         c: LearnedConfig = self.config  # type: ignore[assignment]

@@ -66,6 +66,8 @@ __all__ = [
     "config_class",
     "make_config",
     "goal_in_current_frame",
+    "uses_localizer",
+    "weights_digest",
 ]
 
 
@@ -196,6 +198,8 @@ class BasePlanner(abc.ABC):
 
     name: ClassVar[str] = "?"
     Config: ClassVar[type[PlannerConfig]] = PlannerConfig
+    uses_localizer: ClassVar[bool] = True
+    """False for an end-to-end planner that ignores the localizer's estimate (it runs beside none)."""
 
     def __init__(self, config: PlannerConfig | dict[str, Any] | None = None, **overrides: Any) -> None:
         self.config = make_config(self.Config, config, overrides, owner=self.name)
@@ -289,6 +293,18 @@ def _resolve(name: str) -> type:
 def config_class(name: str) -> type[PlannerConfig]:
     """The config dataclass of a registered planner."""
     return _resolve(name).Config
+
+
+def uses_localizer(name: str) -> bool:
+    """Whether the registered planner reads the localizer's estimate (False: end to end, e.g. ``logoplanner``)."""
+    return bool(getattr(_resolve(name), "uses_localizer", True))
+
+
+def weights_digest(name: str, config: dict[str, Any] | None = None) -> str | None:
+    """Digest of the checkpoint the planner ``name`` loads with ``config`` (None: no learned weights)."""
+    from logogeo.checkpoint import weights_digest as _digest
+
+    return _digest(_resolve(name), config)
 
 
 def create(name: str, config: PlannerConfig | dict[str, Any] | None = None, **overrides: Any) -> BasePlanner:

@@ -79,10 +79,13 @@ class LoGoModel(nn.Module):
     are computed once); :meth:`features` runs the backbone.
     """
 
-    def __init__(self, head: HeadConfig, backbone_config: Any) -> None:
+    def __init__(self, head: HeadConfig, backbone_config: Any, memory: tuple[int, ...] = (0,)) -> None:
         super().__init__()
         from localizers.implicit.model import ImplicitGeometryModel
 
+        if not memory or memory[0] != 0 or list(memory) != sorted(set(memory)):
+            raise ValueError(f"memory must be increasing frame offsets starting at 0, got {memory}")
+        self.memory = tuple(int(m) for m in memory)
         self.backbone = ImplicitGeometryModel(backbone_config)
         Cb, C = backbone_config.dim, head.dim
         self.pose_in = nn.Sequential(nn.LayerNorm(Cb), nn.Linear(Cb, C))
@@ -90,13 +93,28 @@ class LoGoModel(nn.Module):
         self.point_in = nn.Sequential(nn.LayerNorm(Cb), nn.Linear(Cb, C))
         self.xyz_in = nn.Sequential(nn.Linear(3, C), nn.GELU(), nn.Linear(C, C))
         self.point_pos = nn.Parameter(torch.randn(backbone_config.patches, C) * 0.02)
+        if len(self.memory) > 1:  # which window of the geometry memory a token comes from
+            self.memory_pos = nn.Parameter(torch.randn(len(self.memory), C) * 0.02)
         self.head = PlanningHead(head)
 
     def context(self, pose_features: torch.Tensor, point_features: torch.Tensor, patch_xyz: torch.Tensor,
                 goal: torch.Tensor) -> torch.Tensor:
+        """Planning context from the current window's pose features ``(B, N, C_b)``, the geometry memory's
+        point features ``(B, M, P, C_b)`` and patch points ``(B, M, P, 3)`` (metres, in the *current*
+        chassis frame; ``M = len(memory)``, or ``(B, P, ...)`` for a memory of the current window only)
+        and the goal features ``(B, 5)``."""
+        if point_features.dim() == 3:
+            point_features, patch_xyz = point_features[:, None], patch_xyz[:, None]
+        B, M, P, _ = point_features.shape
+        if M != len(self.memory):
+            raise ValueError(f"geometry memory of {M} windows, the model was built for {len(self.memory)} "
+                             f"(offsets {self.memory})")
         state = self.pose_in(pose_features) + self.pose_pos
-        geom = self.point_in(point_features) + self.xyz_in(patch_xyz.clamp(-10.0, 10.0) / 3.0) + self.point_pos
-        return self.head.context(state, geom, goal)
+        geom = self.point_in(point_features.float()) + self.xyz_in(patch_xyz.float().clamp(-10.0, 10.0) / 3.0) \
+            + self.point_pos
+        if M > 1:
+            geom = geom + self.memory_pos[:, None]
+        return self.head.context(state, geom.reshape(B, M * P, -1), goal)
 
 
 @dataclass
@@ -116,6 +134,7 @@ class LoGoPlanner(LearnedPlanner):
     """End-to-end planner on the implicit backbone (see the module docstring). Ignores the estimate."""
 
     name = "logoplanner"
+    uses_localizer = False
     variant = "logoplanner"
     Config = LoGoConfig
 
@@ -126,7 +145,8 @@ class LoGoPlanner(LearnedPlanner):
         state, meta = self._load()
         self.meta = meta
         bcfg = meta["backbone_config"]
-        self.model = LoGoModel(HeadConfig.from_dict(meta["head"]), ModelConfig(**bcfg))
+        self.model = LoGoModel(HeadConfig.from_dict(meta["head"]), ModelConfig(**bcfg),
+                               memory=tuple(meta.get("memory", (0,))))
         self.model.load_state_dict(state, strict=True)
         self.model.eval()
         self.odometry_head = bool(meta.get("backbone_heads", {}).get("odometry", True))
@@ -135,6 +155,8 @@ class LoGoPlanner(LearnedPlanner):
     def _reset(self) -> None:
         super()._reset()
         self._hist: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=self.model.backbone.config.window)
+        # geometry memory: (point features (P, C_b), patch points (P, 3) in that frame's chassis, own pose then)
+        self._memory: deque[tuple[torch.Tensor, np.ndarray, np.ndarray]] = deque(maxlen=self.model.memory[-1] + 1)
         self.pose = np.zeros(3)  # the planner's own T_start_base (x, y, yaw), from the backbone's odometry
         self._velocity = np.zeros(3)
         self._rays = None
@@ -155,13 +177,30 @@ class LoGoPlanner(LearnedPlanner):
         else:
             with torch.inference_mode():
                 hc = self.model.head.cfg
-                ctx = self.model.context(feats["pose_features"], feats["point_features"], feats["patch_points"],
+                pf, xyz = self._geometry_memory()
+                ctx = self.model.context(feats["pose_features"], pf, xyz,
                                          torch.from_numpy(goal_token_features(goal, hc.goal_scale))[None])
                 p = self._select(ctx, goal, {"pose": self.pose.copy()})
         p.goal = goal
         p.info.setdefault("pose", self.pose.copy())
         p.seconds = time.perf_counter() - t0
         return p
+
+    def _geometry_memory(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """Point features ``(1, M, P, C_b)`` and patch points ``(1, M, P, 3)`` of the windows ``memory``
+        frames back (the oldest one while the history is shorter), the points moved into the current
+        chassis frame with the planner's own odometry."""
+        feats, pts = [], []
+        cur = SE2.from_xytheta(self.pose).inverse()
+        for o in self.model.memory:
+            f, xyz, pose = self._memory[max(len(self._memory) - 1 - o, 0)]
+            rel = (cur @ SE2.from_xytheta(pose)).xytheta  # that chassis frame in the current one
+            c, s = math.cos(rel[2]), math.sin(rel[2])
+            moved = np.stack([c * xyz[:, 0] - s * xyz[:, 1] + rel[0], s * xyz[:, 0] + c * xyz[:, 1] + rel[1],
+                              xyz[:, 2]], -1)
+            feats.append(f)
+            pts.append(torch.from_numpy(moved.astype(np.float32)))
+        return torch.stack(feats)[None], torch.stack(pts)[None]
 
     def goal_current(self) -> np.ndarray:
         """The goal in the current chassis frame through the planner's own odometry."""
@@ -197,4 +236,5 @@ class LoGoPlanner(LearnedPlanner):
                 inc = self._velocity
             self.pose = (SE2.from_xytheta(self.pose) @ SE2.from_xytheta(inc)).xytheta
             self._velocity = inc
+        self._memory.append((f["point_features"][0], f["patch_points"][0].double().numpy(), self.pose.copy()))
         return f

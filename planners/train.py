@@ -78,6 +78,9 @@ TRAIN_SEED = 70_707
 """Run seed of the planners' training scenes (validation: 70708); held-out benchmark scenes use >= 2**20."""
 VARIANTS = ("diffusion", "logoplanner")
 BACKBONE_OFFSETS = (3, 2, 1, 0)
+LOGO_MEMORY = (0, 4, 8)
+"""logoplanner's geometry memory: the backbone windows ending 0, 4 and 8 frames back (1.1 s of views),
+their point features and patch points moved into the current chassis frame."""
 
 
 @dataclass(frozen=True)
@@ -96,6 +99,7 @@ class DataConfig:
     seed: int = TRAIN_SEED
     head: HeadConfig = field(default_factory=HeadConfig)
     geometry: GeometryConfig = field(default_factory=GeometryConfig)
+    memory: tuple[int, ...] = LOGO_MEMORY
 
     def key(self) -> str:
         return hashlib.sha1(json.dumps(asdict(self), sort_keys=True).encode()).hexdigest()[:10]
@@ -132,6 +136,14 @@ def _file_hash(path: Path) -> str:
 def _compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     c, s = math.cos(a[2]), math.sin(a[2])
     return np.array([a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], a[2] + b[2]])
+
+
+def move_planar(points: np.ndarray, rel: np.ndarray) -> np.ndarray:
+    """Points ``(S, M, P, 3)`` given in the chassis frames ``rel (S, M, 3)`` (x, y, yaw in the target
+    frame) expressed in the target frame (z unchanged)."""
+    c, s = np.cos(rel[..., 2])[..., None], np.sin(rel[..., 2])[..., None]
+    x, y = points[..., 0], points[..., 1]
+    return np.stack([c * x - s * y + rel[..., 0:1], s * x + c * y + rel[..., 1:2], points[..., 2]], -1)
 
 
 def _to_world(pose: np.ndarray, P: np.ndarray) -> np.ndarray:
@@ -178,7 +190,8 @@ def build_data(folder: str | os.PathLike[str], cfg: DataConfig = DataConfig(), b
         bcfg = bb_model.config
         bb_rays = torch.from_numpy(ray_grid(cam.resized(bcfg.width, bcfg.height)))
         bb_odo = bool(bb_meta.get("heads", {}).get("odometry", True))
-    offsets = sorted(set(g.bev_offsets) | set(BACKBONE_OFFSETS))
+    mem = tuple(cfg.memory)
+    offsets = sorted(set(g.bev_offsets) | {m + o for m in (mem if want_bb else (0,)) for o in BACKBONE_OFFSETS})
     K = h.horizon
     keys = ["bev", "poses", "goal", "actions", "cands", "labels", "split", "scene", "family"]
     D: dict[str, list[Any]] = {k: [] for k in keys}
@@ -201,6 +214,7 @@ def build_data(folder: str | os.PathLike[str], cfg: DataConfig = DataConfig(), b
         nav = navigation_grid(scene)
         raw = scene.grid(0.05, (0.02, 1.4))
         windows: list[tuple[np.ndarray, np.ndarray]] = []
+        D_rel: list[np.ndarray] = []
         for _ in range(cfg.episodes):
             mount = sample_mount(rng)
             world.set_mount(mount)
@@ -265,18 +279,31 @@ def build_data(folder: str | os.PathLike[str], cfg: DataConfig = DataConfig(), b
                 D["split"].append(split)
                 D["scene"].append(i)
                 D["family"].append(i % 2)
-                if want_bb:
-                    ims = [resize_rgbd(frames[o][0], frames[o][1], bcfg.width, bcfg.height) for o in BACKBONE_OFFSETS]
-                    windows.append((np.stack([m[0] for m in ims]), np.stack([m[1] for m in ims])))
+                if want_bb:  # the windows ending mem[k] frames back, and where their chassis is now
+                    for m in mem:
+                        ims = [resize_rgbd(frames[m + o][0], frames[m + o][1], bcfg.width, bcfg.height)
+                               for o in BACKBONE_OFFSETS]
+                        windows.append((np.stack([q[0] for q in ims]), np.stack([q[1] for q in ims])))
+                    D_rel.append(relative_poses(cur, np.stack([pose_of(m) for m in mem])))
         if want_bb and windows:
+            M = len(mem)
             with torch.inference_mode():
+                feats: dict[str, list[np.ndarray]] = {k: [] for k in B}
                 for s in range(0, len(windows), 32):
                     chunk = windows[s:s + 32]
                     r = torch.from_numpy(np.stack([c[0] for c in chunk])).float().div_(255.0)
                     d = torch.from_numpy(np.stack([c[1] for c in chunk]))
                     f = backbone_features(bb_model, r, d, bb_rays, bb_odo)
                     for k in B:
-                        B[k].append(f[k].numpy().astype(np.float16))
+                        feats[k].append(f[k].numpy())
+            f = {k: np.concatenate(v) for k, v in feats.items()}
+            n_s = len(windows) // M
+            rel = np.stack(D_rel[-n_s:])  # (S, M, 3)
+            B["pose_features"].append(f["pose_features"].reshape(n_s, M, *f["pose_features"].shape[1:])[:, 0]
+                                      .astype(np.float16))
+            B["point_features"].append(f["point_features"].reshape(n_s, M, *f["point_features"].shape[1:])
+                                       .astype(np.float16))
+            B["patch_points"].append(move_planar(f["patch_points"].reshape(n_s, M, -1, 3), rel).astype(np.float16))
         world.close()
         if bar is not None:
             bar.update(1)
@@ -315,8 +342,8 @@ class _Data:
             b = np.load(files["backbone"])
             if not np.array_equal(b["split"], split):
                 raise ValueError("backbone features do not match the geometry cache; delete the --data folder")
-            for k in ("pose_features", "point_features", "patch_points"):
-                self.arrays[k] = torch.from_numpy(b[k].astype(np.float32))
+            for k in ("pose_features", "point_features", "patch_points"):  # float16 in memory, float32 per batch
+                self.arrays[k] = torch.from_numpy(np.ascontiguousarray(b[k]))
         self.train_idx = np.flatnonzero(split == 0)
         self.val_idx = np.flatnonzero(split == 1)
         if len(self.val_idx) == 0:
@@ -324,7 +351,7 @@ class _Data:
 
     def batch(self, idx: np.ndarray) -> dict[str, torch.Tensor]:
         t = torch.from_numpy(idx)
-        return {k: v[t] for k, v in self.arrays.items()}
+        return {k: v[t].float() for k, v in self.arrays.items()}
 
 
 def _mirror(b: dict[str, torch.Tensor], m: torch.Tensor) -> dict[str, torch.Tensor]:
@@ -363,14 +390,15 @@ class _Step(torch.nn.Module):
         return m.head.losses(ctx, a, c, b["labels"], generator=gen)
 
 
-def _make_model(variant: str, head: HeadConfig, geometry: GeometryConfig, backbone_path: Path | None) -> torch.nn.Module:
+def _make_model(variant: str, head: HeadConfig, geometry: GeometryConfig, backbone_path: Path | None,
+                memory: tuple[int, ...] = LOGO_MEMORY) -> torch.nn.Module:
     if variant == "diffusion":
         return DiffusionModel(head, geometry)
     from localizers.implicit.checkpoint import load_model
     from planners.logoplanner import LoGoModel
 
     bb, _ = load_model(backbone_path)
-    model = LoGoModel(head, bb.config)
+    model = LoGoModel(head, bb.config, memory=memory)
     model.backbone.load_state_dict(bb.state_dict())
     for p in model.backbone.parameters():
         p.requires_grad_(False)
@@ -485,7 +513,7 @@ def train(cfg: TrainConfig, out: str | os.PathLike[str], data_dir: str | os.Path
     data_seconds = time.perf_counter() - t_data
     data = _Data(files, cfg.variant)
     torch.manual_seed(cfg.seed)
-    model = _make_model(cfg.variant, cfg.data.head, cfg.data.geometry, files.get("backbone_weights"))
+    model = _make_model(cfg.variant, cfg.data.head, cfg.data.geometry, files.get("backbone_weights"), cfg.data.memory)
     step_mod = _Step(model, cfg.variant)
     params = [p for p in model.parameters() if p.requires_grad]
     opt = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
@@ -592,6 +620,7 @@ def train(cfg: TrainConfig, out: str | os.PathLike[str], data_dir: str | os.Path
             meta["geometry"] = asdict(cfg.data.geometry)
         else:
             meta["backbone_config"] = asdict(model.backbone.config)
+            meta["memory"] = list(cfg.data.memory)
             from localizers.implicit.checkpoint import read_metadata as backbone_metadata
 
             heads = backbone_metadata(files["backbone_weights"]).get("heads") or backbone_heads

@@ -23,7 +23,7 @@ from localizers.implicit.preprocess import ray_grid, resize_rgbd  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ModelConfig(dim=32, heads=2, pairs=1)
-TINY_DATA = DataConfig(scenes=1, val_scenes=1, episodes=1, max_frames=24)
+TINY_DATA = DataConfig(scenes=1, val_scenes=1, episodes=1, max_frames=24, loop_max_frames=12)
 
 
 @pytest.fixture(scope="module")
@@ -229,7 +229,7 @@ def test_train_command(tmp_path: Path, cache_dir: Path) -> None:
     app = typer.Typer()
     app.command()(train_localizer)
     res = CliRunner().invoke(app, ["--steps", "2", "--out", str(tmp_path / "cli"), "--data", str(cache_dir),
-                                   "--scenes", "1", "--val-scenes", "1", "--episodes", "1", "--max-frames", "24",
+                                   "--scenes", "1", "--val-scenes", "1", "--episodes", "1", "--max-frames", "24", "--loop-max-frames", "12",
                                    "--batch", "2", "--eval-every", "1000", "--no-goal"])
     # the CLI uses the default model size: the cache is shared, the config key differs only in the model
     assert res.exit_code == 0, res.output
@@ -241,7 +241,7 @@ def test_torchrun_two_cpu_ranks_stay_in_sync(tmp_path: Path, cache_dir: Path) ->
     out = tmp_path / "ddp"
     cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--standalone",
            "-m", "localizers.implicit.train", "--steps", "4", "--out", str(out), "--data", str(cache_dir),
-           "--scenes", "1", "--val-scenes", "1", "--episodes", "1", "--max-frames", "24", "--dim", "32",
+           "--scenes", "1", "--val-scenes", "1", "--episodes", "1", "--max-frames", "24", "--loop-max-frames", "12", "--dim", "32",
            "--pairs", "1", "--batch", "4", "--eval-every", "1000", "--quiet"]
     env = {**os.environ, "LOGOGEO_CPU": "1", "OMP_NUM_THREADS": "1"}
     p = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=170)

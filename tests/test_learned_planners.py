@@ -273,7 +273,17 @@ def test_tiny_logoplanner_stage2_bundles_the_backbone(tmp_path):
     train(cfg, tmp_path / "run", tmp_path / "data", progress=False)
     meta = L.read_metadata(tmp_path / "run" / "model.safetensors")
     assert meta["variant"] == "logoplanner" and meta["backbone_config"]["window"] == 4
+    assert meta["memory"] == [0, 4, 8]
+    z = np.load(tmp_path / "data" / "backbone.npz")
+    assert z["point_features"].shape[1:3] == (3, 48) and z["patch_points"].shape[1:] == (3, 48, 3)
     p = planners.create("logoplanner", checkpoint=str(tmp_path / "run" / "model.safetensors"))
+    cam, mount = _camera(), _mount()
+    p.reset(cam, mount, np.array([4.0, 0.0]))
+    f, e = _frame_and_estimate(_wall_depth(cam, mount, 3.0), cam, mount)
+    for _ in range(3):
+        assert p.plan(f, e).candidates.shape[0] == 16
+    pf, xyz = p._geometry_memory()
+    assert pf.shape == (1, 3, 48, 128) and xyz.shape == (1, 3, 48, 3)
     bb = p.model.backbone.state_dict()
     from localizers.implicit.checkpoint import load_model
 
@@ -290,3 +300,28 @@ def test_diffusion_closed_loop_episode_runs():
     r.close()
     assert row["outcome"] in ("success", "timeout", "collision", "stuck") and row["steps"] > 0
     assert row["path_length_m"] > 0.2  # it moves
+
+
+def test_geometry_memory_moves_points_with_the_own_odometry():
+    """A memory window's patch points reach the current chassis frame through the planner's own pose."""
+    from logogeo.lie import SE2
+    from planners.train import move_planar
+
+    rng = np.random.default_rng(0)
+    pts = rng.normal(size=(2, 3, 5, 3))
+    rel = rng.uniform(-1, 1, size=(2, 3, 3))
+    got = move_planar(pts, rel)
+    for i in range(2):
+        for m in range(3):
+            T = SE2.from_xytheta(rel[i, m])
+            np.testing.assert_allclose(got[i, m, :, :2], T.act(pts[i, m, :, :2]), atol=1e-12)
+            np.testing.assert_allclose(got[i, m, :, 2], pts[i, m, :, 2])
+    p = planners.create("logoplanner")
+    cam, mount = _camera(), _mount()
+    p.reset(cam, mount, np.array([4.0, 0.0]))
+    f = torch.zeros(48, 128)
+    xyz = np.array([[1.0, 0.0, 0.5]] * 48)
+    p._memory.append((f, xyz, np.array([0.0, 0.0, 0.0])))
+    p.pose = np.array([1.0, 0.0, math.pi / 2])  # moved 1 m forward, turned left
+    _, moved = p._geometry_memory()
+    np.testing.assert_allclose(moved[0, 0].numpy(), [[0.0, 0.0, 0.5]] * 48, atol=1e-6)

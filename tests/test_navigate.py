@@ -163,3 +163,24 @@ def test_astar_oracle_reaches_home_goals():
     for r in rows:
         if r["success"]:
             assert 0.5 < r["spl"] <= 1.0 and r["ne_m"] <= 1.0
+
+
+def test_end_to_end_planner_runs_once_beside_no_localizer(tmp_path):
+    """logoplanner reads no estimate: one row per episode labelled 'none', flat in the drift-sweep plot."""
+    pytest.importorskip("torch")
+    import planners
+    import typer
+
+    assert planners.uses_localizer("astar") and planners.uses_localizer("diffusion")
+    assert not planners.uses_localizer("logoplanner")
+    assert nav.parse_localizer(nav.NO_LOCALIZER) == ("oracle", {}, None)
+    with pytest.raises(typer.BadParameter, match="not a localizer"):
+        nav.run_navigation(["astar"], [nav.NO_LOCALIZER], tmp_path)
+    settings = nav.NavSettings(max_seconds=0.5)
+    rows, summ = nav.run_navigation(["astar", "logoplanner"], ["drifted@0", "drifted@5"], tmp_path,
+                                    families=["home"], scenes=1, pairs=1, settings=settings, gif=False,
+                                    progress=False)
+    assert sorted((r["planner"], r["localizer"]) for r in rows) == [
+        ("astar", "drifted@0"), ("astar", "drifted@5"), ("logoplanner", nav.NO_LOCALIZER)]
+    assert "none (end to end)" in nav.table_one(summ)
+    assert (tmp_path / "drift_sweep.png").exists()

@@ -17,14 +17,13 @@ from typing import Any
 
 import torch
 
+from localizers.implicit.localizer import DEFAULT_CHECKPOINT
 from localizers.implicit.model import ImplicitGeometryModel, ModelConfig
 from logogeo.checkpoint import read_metadata, save_state_dict
 
 __all__ = ["save_weights", "load_model", "read_metadata", "DEFAULT_CHECKPOINT", "FORMAT"]
 
 FORMAT = "logogeo-implicit/1"
-DEFAULT_CHECKPOINT = Path(__file__).with_name("default.safetensors")
-"""The checkpoint shipped inside the package (see docs/implicit.md for how it was trained)."""
 
 
 def save_weights(model: ImplicitGeometryModel, path: str | os.PathLike[str], extra: dict[str, Any] | None = None) -> Path:

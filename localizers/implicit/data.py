@@ -49,8 +49,14 @@ class DataConfig:
     Attributes:
         scenes: training scenes (families alternate: home, commercial, ...).
         val_scenes: held-out scenes for validation (a different run seed).
-        episodes: episodes per scene (each with its own random mount).
-        max_frames: frames kept per episode (the first ``max_frames`` of the expert path).
+        episodes: start-goal episodes per scene (each with its own random mount).
+        max_frames: frames kept per start-goal episode (the first ``max_frames`` of the expert path).
+        loop_episodes: loop episodes per scene (``sample_episode(kind="loop")``: out to two waypoints
+            and back, with the turns on the spot at the waypoints that start-goal paths rarely have).
+        loop_max_frames: frames kept per loop episode.
+        mount_margin: the mounts are drawn from the benchmark's range (height 0.25-1.25 m, pitch
+            0-30 degrees) widened by this fraction of its span at both ends, so that the range's
+            extremes are not at the edge of what the model saw (a regressor pulls those inwards).
         width, height: model input size; render_width, render_height: render size.
         fovy_deg: vertical field of view.
         noisy_fraction: fraction of scenes rendered with sensor noise.
@@ -61,6 +67,9 @@ class DataConfig:
     val_scenes: int = 4
     episodes: int = 3
     max_frames: int = 120
+    loop_episodes: int = 1
+    loop_max_frames: int = 240
+    mount_margin: float = 0.1
     width: int = 80
     height: int = 60
     render_width: int = 160
@@ -83,7 +92,7 @@ def build_cache(folder: str | os.PathLike[str], cfg: DataConfig = DataConfig(), 
     """Render the windows' frames into ``folder`` (skipped when a complete cache with this config exists)."""
     from logogeo.camera import PinholeCamera
     from logogeo.sim import World, make_scene, navigation_grid, sample_episode, sample_mount, scene_seed
-    from logogeo.sim.config import NoiseSpec
+    from logogeo.sim.config import MountRange, NoiseSpec
 
     folder = Path(folder)
     if (folder / "meta.json").exists():
@@ -94,6 +103,10 @@ def build_cache(folder: str | os.PathLike[str], cfg: DataConfig = DataConfig(), 
     t0 = time.perf_counter()
     cam = PinholeCamera.from_fov(cfg.render_width, cfg.render_height, math.radians(cfg.fovy_deg))
     small = cam.resized(cfg.width, cfg.height)
+    base = MountRange()
+    dh, dp = (base.height[1] - base.height[0]) * cfg.mount_margin, (base.pitch[1] - base.pitch[0]) * cfg.mount_margin
+    mount_range = MountRange(height=(base.height[0] - dh, base.height[1] + dh),
+                             pitch=(base.pitch[0] - dp, base.pitch[1] + dp))
     rgbs, depths, poses, mounts, goals, eps, splits = [], [], [], [], [], [], []
     jobs = [(0, i) for i in range(cfg.scenes)] + [(1, i) for i in range(cfg.val_scenes)]
     bar = None
@@ -115,21 +128,22 @@ def build_cache(folder: str | os.PathLike[str], cfg: DataConfig = DataConfig(), 
         world = World(scene, camera=cam, noise=NoiseSpec() if noisy else None, seed=int(rng.integers(2**31)))
         grid = navigation_grid(scene)
         try:
-            for _ in range(cfg.episodes):
-                mount = sample_mount(rng)
+            kinds = [("goal", cfg.max_frames)] * cfg.episodes + [("loop", cfg.loop_max_frames)] * cfg.loop_episodes
+            for kind, max_frames in kinds:
+                mount = sample_mount(rng, mount_range)
                 world.set_mount(mount)
                 ep = None
                 for _try in range(5):
                     try:
-                        cand = sample_episode(grid, rng)
+                        cand = sample_episode(grid, rng, kind=kind)
                     except Exception:
                         break
-                    if not any(world.collides(p) for p in cand.poses[: cfg.max_frames]):
+                    if not any(world.collides(p) for p in cand.poses[:max_frames]):
                         ep = cand
                         break
                 if ep is None:
                     continue
-                K = min(len(ep), cfg.max_frames)
+                K = min(len(ep), max_frames)
                 for k in range(K):
                     world.set_pose(ep.poses[k])
                     rgb, depth = world.render()

@@ -28,6 +28,7 @@ import math
 import time
 from collections import deque
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -35,6 +36,9 @@ import numpy as np
 from logogeo.lie import SE2
 
 from localizers.base import ConfigError, Estimate, LocalizerConfig, Status, make_config
+
+DEFAULT_CHECKPOINT = Path(__file__).with_name("default.safetensors")
+"""The checkpoint shipped inside the package (see docs/implicit.md for how it was trained)."""
 
 __all__ = ["ImplicitConfig", "ImplicitLocalizer"]
 
@@ -68,6 +72,11 @@ class ImplicitLocalizer:
 
     name = "implicit"
     Config = ImplicitConfig
+
+    @classmethod
+    def weights_file(cls, config: dict[str, Any]) -> Path:
+        """The checkpoint that ``config`` loads (read without importing torch)."""
+        return Path(config.get("checkpoint") or DEFAULT_CHECKPOINT)
 
     def __init__(self, config: ImplicitConfig | dict[str, Any] | None = None, **overrides: Any) -> None:
         import torch

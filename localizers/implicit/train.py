@@ -406,6 +406,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--val-scenes", type=int, default=DataConfig.val_scenes)
     p.add_argument("--episodes", type=int, default=DataConfig.episodes)
     p.add_argument("--max-frames", type=int, default=DataConfig.max_frames)
+    p.add_argument("--loop-episodes", type=int, default=DataConfig.loop_episodes)
+    p.add_argument("--loop-max-frames", type=int, default=DataConfig.loop_max_frames)
+    p.add_argument("--mount-margin", type=float, default=DataConfig.mount_margin)
     p.add_argument("--dim", type=int, default=ModelConfig.dim)
     p.add_argument("--pairs", type=int, default=ModelConfig.pairs)
     p.add_argument("--eval-every", type=int, default=200)
@@ -421,19 +424,24 @@ def config_from(minutes: float = 14.0, steps: int = 0, seed: int = 0, batch: int
                 threads: int = 1, scenes: int = DataConfig.scenes, val_scenes: int = DataConfig.val_scenes,
                 episodes: int = DataConfig.episodes, max_frames: int = DataConfig.max_frames,
                 dim: int = ModelConfig.dim, pairs: int = ModelConfig.pairs, eval_every: int = 200,
-                no_points: bool = False, no_goal: bool = False, no_odometry: bool = False) -> TrainConfig:
+                no_points: bool = False, no_goal: bool = False, no_odometry: bool = False,
+                loop_episodes: int = DataConfig.loop_episodes, loop_max_frames: int = DataConfig.loop_max_frames,
+                mount_margin: float = DataConfig.mount_margin) -> TrainConfig:
     """A :class:`TrainConfig` from flat command-line options."""
     heads = 4 if dim % 16 == 0 else 2
     return TrainConfig(minutes=minutes, steps=steps, seed=seed, batch=batch, lr=lr, threads=threads,
                        eval_every=eval_every, points=not no_points, goal=not no_goal, odometry=not no_odometry,
                        model=ModelConfig(dim=dim, pairs=pairs, heads=heads),
-                       data=DataConfig(scenes=scenes, val_scenes=val_scenes, episodes=episodes, max_frames=max_frames))
+                       data=DataConfig(scenes=scenes, val_scenes=val_scenes, episodes=episodes, max_frames=max_frames,
+                                       loop_episodes=loop_episodes, loop_max_frames=loop_max_frames,
+                                       mount_margin=mount_margin))
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     a = _parser().parse_args(argv)
     cfg = config_from(a.minutes, a.steps, a.seed, a.batch, a.lr, a.threads, a.scenes, a.val_scenes, a.episodes,
-                      a.max_frames, a.dim, a.pairs, a.eval_every, a.no_points, a.no_goal, a.no_odometry)
+                      a.max_frames, a.dim, a.pairs, a.eval_every, a.no_points, a.no_goal, a.no_odometry,
+                      a.loop_episodes, a.loop_max_frames, a.mount_margin)
     return train(cfg, a.out, a.data, progress=not a.quiet, resume=not a.no_resume)
 
 
