@@ -105,6 +105,18 @@ def eval_sequences(folder: Path, scenes: int = 2, max_frames: int = 200) -> dict
     return out
 
 
+def _ate(gt: Any, est: Any) -> float | None:
+    """SE3-aligned ATE RMSE; None where the alignment is degenerate (a straight path leaves the roll
+    about it unobservable), so that the drift figures of such a sequence are still reported."""
+    from logogeo import metrics
+    from logogeo.trajectory import AlignmentError
+
+    try:
+        return metrics.ate(gt, est, align="se3", associate=False).rmse
+    except AlignmentError:
+        return None
+
+
 def run_localizer(name: str, seq_path: Path, **config: Any) -> dict[str, Any]:
     """One localizer over one sequence: ATE and drift of the camera and of the planar chassis trajectory."""
     import localizers
@@ -133,8 +145,8 @@ def run_localizer(name: str, seq_path: Path, **config: Any) -> dict[str, Any]:
     dp = metrics.drift(gtp, estp, 1.0, associate=False)
     return {"sequence": f"{Path(seq_path).parent.name}/{Path(seq_path).name}", "localizer": name, "frames": len(t),
             "path_m": gt.path_length(),
-            "ate_m": metrics.ate(gt, est, align="se3", associate=False).rmse,
-            "ate_planar_m": metrics.ate(gtp, estp, align="se3", associate=False).rmse,
+            "ate_m": _ate(gt, est),
+            "ate_planar_m": _ate(gtp, estp),
             "drift_pct": dp.trans_pct, "drift_deg_per_m": dp.rot_deg_per_m,
             "cam_drift_pct": dc.trans_pct, "cam_drift_deg_per_m": dc.rot_deg_per_m,
             "ms_per_frame": 1000 * float(np.mean(secs[1:] if len(secs) > 1 else secs)), "lost": lost,

@@ -83,6 +83,32 @@ def test_drift_study_oracle_end_to_end_and_resume(tmp_path: Path) -> None:
     assert "oracle" in summarize(rows2)
 
 
+def test_drift_study_reruns_when_the_weights_change(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A learned localizer's checkpoint digest is part of the resume key: new weights, new job."""
+    import localizers
+    from eval.drift import run_study
+    from logogeo.checkpoint import file_digest
+
+    assert localizers.weights_digest("oracle") is None
+    ck = tmp_path / "w.safetensors"
+    ck.write_bytes(b"one")
+    assert localizers.weights_digest("implicit", {"checkpoint": str(ck)}) == file_digest(ck)
+    seq = _straight_sequence(tmp_path / "straight")
+    out = tmp_path / "out"
+    digest = {"value": "aaaa"}
+    monkeypatch.setattr(localizers, "weights_digest", lambda name, config=None: digest["value"])
+    first = run_study([seq], ["oracle"], out, progress=False, plots=False)
+    assert [r["weights"] for r in first] == ["aaaa"]
+    before = (out / "results.json").read_text()
+    run_study([seq], ["oracle"], out, progress=False, plots=False)
+    assert (out / "results.json").read_text() == before  # same weights: resumed
+    digest["value"] = "bbbb"
+    second = run_study([seq], ["oracle"], out, progress=False, plots=False)
+    assert [r["weights"] for r in second] == ["bbbb"]  # only this study's rows are returned
+    assert sorted(r["weights"] for r in json.loads((out / "results.json").read_text())) == ["aaaa", "bbbb"]
+    assert (out / "trajectories" / "straight" / "oracle-wbbbb.txt").exists()
+
+
 def test_drift_study_unknown_localizer(tmp_path: Path) -> None:
     import typer
 

@@ -183,4 +183,9 @@ def test_end_to_end_planner_runs_once_beside_no_localizer(tmp_path):
     assert sorted((r["planner"], r["localizer"]) for r in rows) == [
         ("astar", "drifted@0"), ("astar", "drifted@5"), ("logoplanner", nav.NO_LOCALIZER)]
     assert "none (end to end)" in nav.table_one(summ)
+    logo = next(r for r in rows if r["planner"] == "logoplanner")
+    assert logo["weights"] == f"logoplanner:{planners.weights_digest('logoplanner')}"  # part of the resume key
+    assert next(r for r in rows if r["planner"] == "astar")["weights"] is None
+    assert nav._weights_of("diffusion", "implicit", {}).startswith("diffusion:") and "|implicit:" in \
+        nav._weights_of("diffusion", "implicit", {})
     assert (tmp_path / "drift_sweep.png").exists()

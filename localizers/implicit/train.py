@@ -60,6 +60,7 @@ class TrainConfig:
     odometry: bool = True
     point_weight: float = 0.1
     goal_weight: float = 0.1
+    turn_weight: float = 2.0  # windows whose last step is a turn on the spot are drawn this much more often
     eval_every: int = 200
     eval_windows: int = 192
     checkpoint_every_s: float = 60.0
@@ -231,6 +232,24 @@ def _params_digest(model: Any) -> str:
     return h.hexdigest()
 
 
+def window_weights(cache: WindowCache, starts: np.ndarray, turn_weight: float) -> np.ndarray | None:
+    """Drawing probabilities of the training windows: those whose last step is a turn on the spot
+    (under 1 cm of travel, over 1 degree of yaw) weigh ``turn_weight``, the others 1 (None: uniform).
+
+    Turns on the spot are a few percent of the frames of expert paths but where a learned odometry
+    creeps forward; drawing them more often is cheaper than rendering more of them.
+    """
+    if turn_weight == 1.0:
+        return None
+    from localizers.implicit.data import planar_between
+
+    N = cache.window
+    inc = planar_between(cache.pose[starts + N - 2], cache.pose[starts + N - 1])
+    spot = (np.hypot(inc[:, 0], inc[:, 1]) < 0.01) & (np.abs(inc[:, 2]) > math.radians(1.0))
+    w = np.where(spot, float(turn_weight), 1.0)
+    return w / w.sum()
+
+
 # ------------------------------------------------------------------------------- the loop
 def train(cfg: TrainConfig, out: str | os.PathLike[str], data_dir: str | os.PathLike[str] | None = None,
           progress: bool = True, resume: bool = True) -> dict[str, Any]:
@@ -266,6 +285,7 @@ def train(cfg: TrainConfig, out: str | os.PathLike[str], data_dir: str | os.Path
     val_starts = val_all[np.linspace(0, len(val_all) - 1, min(cfg.eval_windows, len(val_all))).astype(int)] \
         if len(val_all) else train_starts[:cfg.eval_windows]
 
+    draw_p = window_weights(cache, train_starts, cfg.turn_weight)
     torch.manual_seed(cfg.seed)
     model = ImplicitGeometryModel(cfg.model)
     stats = cache.statistics(seed=cfg.seed)
@@ -327,7 +347,8 @@ def train(cfg: TrainConfig, out: str | os.PathLike[str], data_dir: str | os.Path
             break
         ts = time.perf_counter()
         rng = np.random.default_rng([cfg.seed, step, rank])
-        pick = train_starts[rng.integers(len(train_starts), size=per_rank)]
+        pick = train_starts[rng.integers(len(train_starts), size=per_rank) if draw_p is None
+                            else rng.choice(len(train_starts), size=per_rank, p=draw_p)]
         b = _to_torch(make_batch(cache, pick, rng), device)
         for g in opt.param_groups:
             g["lr"] = _lr(step, total or 10**9, cfg)
