@@ -57,6 +57,8 @@ def train_localizer(
     mount_margin: float = typer.Option(0.1, help="Widen the mount range (height 0.25-1.25 m, pitch 0-30 deg) by "
                                        "this fraction of its span at both ends."),
     eval_every: int = typer.Option(200, help="Validate every N steps."),
+    turn_weight: float = typer.Option(2.0, help="Draw training windows that end in a turn on the spot this much more "
+                                      "often (1: uniform)."),
     ship: bool = typer.Option(False, "--ship", help="Copy the result over the checkpoint shipped in the package."),
 ) -> None:
     """Train the implicit (learned) localizer on windows rendered in the embedded world.
@@ -71,7 +73,8 @@ def train_localizer(
 
     cfg = config_from(minutes, steps, seed, batch, lr, threads, scenes, val_scenes, episodes, max_frames,
                       eval_every=eval_every, no_points=no_points, no_goal=no_goal, no_odometry=no_odometry,
-                      loop_episodes=loop_episodes, loop_max_frames=loop_max_frames, mount_margin=mount_margin)
+                      loop_episodes=loop_episodes, loop_max_frames=loop_max_frames, mount_margin=mount_margin,
+                      turn_weight=turn_weight)
     t0 = time.perf_counter()
     res = train(cfg, out, data)
     v = res["validation"]

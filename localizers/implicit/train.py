@@ -433,6 +433,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--dim", type=int, default=ModelConfig.dim)
     p.add_argument("--pairs", type=int, default=ModelConfig.pairs)
     p.add_argument("--eval-every", type=int, default=200)
+    p.add_argument("--turn-weight", type=float, default=TrainConfig.turn_weight,
+                   help="draw windows that end in a turn on the spot this much more often (1: uniform)")
     p.add_argument("--no-points", action="store_true")
     p.add_argument("--no-goal", action="store_true")
     p.add_argument("--no-odometry", action="store_true")
@@ -447,10 +449,10 @@ def config_from(minutes: float = 14.0, steps: int = 0, seed: int = 0, batch: int
                 dim: int = ModelConfig.dim, pairs: int = ModelConfig.pairs, eval_every: int = 200,
                 no_points: bool = False, no_goal: bool = False, no_odometry: bool = False,
                 loop_episodes: int = DataConfig.loop_episodes, loop_max_frames: int = DataConfig.loop_max_frames,
-                mount_margin: float = DataConfig.mount_margin) -> TrainConfig:
+                mount_margin: float = DataConfig.mount_margin, turn_weight: float = TrainConfig.turn_weight) -> TrainConfig:
     """A :class:`TrainConfig` from flat command-line options."""
     heads = 4 if dim % 16 == 0 else 2
-    return TrainConfig(minutes=minutes, steps=steps, seed=seed, batch=batch, lr=lr, threads=threads,
+    return TrainConfig(minutes=minutes, steps=steps, seed=seed, batch=batch, lr=lr, threads=threads, turn_weight=turn_weight,
                        eval_every=eval_every, points=not no_points, goal=not no_goal, odometry=not no_odometry,
                        model=ModelConfig(dim=dim, pairs=pairs, heads=heads),
                        data=DataConfig(scenes=scenes, val_scenes=val_scenes, episodes=episodes, max_frames=max_frames,
@@ -462,7 +464,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     a = _parser().parse_args(argv)
     cfg = config_from(a.minutes, a.steps, a.seed, a.batch, a.lr, a.threads, a.scenes, a.val_scenes, a.episodes,
                       a.max_frames, a.dim, a.pairs, a.eval_every, a.no_points, a.no_goal, a.no_odometry,
-                      a.loop_episodes, a.loop_max_frames, a.mount_margin)
+                      a.loop_episodes, a.loop_max_frames, a.mount_margin, a.turn_weight)
     return train(cfg, a.out, a.data, progress=not a.quiet, resume=not a.no_resume)
 
 
