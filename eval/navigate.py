@@ -530,7 +530,7 @@ def plot_drift_sweep(rows: list[dict[str, Any]], path: Path) -> Path | None:
         return None
     flat = [r for r in rows if r.get("localizer") == NO_LOCALIZER]
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(5.5, 3.6), dpi=120)
+    fig, ax = plt.subplots(figsize=(7.8, 3.6), dpi=120)
     planners_ = sorted({r["planner"] for r in pts} | {r["planner"] for r in flat})
     fams = sorted({r["family"] for r in pts})
     styles = {"home": "-o", "commercial": "--s"}
@@ -559,7 +559,7 @@ def plot_drift_sweep(rows: list[dict[str, Any]], path: Path) -> Path | None:
     ax.set_ylabel("success rate (%)")
     ax.set_ylim(-5, 105)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     ax.set_title("Success against localization drift", fontsize=9)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
