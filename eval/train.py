@@ -41,8 +41,8 @@ def train_localizer(
     no_goal: bool = typer.Option(False, "--no-goal", help="Ablation: no goal loss."),
     no_odometry: bool = typer.Option(False, "--no-odometry", help="Ablation: no chassis-odometry loss (the "
                                      "localizer then derives the chassis motion from the camera poses)."),
-    steps: int = typer.Option(0, help="Fixed number of steps (0: as many as fit in --minutes); fixed steps "
-                              "make a run reproducible."),
+    steps: int = typer.Option(0, help="Fixed number of steps (0: as many as fit in --minutes; otherwise "
+                              "--minutes is ignored); fixed steps make a run reproducible."),
     data: Path = typer.Option(None, help="Cache folder of the rendered windows (default: "
                               "$LOGOGEO_CACHE/implicit/<key>); built once."),
     batch: int = typer.Option(16, help="Global batch size (split across torchrun processes)."),

@@ -49,7 +49,7 @@ class TrainConfig:
     """Options of a training run (stored in the checkpoint metadata)."""
 
     minutes: float = 14.0
-    steps: int = 0  # 0: as many as fit in ``minutes`` (fixed from the first steps' speed)
+    steps: int = 0  # 0: as many as fit in ``minutes`` (fixed from the first steps' speed); > 0: exactly these
     batch: int = 16  # global batch (split across ranks)
     lr: float = 1.5e-3
     weight_decay: float = 0.05
@@ -378,7 +378,7 @@ def train(cfg: TrainConfig, out: str | os.PathLike[str], data_dir: str | os.Path
             bar.update(1)
             bar.set_postfix(loss=f"{rec['total']:.3f}", refresh=False)
         done = bool(total) and step >= total
-        over = (time.perf_counter() - t0) > budget
+        over = not cfg.steps and (time.perf_counter() - t0) > budget  # a fixed --steps run is not cut short
         if world > 1:  # stop together
             flag = torch.tensor([1 if over else 0])
             dist.all_reduce(flag, op=dist.ReduceOp.MAX)
