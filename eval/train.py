@@ -32,7 +32,7 @@ EVAL_MOUNTS: dict[str, tuple[float, float]] = {"low": (0.25, 0.0), "mid": (0.75,
 
 
 def train_localizer(
-    minutes: float = typer.Option(14.0, help="Training time budget in minutes (the step count is fixed from "
+    minutes: float = typer.Option(15.5, help="Training time budget in minutes (the step count is fixed from "
                                   "the speed of the first steps unless --steps is given)."),
     out: Path = typer.Option(Path("runs/implicit"), help="Output folder: model.safetensors, last.pt (resume), "
                              "metrics.jsonl, curves.png."),

@@ -649,7 +649,7 @@ def train_planner(
                                    "tasks."),
     stage1_minutes: float = typer.Option(0.0, help="logoplanner: retrain the geometry backbone (stage 1) for this "
                                          "long (0: use --backbone, or the shipped implicit checkpoint, unless an "
-                                         "ablation switch is given, then 14 min)."),
+                                         "ablation switch is given, then 15.5 min)."),
     backbone: Path = typer.Option(None, help="logoplanner: stage-1 backbone checkpoint (default: the shipped "
                                   "localizers/implicit/default.safetensors)."),
     steps: int = typer.Option(0, help="Fixed number of steps (0: as many as fit in --minutes)."),
@@ -687,7 +687,7 @@ def train_planner(
         from localizers.implicit.train import config_from
         from localizers.implicit.train import train as train_backbone
 
-        s1 = stage1_minutes or 14.0
+        s1 = stage1_minutes or 15.5
         typer.echo(f"stage 1: geometry backbone, {s1:g} min, heads {heads}")
         train_backbone(config_from(minutes=s1, seed=seed, threads=threads, no_points=no_points, no_goal=no_goal,
                                    no_odometry=no_odometry), out / "stage1", None, progress=not quiet)

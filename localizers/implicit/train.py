@@ -48,7 +48,7 @@ __all__ = ["TrainConfig", "train", "losses", "evaluate", "main"]
 class TrainConfig:
     """Options of a training run (stored in the checkpoint metadata)."""
 
-    minutes: float = 14.0
+    minutes: float = 15.5
     steps: int = 0  # 0: as many as fit in ``minutes`` (fixed from the first steps' speed); > 0: exactly these
     batch: int = 16  # global batch (split across ranks)
     lr: float = 1.5e-3
@@ -415,7 +415,7 @@ def train(cfg: TrainConfig, out: str | os.PathLike[str], data_dir: str | os.Path
 # ------------------------------------------------------------------------------- CLI
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m localizers.implicit.train", description=__doc__.split("\n")[0])
-    p.add_argument("--minutes", type=float, default=14.0)
+    p.add_argument("--minutes", type=float, default=15.5)
     p.add_argument("--steps", type=int, default=0)
     p.add_argument("--out", type=Path, default=Path("runs/implicit"))
     p.add_argument("--data", type=Path, default=None, help="cache folder (default: ~/.cache/logogeo/implicit/<key>)")
@@ -443,7 +443,7 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def config_from(minutes: float = 14.0, steps: int = 0, seed: int = 0, batch: int = 16, lr: float = 1.5e-3,
+def config_from(minutes: float = 15.5, steps: int = 0, seed: int = 0, batch: int = 16, lr: float = 1.5e-3,
                 threads: int = 1, scenes: int = DataConfig.scenes, val_scenes: int = DataConfig.val_scenes,
                 episodes: int = DataConfig.episodes, max_frames: int = DataConfig.max_frames,
                 dim: int = ModelConfig.dim, pairs: int = ModelConfig.pairs, eval_every: int = 200,
