@@ -819,7 +819,8 @@ def run_navigation(
     episodes = ResultsTable(out / "episodes", key=EPISODE_KEY)
     done = episodes.done()
     labels_of = {p: (list(localizer_labels) if planners.uses_localizer(p) else [NO_LOCALIZER]) for p in planner_names}
-    all_jobs = [NavJob(p, loc, EpisodeSpec(fam, i, j, int(seed)), weights=_weights_of(p, loc, configs))
+    weights = {(p, loc): _weights_of(p, loc, configs) for p in planner_names for loc in labels_of[p]}  # hashed once
+    all_jobs = [NavJob(p, loc, EpisodeSpec(fam, i, j, int(seed)), weights=weights[p, loc])
                 for fam in families for i in range(scenes) for j in range(pairs)
                 for p in planner_names for loc in labels_of[p]]
     wanted = {j.key for j in all_jobs}

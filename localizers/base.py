@@ -32,8 +32,6 @@ from __future__ import annotations
 
 import abc
 import enum
-import importlib
-import importlib.util
 import math
 import time
 from dataclasses import dataclass, field
@@ -42,6 +40,7 @@ from typing import TYPE_CHECKING, Any, ClassVar, Protocol, runtime_checkable
 import numpy as np
 
 from logogeo.config import ConfigError, make_config
+from logogeo.registry import Registry
 
 if TYPE_CHECKING:  # pragma: no cover
     from logogeo.camera import PinholeCamera
@@ -434,26 +433,16 @@ _REGISTRY: dict[str, tuple[str, tuple[str, ...]]] = {
     "drifted": ("localizers.drifted:DriftedLocalizer", ()),
     "implicit": ("localizers.implicit:ImplicitLocalizer", ("torch", "safetensors")),
 }
+_registry = Registry("localizer", _REGISTRY)
 
 
 def register(name: str, target: str, requires: tuple[str, ...] = ()) -> None:
-    """Register a localizer class by ``"module:Class"`` path (imported on first :func:`create`)."""
-    if ":" not in target:
-        raise ValueError(f"target must be 'module:Class', got {target!r}")
-    _REGISTRY[name] = (target, tuple(requires))
+    """Register (or replace) a localizer class by ``"module:Class"`` path, imported on first :func:`create`."""
+    _registry.register(name, target, requires)
 
 
 def _resolve(name: str) -> type:
-    if name not in _REGISTRY:
-        raise KeyError(f"unknown localizer {name!r}; registered: {', '.join(sorted(_REGISTRY))}")
-    target, requires = _REGISTRY[name]
-    missing = [r for r in requires if importlib.util.find_spec(r) is None]
-    if missing:
-        raise ImportError(
-            f"localizer {name!r} needs {', '.join(missing)}: pip install 'logogeo[{missing[0].replace('_', '-')}]'"
-        )
-    module, cls = target.split(":")
-    return getattr(importlib.import_module(module), cls)
+    return _registry.resolve(name)
 
 
 def config_class(name: str) -> type[LocalizerConfig]:
@@ -463,9 +452,7 @@ def config_class(name: str) -> type[LocalizerConfig]:
 
 def weights_digest(name: str, config: dict[str, Any] | None = None) -> str | None:
     """Digest of the checkpoint the localizer ``name`` loads with ``config`` (None: no learned weights)."""
-    from logogeo.checkpoint import weights_digest as _digest
-
-    return _digest(_resolve(name), config)
+    return _registry.weights_digest(name, config)
 
 
 def create(name: str, config: LocalizerConfig | dict[str, Any] | None = None, **overrides: Any) -> TrackingLocalizer:
@@ -480,12 +467,10 @@ def create(name: str, config: LocalizerConfig | dict[str, Any] | None = None, **
 
 
 def registered() -> list[str]:
-    """All registered names, whether or not their dependencies are installed."""
-    return sorted(_REGISTRY)
+    """All registered names, whether or not their modules and dependencies exist."""
+    return _registry.registered()
 
 
 def available() -> list[str]:
-    """Registered names whose optional dependencies are installed (checked without importing)."""
-    return sorted(
-        n for n, (_, req) in _REGISTRY.items() if all(importlib.util.find_spec(r) is not None for r in req)
-    )
+    """Registered names whose module and optional dependencies exist (checked without importing them)."""
+    return _registry.available()

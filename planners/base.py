@@ -36,14 +36,13 @@ This module imports numpy and logogeo only. Planners never import ``eval``.
 from __future__ import annotations
 
 import abc
-import importlib
-import importlib.util
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
 from logogeo.config import ConfigError, make_config
+from logogeo.registry import Registry
 
 if TYPE_CHECKING:  # pragma: no cover
     from localizers.base import Estimate
@@ -259,35 +258,16 @@ _REGISTRY: dict[str, tuple[str, tuple[str, ...]]] = {
     "diffusion": ("planners.diffusion:DiffusionPlanner", ("torch",)),
     "logoplanner": ("planners.logoplanner:LoGoPlanner", ("torch",)),
 }
+_registry = Registry("planner", _REGISTRY)
 
 
 def register(name: str, target: str, requires: tuple[str, ...] = ()) -> None:
     """Register (or replace) a planner class by ``"module:Class"`` path, imported on first :func:`create`."""
-    if ":" not in target:
-        raise ValueError(f"target must be 'module:Class', got {target!r}")
-    _REGISTRY[name] = (target, tuple(requires))
-
-
-def _module_exists(module: str) -> bool:
-    try:
-        return importlib.util.find_spec(module) is not None
-    except (ImportError, ValueError):
-        return False
+    _registry.register(name, target, requires)
 
 
 def _resolve(name: str) -> type:
-    if name not in _REGISTRY:
-        raise KeyError(f"unknown planner {name!r}; registered: {', '.join(sorted(_REGISTRY))}")
-    target, requires = _REGISTRY[name]
-    module, cls = target.split(":")
-    if not _module_exists(module):
-        raise ImportError(f"planner {name!r} is registered as {target!r} but module {module!r} does not exist "
-                          f"(not built yet?); available: {', '.join(available())}")
-    missing = [r for r in requires if not _module_exists(r)]
-    if missing:
-        raise ImportError(f"planner {name!r} needs {', '.join(missing)}: "
-                          f"pip install 'logogeo[{missing[0].replace('_', '-')}]'")
-    return getattr(importlib.import_module(module), cls)
+    return _registry.resolve(name)
 
 
 def config_class(name: str) -> type[PlannerConfig]:
@@ -302,9 +282,7 @@ def uses_localizer(name: str) -> bool:
 
 def weights_digest(name: str, config: dict[str, Any] | None = None) -> str | None:
     """Digest of the checkpoint the planner ``name`` loads with ``config`` (None: no learned weights)."""
-    from logogeo.checkpoint import weights_digest as _digest
-
-    return _digest(_resolve(name), config)
+    return _registry.weights_digest(name, config)
 
 
 def create(name: str, config: PlannerConfig | dict[str, Any] | None = None, **overrides: Any) -> BasePlanner:
@@ -319,13 +297,9 @@ def create(name: str, config: PlannerConfig | dict[str, Any] | None = None, **ov
 
 def registered() -> list[str]:
     """All registered names, whether or not their modules and dependencies exist."""
-    return sorted(_REGISTRY)
+    return _registry.registered()
 
 
 def available() -> list[str]:
     """Registered names whose module and optional dependencies exist (checked without importing them)."""
-    out = []
-    for n, (target, req) in _REGISTRY.items():
-        if _module_exists(target.split(":")[0]) and all(_module_exists(r) for r in req):
-            out.append(n)
-    return sorted(out)
+    return _registry.available()

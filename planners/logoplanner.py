@@ -39,7 +39,15 @@ from torch import nn
 from planners._learned import HeadConfig, LearnedConfig, LearnedPlanner, PlanningHead, goal_token_features
 from planners.base import Plan, PlanStatus
 
-__all__ = ["LoGoConfig", "LoGoPlanner", "LoGoModel", "backbone_features", "patch_points"]
+__all__ = ["LoGoConfig", "LoGoPlanner", "LoGoModel", "backbone_features", "patch_points", "move_planar"]
+
+
+def move_planar(points: np.ndarray, rel: np.ndarray) -> np.ndarray:
+    """Points ``(..., P, 3)`` given in the chassis frames ``rel (..., 3)`` (their x, y, yaw in a target
+    frame) expressed in the target frame (z unchanged): how the geometry memory's patch points
+    reach the current chassis frame."""
+    xy = SE2.from_xytheta(np.asarray(rel, np.float64)[..., None, :]).act(points[..., :2])
+    return np.concatenate([xy, points[..., 2:3]], axis=-1)
 
 
 def patch_points(world_points: torch.Tensor, depth: torch.Tensor, patch: int) -> torch.Tensor:
@@ -195,11 +203,8 @@ class LoGoPlanner(LearnedPlanner):
         for o in self.model.memory:
             f, xyz, pose = self._memory[max(len(self._memory) - 1 - o, 0)]
             rel = (cur @ SE2.from_xytheta(pose)).xytheta  # that chassis frame in the current one
-            c, s = math.cos(rel[2]), math.sin(rel[2])
-            moved = np.stack([c * xyz[:, 0] - s * xyz[:, 1] + rel[0], s * xyz[:, 0] + c * xyz[:, 1] + rel[1],
-                              xyz[:, 2]], -1)
             feats.append(f)
-            pts.append(torch.from_numpy(moved.astype(np.float32)))
+            pts.append(torch.from_numpy(move_planar(xyz, rel).astype(np.float32)))
         return torch.stack(feats)[None], torch.stack(pts)[None]
 
     def goal_current(self) -> np.ndarray:

@@ -138,14 +138,6 @@ def _compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.array([a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], a[2] + b[2]])
 
 
-def move_planar(points: np.ndarray, rel: np.ndarray) -> np.ndarray:
-    """Points ``(S, M, P, 3)`` given in the chassis frames ``rel (S, M, 3)`` (x, y, yaw in the target
-    frame) expressed in the target frame (z unchanged)."""
-    c, s = np.cos(rel[..., 2])[..., None], np.sin(rel[..., 2])[..., None]
-    x, y = points[..., 0], points[..., 1]
-    return np.stack([c * x - s * y + rel[..., 0:1], s * x + c * y + rel[..., 1:2], points[..., 2]], -1)
-
-
 def _to_world(pose: np.ndarray, P: np.ndarray) -> np.ndarray:
     c, s = math.cos(pose[2]), math.sin(pose[2])
     return np.stack([pose[0] + c * P[..., 0] - s * P[..., 1], pose[1] + s * P[..., 0] + c * P[..., 1]], -1)
@@ -183,7 +175,7 @@ def build_data(folder: str | os.PathLike[str], cfg: DataConfig = DataConfig(), b
     if want_bb:
         from localizers.implicit.checkpoint import load_model
         from localizers.implicit.preprocess import ray_grid, resize_rgbd
-        from planners.logoplanner import backbone_features
+        from planners.logoplanner import backbone_features, move_planar
 
         shutil.copyfile(backbone, files["backbone_weights"])
         bb_model, bb_meta = load_model(files["backbone_weights"])

@@ -305,7 +305,7 @@ def test_diffusion_closed_loop_episode_runs():
 def test_geometry_memory_moves_points_with_the_own_odometry():
     """A memory window's patch points reach the current chassis frame through the planner's own pose."""
     from logogeo.lie import SE2
-    from planners.train import move_planar
+    from planners.logoplanner import move_planar
 
     rng = np.random.default_rng(0)
     pts = rng.normal(size=(2, 3, 5, 3))

@@ -38,7 +38,7 @@ import torch
 import torch.nn.functional as F
 
 from localizers.implicit.checkpoint import save_weights
-from localizers.implicit.data import DataConfig, WindowCache, build_cache, default_cache_dir, make_batch
+from localizers.implicit.data import DataConfig, WindowCache, build_cache, default_cache_dir, make_batch, planar_between
 from localizers.implicit.model import ImplicitGeometryModel, ModelConfig, inverse_world_point_transform
 
 __all__ = ["TrainConfig", "train", "losses", "evaluate", "main"]
@@ -241,8 +241,6 @@ def window_weights(cache: WindowCache, starts: np.ndarray, turn_weight: float) -
     """
     if turn_weight == 1.0:
         return None
-    from localizers.implicit.data import planar_between
-
     N = cache.window
     inc = planar_between(cache.pose[starts + N - 2], cache.pose[starts + N - 1])
     spot = (np.hypot(inc[:, 0], inc[:, 1]) < 0.01) & (np.abs(inc[:, 2]) > math.radians(1.0))
