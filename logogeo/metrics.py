@@ -31,8 +31,10 @@ from typing import Any, Literal
 
 import numpy as np
 
+from logogeo import alignment as _alignment
 from logogeo import trajectory as _traj
-from logogeo.trajectory import Trajectory, _rigid_inverse, _rotation_angles
+from logogeo.lie.matrix import rigid_inverse, rotation_angle
+from logogeo.trajectory import Trajectory
 
 __all__ = ["ErrorStats", "Drift", "ate", "rpe", "drift", "relative_pairs"]
 
@@ -136,7 +138,7 @@ def _prepare(
             f"associate=False needs equal lengths, got {len(ref)} (ref) and {len(est)} (est)"
         )
     if align != "none":
-        est = _traj.align(ref, est, method=align, n=n_align).trajectory  # type: ignore[arg-type]
+        est = _alignment.align(ref, est, method=align, n=n_align).trajectory  # type: ignore[arg-type]
     return ref, est
 
 
@@ -145,9 +147,9 @@ def _relative_errors(
 ) -> np.ndarray:
     """``E_ij = (Q_i^-1 Q_j)^-1 (P_i^-1 P_j)`` for pairs ``(M, 2)`` -> ``(M, d+1, d+1)``."""
     i, j = pairs[:, 0], pairs[:, 1]
-    Q_rel = _rigid_inverse(Qm[i]) @ Qm[j]
-    P_rel = _rigid_inverse(Pm[i]) @ Pm[j]
-    return _rigid_inverse(Q_rel) @ P_rel
+    Q_rel = rigid_inverse(Qm[i]) @ Qm[j]
+    P_rel = rigid_inverse(Pm[i]) @ Pm[j]
+    return rigid_inverse(Q_rel) @ P_rel
 
 
 def _component(E: np.ndarray, component: str) -> tuple[np.ndarray, str]:
@@ -155,7 +157,7 @@ def _component(E: np.ndarray, component: str) -> tuple[np.ndarray, str]:
     if component == "trans":
         return np.linalg.norm(E[:, :d, d], axis=1), "m"
     if component == "rot_deg":
-        return np.degrees(_rotation_angles(E[:, :d, :d])), "deg"
+        return np.degrees(rotation_angle(E[:, :d, :d])), "deg"
     raise ValueError(f"unknown component {component!r} (use 'trans' or 'rot_deg')")
 
 
@@ -293,7 +295,7 @@ def ate(
     if component == "rot_deg":
         Rp = P.matrices[:, :d, :d]
         Rq = Q.matrices[:, :d, :d]
-        e = np.degrees(_rotation_angles(np.swapaxes(Rp, -1, -2) @ Rq))
+        e = np.degrees(rotation_angle(np.swapaxes(Rp, -1, -2) @ Rq))
         return ErrorStats.from_errors(e, "deg")
     raise ValueError(f"unknown component {component!r} (use 'trans' or 'rot_deg')")
 

@@ -1,4 +1,4 @@
-"""Timestamped trajectories: the :class:`Trajectory` type, TUM files, association, alignment.
+"""Timestamped trajectories: the :class:`Trajectory` type and timestamp association.
 
 A :class:`Trajectory` is a sequence of ``N`` timestamps (seconds) and ``N`` poses, either
 :class:`~logogeo.lie.SE3` (``T_world_body`` of a camera or a chassis in space) or
@@ -6,14 +6,18 @@ A :class:`Trajectory` is a sequence of ``N`` timestamps (seconds) and ``N`` pose
 Poses follow the project's naming convention: pose ``i`` maps body coordinates into the world
 frame, so its translation is the body's position in the world.
 
-This module is the one home of timestamp association and Umeyama alignment;
-:mod:`logogeo.metrics` builds ATE, RPE and drift on top of it. The definitions follow evo
-(https://github.com/MichaelGrupp/evo) so that figures agree with ``evo_ape`` / ``evo_rpe``:
+The definitions follow evo (https://github.com/MichaelGrupp/evo) so that figures agree with
+``evo_ape`` / ``evo_rpe``; :mod:`logogeo.metrics` builds ATE, RPE and drift on top of them:
 
-* :func:`associate` reproduces ``evo.core.sync.associate_trajectories`` (nearest timestamp of
-  the trajectory with fewer poses in the one with more poses, within ``max_diff``).
-* :func:`umeyama` is Umeyama's closed form (IEEE PAMI 1991) for ``dst ~ s R src + t``.
-* :func:`align` moves the estimate onto the reference (``se3``, ``sim3``, ``origin``, ``none``).
+* :func:`associate` (here) reproduces ``evo.core.sync.associate_trajectories`` (nearest
+  timestamp of the trajectory with fewer poses in the one with more poses, within ``max_diff``).
+* :func:`~logogeo.alignment.umeyama` is Umeyama's closed form (IEEE PAMI 1991) for
+  ``dst ~ s R src + t``, and :func:`~logogeo.alignment.align` moves the estimate onto the
+  reference (``se3``, ``sim3``, ``origin``, ``none``): their home is :mod:`logogeo.alignment`.
+* :func:`~logogeo.tum_file.read_tum` / :func:`~logogeo.tum_file.write_tum`: TUM trajectory
+  files, in :mod:`logogeo.tum_file`.
+
+All of these names are importable from this module too (``from logogeo.trajectory import align``).
 
 Timestamps must be finite and **non-decreasing** (repeated stamps are allowed: real TUM ground
 truth files contain them, e.g. ``fr2_desk_groundtruth.txt``); a decreasing stamp is an error.
@@ -22,13 +26,12 @@ truth files contain them, e.g. ``fr2_desk_groundtruth.txt``); a decreasing stamp
 from __future__ import annotations
 
 import math
-import os
-from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal, NamedTuple, Union
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
-from logogeo.atomic import atomic_write
+from logogeo.alignment import Aligned, AlignmentError, AlignMethod, align, compose_left, umeyama
+from logogeo.tum_file import TUMFormatError, read_tum, write_tum
 
 if TYPE_CHECKING:  # pragma: no cover
     from logogeo.lie import SE2, SE3
@@ -38,6 +41,7 @@ __all__ = [
     "TimedPose",
     "Aligned",
     "AlignmentError",
+    "AlignMethod",
     "TUMFormatError",
     "read_tum",
     "write_tum",
@@ -46,17 +50,6 @@ __all__ = [
     "umeyama",
     "align",
 ]
-
-PathLike = Union[str, "os.PathLike[str]"]
-AlignMethod = Literal["se3", "sim3", "origin", "none"]
-
-
-class AlignmentError(ValueError):
-    """Raised when Umeyama alignment is impossible (too few points, collinear points...)."""
-
-
-class TUMFormatError(ValueError):
-    """Raised for a malformed TUM trajectory file; the message names the file and line."""
 
 
 class TimedPose(NamedTuple):
@@ -74,97 +67,8 @@ def _lie() -> Any:
 
 
 # --------------------------------------------------------------------------------------------
-# numpy helpers on homogeneous matrices (N, d+1, d+1), d = 2 or 3
+# timestamp matching
 # --------------------------------------------------------------------------------------------
-
-
-def _rigid_inverse(M: np.ndarray) -> np.ndarray:
-    """Inverse of rigid transforms ``(..., d+1, d+1)`` as ``[R^T, -R^T t]``."""
-    d = M.shape[-1] - 1
-    R = M[..., :d, :d]
-    t = M[..., :d, d]
-    out = np.zeros_like(M)
-    Rt = np.swapaxes(R, -1, -2)
-    out[..., :d, :d] = Rt
-    out[..., :d, d] = -np.einsum("...ij,...j->...i", Rt, t)
-    out[..., d, d] = 1.0
-    return out
-
-
-def _compose_left(T: np.ndarray, M: np.ndarray, scale: float = 1.0) -> np.ndarray:
-    """``x -> T (s x)`` applied to poses ``M``: rotations ``R_T R_i``, positions ``s R_T t_i + t_T``."""
-    d = M.shape[-1] - 1
-    R_T = T[:d, :d]
-    out = np.zeros_like(M)
-    out[:, :d, :d] = R_T @ M[:, :d, :d]
-    out[:, :d, d] = scale * (M[:, :d, d] @ R_T.T) + T[:d, d]
-    out[:, d, d] = 1.0
-    return out
-
-
-def _umeyama_np(
-    src: np.ndarray, dst: np.ndarray, with_scale: bool
-) -> tuple[np.ndarray, np.ndarray, float]:
-    """Least-squares ``dst_i ~ s R src_i + t`` (Umeyama 1991, eqs. 34-43) for ``(N, d)`` inputs."""
-    src = np.asarray(src, dtype=np.float64)
-    dst = np.asarray(dst, dtype=np.float64)
-    if src.ndim != 2 or src.shape != dst.shape or src.shape[1] not in (2, 3):
-        raise ValueError(
-            f"umeyama: src and dst must both be (N, 3) or (N, 2) arrays, got {src.shape} and "
-            f"{dst.shape}"
-        )
-    n, d = src.shape
-    if not (np.all(np.isfinite(src)) and np.all(np.isfinite(dst))):
-        raise ValueError("umeyama: src and dst must be finite")
-    need = 3 if d == 3 else 2
-    if n < need:
-        raise AlignmentError(
-            f"umeyama: {d}-D alignment needs at least {need} point pairs, got {n}"
-        )
-    mu_src = src.mean(axis=0)
-    mu_dst = dst.mean(axis=0)
-    src_c = src - mu_src
-    dst_c = dst - mu_dst
-    var_src = float(np.sum(src_c * src_c)) / n
-    cov = dst_c.T @ src_c / n  # (d, d), sum_i (dst_i - mu)(src_i - mu)^T / n
-    U, D, Vt = np.linalg.svd(cov)
-    # The rotation is determined when the covariance has rank >= d - 1 (for d = 3: the points
-    # must not be collinear). Relative threshold, independent of the data's units.
-    tol = 1e-12 * max(float(D[0]), np.finfo(np.float64).tiny)
-    if D[0] <= np.finfo(np.float64).tiny or (d == 3 and D[1] <= tol):
-        raise AlignmentError(
-            "umeyama: degenerate point configuration (rank of the cross-covariance "
-            f"{int(np.sum(D > tol))} < {d - 1}: all points coincide"
-            + (" or are collinear)" if d == 3 else ")")
-        )
-    S = np.ones(d)
-    if np.linalg.det(U) * np.linalg.det(Vt) < 0.0:
-        S[-1] = -1.0  # reflection -> proper rotation
-    R = (U * S) @ Vt
-    if with_scale:
-        if var_src <= 0.0:
-            raise AlignmentError("umeyama: source points have zero variance, scale undefined")
-        s = float(np.sum(D * S)) / var_src
-    else:
-        s = 1.0
-    t = mu_dst - s * (R @ mu_src)
-    return R, t, s
-
-
-def _rotation_angles(R: np.ndarray) -> np.ndarray:
-    """Rotation angles in ``[0, pi]`` of ``(N, d, d)`` rotation matrices (d = 2 or 3).
-
-    Uses ``atan2(|sin|, cos)``, accurate near 0 and near pi (unlike ``arccos`` of the trace).
-    """
-    if R.shape[-1] == 2:
-        return np.abs(np.arctan2(R[..., 1, 0] - R[..., 0, 1], R[..., 0, 0] + R[..., 1, 1]))
-    w = np.stack(
-        [R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]],
-        axis=-1,
-    )
-    sin = 0.5 * np.linalg.norm(w, axis=-1)
-    cos = 0.5 * (np.trace(R, axis1=-2, axis2=-1) - 1.0)
-    return np.arctan2(sin, cos)
 
 
 def _nearest_matches(
@@ -406,7 +310,7 @@ class Trajectory:
                 f"transform of a {'SE2' if d == 2 else 'SE3'} trajectory needs a single "
                 f"{d + 1}x{d + 1} transform, got shape {Tm.shape}"
             )
-        return self._replace(self._timestamps, _compose_left(Tm, self._matrices))
+        return self._replace(self._timestamps, compose_left(Tm, self._matrices))
 
     def scaled(self, s: float) -> Trajectory:
         """Positions multiplied by ``s`` (rotations unchanged), as evo's ``scale``."""
@@ -424,99 +328,7 @@ class Trajectory:
 
 
 # --------------------------------------------------------------------------------------------
-# TUM files
-# --------------------------------------------------------------------------------------------
-
-_TUM_COLUMNS = "timestamp tx ty tz qx qy qz qw"
-
-
-def read_tum(path: PathLike) -> Trajectory:
-    """Read a TUM RGB-D trajectory file (``timestamp tx ty tz qx qy qz qw`` per line) as SE3.
-
-    Lines starting with ``#`` (and anything after a ``#``) and blank lines are ignored; values
-    are separated by whitespace (commas are accepted too). Accepts ``str`` or ``Path``. Quaternions are normalised. Raises :class:`TUMFormatError`
-    (a ``ValueError``) naming the file and the 1-based line number for a row with the wrong
-    number of columns, a non-numeric or non-finite value, a zero quaternion or a timestamp
-    smaller than the previous one; ``FileNotFoundError`` if the file does not exist.
-    """
-    p = Path(path)
-    rows: list[list[float]] = []
-    linenos: list[int] = []
-    with open(p, encoding="utf-8-sig") as f:
-        for lineno, raw in enumerate(f, start=1):
-            line = raw.split("#", 1)[0].strip()
-            if not line:
-                continue
-            fields = line.replace(",", " ").split()
-            if len(fields) != 8:
-                raise TUMFormatError(
-                    f"{p}:{lineno}: expected 8 columns ({_TUM_COLUMNS}), got {len(fields)}: "
-                    f"{raw.rstrip()!r}"
-                )
-            try:
-                values = [float(x) for x in fields]
-            except ValueError:
-                bad = next(x for x in fields if not _is_float(x))
-                raise TUMFormatError(
-                    f"{p}:{lineno}: non-numeric value {bad!r} in column "
-                    f"{fields.index(bad) + 1} ({_TUM_COLUMNS.split()[fields.index(bad)]})"
-                ) from None
-            if not all(math.isfinite(v) for v in values):
-                col = next(i for i, v in enumerate(values) if not math.isfinite(v))
-                raise TUMFormatError(
-                    f"{p}:{lineno}: non-finite value {fields[col]!r} in column {col + 1} "
-                    f"({_TUM_COLUMNS.split()[col]})"
-                )
-            qn = math.sqrt(sum(v * v for v in values[4:]))
-            if qn < 1e-12:
-                raise TUMFormatError(f"{p}:{lineno}: zero quaternion (qx qy qz qw all 0)")
-            if rows and values[0] < rows[-1][0]:
-                raise TUMFormatError(
-                    f"{p}:{lineno}: timestamp {fields[0]} is smaller than the previous one "
-                    f"{rows[-1][0]!r} (line {linenos[-1]}); timestamps must be non-decreasing"
-                )
-            rows.append(values)
-            linenos.append(lineno)
-    if not rows:
-        raise TUMFormatError(f"{p}: no poses found (expected lines '{_TUM_COLUMNS}')")
-    data = np.asarray(rows, dtype=np.float64)
-    q = data[:, 4:8]
-    q = q / np.linalg.norm(q, axis=1, keepdims=True)
-    poses = _lie().SE3.from_quat_xyzw(q, data[:, 1:4])
-    return Trajectory(data[:, 0], poses)
-
-
-def _is_float(x: str) -> bool:
-    try:
-        float(x)
-    except ValueError:
-        return False
-    return True
-
-
-def write_tum(path: PathLike, traj: Trajectory) -> None:
-    """Write ``traj`` as a TUM file, atomically (:func:`logogeo.atomic.atomic_write`; parent folders
-    are created).
-
-    Values are written with Python's shortest round-trip representation, so :func:`read_tum`
-    gives back the same timestamps and positions bit for bit (rotations to ~1e-16).
-    A planar (SE2) trajectory is written as SE3 on the ground plane ``z = 0``. A header comment
-    line names the columns.
-    """
-    if not isinstance(traj, Trajectory):
-        raise TypeError(f"write_tum needs a Trajectory, got {type(traj).__name__}")
-    t3 = traj.to_se3()
-    poses = t3.poses
-    q = np.asarray(poses.quat_xyzw, dtype=np.float64).reshape(len(t3), 4)
-    xyz = t3.positions
-    table = np.concatenate([t3.timestamps[:, None], xyz, q], axis=1).tolist()
-    lines = ["# " + _TUM_COLUMNS + "\n"]
-    lines.extend(" ".join(repr(v) for v in row) + "\n" for row in table)
-    atomic_write(path, "".join(lines))
-
-
-# --------------------------------------------------------------------------------------------
-# association and alignment
+# association
 # --------------------------------------------------------------------------------------------
 
 
@@ -571,94 +383,3 @@ def _span(traj: Trajectory) -> str:
     if len(traj) == 0:
         return "empty"
     return f"{len(traj)} poses in [{traj.timestamps[0]:.6f}, {traj.timestamps[-1]:.6f}] s"
-
-
-def umeyama(
-    src: Any, dst: Any, with_scale: bool = False
-) -> tuple[np.ndarray, np.ndarray, float]:
-    """Umeyama's least-squares similarity ``dst_i ~ s R src_i + t`` between point sets.
-
-    Args:
-        src, dst: ``(N, 3)`` (or ``(N, 2)`` for planar alignment) corresponding points.
-        with_scale: estimate the scale ``s`` (Sim3 / Sim2); otherwise ``s = 1``.
-
-    Returns:
-        ``(R, t, s)``: rotation ``(d, d)`` with ``det R = +1``, translation ``(d,)``, scale.
-
-    Raises:
-        AlignmentError: (a ``ValueError``) in 3-D for fewer than 3 points or collinear points
-            (cross-covariance of rank < 2), in 2-D for fewer than 2 points or coincident points.
-            No silent fallback: the rotation would be arbitrary.
-    """
-    return _umeyama_np(src, dst, with_scale)
-
-
-class Aligned(NamedTuple):
-    """Result of :func:`align`: the moved estimate and the similarity that moved it.
-
-    ``trajectory`` has positions ``scale * R p + t`` and rotations ``R R_i`` where
-    ``transform = (R, t)`` is an ``SE3`` (``SE2`` for planar trajectories).
-    """
-
-    trajectory: Trajectory
-    transform: Any  # SE3 | SE2
-    scale: float
-
-
-def align(
-    ref: Trajectory,
-    est: Trajectory,
-    method: AlignMethod = "se3",
-    n: int | None = None,
-) -> Aligned:
-    """Align ``est`` onto ``ref`` (already associated: equal lengths, pose ``i`` <-> pose ``i``).
-
-    Methods (as evo's ``--align`` / ``--correct_scale`` / ``--align_origin``):
-
-    * ``"se3"``: rigid Umeyama on the positions (evo ``-a``);
-    * ``"sim3"``: Umeyama with scale (evo ``-as``);
-    * ``"origin"``: ``ref[0] @ est[0]^-1`` so that the first poses coincide;
-    * ``"none"``: identity.
-
-    ``n``: use only the first ``n`` pose pairs to estimate the alignment (evo ``--n_to_align``).
-    Planar (SE2) trajectories are aligned in the plane (2-D Umeyama, SE2 transform).
-    """
-    _check_pair(ref, est)
-    lie = _lie()
-    d = est.dim
-    group = lie.SE2 if d == 2 else lie.SE3
-    if method == "none":
-        return Aligned(est, group.identity(), 1.0)
-    if method == "origin":
-        if len(est) == 0:
-            raise AlignmentError("align: cannot align the origin of an empty trajectory")
-        Tm = ref.matrices[0] @ _rigid_inverse(est.matrices[0])
-        T = group.from_matrix(Tm, project=True)
-        return Aligned(est.transform(T), T, 1.0)
-    if method not in ("se3", "sim3"):
-        raise ValueError(f"align: unknown method {method!r} (use 'se3', 'sim3', 'origin', 'none')")
-    k = len(est) if n is None or n < 0 else min(int(n), len(est))
-    R, t, s = _umeyama_np(est.positions[:k], ref.positions[:k], with_scale=(method == "sim3"))
-    Tm = np.eye(d + 1)
-    Tm[:d, :d] = R
-    Tm[:d, d] = t
-    T = group.from_matrix(Tm, project=True)
-    moved = est._replace(est.timestamps, _compose_left(Tm, est.matrices, scale=s))
-    return Aligned(moved, T, float(s))
-
-
-def _check_pair(ref: Trajectory, est: Trajectory) -> None:
-    for name, tr in (("ref", ref), ("est", est)):
-        if not isinstance(tr, Trajectory):
-            raise TypeError(f"{name} must be a Trajectory, got {type(tr).__name__}")
-    if ref.is_planar != est.is_planar:
-        raise TypeError(
-            "ref and est must both be SE3 or both SE2 trajectories "
-            f"(got {'SE2' if ref.is_planar else 'SE3'} and {'SE2' if est.is_planar else 'SE3'}); "
-            "use Trajectory.to_planar() or to_se3()"
-        )
-    if len(ref) != len(est):
-        raise ValueError(
-            f"ref and est must be associated (equal lengths), got {len(ref)} and {len(est)}; "
-            "call associate(ref, est) first"
-        )
