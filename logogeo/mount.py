@@ -36,6 +36,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from logogeo.camera import PinholeCamera, _check_finite
 from logogeo.lie import SE2, SE3
+from logogeo.lie.matrix import rigid_inverse
 
 __all__ = [
     "CameraMount",
@@ -135,11 +136,7 @@ class CameraMount:
     @property
     def matrix_cam_base(self) -> NDArray[np.float64]:
         """``T_cam_base`` as a float64 (4, 4) homogeneous matrix (exact inverse of ``T_base_cam``)."""
-        R = self.R_base_cam
-        M = np.eye(4)
-        M[:3, :3] = R.T
-        M[:3, 3] = -R.T @ np.array([self.forward, 0.0, self.height])
-        return M
+        return rigid_inverse(self.matrix_base_cam)
 
     @property
     def T_base_cam(self) -> SE3:

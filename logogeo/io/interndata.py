@@ -33,6 +33,8 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
+from logogeo.lie.matrix import rigid_inverse
+
 from ._util import camera_from_intrinsics, check_camera_option, check_pose_matrices, load_json
 from .frames import FileSequence, SequenceError, check_files_exist
 
@@ -226,14 +228,14 @@ def read_interndata(
         E = check_pose_matrices(E[None], [f"{json_path}: camera_extrinsic"])[0]
         if not np.isfinite(E).all():
             raise SequenceError(f"{json_path}: camera_extrinsic has non-finite entries")
-        E_inv = np.linalg.inv(E)
+        E_inv = rigid_inverse(E)
         if extrinsic == "auto":
             # As T_cam_base, the camera in the chassis frame is inv(E); as T_base_cam it is E.
             convention = "T_cam_base" if _upright_score(E_inv) >= _upright_score(E) else "T_base_cam"
         else:
             convention = extrinsic
         T_base_cam = E_inv if convention == "T_cam_base" else E
-        T_cam_base = np.linalg.inv(T_base_cam)
+        T_cam_base = rigid_inverse(T_base_cam)
         meta["extrinsic_convention"] = convention
         meta["T_cam_base"] = T_cam_base.tolist()
         mount = mount_from_extrinsic(T_base_cam)

@@ -14,12 +14,12 @@ Two kinds:
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
+from logogeo.lie.matrix import xytheta_act_inverse
 from logogeo.sim.config import Limits, RobotSpec
 from logogeo.sim.grid import OccupancyGrid
 from logogeo.sim.noise import relative_increments
@@ -72,9 +72,7 @@ class Episode:
 
     def to_start_frame(self, xy: np.ndarray) -> np.ndarray:
         """World points ``(..., 2)`` in the start chassis frame."""
-        c, s = math.cos(self.start[2]), math.sin(self.start[2])
-        d = np.asarray(xy, float) - self.start[:2]
-        return np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], axis=-1)
+        return xytheta_act_inverse(np.asarray(self.start, float), np.asarray(xy, float))
 
 
 def navigation_grid(scene: Scene, robot: RobotSpec = RobotSpec(), margin: float = 0.05,

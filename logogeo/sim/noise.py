@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 
+from logogeo.lie.matrix import xytheta_between
 from logogeo.sim.config import NoiseSpec
 
 __all__ = ["kinect_sigma", "add_depth_noise", "add_rgb_noise", "noisy_odometry", "relative_increments"]
@@ -42,10 +43,7 @@ def add_rgb_noise(rgb: np.ndarray, rng: np.random.Generator, spec: NoiseSpec) ->
 def relative_increments(poses: np.ndarray) -> np.ndarray:
     """Per-step increments ``(dx, dy, dtheta)`` of SE2 poses ``(N, 3)`` in the current chassis frame, ``(N-1, 3)``."""
     p = np.asarray(poses, dtype=np.float64)
-    d = p[1:, :2] - p[:-1, :2]
-    c, s = np.cos(p[:-1, 2]), np.sin(p[:-1, 2])
-    dth = np.arctan2(np.sin(p[1:, 2] - p[:-1, 2]), np.cos(p[1:, 2] - p[:-1, 2]))
-    return np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], dth], axis=-1)
+    return xytheta_between(p[:-1], p[1:])
 
 
 def noisy_odometry(increments: np.ndarray, rng: np.random.Generator, spec: NoiseSpec) -> np.ndarray:
