@@ -15,6 +15,7 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING, Any
 
+# The one version string: pyproject.toml reads it from here ([tool.setuptools.dynamic]).
 __version__ = "0.1.0"
 
 _EXPORTS: dict[str, str] = {
@@ -26,7 +27,7 @@ _EXPORTS: dict[str, str] = {
     "CameraMount": "logogeo.mount",
     "Trajectory": "logogeo.trajectory",
     "RGBDFrame": "logogeo.io",
-    "Sequence": "logogeo.io",
+    "RGBDSequence": "logogeo.io",
     "read_sequence": "logogeo.io",
 }
 
@@ -34,7 +35,7 @@ __all__ = [*_EXPORTS, "metrics", "io", "__version__"]
 
 if TYPE_CHECKING:  # pragma: no cover
     from logogeo.camera import PinholeCamera
-    from logogeo.io import RGBDFrame, Sequence, read_sequence
+    from logogeo.io import RGBDFrame, RGBDSequence, read_sequence
     from logogeo.lie import SE2, SE3, SO2, SO3
     from logogeo.mount import CameraMount
     from logogeo.trajectory import Trajectory
@@ -45,7 +46,9 @@ def __getattr__(name: str) -> Any:
         value = getattr(importlib.import_module(_EXPORTS[name]), name)
         globals()[name] = value
         return value
-    if name in ("metrics", "io", "lie", "camera", "mount", "trajectory"):
+    if name == "Sequence":  # deprecated alias of RGBDSequence (logogeo.io warns)
+        return importlib.import_module("logogeo.io").Sequence
+    if name in ("metrics", "io", "lie", "camera", "mount", "trajectory", "alignment", "tum_file"):
         module = importlib.import_module(f"logogeo.{name}")
         globals()[name] = module
         return module

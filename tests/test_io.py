@@ -16,7 +16,7 @@ from logogeo.camera import PinholeCamera, depth_to_uint16
 from logogeo.io import (
     InMemorySequence,
     RGBDFrame,
-    Sequence,
+    RGBDSequence,
     SequenceError,
     detect_layout,
     read_interndata,
@@ -136,7 +136,7 @@ def test_project_roundtrip(tmp_path, monkeypatch, backend):
     other = "pil" if backend == "cv2" else "cv2"
     monkeypatch.setenv("LOGOGEO_IMAGE_BACKEND", other)  # files readable by the other library
     seq = read_sequence(out)
-    assert isinstance(seq, Sequence) and len(seq) == 6
+    assert isinstance(seq, RGBDSequence) and len(seq) == 6
     assert seq.name == "episode_7" and seq.path == out
     assert seq.camera == CAM
     assert seq.mount == CameraMount(0.45, 0.3, 0.1)
@@ -167,7 +167,7 @@ def test_project_roundtrip(tmp_path, monkeypatch, backend):
     # indexing and lazy slices
     assert seq[-1].index == 5
     sub = seq[1:5:2]
-    assert isinstance(sub, Sequence) and len(sub) == 2 and [f.index for f in sub] == [1, 3]
+    assert isinstance(sub, RGBDSequence) and len(sub) == 2 and [f.index for f in sub] == [1, 3]
     assert sub.camera == CAM and sub.mount == seq.mount and len(sub.groundtruth) == 2
     assert seq[2:3].groundtruth is None
     assert seq.pose(2) is None and seq.pose(3) is not None
@@ -590,7 +590,7 @@ def test_in_memory_sequence_and_copy(tmp_path):
     assert len(mem) == 4 and mem.meta["layout"] == "memory" and mem[1].T_world_cam is None
     assert len(mem.groundtruth) == 2 and mem[1:][0].index == 1
     np.testing.assert_array_equal(mem[2].depth, frames[2].depth)
-    # a Sequence is an iterable of frames: copy it with its metadata and mount
+    # an RGBDSequence is an iterable of frames: copy it with its metadata and mount
     write_sequence(tmp_path / "copy", mem, {**mem.meta, "mount": mem.mount})
     back = read_sequence(tmp_path / "copy")
     assert back.mount == mem.mount and back.meta["seed"] == 3 and back.name == "copy"

@@ -2,7 +2,7 @@
 
 - :class:`RGBDFrame`: timestamp (s), rgb ``(H, W, 3)`` uint8, depth ``(H, W)`` float32 metres
   (0 = invalid), camera, ground-truth ``T_world_cam`` (SE3 or None), index.
-- :class:`Sequence`: ``len``, ``seq[i]``, ``seq[a:b]``, iteration (images are read on access),
+- :class:`RGBDSequence`: ``len``, ``seq[i]``, ``seq[a:b]``, iteration (images are read on access),
   ``.name``, ``.camera``, ``.mount``, ``.groundtruth``, ``.meta``, ``.path``, ``.timestamps``;
   :class:`FileSequence` (what the readers return) and :class:`InMemorySequence` (a list of frames).
 - :func:`read_sequence` detects the layout of a folder and opens it; the readers for each layout
@@ -13,16 +13,20 @@
 
 Image files are read with OpenCV or Pillow, imported on first use (``import logogeo.io``
 imports numpy only).
+
+``Sequence`` is a deprecated alias of :class:`RGBDSequence` (the old name shadowed
+``collections.abc.Sequence``); it warns and will be removed.
 """
 
 from __future__ import annotations
 
 import inspect
 import os
+import warnings
 from pathlib import Path
 from typing import Any
 
-from .frames import FileSequence, InMemorySequence, RGBDFrame, Sequence, SequenceError
+from .frames import FileSequence, InMemorySequence, RGBDFrame, RGBDSequence, SequenceError
 from .interndata import read_interndata
 from .project import read_project, write_sequence
 from .seven_scenes import read_seven_scenes
@@ -30,7 +34,7 @@ from .tum_rgbd import read_tum_rgbd
 
 __all__ = [
     "RGBDFrame",
-    "Sequence",
+    "RGBDSequence",
     "FileSequence",
     "InMemorySequence",
     "SequenceError",
@@ -45,7 +49,7 @@ __all__ = [
 ]
 
 LAYOUTS = ("logogeo", "tum", "7scenes", "interndata")
-"""Layout names accepted by ``read_sequence(path, layout=...)`` and found in ``Sequence.meta["layout"]``."""
+"""Layout names accepted by ``read_sequence(path, layout=...)`` and found in ``RGBDSequence.meta["layout"]``."""
 
 _READERS: dict[str, Any] = {
     "logogeo": read_project,
@@ -98,7 +102,7 @@ def detect_layout(path: str | os.PathLike[str]) -> str:
     )
 
 
-def read_sequence(path: str | os.PathLike[str], *, layout: str | None = None, **options: Any) -> Sequence:
+def read_sequence(path: str | os.PathLike[str], *, layout: str | None = None, **options: Any) -> RGBDSequence:
     """Open the sequence in folder ``path``, detecting its layout (see :func:`detect_layout`).
 
     Args:
@@ -110,7 +114,7 @@ def read_sequence(path: str | os.PathLike[str], *, layout: str | None = None, **
             ``name=`` (all). An option the reader does not take raises TypeError.
 
     Returns:
-        a lazy :class:`Sequence` (a :class:`FileSequence`); ``seq.meta["layout"]`` says which.
+        a lazy :class:`RGBDSequence` (a :class:`FileSequence`); ``seq.meta["layout"]`` says which.
     """
     if layout is None:
         layout = detect_layout(path)
@@ -126,3 +130,15 @@ def read_sequence(path: str | os.PathLike[str], *, layout: str | None = None, **
             f"({reader.__name__} takes {accepted})"
         )
     return reader(path, **options)
+
+
+def __getattr__(name: str) -> Any:
+    if name == "Sequence":
+        warnings.warn(
+            "logogeo.io.Sequence is deprecated: use logogeo.io.RGBDSequence (the old name "
+            "shadowed collections.abc.Sequence)",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return RGBDSequence
+    raise AttributeError(f"module 'logogeo.io' has no attribute {name!r}")

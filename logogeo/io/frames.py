@@ -1,11 +1,11 @@
-"""What a dataset yields: :class:`RGBDFrame`, and the lazy :class:`Sequence` of them.
+"""What a dataset yields: :class:`RGBDFrame`, and the lazy :class:`RGBDSequence` of them.
 
 Conventions (``docs/conventions.md``): timestamps in seconds, depth in float32 metres with 0
 meaning invalid, the camera frame is OpenCV's (x right, y down, z forward), and
 ``T_world_cam`` is the pose of the camera in the world frame (it maps camera coordinates into
 world coordinates, ``p_world = T_world_cam @ p_cam``).
 
-A :class:`Sequence` knows its timestamps, its ground-truth poses, its camera and its mount when
+A :class:`RGBDSequence` knows its timestamps, its ground-truth poses, its camera and its mount when
 it is opened; the images of a frame are read from disk only when that frame is accessed, so a
 sequence of thousands of frames opens in milliseconds and iterating it holds one frame at a time.
 """
@@ -30,7 +30,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from logogeo.mount import CameraMount
     from logogeo.trajectory import Trajectory
 
-__all__ = ["RGBDFrame", "Sequence", "FileSequence", "InMemorySequence", "SequenceError"]
+__all__ = ["RGBDFrame", "RGBDSequence", "FileSequence", "InMemorySequence", "SequenceError"]
 
 
 class SequenceError(ValueError):
@@ -157,14 +157,14 @@ def _pose_from_matrix(m: np.ndarray) -> SE3:
     return SE3.from_matrix(np.asarray(m, dtype=np.float64), project=True)
 
 
-class Sequence(ABC):
+class RGBDSequence(ABC):
     """A lazy, indexable sequence of :class:`RGBDFrame` (abstract base).
 
-    ``len(seq)``, ``seq[i]`` (negative indices allowed), ``seq[a:b:c]`` (a lazy view, itself a
-    Sequence, whose frames keep their original ``index``) and ``for frame in seq`` read images
+    ``len(seq)``, ``seq[i]`` (negative indices allowed), ``seq[a:b:c]`` (a lazy view, itself an
+    RGBDSequence, whose frames keep their original ``index``) and ``for frame in seq`` read images
     on access only.
 
-    Subclasses call ``Sequence.__init__`` with the per-frame metadata and implement
+    Subclasses call ``RGBDSequence.__init__`` with the per-frame metadata and implement
     :meth:`_read_images`, which returns the colour image (``(H, W, 3)`` uint8 RGB) and the depth
     (``(H, W)`` float32 metres) of frame ``i``.
 
@@ -296,9 +296,9 @@ class Sequence(ABC):
     def __getitem__(self, key: int) -> RGBDFrame: ...
 
     @overload
-    def __getitem__(self, key: slice) -> Sequence: ...
+    def __getitem__(self, key: slice) -> RGBDSequence: ...
 
-    def __getitem__(self, key: int | slice) -> RGBDFrame | Sequence:
+    def __getitem__(self, key: int | slice) -> RGBDFrame | RGBDSequence:
         if isinstance(key, slice):
             return _SequenceSlice(self, np.arange(len(self))[key])
         i = self._normalise_index(key)
@@ -326,10 +326,10 @@ class Sequence(ABC):
         )
 
 
-class _SequenceSlice(Sequence):
+class _SequenceSlice(RGBDSequence):
     """A lazy view of some frames of another sequence."""
 
-    def __init__(self, parent: Sequence, positions: np.ndarray) -> None:
+    def __init__(self, parent: RGBDSequence, positions: np.ndarray) -> None:
         self._parent = parent
         self._positions = positions
         poses = None if parent._poses is None else parent._poses[positions]
@@ -348,12 +348,12 @@ class _SequenceSlice(Sequence):
         return self._parent._read_images(int(self._positions[i]))
 
 
-class InMemorySequence(Sequence):
+class InMemorySequence(RGBDSequence):
     """A sequence of frames already in memory (tests, simulation, small experiments).
 
     Args:
         frames: the frames, all with the same camera; each keeps its own ``index``.
-        name, mount, meta: as :class:`Sequence` (``meta["layout"]`` is ``"memory"``).
+        name, mount, meta: as :class:`RGBDSequence` (``meta["layout"]`` is ``"memory"``).
     """
 
     def __init__(
@@ -403,14 +403,14 @@ class _FrameFiles:
     depth: Path
 
 
-class FileSequence(Sequence):
+class FileSequence(RGBDSequence):
     """A sequence whose frames are image files on disk (every layout logogeo reads).
 
     Args:
         rgb_files, depth_files: one colour and one depth file per frame.
         depth_scale: raw depth units per metre (``metres = raw / depth_scale``).
         depth_invalid: raw values, besides 0, that mark invalid depth (e.g. 65535 in 7-Scenes).
-        other keyword arguments: as :class:`Sequence`.
+        other keyword arguments: as :class:`RGBDSequence`.
     """
 
     def __init__(

@@ -38,10 +38,10 @@ Sidecar schema (``logogeo.json``, version 1)::
 frame) fill the fields above; every other key goes to ``extras`` (numpy arrays and scalars are
 converted to lists and numbers); the keys ``layout``, ``format``, ``version``, ``num_frames``,
 ``camera``, ``depth_scale``, ``rgb_files`` and ``depth_files`` are ignored (they describe the
-files and are recomputed). Reading gives back the same flat dict as ``Sequence.meta``:
+files and are recomputed). Reading gives back the same flat dict as ``RGBDSequence.meta``:
 ``layout="logogeo"``, ``depth_scale``, ``name``, ``scene_family``, ``seed``, ``goal``,
 ``expert_path``, ``chassis_poses`` (numpy float64 arrays, or None) and the extras' keys;
-the mount is ``Sequence.mount``.
+the mount is ``RGBDSequence.mount``.
 """
 
 from __future__ import annotations
