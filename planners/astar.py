@@ -1,4 +1,9 @@
-"""``astar``: the classical baseline. Depth of the last K frames -> local occupancy grid -> shortest path.
+"""``astar``: the classical baseline. Depth of the last K frames -> local occupancy grid -> Dijkstra
+distance field from the robot -> target cell picked on it -> path traced back and smoothed.
+
+Despite its registry name (kept so that result tables stay comparable) this is not an A* search: there is
+no heuristic and no single goal node. One Dijkstra run from the robot's cell gives the cost to every
+reachable cell of the local grid, and the target is chosen afterwards from that field (step 4).
 
 The pipeline, top to bottom (one call of :meth:`AStarPlanner.plan`):
 
@@ -18,10 +23,15 @@ The pipeline, top to bottom (one call of :meth:`AStarPlanner.plan`):
    clearance beyond the inflation) keeps the path off the walls. Blocked cells within
    ``escape_radius`` of the robot stay passable at a high cost, so a robot that a blurred map has
    walled in can still get out.
-4. **Search.** Dijkstra (``scipy.sparse.csgraph``) over the 8-connected grid from the robot's cell
-   (no corner cutting). The target is the reached cell minimising ``cost + |cell - goal|``: the goal
-   itself when it is inside the grid and reachable, otherwise the best cell towards it (space beyond
-   the grid is unknown, hence free, and the straight tail from the grid edge to the goal is appended).
+4. **Distance field and target.** Dijkstra (``scipy.sparse.csgraph``, no early stop, no heuristic)
+   from the robot's cell over the whole 8-connected grid (no corner cutting;
+   :class:`logogeo.sim.lattice.GridLattice`) gives the cost ``D`` of every reachable cell. The target
+   is then read off that field: the goal's cell when the goal is inside the grid and reachable; a
+   blocked or walled-off goal inside the grid gives the reached free cell minimising
+   ``|cell - goal| + 0.2 D``; a goal beyond the grid (unknown, hence free space) gives the reached cell
+   of the grid's 2-cell border minimising ``D + unknown_cost * |cell - goal|``, and the straight tail
+   from it to the goal is appended. The path is the predecessor chain from the target back to the
+   robot.
 5. **Smoothing.** Greedy shortcut and cubic spline (:func:`logogeo.sim.planning.shortcut` /
    :func:`~logogeo.sim.planning.smooth`), resampled every ``waypoint_spacing`` metres; headings are the
    path tangents.
@@ -42,9 +52,11 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from scipy import ndimage, sparse
+from scipy import ndimage
 from scipy.sparse.csgraph import dijkstra
 
+from logogeo.lie.matrix import rigid_inverse
+from logogeo.sim.lattice import GridLattice, clearance_factor, trace_path
 from planners.base import BasePlanner, ConfigError, Plan, PlannerConfig, PlanStatus
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -53,9 +65,6 @@ if TYPE_CHECKING:  # pragma: no cover
     from logogeo.sim.grid import OccupancyGrid
 
 __all__ = ["AStarConfig", "AStarPlanner", "LocalMap"]
-
-_OFFSETS = ((1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1))
-
 
 @dataclass
 class AStarConfig(PlannerConfig):
@@ -122,49 +131,6 @@ class AStarConfig(PlannerConfig):
             raise ConfigError("waypoint_spacing and clearance_pref must be > 0")
 
 
-class _Lattice:
-    """The 8-connected lattice of an ``(n, n)`` grid as one CSR matrix, built once; only weights change per step.
-
-    Edges of non-passable cells get an infinite weight (Dijkstra never relaxes them), so no sparse
-    matrix is rebuilt per plan.
-    """
-
-    def __init__(self, n: int, resolution: float) -> None:
-        idx = np.arange(n * n).reshape(n, n)
-        self.n = n
-        src, dst, c1, c2, length = [], [], [], [], []
-        for dx, dy in _OFFSETS:
-            ys0, ys1 = max(0, -dy), n - max(0, dy)
-            xs0, xs1 = max(0, -dx), n - max(0, dx)
-            s = idx[ys0:ys1, xs0:xs1].ravel()
-            d = idx[ys0 + dy:ys1 + dy, xs0 + dx:xs1 + dx].ravel()
-            src.append(s)
-            dst.append(d)
-            if dx and dy:  # no corner cutting: both orthogonal neighbours must be passable
-                c1.append(idx[ys0:ys1, xs0 + dx:xs1 + dx].ravel())
-                c2.append(idx[ys0 + dy:ys1 + dy, xs0:xs1].ravel())
-            else:
-                c1.append(s)
-                c2.append(d)
-            length.append(np.full(len(s), resolution * math.hypot(dx, dy)))
-        S, Dd = np.concatenate(src), np.concatenate(dst)
-        C1, C2, L = np.concatenate(c1), np.concatenate(c2), np.concatenate(length)
-        G = sparse.csr_matrix((np.arange(1, len(S) + 1, dtype=np.float64), (S, Dd)), shape=(n * n, n * n))
-        order = G.data.astype(np.int64) - 1  # CSR position -> original edge
-        self.src, self.dst, self.c1, self.c2 = S[order], Dd[order], C1[order], C2[order]
-        self.length = L[order]
-        self.G = G
-
-    def graph(self, passable: np.ndarray, factor: np.ndarray) -> sparse.csr_matrix:
-        """The lattice with weight ``length * factor[dst]`` on edges between passable cells, inf elsewhere."""
-        p = passable.ravel()
-        ok = p[self.src] & p[self.dst] & p[self.c1] & p[self.c2]
-        w = self.length * factor.ravel()[self.dst]
-        w[~ok] = np.inf
-        self.G.data = w
-        return self.G
-
-
 class LocalMap:
     """The fused evidence of the last ``history`` frames, in the localizer's world frame.
 
@@ -212,7 +178,7 @@ class LocalMap:
         z = p_base[..., 2]
         obst = ok & (z > c.z_min) & (z < c.z_max)
         ground = ok & (np.abs(z) <= c.z_min)
-        T_world_base = T_world_cam @ _inv(T_base_cam)
+        T_world_base = T_world_cam @ rigid_inverse(T_base_cam)
         p_world = p_base[obst] @ T_world_base[:3, :3].T + T_world_base[:3, 3]
         p_world = self._thin(p_world, 0.5 * c.resolution)
         self.frames.append(p_world.astype(np.float64))
@@ -260,7 +226,9 @@ class LocalMap:
 
 
 class AStarPlanner(BasePlanner):
-    """The classical baseline: fused local occupancy grid, shortest path, smoothing (see the module docstring)."""
+    """The classical baseline registered as ``astar`` (not A*): fused local occupancy grid, a Dijkstra
+    distance field from the robot's cell, the target cell picked from it, the path traced back and
+    smoothed (see the module docstring)."""
 
     name = "astar"
     Config = AStarConfig
@@ -269,7 +237,7 @@ class AStarPlanner(BasePlanner):
         super().__init__(config, **overrides)
         c: AStarConfig = self.config  # type: ignore[assignment]
         self.n = int(round(2 * c.half_size / c.resolution))
-        self._lattice = _Lattice(self.n, c.resolution)
+        self._lattice = GridLattice(self.n, c.resolution)
         self.map = LocalMap(c)
         self.last_grid: OccupancyGrid | None = None
         self.last_seen = np.zeros((self.n, self.n), dtype=bool)
@@ -305,7 +273,7 @@ class AStarPlanner(BasePlanner):
         from logogeo.sim.grid import OccupancyGrid
 
         c: AStarConfig = self.config  # type: ignore[assignment]
-        counts, seen = self.map.rasterize(_inv(T_world_base))
+        counts, seen = self.map.rasterize(rigid_inverse(T_world_base))
         occ = counts >= c.min_hits
         self.last_seen = seen
         grid = OccupancyGrid(occ, np.array([-c.half_size, -c.half_size]), c.resolution)
@@ -331,9 +299,7 @@ class AStarPlanner(BasePlanner):
         X, Y = np.meshgrid(centres, centres)  # X[iy, ix]
         near = np.hypot(X, Y) <= c.escape_radius
         passable = free | near
-        beyond = np.maximum(clear - inflate, 0.0)
-        p = np.clip(1.0 - beyond / c.clearance_pref, 0.0, 1.0)
-        factor = 1.0 + c.clearance_weight * p * p
+        factor = clearance_factor(np.maximum(clear - inflate, 0.0), c.clearance_pref, c.clearance_weight)
         factor = np.where(self.last_seen, factor, factor * c.unknown_cost)
         factor = np.where(free, factor, c.escape_cost)
         start = (n // 2) * n + n // 2  # the cell whose lower-left corner is the robot (origin)
@@ -366,10 +332,7 @@ class AStarPlanner(BasePlanner):
         self.last_grid = OccupancyGrid(~passable, raw.origin, res)
         if target < 0 or target == start:
             return self._turn_in_place(goal, info)
-        nodes = [target]
-        while nodes[-1] != start:
-            nodes.append(int(pred[nodes[-1]]))
-        nodes = np.array(nodes[::-1])
+        nodes = trace_path(pred, start, target)
         path = np.stack([centres[nodes % n], centres[nodes // n]], axis=-1)
         path[0] = (0.0, 0.0)
         smooth_grid = OccupancyGrid(~passable, raw.origin, res)
@@ -401,7 +364,7 @@ class AStarPlanner(BasePlanner):
         prev = self._prev_world
         if prev is None or len(prev) < 2 or c.commit_margin <= 0:
             return None
-        T = _inv(T_world_base)
+        T = rigid_inverse(T_world_base)
         xy = prev @ T[:2, :2].T + T[:2, 3]
         d = np.hypot(xy[:, 0], xy[:, 1])
         i = int(np.argmin(d))
@@ -430,14 +393,6 @@ class AStarPlanner(BasePlanner):
         wp = np.stack([np.zeros(6), np.zeros(6), th], axis=-1)
         info["reason"] = "no path: turning in place"
         return Plan(wp, status=PlanStatus.NO_PATH, info=info)
-
-
-def _inv(T: np.ndarray) -> np.ndarray:
-    R, t = T[:3, :3], T[:3, 3]
-    out = np.eye(4)
-    out[:3, :3] = R.T
-    out[:3, 3] = -R.T @ t
-    return out
 
 
 def _line(a: np.ndarray, b: np.ndarray, step: float) -> np.ndarray:

@@ -27,8 +27,10 @@ from scipy import sparse
 from scipy.interpolate import CubicSpline
 from scipy.sparse.csgraph import dijkstra
 
+from logogeo.lie.matrix import wrap_angle, xytheta_act_inverse
 from logogeo.sim.config import Limits
 from logogeo.sim.grid import OccupancyGrid
+from logogeo.sim.lattice import GridLattice, clearance_factor, trace_path
 
 __all__ = [
     "PlannedPath",
@@ -42,9 +44,6 @@ __all__ = [
     "time_parameterize",
     "unicycle",
 ]
-
-_OFFSETS = [(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)]
-
 
 @dataclass
 class PlannedPath:
@@ -92,7 +91,7 @@ def unicycle(pose: np.ndarray, v: float, w: float, dt: float) -> np.ndarray:
     th2 = th + w * dt
     r = v / w
     return np.array([x + r * (math.sin(th2) - math.sin(th)), y - r * (math.cos(th2) - math.cos(th)),
-                     math.atan2(math.sin(th2), math.cos(th2))])
+                     wrap_angle(th2)])
 
 
 # ============================================================================ graph search
@@ -100,34 +99,19 @@ def grid_graph(grid: OccupancyGrid, *, clearance_pref: float = 0.5, clearance_we
     """The directed 8-connected graph of ``grid``'s free cells (node ``iy * nx + ix``), cached on the grid.
 
     Edge cost: length times ``1 + clearance_weight * p^2`` with ``p = max(0, 1 - c / clearance_pref)``
-    and ``c`` the clearance (metres) of the cell entered; ``clearance_weight=0`` gives plain lengths.
+    and ``c`` the clearance (metres) of the cell entered; ``clearance_weight=0`` gives plain lengths
+    (:class:`logogeo.sim.lattice.GridLattice` and :func:`~logogeo.sim.lattice.clearance_factor`).
     """
     key = f"graph_{clearance_pref}_{clearance_weight}"
     if key in grid._cache:
         return grid._cache[key]
-    free = grid.free
-    ny, nx = free.shape
-    idx = np.arange(ny * nx).reshape(ny, nx)
+    if "lattice" not in grid._cache:
+        grid._cache["lattice"] = GridLattice(grid.shape, grid.resolution)
     if clearance_weight > 0:
-        p = np.clip(1.0 - grid.clearance / clearance_pref, 0.0, 1.0)
-        factor = 1.0 + clearance_weight * p * p
+        factor = clearance_factor(grid.clearance, clearance_pref, clearance_weight)
     else:
-        factor = np.ones(free.shape)
-    rows, cols, vals = [], [], []
-    for dx, dy in _OFFSETS:
-        ys0, ys1 = max(0, -dy), ny - max(0, dy)
-        xs0, xs1 = max(0, -dx), nx - max(0, dx)
-        a = free[ys0:ys1, xs0:xs1]
-        b = free[ys0 + dy:ys1 + dy, xs0 + dx:xs1 + dx]
-        ok = a & b
-        if dx != 0 and dy != 0:
-            ok &= free[ys0:ys1, xs0 + dx:xs1 + dx] & free[ys0 + dy:ys1 + dy, xs0:xs1]
-        length = grid.resolution * math.hypot(dx, dy)
-        rows.append(idx[ys0:ys1, xs0:xs1][ok])
-        cols.append(idx[ys0 + dy:ys1 + dy, xs0 + dx:xs1 + dx][ok])
-        vals.append(length * factor[ys0 + dy:ys1 + dy, xs0 + dx:xs1 + dx][ok])
-    G = sparse.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                          shape=(ny * nx, ny * nx))
+        factor = np.ones(grid.shape)
+    G = grid._cache["lattice"].pruned(grid.free, factor)
     grid._cache[key] = G
     return G
 
@@ -160,10 +144,7 @@ def shortest_path(grid: OccupancyGrid, start_xy: np.ndarray, goal_xy: np.ndarray
             break
     else:
         return None
-    nodes = [g]
-    while nodes[-1] != s:
-        nodes.append(int(pred[nodes[-1]]))
-    nodes = np.array(nodes[::-1])
+    nodes = trace_path(pred, s, g)
     nx = grid.shape[1]
     return grid.cell_to_world(np.stack([nodes % nx, nodes // nx], axis=-1))
 
@@ -225,7 +206,7 @@ def _well_behaved(xy: np.ndarray, poly_len: float, max_turn: float = math.radian
     """No loops or cusps (heading change per sample below ``max_turn``), no long detours (<= 3 % longer)."""
     d = np.diff(xy, axis=0)
     th = np.arctan2(d[:, 1], d[:, 0])
-    turn = np.abs(np.arctan2(np.sin(np.diff(th)), np.cos(np.diff(th))))
+    turn = np.abs(wrap_angle(np.diff(th)))
     length = float(np.linalg.norm(d, axis=1).sum())
     return bool((turn.max(initial=0.0) < max_turn) and length <= 1.03 * poly_len + 1e-6)
 
@@ -278,10 +259,6 @@ def plan_path(grid: OccupancyGrid, start_xy: np.ndarray, goal_xy: np.ndarray, *,
 
 
 # ============================================================================ timing
-def _wrap(a: np.ndarray) -> np.ndarray:
-    return np.arctan2(np.sin(a), np.cos(a))
-
-
 def time_parameterize(xy: np.ndarray, limits: Limits = Limits(), *, heading0: float | None = None,
                       heading_end: float | None = None, safety: float = 0.97,
                       split_turn: float = math.radians(10.0)) -> TimedPath:
@@ -357,9 +334,7 @@ def time_parameterize(xy: np.ndarray, limits: Limits = Limits(), *, heading0: fl
     poses = np.stack([np.interp(tq, t_nodes, pts[:, 0]), np.interp(tq, t_nodes, pts[:, 1]),
                       np.interp(tq, t_nodes, th_nodes)], axis=-1)
     t = np.arange(K) * dt
-    dp = np.diff(poses, axis=0)
-    c, s = np.cos(poses[:-1, 2]), np.sin(poses[:-1, 2])
-    vf = (c * dp[:, 0] + s * dp[:, 1]) / dt
-    wv = dp[:, 2] / dt
-    poses[:, 2] = _wrap(poses[:, 2])
+    vf = xytheta_act_inverse(poses[:-1], poses[1:, :2])[:, 0] / dt  # forward part of each step
+    wv = np.diff(poses[:, 2]) / dt
+    poses[:, 2] = wrap_angle(poses[:, 2])
     return TimedPath(t, poses, vf, wv)
