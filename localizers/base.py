@@ -40,12 +40,14 @@ from typing import TYPE_CHECKING, Any, ClassVar, Protocol, runtime_checkable
 import numpy as np
 
 from logogeo.config import ConfigError, make_config
+from logogeo.lie import SE3
+from logogeo.lie.matrix import flatten, orthonormalize, rigid_inverse, rotation_angle
 from logogeo.registry import Registry
 
 if TYPE_CHECKING:  # pragma: no cover
     from logogeo.camera import PinholeCamera
     from logogeo.io import RGBDFrame
-    from logogeo.lie import SE2, SE3
+    from logogeo.lie import SE2
     from logogeo.mount import CameraMount
 
 __all__ = [
@@ -56,6 +58,7 @@ __all__ = [
     "TrackingLocalizer",
     "ConfigError",
     "RegistrationFailed",
+    "REGISTRY",
     "register",
     "create",
     "available",
@@ -166,64 +169,6 @@ class LocalizerConfig:
             raise ConfigError("max_step_translation and max_step_rotation must be positive")
 
 
-# ---------------------------------------------------------------------------------- SE3 glue
-def planar_matrix(x: float, y: float, theta: float) -> np.ndarray:
-    """The 4x4 pose on the ground plane of a planar chassis pose (x, y, yaw)."""
-    from logogeo.lie import SE2, SE3
-
-    return np.asarray(SE3.from_planar(SE2.from_xytheta(x, y, theta)).as_matrix())
-
-
-def flatten_matrix(T: np.ndarray) -> np.ndarray:
-    """The planar part (x, y, yaw) of a 4x4 chassis pose, back on the ground plane (4x4)."""
-    return planar_matrix(T[0, 3], T[1, 3], math.atan2(T[1, 0], T[0, 0]))
-
-
-def as_matrix(T: Any) -> np.ndarray:
-    """A 4x4 float64 matrix from an SE3 (``.as_matrix()``) or an array."""
-    if hasattr(T, "as_matrix"):
-        T = T.as_matrix()
-    M = np.asarray(T, dtype=np.float64)
-    if M.shape != (4, 4):
-        raise ValueError(f"expected a single 4x4 pose, got shape {M.shape}")
-    return M
-
-
-def to_se3(M: np.ndarray) -> SE3:
-    """An :class:`~logogeo.lie.SE3` from a 4x4 matrix (the rotation is re-orthonormalised)."""
-    from logogeo.lie import SE3
-
-    return SE3.from_matrix(np.asarray(M, dtype=np.float64), project=True)
-
-
-def inv_se3(T: np.ndarray) -> np.ndarray:
-    """Inverse of a 4x4 rigid transform."""
-    R, t = T[:3, :3], T[:3, 3]
-    out = np.eye(4)
-    out[:3, :3] = R.T
-    out[:3, 3] = -R.T @ t
-    return out
-
-
-def rotation_angle(R: np.ndarray) -> float:
-    """Angle (radians) of a 3x3 rotation matrix."""
-    c = (np.trace(R[:3, :3]) - 1.0) / 2.0
-    return float(np.arccos(np.clip(c, -1.0, 1.0)))
-
-
-def orthonormalize(T: np.ndarray) -> np.ndarray:
-    """Project the rotation block of a 4x4 transform back onto SO(3) (SVD)."""
-    U, _, Vt = np.linalg.svd(T[:3, :3])
-    R = U @ Vt
-    if np.linalg.det(R) < 0:
-        U[:, -1] *= -1
-        R = U @ Vt
-    out = np.array(T, dtype=np.float64, copy=True)
-    out[:3, :3] = R
-    out[3] = (0.0, 0.0, 0.0, 1.0)
-    return out
-
-
 # ---------------------------------------------------------------------------------- skeleton
 class TrackingLocalizer(abc.ABC):
     """Shared skeleton: world frame, mount estimation, timing, bad frames, constant velocity.
@@ -237,9 +182,20 @@ class TrackingLocalizer(abc.ABC):
       constant-velocity prediction ``T_odom_cam`` (4x4). Raise :class:`RegistrationFailed` (or
       anything) when it fails: the frame becomes LOST.
 
-    and may override ``_on_lost(frame, predicted)`` (called for every LOST frame) and
-    ``needs_depth`` (False: a frame with bad depth is still passed to ``_track``).
-    ``depth`` is the frame's depth as float32 metres with NaN/inf/negatives set to 0.
+    and may override
+
+    - ``_accept(frame, T_odom_cam)``: called once the pose that ``_track`` returned has passed the
+      skeleton's checks (finite, projected onto planar motion by :meth:`_planarize`, within
+      ``max_step_translation`` / ``max_step_rotation`` of the prediction), with that final pose. A
+      backend that keeps a map commits the frame here, so a rejected registration never enters it
+      (``kiss-icp``). Not called for the first frame (``_start``) nor for LOST frames;
+    - ``_on_lost(frame, predicted)``: called for every LOST frame;
+    - ``_info()``: per-frame diagnostics merged into :attr:`Estimate.info`;
+    - ``needs_depth`` (False: a frame with bad depth is still passed to ``_track``).
+
+    ``depth`` is the frame's depth as float32 metres with NaN/inf/negatives set to 0. Pose maths
+    on the 4x4 matrices goes through :mod:`logogeo.lie.matrix` (``rigid_inverse``,
+    ``rotation_angle``, ``orthonormalize``, ``planar_matrix``, ``flatten``).
     """
 
     name: ClassVar[str] = "?"
@@ -249,17 +205,14 @@ class TrackingLocalizer(abc.ABC):
     def __init__(self, config: LocalizerConfig | dict[str, Any] | None = None, **overrides: Any) -> None:
         self.config = make_config(self.Config, config, overrides, owner=self.name)
         self.camera: PinholeCamera | None = None
-        self.mount: CameraMount | None = None
-        self.mount_estimated = False
+        self._use_mount(None, estimated=False)
 
     # -- protocol ---------------------------------------------------------------------
     def reset(self, camera: PinholeCamera, mount: CameraMount | None = None) -> None:
         """Start a new run with this camera and (optionally) mount."""
         self.camera = camera
-        self.mount = mount
-        self.mount_estimated = False
+        self._use_mount(mount, estimated=False)
         self._mount_tried = mount is not None
-        self._T_world_odom = as_matrix(mount.T_base_cam) if mount is not None else np.eye(4)
         self._T_odom_cam = np.eye(4)
         self._velocity = np.eye(4)  # T_prev_cur of the last frame pair
         self._started = False
@@ -292,12 +245,8 @@ class TrackingLocalizer(abc.ABC):
                 if T.shape != (4, 4) or not np.isfinite(T).all():
                     raise RegistrationFailed("registration returned a non-finite pose")
                 T = self._planarize(T)
-                dev = inv_se3(predicted) @ T
-                dt, dr = float(np.linalg.norm(dev[:3, 3])), rotation_angle(dev)
-                if not (dt <= self.config.max_step_translation and dr <= self.config.max_step_rotation):
-                    raise RegistrationFailed(
-                        f"registration jumped {dt:.3f} m / {math.degrees(dr):.1f} deg from the prediction"
-                    )
+                self._check_step(predicted, T)
+                self._accept(frame, T)
             if self._lost:
                 status = Status.RECOVERED
             self._lost = False
@@ -316,7 +265,7 @@ class TrackingLocalizer(abc.ABC):
         # constant-velocity loop feeds them back (the error then grows geometrically)
         T = orthonormalize(T)
         # constant velocity: the last frame-to-frame motion (a LOST frame keeps it)
-        self._velocity = orthonormalize(inv_se3(self._T_odom_cam) @ T) if was_started else np.eye(4)
+        self._velocity = orthonormalize(rigid_inverse(self._T_odom_cam) @ T) if was_started else np.eye(4)
         self._T_odom_cam = T
         info.update(self._info())
         return self._estimate(frame, T, status, time.perf_counter() - t0, info)
@@ -331,6 +280,9 @@ class TrackingLocalizer(abc.ABC):
     @abc.abstractmethod
     def _track(self, frame: RGBDFrame, depth: np.ndarray | None, guess: np.ndarray) -> np.ndarray: ...
 
+    def _accept(self, frame: RGBDFrame, T_odom_cam: np.ndarray) -> None:
+        """The pose ``_track`` returned passed every check and is final (see the class docstring)."""
+
     def _on_lost(self, frame: RGBDFrame, predicted: np.ndarray) -> None:
         pass
 
@@ -341,23 +293,49 @@ class TrackingLocalizer(abc.ABC):
     # -- helpers ----------------------------------------------------------------------
     @property
     def T_world_odom(self) -> np.ndarray:
-        """The odom (first camera) frame in the world frame, 4x4."""
+        """The odom (first camera) frame in the world frame, 4x4: ``mount.T_base_cam`` with a
+        mount, identity without one."""
         return self._T_world_odom
 
+    @property
+    def T_cam_base(self) -> np.ndarray | None:
+        """The mount's ``T_cam_base`` as a 4x4 float64 matrix (None without a mount)."""
+        return self._T_cam_base
+
+    @property
+    def T_base_cam(self) -> np.ndarray | None:
+        """The mount's ``T_base_cam`` as a 4x4 float64 matrix (None without a mount)."""
+        return self._T_base_cam
+
+    def _use_mount(self, mount: CameraMount | None, estimated: bool) -> None:
+        """Set the mount (given, estimated or None) and the matrices that follow from it."""
+        self.mount = mount
+        self.mount_estimated = estimated
+        if mount is None:
+            self._T_cam_base = self._T_base_cam = None
+            self._T_world_odom = np.eye(4)
+        else:
+            self._T_cam_base = np.asarray(mount.T_cam_base.as_matrix(), dtype=np.float64)
+            self._T_base_cam = np.asarray(mount.T_base_cam.as_matrix(), dtype=np.float64)
+            self._T_world_odom = self._T_base_cam
+
     def _planarize(self, T_odom_cam: np.ndarray) -> np.ndarray:
-        """Project a camera pose onto planar chassis motion (``config.planar`` with a mount)."""
+        """Project a camera pose onto planar chassis motion (``config.planar`` with a mount): the
+        chassis pose ``T_world_base`` keeps its (x, y, yaw) and loses z, roll and pitch."""
         if self.mount is None or not self.config.planar:
             return T_odom_cam
         if self.mount_estimated and not self.config.planar_with_estimated_mount:
             return T_odom_cam
-        T_cam_base = as_matrix(self.mount.T_cam_base)
-        B = self._T_world_odom @ T_odom_cam @ T_cam_base
-        yaw = math.atan2(B[1, 0], B[0, 0])
-        c, s = math.cos(yaw), math.sin(yaw)
-        P = np.eye(4)
-        P[:2, :2] = ((c, -s), (s, c))
-        P[:2, 3] = B[:2, 3]
-        return inv_se3(self._T_world_odom) @ P @ inv_se3(T_cam_base)
+        T_world_base = flatten(self._T_world_odom @ T_odom_cam @ self._T_cam_base)
+        return rigid_inverse(self._T_world_odom) @ T_world_base @ rigid_inverse(self._T_cam_base)
+
+    def _check_step(self, predicted: np.ndarray, T_odom_cam: np.ndarray) -> None:
+        """Raise :class:`RegistrationFailed` when a registered pose is further from the
+        constant-velocity prediction than ``max_step_translation`` / ``max_step_rotation``."""
+        dev = rigid_inverse(predicted) @ T_odom_cam
+        dt, dr = float(np.linalg.norm(dev[:3, 3])), float(rotation_angle(dev))
+        if not (dt <= self.config.max_step_translation and dr <= self.config.max_step_rotation):
+            raise RegistrationFailed(f"registration jumped {dt:.3f} m / {math.degrees(dr):.1f} deg from the prediction")
 
     def _clean_depth(self, frame: Any) -> tuple[np.ndarray | None, str]:
         depth = getattr(frame, "depth", None)
@@ -394,13 +372,11 @@ class TrackingLocalizer(abc.ABC):
         if mount is None:
             info["mount_error"] = "no ground plane found"
             return
-        self.mount = mount
-        self.mount_estimated = True
-        self._T_world_odom = as_matrix(mount.T_base_cam)
+        self._use_mount(mount, estimated=True)
 
     def _estimate(self, frame: Any, T_odom_cam: np.ndarray, status: Status, seconds: float,
                   info: dict[str, Any]) -> Estimate:
-        T_world_cam = to_se3(self._T_world_odom @ T_odom_cam)
+        T_world_cam = SE3.from_matrix(self._T_world_odom @ T_odom_cam, project=True)
         T_world_base = planar = None
         if self.mount is not None:
             T_world_base = T_world_cam @ self.mount.T_cam_base
@@ -423,8 +399,7 @@ class TrackingLocalizer(abc.ABC):
 
 
 # ---------------------------------------------------------------------------------- registry
-# name -> ("module:Class", (optional dependency modules,))
-_REGISTRY: dict[str, tuple[str, tuple[str, ...]]] = {
+REGISTRY = Registry("localizer", {
     "oracle": ("localizers.oracle:OracleLocalizer", ()),
     "dead-reckoning": ("localizers.dead_reckoning:DeadReckoningLocalizer", ()),
     "open3d-rgbd": ("localizers.open3d_rgbd:Open3DRGBDLocalizer", ("open3d",)),
@@ -432,45 +407,11 @@ _REGISTRY: dict[str, tuple[str, tuple[str, ...]]] = {
     "pose-graph": ("localizers.pose_graph:PoseGraphLocalizer", ("gtsam", "open3d")),
     "drifted": ("localizers.drifted:DriftedLocalizer", ()),
     "implicit": ("localizers.implicit:ImplicitLocalizer", ("torch", "safetensors")),
-}
-_registry = Registry("localizer", _REGISTRY)
+})
+"""Every localizer by name: ``create(name, config=None, **overrides)`` makes one (see
+:class:`logogeo.registry.Registry`)."""
+_REGISTRY = REGISTRY.entries  # name -> ("module:Class", (optional dependency modules,))
 
-
-def register(name: str, target: str, requires: tuple[str, ...] = ()) -> None:
-    """Register (or replace) a localizer class by ``"module:Class"`` path, imported on first :func:`create`."""
-    _registry.register(name, target, requires)
-
-
-def _resolve(name: str) -> type:
-    return _registry.resolve(name)
-
-
-def config_class(name: str) -> type[LocalizerConfig]:
-    """The config dataclass of a registered localizer."""
-    return _resolve(name).Config
-
-
-def weights_digest(name: str, config: dict[str, Any] | None = None) -> str | None:
-    """Digest of the checkpoint the localizer ``name`` loads with ``config`` (None: no learned weights)."""
-    return _registry.weights_digest(name, config)
-
-
-def create(name: str, config: LocalizerConfig | dict[str, Any] | None = None, **overrides: Any) -> TrackingLocalizer:
-    """Make a localizer by registry name, e.g. ``create("open3d-rgbd", method="intensity")``.
-
-    ``config`` may be the localizer's config dataclass or a dict; keyword ``overrides`` go on
-    top. Unknown keys raise :class:`ConfigError` listing the valid ones; an unknown name raises
-    KeyError listing the registered ones.
-    """
-    cls = _resolve(name)
-    return cls(config, **overrides)
-
-
-def registered() -> list[str]:
-    """All registered names, whether or not their modules and dependencies exist."""
-    return _registry.registered()
-
-
-def available() -> list[str]:
-    """Registered names whose module and optional dependencies exist (checked without importing them)."""
-    return _registry.available()
+# the module's registry functions: localizers.create("kiss-icp"), localizers.available(), ...
+register, create, config_class = REGISTRY.register, REGISTRY.create, REGISTRY.config_class
+registered, available, weights_digest = REGISTRY.registered, REGISTRY.available, REGISTRY.weights_digest

@@ -33,16 +33,10 @@ from typing import Any
 
 import numpy as np
 
-from localizers.base import (
-    ConfigError,
-    LocalizerConfig,
-    RegistrationFailed,
-    TrackingLocalizer,
-    as_matrix,
-    inv_se3,
-    planar_matrix,
-)
+from localizers.base import ConfigError, LocalizerConfig, RegistrationFailed, TrackingLocalizer
+from localizers.oracle import frame_pose
 from logogeo.lie import SO3
+from logogeo.lie.matrix import planar_matrix, planar_of, rigid_inverse, rotation_angle
 
 __all__ = ["DeadReckoningConfig", "DeadReckoningLocalizer", "perturb_increment"]
 
@@ -81,8 +75,7 @@ def perturb_increment(T_rel: np.ndarray, cfg: DeadReckoningConfig, rng: np.rando
                       planar: bool) -> np.ndarray:
     """Corrupt one relative motion (4x4) with the noise model of :class:`DeadReckoningConfig`."""
     if planar:
-        dx, dy = T_rel[0, 3], T_rel[1, 3]
-        dth = math.atan2(T_rel[1, 0], T_rel[0, 0])
+        dx, dy, dth = (float(v) for v in planar_of(T_rel))
         d = math.hypot(dx, dy)
         s_t = cfg.trans_noise_per_m * math.sqrt(d)
         s_r = cfg.rot_noise_per_rad * math.sqrt(abs(dth)) + cfg.rot_noise_per_m * math.sqrt(d)
@@ -94,7 +87,7 @@ def perturb_increment(T_rel: np.ndarray, cfg: DeadReckoningConfig, rng: np.rando
         )
     t = T_rel[:3, 3]
     d = float(np.linalg.norm(t))
-    ang = math.acos(max(-1.0, min(1.0, (np.trace(T_rel[:3, :3]) - 1) / 2)))
+    ang = float(rotation_angle(T_rel))
     s_t = cfg.trans_noise_per_m * math.sqrt(d)
     s_r = cfg.rot_noise_per_rad * math.sqrt(ang) + cfg.rot_noise_per_m * math.sqrt(d)
     n = rng.standard_normal(6)
@@ -110,7 +103,7 @@ def _odometry_increment(odo: Any) -> np.ndarray:
     a = np.asarray(odo, dtype=np.float64).reshape(-1)
     if a.shape != (3,) or not np.isfinite(a).all():
         raise RegistrationFailed(f"frame.odometry must be a finite (dx, dy, dtheta), got {odo!r}")
-    return planar_matrix(*a)
+    return planar_matrix(a)
 
 
 class DeadReckoningLocalizer(TrackingLocalizer):
@@ -137,18 +130,15 @@ class DeadReckoningLocalizer(TrackingLocalizer):
 
     # the integrated quantity: the chassis in the world with a mount, the camera in odom without
     def _gt(self, frame: Any) -> np.ndarray:
-        T = getattr(frame, "T_world_cam", None)
-        if T is None:
-            raise RegistrationFailed("no odometry and no ground truth on this frame")
-        M = as_matrix(T)
+        M = frame_pose(frame, "no odometry and no ground truth on this frame")
         if self.mount is not None:
-            M = M @ as_matrix(self.mount.T_cam_base)
+            M = M @ self.T_cam_base
         return M
 
     def _to_odom_cam(self) -> np.ndarray:
         if self.mount is None:
             return self._pose
-        return inv_se3(self.T_world_odom) @ self._pose @ as_matrix(self.mount.T_base_cam)
+        return rigid_inverse(self.T_world_odom) @ self._pose @ self.T_base_cam
 
     def _recorded(self, frame: Any) -> bool:
         if self.mount is None:
@@ -178,7 +168,7 @@ class DeadReckoningLocalizer(TrackingLocalizer):
             gt = self._gt(frame)
             if self._last_gt is None:
                 self._last_gt = gt
-            rel = inv_se3(self._last_gt) @ gt
+            rel = rigid_inverse(self._last_gt) @ gt
             self._last_gt = gt
             inc = perturb_increment(rel, self.config, self._rng, planar=self.mount is not None)
         self._pose = self._pose @ inc

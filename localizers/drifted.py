@@ -34,8 +34,10 @@ from typing import Any
 
 import numpy as np
 
-from localizers.base import ConfigError, as_matrix, flatten_matrix, inv_se3, planar_matrix
+from localizers.base import ConfigError
 from localizers.oracle import OracleConfig, OracleLocalizer
+from logogeo.lie import SO3
+from logogeo.lie.matrix import flatten, planar_matrix, rigid_inverse
 
 __all__ = ["DriftedConfig", "DriftedLocalizer"]
 
@@ -63,15 +65,6 @@ class DriftedConfig(OracleConfig):
             raise ConfigError(f"rot_deg_per_pct must be >= 0, got {self.rot_deg_per_pct}")
 
 
-def _rotvec(r: np.ndarray) -> np.ndarray:
-    th = float(np.linalg.norm(r))
-    if th < 1e-12:
-        return np.eye(3)
-    k = r / th
-    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.eye(3) + math.sin(th) * K + (1.0 - math.cos(th)) * K @ K
-
-
 class DriftedLocalizer(OracleLocalizer):
     """Ground truth with a random-walk drift of ``strength_pct`` percent per metre (see the module docstring)."""
 
@@ -90,7 +83,7 @@ class DriftedLocalizer(OracleLocalizer):
         T_odom_cam = super()._track(frame, None, np.eye(4))
         if self.mount is None:
             return T_odom_cam
-        return flatten_matrix(self.T_world_odom @ T_odom_cam @ as_matrix(self.mount.T_cam_base))
+        return flatten(self.T_world_odom @ T_odom_cam @ self.T_cam_base)
 
     def _start(self, frame: Any, depth: np.ndarray | None) -> None:
         super()._start(frame, depth)
@@ -100,7 +93,7 @@ class DriftedLocalizer(OracleLocalizer):
     def _track(self, frame: Any, depth: np.ndarray | None, guess: np.ndarray) -> np.ndarray:
         cur = self._true(frame)
         prev = self._prev_true if self._prev_true is not None else cur
-        rel = inv_se3(prev) @ cur
+        rel = rigid_inverse(prev) @ cur
         self._prev_true = cur
         d = float(np.linalg.norm(rel[:3, 3]))
         self.travelled += d
@@ -110,10 +103,10 @@ class DriftedLocalizer(OracleLocalizer):
         if self.mount is not None:
             n = self._rng.standard_normal(3)
             self._est = self._est @ rel @ planar_matrix(s_t * n[0], s_t * n[1], s_r * n[2])
-            return inv_se3(self.T_world_odom) @ self._est @ as_matrix(self.mount.T_base_cam)
+            return rigid_inverse(self.T_world_odom) @ self._est @ self.T_base_cam
         n = self._rng.standard_normal(6)
         noise = np.eye(4)
-        noise[:3, :3] = _rotvec(s_r * n[3:])
+        noise[:3, :3] = SO3.from_rotvec(s_r * n[3:]).as_matrix()
         noise[:3, 3] = s_t * n[:3]
         self._est = self._est @ rel @ noise
         return self._est

@@ -5,8 +5,11 @@ KISS-ICP (``kiss_icp.kiss_icp.KissICP`` with a ``KISSConfig``) is a LiDAR odomet
 Here the camera cloud (OpenCV camera frame, every ``pixel_stride``-th pixel) is fed directly,
 so KISS-ICP's poses are ``T_cam0_camk``, i.e. ``T_odom_cam``. The pipeline is KISS-ICP's own
 ``register_frame`` (preprocess, voxelize, adaptive threshold, align to the local voxel map,
-update the map) with one change: the initial guess is this package's constant-velocity
-prediction, so that a LOST gap of several frames is bridged (KISS-ICP would predict one step).
+update the map) with two changes: the initial guess is this package's constant-velocity
+prediction, so that a LOST gap of several frames is bridged (KISS-ICP would predict one step), and
+the map is updated only in :meth:`KissICPLocalizer._accept`, once the tracking skeleton has
+projected the pose onto planar motion (``config.planar``) and accepted it (jump check), so that a
+rejected scan never enters the map.
 
 This is the only module that imports kiss_icp.
 """
@@ -18,7 +21,8 @@ from typing import Any
 
 import numpy as np
 
-from localizers.base import ConfigError, LocalizerConfig, RegistrationFailed, TrackingLocalizer, rotation_angle
+from localizers.base import ConfigError, LocalizerConfig, RegistrationFailed, TrackingLocalizer
+from logogeo.lie.matrix import rigid_inverse
 
 __all__ = ["KissICPConfig", "KissICPLocalizer"]
 
@@ -127,33 +131,28 @@ class KissICPLocalizer(TrackingLocalizer):
         new_pose = np.asarray(new_pose, dtype=np.float64)
         if not np.isfinite(new_pose).all():
             raise RegistrationFailed("ICP diverged")
-        new_pose = self._planarize(new_pose)  # planar chassis motion with a mount (config.planar)
-        # the caller may still reject the pose (jump check): commit only in _commit
-        self._pending = (new_pose, guess, frame_downsample)
+        # the skeleton may still reject the pose (jump check): the map is updated in _accept
+        self._pending = (guess, frame_downsample)
         self._last = {"threshold": float(sigma), "points": int(source.shape[0])}
         return new_pose
 
-    def _commit(self) -> None:
-        new_pose, guess, frame_downsample = self._pending
+    def _commit(self, new_pose: np.ndarray) -> None:
+        guess, frame_downsample = self._pending
         k = self._kiss
-        k.adaptive_threshold.update_model_deviation(np.linalg.inv(guess) @ new_pose)
+        k.adaptive_threshold.update_model_deviation(rigid_inverse(guess) @ new_pose)
         k.local_map.update(frame_downsample, new_pose)
-        k.last_delta = np.linalg.inv(k.last_pose) @ new_pose
+        k.last_delta = rigid_inverse(k.last_pose) @ new_pose
         k.last_pose = new_pose
 
     def _start(self, frame: Any, depth: np.ndarray | None) -> None:
-        self._register(self._cloud(depth), np.eye(4))
-        self._commit()
+        first = self._register(self._cloud(depth), np.eye(4))  # the identity: the map is empty
+        self._commit(self._planarize(first))
 
     def _track(self, frame: Any, depth: np.ndarray | None, guess: np.ndarray) -> np.ndarray:
-        T = self._register(self._cloud(depth), guess)
-        # reject implausible jumps here too, before the map is updated with a bad scan
-        dev = np.linalg.inv(guess) @ T
-        if not (np.linalg.norm(dev[:3, 3]) <= self.config.max_step_translation
-                and rotation_angle(dev) <= self.config.max_step_rotation):
-            raise RegistrationFailed("KISS-ICP jumped away from the prediction")
-        self._commit()
-        return T
+        return self._register(self._cloud(depth), guess)
+
+    def _accept(self, frame: Any, T_odom_cam: np.ndarray) -> None:
+        self._commit(T_odom_cam)  # planar and within the jump limits: into the map
 
     def _on_lost(self, frame: Any, predicted: np.ndarray) -> None:
         self._last = {}

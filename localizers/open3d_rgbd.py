@@ -29,15 +29,8 @@ from typing import Any
 
 import numpy as np
 
-from localizers.base import (
-    ConfigError,
-    LocalizerConfig,
-    RegistrationFailed,
-    TrackingLocalizer,
-    inv_se3,
-    orthonormalize,
-    rotation_angle,
-)
+from localizers.base import ConfigError, LocalizerConfig, RegistrationFailed, TrackingLocalizer
+from logogeo.lie.matrix import orthonormalize, rigid_inverse, rotation_angle
 
 __all__ = ["Open3DRGBDConfig", "Open3DRGBDLocalizer", "METHODS", "make_cloud", "icp"]
 
@@ -214,21 +207,21 @@ class Open3DRGBDLocalizer(TrackingLocalizer):
     def _track(self, frame: Any, depth: np.ndarray | None, guess: np.ndarray) -> np.ndarray:
         cfg = self.config
         cur = self._image(frame, depth)
-        T_ref_cur, fitness, rmse = self.register(cur[0], self._ref[0], inv_se3(self._T_odom_ref) @ guess)
+        T_ref_cur, fitness, rmse = self.register(cur[0], self._ref[0], rigid_inverse(self._T_odom_ref) @ guess)
         self._last = {"fitness": fitness, "inlier_rmse": rmse}
         if not np.isfinite(T_ref_cur).all() or fitness < (cfg.min_fitness if not self._legacy else 0.5):
             raise RegistrationFailed(f"RGB-D odometry failed (fitness {fitness:.3f})")
-        # keep every stored pose on SE(3): inv_se3 of a drifting matrix feeds back through the
+        # keep every stored pose on SE(3): rigid_inverse of a drifting matrix feeds back through the
         # initial guess and the error then doubles per frame
         T_ref_cur = orthonormalize(T_ref_cur)
         T = self._planarize(orthonormalize(self._T_odom_ref @ T_ref_cur))
-        T_ref_cur = inv_se3(self._T_odom_ref) @ T
+        T_ref_cur = rigid_inverse(self._T_odom_ref) @ T
         use_kf = cfg.keyframe_translation > 0 or cfg.keyframe_rotation > 0
         if not use_kf:
             new_ref = True
         else:
             moved_t = float(np.linalg.norm(T_ref_cur[:3, 3]))
-            moved_r = rotation_angle(T_ref_cur)
+            moved_r = float(rotation_angle(T_ref_cur))
             new_ref = (
                 (cfg.keyframe_translation > 0 and moved_t > cfg.keyframe_translation)
                 or (cfg.keyframe_rotation > 0 and moved_r > cfg.keyframe_rotation)

@@ -14,9 +14,10 @@ from typing import Any
 
 import numpy as np
 
-from localizers.base import LocalizerConfig, RegistrationFailed, TrackingLocalizer, as_matrix, inv_se3
+from localizers.base import LocalizerConfig, RegistrationFailed, TrackingLocalizer
+from logogeo.lie.matrix import rigid_inverse
 
-__all__ = ["OracleConfig", "OracleLocalizer"]
+__all__ = ["OracleConfig", "OracleLocalizer", "frame_pose"]
 
 
 @dataclass
@@ -32,11 +33,23 @@ class OracleConfig(LocalizerConfig):
     planar: bool = False
 
 
-def _ground_truth(frame: Any) -> np.ndarray:
+def frame_pose(frame: Any, missing: str) -> np.ndarray:
+    """The frame's ground truth ``T_world_cam`` (an SE3) as a 4x4 float64 matrix.
+
+    Raises :class:`RegistrationFailed` with ``missing`` when the frame has none, ValueError when
+    it is not a single pose.
+    """
     T = getattr(frame, "T_world_cam", None)
     if T is None:
-        raise RegistrationFailed("frame has no ground-truth pose (T_world_cam is None)")
-    M = as_matrix(T)
+        raise RegistrationFailed(missing)
+    M = np.asarray(T.as_matrix(), dtype=np.float64)
+    if M.shape != (4, 4):
+        raise ValueError(f"expected a single 4x4 pose, got shape {M.shape}")
+    return M
+
+
+def _ground_truth(frame: Any) -> np.ndarray:
+    M = frame_pose(frame, "frame has no ground-truth pose (T_world_cam is None)")
     if not np.isfinite(M).all():
         raise RegistrationFailed("ground-truth pose is not finite")
     return M
@@ -53,7 +66,7 @@ class OracleLocalizer(TrackingLocalizer):
         self._inv_ref: np.ndarray | None = None
 
     def _start(self, frame: Any, depth: np.ndarray | None) -> None:
-        self._inv_ref = inv_se3(_ground_truth(frame))
+        self._inv_ref = rigid_inverse(_ground_truth(frame))
 
     def _track(self, frame: Any, depth: np.ndarray | None, guess: np.ndarray) -> np.ndarray:
         return self._inv_ref @ _ground_truth(frame)

@@ -40,19 +40,16 @@ from typing import Any
 import numpy as np
 
 from localizers.base import (
+    REGISTRY,
     ConfigError,
     Estimate,
     LocalizerConfig,
     RegistrationFailed,
     Status,
     TrackingLocalizer,
-    as_matrix,
-    create,
-    inv_se3,
-    orthonormalize,
-    rotation_angle,
-    to_se3,
 )
+from logogeo.lie import SE3
+from logogeo.lie.matrix import flatten, orthonormalize, rigid_inverse, rotation_angle
 
 __all__ = ["PoseGraphConfig", "PoseGraphLocalizer"]
 
@@ -140,7 +137,7 @@ class PoseGraphLocalizer(TrackingLocalizer):
         super().__init__(config, **overrides)
         fe_cfg = dict(self.config.front_end_config)
         fe_cfg["estimate_mount"] = False
-        self._fe = create(self.config.front_end, fe_cfg)  # checks the front-end config early
+        self._fe = REGISTRY.create(self.config.front_end, fe_cfg)  # checks the front-end config early
 
     # ------------------------------------------------------------------ state
     def _reset(self) -> None:
@@ -180,13 +177,13 @@ class PoseGraphLocalizer(TrackingLocalizer):
 
     def _T_cam_x(self) -> np.ndarray:
         """Variable frame in the camera frame: the chassis with a planar prior, else the camera."""
-        return as_matrix(self.mount.T_cam_base) if self._planar else np.eye(4)
+        return self.T_cam_base if self._planar else np.eye(4)
 
     def _x_from_cam(self, T_world_cam: np.ndarray) -> np.ndarray:
         return T_world_cam @ self._T_cam_x()
 
     def _cam_from_x(self, X: np.ndarray) -> np.ndarray:
-        return X @ inv_se3(self._T_cam_x())
+        return X @ rigid_inverse(self._T_cam_x())
 
     # ------------------------------------------------------------------ front-end
     def set_odometry(self, increments: Any) -> None:
@@ -202,7 +199,7 @@ class PoseGraphLocalizer(TrackingLocalizer):
         self._fe_status = est.status
         if est.status is Status.LOST:
             raise RegistrationFailed(f"front-end lost: {est.info.get('reason', '')}")
-        return inv_se3(self._fe.T_world_odom) @ as_matrix(est.T_world_cam)
+        return rigid_inverse(self._fe.T_world_odom) @ est.T_world_cam.as_matrix()
 
     def _on_lost(self, frame: Any, predicted: np.ndarray) -> None:
         if self._fed is not frame:  # a bad frame never reached _track: keep the front-end in step
@@ -228,16 +225,12 @@ class PoseGraphLocalizer(TrackingLocalizer):
             graph.add(gtsam.PriorFactorPose3(0, gtsam.Pose3(X), self._prior_noise))
         else:
             T_x = self._T_cam_x()
-            Z = inv_se3(T_x) @ inv_se3(self._kf_C[-1]) @ C @ T_x
+            Z = rigid_inverse(T_x) @ rigid_inverse(self._kf_C[-1]) @ C @ T_x
             Z = orthonormalize(Z)
             X = orthonormalize(self._kf_X[-1] @ Z)
             graph.add(gtsam.BetweenFactorPose3(k - 1, k, gtsam.Pose3(Z), self._odo_noise))
-        if self._planar:
-            yaw = math.atan2(X[1, 0], X[0, 0])
-            M = np.eye(4)
-            M[:3, :3] = gtsam.Rot3.Rz(yaw).matrix()
-            M[:2, 3] = X[:2, 3]
-            graph.add(gtsam.PriorFactorPose3(k, gtsam.Pose3(M), self._planar_noise))
+        if self._planar:  # M_k: the chassis pose projected onto z = roll = pitch = 0
+            graph.add(gtsam.PriorFactorPose3(k, gtsam.Pose3(flatten(X)), self._planar_noise))
         values.insert(k, gtsam.Pose3(X))
         self._kf_C.append(C)
         self._kf_X.append(X)
@@ -264,8 +257,8 @@ class PoseGraphLocalizer(TrackingLocalizer):
             if self._kf_cloud[j] is None:
                 continue
             Cj = self._cam_from_x(self._kf_X[j])
-            rel = inv_se3(Cj) @ Ck
-            d, a = float(np.linalg.norm(Ck[:3, 3] - Cj[:3, 3])), rotation_angle(rel)
+            rel = rigid_inverse(Cj) @ Ck
+            d, a = float(np.linalg.norm(Ck[:3, 3] - Cj[:3, 3])), float(rotation_angle(rel))
             if d <= c.loop_distance and a <= c.loop_angle:
                 cands.append((d + 0.3 * a, j, rel))
         cands.sort(key=lambda t: t[0])
@@ -276,7 +269,7 @@ class PoseGraphLocalizer(TrackingLocalizer):
             fit = rmse = math.nan
             for dist in c.loop_icp_distances:
                 T, fit, rmse = icp(self._kf_cloud[k], self._kf_cloud[j], T, dist)
-            corr = inv_se3(rel) @ T
+            corr = rigid_inverse(rel) @ T
             ok = (
                 fit >= c.loop_min_fitness
                 and rmse <= c.loop_max_rmse
@@ -285,7 +278,7 @@ class PoseGraphLocalizer(TrackingLocalizer):
             )
             if not ok:
                 continue
-            Z = orthonormalize(inv_se3(T_x) @ T @ T_x)
+            Z = orthonormalize(rigid_inverse(T_x) @ T @ T_x)
             graph.add(self._gtsam.BetweenFactorPose3(j, k, self._gtsam.Pose3(Z), self._loop_noise))
             self._loops.append((j, k))
             added += 1
@@ -304,7 +297,7 @@ class PoseGraphLocalizer(TrackingLocalizer):
     def _track(self, frame: Any, depth: np.ndarray | None, guess: np.ndarray) -> np.ndarray:
         self._last_info = {}
         C = self._front_end(frame)
-        rel = inv_se3(self._kf_C[-1]) @ C
+        rel = rigid_inverse(self._kf_C[-1]) @ C
         c = self.config
         if (c.keyframe_translation > 0 and np.linalg.norm(rel[:3, 3]) > c.keyframe_translation) or (
             c.keyframe_rotation > 0 and rotation_angle(rel) > c.keyframe_rotation
@@ -312,15 +305,15 @@ class PoseGraphLocalizer(TrackingLocalizer):
             self._add_keyframe(C, depth)
             rel = np.eye(4)
         T_world_cam = self._cam_from_x(self._kf_X[-1]) @ rel
-        return inv_se3(self.T_world_odom) @ T_world_cam
+        return rigid_inverse(self.T_world_odom) @ T_world_cam
 
     def update(self, frame: Any) -> Estimate:
         est = super().update(frame)
         if self._kf_X:
             T_kf = self._cam_from_x(self._kf_X[-1])
-            self._frames.append((len(self._kf_X) - 1, inv_se3(T_kf) @ as_matrix(est.T_world_cam)))
+            self._frames.append((len(self._kf_X) - 1, rigid_inverse(T_kf) @ est.T_world_cam.as_matrix()))
         else:
-            self._frames.append((-1, as_matrix(est.T_world_cam)))
+            self._frames.append((-1, est.T_world_cam.as_matrix()))
         return est
 
     def _info(self) -> dict[str, Any]:
@@ -338,9 +331,7 @@ class PoseGraphLocalizer(TrackingLocalizer):
 
     def keyframe_poses(self) -> Any:
         """Optimised keyframe camera poses ``T_world_cam`` (an SE3 batch)."""
-        from logogeo.lie import SE3
-
-        return SE3.stack([to_se3(self._cam_from_x(X)) for X in self._kf_X])
+        return SE3.stack([SE3.from_matrix(self._cam_from_x(X), project=True) for X in self._kf_X])
 
     def trajectory(self) -> Any:
         """Every frame so far, re-expressed with the final optimised keyframes (an SE3 batch).
@@ -348,10 +339,8 @@ class PoseGraphLocalizer(TrackingLocalizer):
         Frame ``i`` is ``T_world_kf(i) @ T_kf_cam_i`` with the *current* keyframe estimate, so
         loop closures found later also correct earlier frames (the online estimates cannot).
         """
-        from logogeo.lie import SE3
-
         out = []
         for kf, rel in self._frames:
             base = self._cam_from_x(self._kf_X[kf]) if kf >= 0 else np.eye(4)
-            out.append(to_se3(base @ rel))
+            out.append(SE3.from_matrix(base @ rel, project=True))
         return SE3.stack(out)

@@ -2,7 +2,16 @@
 and ``planners.create``.
 
 Each entry maps a name to a ``"module:Class"`` path and the optional modules it needs; nothing is
-imported until :meth:`Registry.resolve` (so ``available()`` and ``--help`` stay cheap).
+imported until :meth:`Registry.resolve` (so ``available()`` and ``--help`` stay cheap). A
+registered class takes ``(config=None, **overrides)`` and has a ``Config`` dataclass (its
+constructor builds the config with :func:`logogeo.config.make_config`)::
+
+    REGISTRY = Registry("localizer", {"oracle": ("localizers.oracle:OracleLocalizer", ())})
+    loc = REGISTRY.create("oracle", estimate_mount=False)
+    REGISTRY.config_class("oracle")   # -> OracleConfig
+
+``localizers`` and ``planners`` expose the methods of their instance as module functions
+(``localizers.create = REGISTRY.create``, ...).
 """
 
 from __future__ import annotations
@@ -39,6 +48,10 @@ class Registry:
             raise ValueError(f"target must be 'module:Class', got {target!r}")
         self.entries[name] = (target, tuple(requires))
 
+    def unregister(self, name: str) -> None:
+        """Remove an entry (no error when ``name`` is not registered)."""
+        self.entries.pop(name, None)
+
     def resolve(self, name: str) -> type:
         """The class registered as ``name``: KeyError for an unknown name, ImportError for a missing
         module or dependency (with the pip extra to install)."""
@@ -54,6 +67,24 @@ class Registry:
             raise ImportError(f"{self.kind} {name!r} needs {', '.join(missing)}: "
                               f"pip install 'logogeo[{missing[0].replace('_', '-')}]'")
         return getattr(importlib.import_module(module), cls)
+
+    def create(self, name: str, config: Any = None, **overrides: Any) -> Any:
+        """Make the component registered as ``name``: ``cls(config, **overrides)``.
+
+        ``config`` may be the class's config dataclass or a dict; keyword ``overrides`` go on top.
+        Unknown config keys raise :class:`~logogeo.config.ConfigError` listing the valid ones; an
+        unknown name raises KeyError listing the registered ones; a missing module or optional
+        dependency raises ImportError (see :meth:`resolve`).
+        """
+        return self.resolve(name)(config, **overrides)
+
+    def config_class(self, name: str) -> type:
+        """The config dataclass (``cls.Config``) of the class registered as ``name``."""
+        cls = self.resolve(name)
+        config = getattr(cls, "Config", None)
+        if config is None:
+            raise TypeError(f"{self.kind} {name!r} ({cls.__module__}.{cls.__qualname__}) has no Config dataclass")
+        return config
 
     def weights_digest(self, name: str, config: dict[str, Any] | None = None) -> str | None:
         """Digest of the checkpoint that ``name`` loads with ``config`` (None: no learned weights)."""

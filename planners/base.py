@@ -58,6 +58,7 @@ __all__ = [
     "PlannerConfig",
     "BasePlanner",
     "ConfigError",
+    "REGISTRY",
     "register",
     "create",
     "available",
@@ -252,54 +253,20 @@ class BasePlanner(abc.ABC):
 
 
 # ---------------------------------------------------------------------------------- registry
-# name -> ("module:Class", (optional dependency modules,))
-_REGISTRY: dict[str, tuple[str, tuple[str, ...]]] = {
+REGISTRY = Registry("planner", {
     "astar": ("planners.astar:AStarPlanner", ()),
     "diffusion": ("planners.diffusion:DiffusionPlanner", ("torch",)),
     "logoplanner": ("planners.logoplanner:LoGoPlanner", ("torch",)),
-}
-_registry = Registry("planner", _REGISTRY)
+})
+"""Every planner by name: ``create(name, config=None, **overrides)`` makes one (see
+:class:`logogeo.registry.Registry`)."""
+_REGISTRY = REGISTRY.entries  # name -> ("module:Class", (optional dependency modules,))
 
-
-def register(name: str, target: str, requires: tuple[str, ...] = ()) -> None:
-    """Register (or replace) a planner class by ``"module:Class"`` path, imported on first :func:`create`."""
-    _registry.register(name, target, requires)
-
-
-def _resolve(name: str) -> type:
-    return _registry.resolve(name)
-
-
-def config_class(name: str) -> type[PlannerConfig]:
-    """The config dataclass of a registered planner."""
-    return _resolve(name).Config
+# the module's registry functions: planners.create("astar"), planners.available(), ...
+register, create, config_class = REGISTRY.register, REGISTRY.create, REGISTRY.config_class
+registered, available, weights_digest = REGISTRY.registered, REGISTRY.available, REGISTRY.weights_digest
 
 
 def uses_localizer(name: str) -> bool:
     """Whether the registered planner reads the localizer's estimate (False: end to end, e.g. ``logoplanner``)."""
-    return bool(getattr(_resolve(name), "uses_localizer", True))
-
-
-def weights_digest(name: str, config: dict[str, Any] | None = None) -> str | None:
-    """Digest of the checkpoint the planner ``name`` loads with ``config`` (None: no learned weights)."""
-    return _registry.weights_digest(name, config)
-
-
-def create(name: str, config: PlannerConfig | dict[str, Any] | None = None, **overrides: Any) -> BasePlanner:
-    """Make a planner by registry name, e.g. ``create("astar", history=40)``.
-
-    ``config`` may be the planner's config dataclass or a dict; keyword ``overrides`` go on top.
-    Unknown keys raise :class:`ConfigError` listing the valid ones; an unknown name raises KeyError
-    listing the registered ones; a planner whose module or dependencies are missing raises ImportError.
-    """
-    return _resolve(name)(config, **overrides)
-
-
-def registered() -> list[str]:
-    """All registered names, whether or not their modules and dependencies exist."""
-    return _registry.registered()
-
-
-def available() -> list[str]:
-    """Registered names whose module and optional dependencies exist (checked without importing them)."""
-    return _registry.available()
+    return bool(getattr(REGISTRY.resolve(name), "uses_localizer", True))
