@@ -1,12 +1,13 @@
-# logogeo: `make demo` runs the main job on the embedded default, `make test` runs the tests.
-# Both set everything up on a fresh machine (see scripts/setup.sh) and are idempotent.
+# logogeo: `make demo` runs the main job on the embedded default, `make test` runs the tests,
+# `make lint` checks the style (ruff) and the import layering (import-linter).
+# Each sets everything up on a fresh machine (see scripts/setup.sh) and are idempotent.
 VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.logogeo-installed
 export MUJOCO_GL ?= egl
 export PYTHONHASHSEED ?= 0
 
-.PHONY: setup demo test test-fast bench clean
+.PHONY: setup demo test test-fast lint bench clean
 
 setup: $(STAMP)
 
@@ -23,10 +24,14 @@ test: $(STAMP)
 test-fast: $(STAMP)
 	$(PY) -m pytest -q -m "not slow"
 
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/lint-imports
+
 bench: $(STAMP)
 	$(PY) bench/geometry.py
 	$(PY) bench/sim.py
 	$(PY) bench/localizers.py
 
 clean:
-	rm -rf $(VENV) .pytest_cache .hypothesis build *.egg-info
+	rm -rf $(VENV) .pytest_cache .hypothesis .ruff_cache .import_linter_cache .grimp_cache build *.egg-info

@@ -37,8 +37,9 @@ def read_tum(path: PathLike) -> Trajectory:
     Lines starting with ``#`` (and anything after a ``#``) and blank lines are ignored; values
     are separated by whitespace (commas are accepted too). Accepts ``str`` or ``Path``.
     Quaternions are normalised. Raises :class:`TUMFormatError` (a ``ValueError``) naming the file
-    and the 1-based line number for a row with the wrong number of columns, a non-numeric or non-finite value, a zero quaternion or a timestamp
-    smaller than the previous one; ``FileNotFoundError`` if the file does not exist.
+    and the 1-based line number for a row with the wrong number of columns, a non-numeric or
+    non-finite value, a zero quaternion or a timestamp smaller than the previous one;
+    ``FileNotFoundError`` if the file does not exist.
     """
     from logogeo.lie import SE3
     from logogeo.trajectory import Trajectory

@@ -34,5 +34,9 @@ if ! "$VENV/bin/python" -c "import torch, sys; sys.exit(torch.__version__.split(
   echo "[setup] installing torch==2.13.0 (CPU)"
   "${PIP[@]}" install torch==2.13.0
 fi
+# all: every optional backend (torch, open3d, gtsam, kiss-icp, opencv, mujoco, plots);
+# dev: the test tools, Ray (so the Ray engine is tested) and the linters (ruff, import-linter).
 echo "[setup] installing logogeo with its extras"
 "${PIP[@]}" install -e ".[all,dev]"
+"$VENV/bin/python" -c "import sys, torch; v = torch.__version__.split('+')[0]; \
+sys.exit(None if v == '2.13.0' else f'[setup] torch {v} replaced the pinned 2.13.0')"

@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import subprocess
 import sys
 from pathlib import Path
 
@@ -86,7 +85,9 @@ class TestRGBDFrame:
         ],
     )
     def test_bad_values(self, kwargs, match):
-        base = dict(timestamp=0.0, rgb=np.zeros((24, 32, 3), np.uint8), depth=np.zeros((24, 32), np.float32), camera=CAM)
+        base = dict(
+            timestamp=0.0, rgb=np.zeros((24, 32, 3), np.uint8), depth=np.zeros((24, 32), np.float32), camera=CAM
+        )
         base.update(kwargs)
         with pytest.raises(ValueError, match=match):
             RGBDFrame(**base)
@@ -459,7 +460,9 @@ def test_seven_scenes_synthetic(tmp_path):
 # ---------------------------------------------------------------------------------------------
 
 
-def make_interndata(folder: Path, rng: np.random.Generator, n: int = 5, *, quat: bool, extrinsic, intrinsic, stamps=None):
+def make_interndata(
+    folder: Path, rng: np.random.Generator, n: int = 5, *, quat: bool, extrinsic, intrinsic, stamps=None
+):
     (folder / "rgb").mkdir(parents=True)
     (folder / "depth").mkdir()
     poses = SE3.exp(rng.normal(size=(n, 6)))
@@ -506,7 +509,8 @@ def test_interndata_extrinsic_variants(tmp_path):
     mount = CameraMount(0.5, 0.1)
     intr = {"fx": 20.0, "fy": 20.0, "cx": 8.0, "cy": 6.0}
     # given the other way round (T_base_cam): auto-detected
-    make_interndata(tmp_path / "a", rng, quat=True, extrinsic=mount.matrix_base_cam, intrinsic=intr, stamps=[0.0, 0.2, 0.3, 0.5, 0.9])
+    stamps = [0.0, 0.2, 0.3, 0.5, 0.9]
+    make_interndata(tmp_path / "a", rng, quat=True, extrinsic=mount.matrix_base_cam, intrinsic=intr, stamps=stamps)
     seq = read_sequence(tmp_path / "a")
     assert seq.meta["extrinsic_convention"] == "T_base_cam"
     assert seq.mount.height == pytest.approx(0.5) and seq.mount.pitch == pytest.approx(0.1)
@@ -516,7 +520,8 @@ def test_interndata_extrinsic_variants(tmp_path):
     yaw = SE3.from_rotation_translation(
         __import__("logogeo.lie", fromlist=["SO3"]).SO3.from_z_radians(0.3), np.zeros(3)
     ).as_matrix()
-    make_interndata(tmp_path / "b", rng, quat=False, extrinsic=mount.matrix_cam_base @ np.linalg.inv(yaw), intrinsic=intr)
+    extrinsic = mount.matrix_cam_base @ np.linalg.inv(yaw)
+    make_interndata(tmp_path / "b", rng, quat=False, extrinsic=extrinsic, intrinsic=intr)
     seq = read_sequence(tmp_path / "b")
     assert seq.mount is None and np.asarray(seq.meta["T_cam_base"]).shape == (4, 4)
     # no extrinsic at all
@@ -574,14 +579,32 @@ def test_read_sequence_errors(tmp_path):
     assert seq.meta["layout"] == "tum"
 
 
-def test_import_is_numpy_only():
-    code = (
-        "import sys, logogeo, logogeo.io\n"
-        "bad = sorted(m for m in ('cv2', 'PIL', 'scipy', 'torch') if m in sys.modules)\n"
-        "assert not bad, bad\n"
-    )
-    env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
-    subprocess.run([sys.executable, "-c", code], check=True, env=env, cwd=ROOT)
+# (that `import logogeo.io` loads numpy only is checked in tests/test_architecture.py)
+
+
+def test_image_backend_missing_names_what_to_install(monkeypatch):
+    import logogeo.io._images as images
+
+    monkeypatch.delenv("LOGOGEO_IMAGE_BACKEND", raising=False)
+    monkeypatch.setitem(sys.modules, "cv2", None)  # None in sys.modules: the import fails
+    monkeypatch.setitem(sys.modules, "PIL", None)
+    images._load_backend.cache_clear()
+    try:
+        with pytest.raises(ImportError, match=r"pip install pillow.*logogeo\[opencv\]"):
+            images.backend()
+    finally:
+        images._load_backend.cache_clear()
+
+
+def test_sequence_is_a_deprecated_alias():
+    import logogeo
+    import logogeo.io
+
+    with pytest.warns(DeprecationWarning, match="RGBDSequence"):
+        assert logogeo.io.Sequence is RGBDSequence
+    with pytest.warns(DeprecationWarning):
+        assert logogeo.Sequence is RGBDSequence
+    assert logogeo.RGBDSequence is RGBDSequence and "Sequence" not in logogeo.io.__all__
 
 
 def test_in_memory_sequence_and_copy(tmp_path):

@@ -6,9 +6,6 @@ The reference figures on the real TUM files (../shared/data/tum_trajectories, te
 
 from __future__ import annotations
 
-import os
-from pathlib import Path
-
 import numpy as np
 import pytest
 from hypothesis import given, settings

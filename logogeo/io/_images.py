@@ -5,15 +5,15 @@ returned raw, as ``(H, W)`` ``uint16`` arrays (the caller converts them to metre
 :func:`logogeo.camera.depth_to_metres` and the layout's scale).
 
 Two backends are supported, imported only when an image is first read or written so that
-``import logogeo`` stays numpy-only: OpenCV (``opencv-python-headless``, preferred: fast and exact
-for 16-bit PNG) and Pillow. The environment variable ``LOGOGEO_IMAGE_BACKEND`` (``cv2`` or
+``import logogeo`` stays numpy-only: OpenCV (``opencv-python-headless``, the ``opencv`` extra;
+preferred when installed: fast and exact for 16-bit PNG) and Pillow (a core dependency). The environment variable ``LOGOGEO_IMAGE_BACKEND`` (``cv2`` or
 ``pil``) forces one of them.
 """
 
 from __future__ import annotations
 
 import os
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 from typing import Any
 
@@ -24,7 +24,7 @@ __all__ = ["read_rgb", "read_depth_raw", "write_rgb_png", "write_depth_png", "im
 _BACKENDS = ("cv2", "pil")
 
 
-@lru_cache(maxsize=None)
+@cache
 def _load_backend(name: str) -> Any:
     if name == "cv2":
         import cv2
@@ -54,8 +54,9 @@ def backend() -> str:
             continue
         return name
     raise ImportError(
-        "logogeo.io needs an image library to read or write images: install "
-        "opencv-python-headless (pip install 'logogeo[opencv]') or pillow (pip install 'logogeo[cli]')"
+        "logogeo.io needs an image library to read or write images and found neither OpenCV nor "
+        "Pillow: install pillow (a dependency of logogeo: pip install pillow) or OpenCV "
+        "(pip install 'logogeo[opencv]')"
     )
 
 

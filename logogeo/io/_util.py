@@ -101,7 +101,9 @@ def check_pose_matrices(poses: np.ndarray, where: list[str], tol: float = 1e-3) 
         bad = (err > tol) | (det < 0) | (bottom > 1e-6)
         if bad.any():
             k = int(np.flatnonzero(finite)[np.flatnonzero(bad)[0]])
-            raise SequenceError(f"{where[k]}: not a rigid transform (R^T R - I up to {err.max():.2g}, det {det.min():.3g})")
+            raise SequenceError(
+                f"{where[k]}: not a rigid transform (R^T R - I up to {err.max():.2g}, det {det.min():.3g})"
+            )
     return poses
 
 

@@ -351,9 +351,12 @@ def read_project(
         seq.meta.pop(k, None)
     n = side["num_frames"]
     if n != len(seq):
-        raise SequenceError(f"{folder}: incomplete logogeo sequence: {SIDECAR_NAME} says {n} frames, rgb.txt lists {len(seq)}")
+        raise SequenceError(
+            f"{folder}: incomplete logogeo sequence: {SIDECAR_NAME} says {n} frames, rgb.txt lists {len(seq)}"
+        )
     if meta["chassis_poses"] is not None and meta["chassis_poses"].shape != (len(seq), 3):
         raise SequenceError(
-            f"{side_path}: chassis_poses must be {len(seq)} rows of [x, y, theta], got shape {meta['chassis_poses'].shape}"
+            f"{side_path}: chassis_poses must be {len(seq)} rows of [x, y, theta], "
+            f"got shape {meta['chassis_poses'].shape}"
         )
     return seq
