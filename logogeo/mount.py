@@ -285,6 +285,8 @@ def decompose(T_world_cam: SE3, forward: float = 0.0) -> MountDecomposition:
     R = M[..., :3, :3]
     p = M[..., :3, 3]
     x_c, y_c, z_c = R[..., :, 0], R[..., :, 1], R[..., :, 2]
+    # Angles of the camera's axes, not a planar projection of the pose: the chassis heading is
+    # the optical axis's (z_c), which planar_of (the heading of the x axis) would not give.
     yaw = np.arctan2(z_c[..., 1], z_c[..., 0])
     pitch = np.arctan2(-z_c[..., 2], np.hypot(z_c[..., 0], z_c[..., 1]))
     roll = np.arctan2(-x_c[..., 2], -y_c[..., 2])

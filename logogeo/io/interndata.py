@@ -115,7 +115,7 @@ def mount_from_extrinsic(T_base_cam: np.ndarray, tol: float = 1e-3) -> CameraMou
 
     T = np.asarray(T_base_cam, dtype=np.float64)
     z_c = T[:3, 2]
-    pitch = math.atan2(-z_c[2], z_c[0])
+    pitch = math.atan2(-z_c[2], z_c[0])  # the optical axis's angle below the chassis x axis
     height, forward = float(T[2, 3]), float(T[0, 3])
     if height <= 0:
         return None
