@@ -6,8 +6,8 @@ returned raw, as ``(H, W)`` ``uint16`` arrays (the caller converts them to metre
 
 Two backends are supported, imported only when an image is first read or written so that
 ``import logogeo`` stays numpy-only: OpenCV (``opencv-python-headless``, the ``opencv`` extra;
-preferred when installed: fast and exact for 16-bit PNG) and Pillow (a core dependency). The environment variable ``LOGOGEO_IMAGE_BACKEND`` (``cv2`` or
-``pil``) forces one of them.
+preferred when installed: fast and exact for 16-bit PNG) and Pillow (a core dependency). The
+environment variable ``LOGOGEO_IMAGE_BACKEND`` (``cv2`` or ``pil``) forces one of them.
 """
 
 from __future__ import annotations
