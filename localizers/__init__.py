@@ -9,22 +9,28 @@ names whose optional dependencies are installed::
     for frame in sequence:
         est = loc.update(frame)                   # est.T_world_cam, est.planar, est.status
 
-=================  ==========================================================  ============
+=================  ==========================================================  ==================
 name               what                                                        needs
-=================  ==========================================================  ============
+=================  ==========================================================  ==================
 ``oracle``         ground truth in the localizer's world frame                 --
 ``dead-reckoning`` noisy wheel odometry (recorded or simulated), a floor        --
 ``open3d-rgbd``    Open3D RGB-D odometry (tensor/legacy; hybrid + keyframes)    open3d
 ``kiss-icp``       KISS-ICP point-to-map ICP on the depth cloud                 kiss-icp
 ``pose-graph``     keyframe pose graph over a front-end, loop closures, iSAM2   gtsam, open3d
-=================  ==========================================================  ============
+``drifted``        the oracle plus a seeded random-walk drift per metre         --
+``implicit``       the learned geometry model (``localizers.implicit``)         torch, safetensors
+=================  ==========================================================  ==================
 
 World frame: the start chassis frame with a mount (first pose ``mount.T_base_cam``), the first
 camera frame without one (first pose identity). Importing this package imports numpy only;
-open3d, kiss_icp and gtsam load when a localizer that wraps them is created.
+open3d, kiss_icp and gtsam load when a localizer that wraps them is created. The module functions
+(``create``, ``config_class``, ``available``, ``registered``, ``register``, ``weights_digest``) are
+the methods of ``localizers.REGISTRY``, a :class:`logogeo.registry.Registry`; ``docs/extending.md``
+says how to add a localizer.
 """
 
 from localizers.base import (
+    REGISTRY,
     ConfigError,
     Estimate,
     Localizer,
@@ -40,6 +46,7 @@ from localizers.base import (
 )
 
 __all__ = [
+    "REGISTRY",
     "ConfigError",
     "Estimate",
     "Localizer",

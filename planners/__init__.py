@@ -2,10 +2,13 @@
 
 ``planners.create("astar")`` makes a planner by name; ``planners.available()`` lists the names
 whose modules and dependencies are present. Only ``planners.base`` (numpy) is imported here;
-each planner's module is imported by :func:`create`.
+each planner's module is imported by :func:`create`. The module functions are the methods of
+``planners.REGISTRY`` (a :class:`logogeo.registry.Registry`), plus :func:`uses_localizer`;
+``docs/extending.md`` says how to add a planner.
 """
 
 from planners.base import (
+    REGISTRY,
     BasePlanner,
     ConfigError,
     Plan,
@@ -22,6 +25,7 @@ from planners.base import (
 )
 
 __all__ = [
+    "REGISTRY",
     "BasePlanner",
     "ConfigError",
     "Plan",

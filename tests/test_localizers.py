@@ -325,6 +325,50 @@ def test_update_before_reset_is_an_error(arc_frames: list) -> None:
         localizers.create("oracle").update(arc_frames[0])
 
 
+# ------------------------------------------------------------------------------ skeleton hooks
+class _Scripted(localizers.TrackingLocalizer):
+    """A skeleton subclass whose ``_track`` returns scripted poses and records ``_accept``."""
+
+    name = "scripted"
+
+    def __init__(self, poses: dict[int, np.ndarray], **cfg: Any) -> None:
+        super().__init__(**cfg)
+        self.poses = poses
+
+    def _reset(self) -> None:
+        self.accepted: list[tuple[int, np.ndarray]] = []
+
+    def _start(self, frame: Any, depth: np.ndarray | None) -> None:
+        pass
+
+    def _track(self, frame: Any, depth: np.ndarray | None, guess: np.ndarray) -> np.ndarray:
+        return self.poses[frame.index]
+
+    def _accept(self, frame: Any, T_odom_cam: np.ndarray) -> None:
+        self.accepted.append((frame.index, T_odom_cam.copy()))
+
+
+def test_skeleton_accept_hook_gets_checked_planar_poses(arc_frames: list) -> None:
+    """``_accept`` sees every pose that passed the finite, planar and jump checks, projected onto
+    planar motion, and nothing of a LOST frame (this is where kiss-icp updates its map)."""
+    T_base_cam, T_cam_base = MOUNT.T_base_cam.as_matrix(), MOUNT.T_cam_base.as_matrix()
+    step = planar_T(0.05, 0.0, 0.02)
+    lifted = np.eye(4)
+    lifted[2, 3] = 0.03  # the chassis 3 cm off the ground: planar=True puts it back
+    chassis = {1: step, 2: step @ step @ lifted, 3: planar_T(2.0, 0.0, 0.0), 4: step @ step @ step}
+    poses = {i: np.linalg.inv(T_base_cam) @ B @ T_base_cam for i, B in chassis.items()}  # T_odom_cam
+    poses[5] = np.full((4, 4), np.nan)
+    loc = _Scripted(poses, max_step_translation=0.2)
+    ests = run(loc, arc_frames[:6], MOUNT)
+    assert [e.status for e in ests] == [Status.TRACKING, Status.TRACKING, Status.TRACKING, Status.LOST,
+                                        Status.RECOVERED, Status.LOST]
+    assert "jumped" in ests[3].info["reason"] and "non-finite" in ests[5].info["reason"]
+    assert [i for i, _ in loc.accepted] == [1, 2, 4]
+    for i, T in loc.accepted:  # the pose handed to _accept is the one the estimate reports
+        np.testing.assert_allclose(T_base_cam @ T, ests[i].T_world_cam.as_matrix(), atol=1e-12)
+    np.testing.assert_allclose((T_base_cam @ loc.accepted[1][1] @ T_cam_base)[2, 3], 0.0, atol=1e-12)
+
+
 # ------------------------------------------------------------------------------ mount estimation
 @pytest.mark.parametrize("name", ["oracle", pytest.param("open3d-rgbd", marks=needs_o3d)])
 def test_mount_estimated_from_depth(name: str, arc_frames: list) -> None:
