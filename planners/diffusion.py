@@ -25,7 +25,6 @@ chassis frame (``docs/conventions.md``).
 
 from __future__ import annotations
 
-import math
 from collections import deque
 from dataclasses import dataclass
 from typing import Any
@@ -34,6 +33,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from logogeo.lie.matrix import xytheta_act, xytheta_between
 from planners._learned import (
     HeadConfig,
     LearnedConfig,
@@ -116,12 +116,9 @@ def frame_points(depth: np.ndarray, rays: np.ndarray, T_base_cam: np.ndarray, g:
 
 
 def relative_poses(current: np.ndarray, others: np.ndarray) -> np.ndarray:
-    """Planar poses ``others (..., 3)`` in the frame of ``current (3,)``: ``inverse(current) @ other``."""
-    c, s = math.cos(current[2]), math.sin(current[2])
-    o = np.asarray(others, dtype=np.float64)
-    dx, dy = o[..., 0] - current[0], o[..., 1] - current[1]
-    th = o[..., 2] - current[2]
-    return np.stack([c * dx + s * dy, -s * dx + c * dy, np.arctan2(np.sin(th), np.cos(th))], -1)
+    """Planar poses ``others (..., 3)`` in the frame of ``current (3,)``: ``inverse(current) @ other``
+    (:func:`logogeo.lie.matrix.xytheta_between`)."""
+    return xytheta_between(np.asarray(current, dtype=np.float64), np.asarray(others, dtype=np.float64))
 
 
 def bev_grid(points: list[tuple[np.ndarray, np.ndarray]], rel: np.ndarray, g: GeometryConfig) -> np.ndarray:
@@ -137,8 +134,7 @@ def bev_grid(points: list[tuple[np.ndarray, np.ndarray]], rel: np.ndarray, g: Ge
             q = obst if ch == 0 else floor
             if len(q) == 0:
                 continue
-            c, s = math.cos(p[2]), math.sin(p[2])
-            pts.append(np.stack([p[0] + c * q[:, 0] - s * q[:, 1], p[1] + s * q[:, 0] + c * q[:, 1]], -1))
+            pts.append(xytheta_act(p, q))  # that frame's chassis points in the current frame
         if not pts:
             continue
         P = np.concatenate(pts)

@@ -24,7 +24,6 @@ planner imports a localizer).
 
 from __future__ import annotations
 
-import math
 import time
 from collections import deque
 from dataclasses import dataclass
@@ -66,16 +65,14 @@ def backbone_features(backbone: nn.Module, rgb: torch.Tensor, depth: torch.Tenso
 
     Returns ``pose_features (B, N, C_b)``, ``point_features (B, P, C_b)`` (last frame),
     ``patch_points (B, P, 3)`` (last frame, metres, current chassis frame) and ``previous (B, 3)``:
-    the previous frame's chassis pose ``(x, y, yaw)`` in the current chassis frame.
+    the previous frame's chassis pose ``(x, y, yaw)`` in the current chassis frame
+    (:func:`localizers.implicit.odometry.previous_chassis`).
     """
+    from localizers.implicit.odometry import previous_chassis
+
     out = backbone(rgb, depth, rays)
     p = backbone.config.patch
-    if odometry_head:
-        prev = out["chassis"][:, -2]
-    else:  # derive the chassis motion from the camera head (as the implicit localizer does)
-        T = out["T_L_cam"]
-        rel = T[:, -2] @ torch.linalg.inv(T[:, -1])
-        prev = torch.stack([rel[:, 0, 3], rel[:, 1, 3], torch.atan2(rel[:, 1, 0], rel[:, 0, 0])], -1)
+    prev = previous_chassis(out, odometry_head)  # the implicit localizer's own chain
     return {"pose_features": out["pose_features"], "point_features": out["point_features"][:, -1],
             "patch_points": patch_points(out["world_points"][:, -1], depth[:, -1], p), "previous": prev}
 
@@ -161,13 +158,24 @@ class LoGoPlanner(LearnedPlanner):
         self._reset()
 
     def _reset(self) -> None:
+        from localizers.implicit.odometry import FrameWindow, PlanarOdometry
+
         super()._reset()
-        self._hist: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=self.model.backbone.config.window)
+        c: LoGoConfig = self.config  # type: ignore[assignment]
+        self._window = FrameWindow(self.model.backbone.config.window)
+        self._odometry = PlanarOdometry(c.max_step_translation, c.max_step_rotation)
         # geometry memory: (point features (P, C_b), patch points (P, 3) in that frame's chassis, own pose then)
         self._memory: deque[tuple[torch.Tensor, np.ndarray, np.ndarray]] = deque(maxlen=self.model.memory[-1] + 1)
-        self.pose = np.zeros(3)  # the planner's own T_start_base (x, y, yaw), from the backbone's odometry
-        self._velocity = np.zeros(3)
         self._rays = None
+
+    @property
+    def pose(self) -> np.ndarray:
+        """The planner's own ``T_start_base`` (x, y, yaw), chained from the backbone's odometry."""
+        return self._odometry.pose
+
+    @pose.setter
+    def pose(self, value: np.ndarray) -> None:
+        self._odometry.pose = np.asarray(value, dtype=np.float64).reshape(3)
 
     def plan(self, frame: Any, estimate: Any = None) -> Plan:
         """Plan from the frame alone (``estimate`` is ignored: no external localizer)."""
@@ -209,9 +217,7 @@ class LoGoPlanner(LearnedPlanner):
 
     def goal_current(self) -> np.ndarray:
         """The goal in the current chassis frame through the planner's own odometry."""
-        c, s = math.cos(self.pose[2]), math.sin(self.pose[2])
-        d = self.goal_start - self.pose[:2]
-        return np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1]])
+        return self._odometry.goal_in(self.goal_start)
 
     def _features(self, frame: Any) -> dict[str, torch.Tensor] | None:
         from localizers.implicit.preprocess import ray_grid, resize_rgbd
@@ -222,24 +228,15 @@ class LoGoPlanner(LearnedPlanner):
             depth = np.asarray(frame.depth, dtype=np.float32)
             rgb, d = resize_rgbd(np.asarray(frame.rgb), depth, cfg.width, cfg.height)
         except Exception:
-            self.pose = (SE2.from_xytheta(self.pose) @ SE2.from_xytheta(self._velocity)).xytheta
+            self._odometry.coast()
             return None
         if self._rays is None:
             self._rays = torch.from_numpy(ray_grid(self.camera.resized(cfg.width, cfg.height)))
-        first = len(self._hist) == 0
-        self._hist.append((rgb, d))
-        items = list(self._hist)
-        items = [items[0]] * (cfg.window - len(items)) + items
-        r = torch.from_numpy(np.stack([i[0] for i in items])[None]).float().div_(255.0)
-        dd = torch.from_numpy(np.stack([i[1] for i in items])[None])
+        first = len(self._window) == 0
+        r, dd = self._window.push(rgb, d)
         f = backbone_features(bb, r, dd, self._rays, self.odometry_head)
         if not first:
-            inc = SE2.from_xytheta(f["previous"][0].double().numpy()).inverse().xytheta  # T_{k-1}_k
-            c: LoGoConfig = self.config  # type: ignore[assignment]
-            if not (np.isfinite(inc).all() and math.hypot(inc[0], inc[1]) <= c.max_step_translation
-                    and abs(inc[2]) <= c.max_step_rotation):
-                inc = self._velocity
-            self.pose = (SE2.from_xytheta(self.pose) @ SE2.from_xytheta(inc)).xytheta
-            self._velocity = inc
+            inc = self._odometry.increment(f["previous"][0].double().numpy())  # T_{k-1}_k
+            self._odometry.advance(inc if self._odometry.plausible(inc) else self._odometry.velocity)
         self._memory.append((f["point_features"][0], f["patch_points"][0].double().numpy(), self.pose.copy()))
         return f

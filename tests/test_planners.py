@@ -299,3 +299,39 @@ def test_drifted_bad_config():
 
     with pytest.raises(lb.ConfigError):
         lb.create("drifted", strength_pct=-1.0)
+
+
+# ------------------------------------------------------------------------------ the grid graph (one home)
+def test_grid_lattice_full_and_pruned_graphs_agree_and_never_cut_corners():
+    from scipy.sparse.csgraph import dijkstra
+
+    from logogeo.sim.lattice import GridLattice, clearance_factor, trace_path
+
+    rng = np.random.default_rng(3)
+    passable = rng.random((9, 12)) > 0.25
+    passable[0, 0] = passable[0, 1] = True
+    factor = clearance_factor(rng.uniform(0.0, 1.0, (9, 12)), 0.5, 3.0)
+    lat = GridLattice((9, 12), 0.05)
+    full = dijkstra(lat.graph(passable, factor), directed=True, indices=0)
+    pruned_G = lat.pruned(passable, factor)
+    pruned, pred = dijkstra(pruned_G, directed=True, indices=0, return_predecessors=True)
+    np.testing.assert_array_equal(full, pruned)
+    assert np.isfinite(pruned_G.data).all()
+    target = int(np.flatnonzero(np.isfinite(pruned))[-1])
+    nodes = trace_path(pred, 0, target)
+    iy, ix = np.divmod(nodes, 12)
+    assert nodes[0] == 0 and nodes[-1] == target and passable[iy, ix].all()
+    for (y0, x0), (y1, x1) in zip(zip(iy[:-1], ix[:-1]), zip(iy[1:], ix[1:])):
+        assert max(abs(y1 - y0), abs(x1 - x0)) == 1 and passable[y0, x1] and passable[y1, x0]
+    np.testing.assert_allclose(clearance_factor(np.array([0.0, 0.25, 0.5, 2.0]), 0.5, 3.0), [4.0, 1.75, 1.0, 1.0])
+
+
+def test_astar_and_the_world_planner_use_the_one_grid_graph():
+    import inspect
+
+    import logogeo.sim.planning as sim_planning
+    import planners.astar as astar
+
+    for mod in (astar, sim_planning):
+        src = inspect.getsource(mod)
+        assert "GridLattice" in src and "_OFFSETS" not in src and "class _Lattice" not in src

@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import math
 import time
-from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -36,6 +35,7 @@ import numpy as np
 from logogeo.lie import SE2
 
 from localizers.base import ConfigError, Estimate, LocalizerConfig, Status, make_config
+from localizers.implicit.odometry import FrameWindow, PlanarOdometry, previous_chassis
 
 DEFAULT_CHECKPOINT = Path(__file__).with_name("default.safetensors")
 """The checkpoint shipped inside the package (see docs/implicit.md for how it was trained)."""
@@ -53,18 +53,30 @@ class ImplicitConfig(LocalizerConfig):
         use_given_mount: use the mount given to :meth:`reset` instead of the predicted one.
         features: copy the model's features into ``Estimate.info`` (off saves a little time).
         max_step_translation, max_step_rotation: an increment beyond these is LOST (constant velocity).
+        planar, planar_with_estimated_mount: (from :class:`~localizers.base.LocalizerConfig`) this
+            localizer chains planar chassis increments, so its poses are planar by construction, with
+            the mount it estimates from the model as much as with a given one: both are True and
+            setting either to False is a :class:`ConfigError`.
+        estimate_mount: (from :class:`~localizers.base.LocalizerConfig`) the classical trackers'
+            ground-plane mount estimate does not apply: the mount is always read off the model's
+            camera head, unless ``use_given_mount``. Either value is accepted and has no effect.
     """
 
     checkpoint: str = ""
     threads: int = 1
     use_given_mount: bool = False
     features: bool = True
-    estimate_mount: bool = False
+    planar_with_estimated_mount: bool = True
 
     def validate(self) -> None:
         super().validate()
         if self.threads < 0:
             raise ConfigError(f"threads must be >= 0, got {self.threads}")
+        for key in ("planar", "planar_with_estimated_mount"):
+            if not getattr(self, key):
+                raise ConfigError(f"implicit: {key}=False cannot be honoured: the localizer chains the "
+                                  "model's planar chassis increments, so its poses are always planar "
+                                  "(with the estimated mount as with a given one)")
 
 
 class ImplicitLocalizer:
@@ -104,9 +116,8 @@ class ImplicitLocalizer:
         self.given_mount = mount
         self._small = camera.resized(cfg.width, cfg.height)
         self._rays = torch.from_numpy(ray_grid(self._small))
-        self._hist: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=cfg.window)
-        self._pose = np.zeros(3)  # T_world_base (x, y, yaw)
-        self._velocity = np.zeros(3)
+        self._window = FrameWindow(cfg.window)
+        self._odometry = PlanarOdometry(self.config.max_step_translation, self.config.max_step_rotation)
         self._poses: list[np.ndarray] = []  # chassis pose of every good frame in the history
         self._mount_sum = np.zeros(2)
         self._mount_n = 0
@@ -128,37 +139,24 @@ class ImplicitLocalizer:
         status = Status.TRACKING
         try:
             rgb, depth = self._prepare(frame)
-            first = len(self._hist) == 0
-            self._hist.append((rgb, depth))
-            N = self.model.config.window
-            items = list(self._hist)
-            items = [items[0]] * (N - len(items)) + items
-            r = torch.from_numpy(np.stack([i[0] for i in items])[None]).float().div_(255.0)
-            d = torch.from_numpy(np.stack([i[1] for i in items])[None])
+            first = len(self._window) == 0
+            r, d = self._window.push(rgb, depth)
             goal_in = None
             if self._goal_start is not None and self._poses:
                 # the goal in the chassis frame of the window's first frame (from the chained poses)
-                k0 = max(0, len(self._poses) - (N - 1))
-                p0 = self._poses[k0] if not first else self._pose
-                goal_in = self._goal_in(p0)
+                k0 = max(0, len(self._poses) - (self.model.config.window - 1))
+                p0 = self._poses[k0] if not first else self._odometry.pose
+                goal_in = self._odometry.goal_in(self._goal_start, p0)
             with torch.inference_mode():
                 out = self.model(r, d, self._rays, None if goal_in is None else torch.tensor(goal_in[None], dtype=torch.float32))
             T_L_cam = out["T_L_cam"][0].double().numpy()
-            if self.odometry_head:
-                chassis = out["chassis"][0].double().numpy()
-            else:
-                M = T_L_cam[-1]
-                T = T_L_cam @ np.linalg.inv(M)
-                chassis = np.stack([T[:, 0, 3], T[:, 1, 3], np.arctan2(T[:, 1, 0], T[:, 0, 0])], -1)
             if first:
                 inc = np.zeros(3)
             else:
-                inc = SE2.from_xytheta(chassis[-2]).inverse().xytheta  # T_{k-1}_k
-                if not (np.all(np.isfinite(inc)) and math.hypot(inc[0], inc[1]) <= self.config.max_step_translation
-                        and abs(inc[2]) <= self.config.max_step_rotation):
+                inc = self._odometry.increment(previous_chassis(out, self.odometry_head)[0].double().numpy())
+                if not self._odometry.plausible(inc):
                     raise ValueError(f"implausible increment {inc}")
-            self._pose = (SE2.from_xytheta(self._pose) @ SE2.from_xytheta(inc)).xytheta
-            self._velocity = inc
+            self._odometry.advance(inc)
             self._update_mount(T_L_cam[-1])
             if goal_in is not None:
                 info["goal_current"] = out["goal"][0].double().numpy()
@@ -174,11 +172,11 @@ class ImplicitLocalizer:
         except Exception as exc:  # a bad frame never stops the run: constant velocity
             status = Status.LOST
             info["reason"] = f"{type(exc).__name__}: {exc}"
-            self._pose = (SE2.from_xytheta(self._pose) @ SE2.from_xytheta(self._velocity)).xytheta
+            self._odometry.coast()
             self._lost = True
-        self._poses.append(self._pose.copy())
+        self._poses.append(self._odometry.pose.copy())
         if self._goal_start is not None:
-            info["goal_current_geometric"] = self._goal_in(self._pose)
+            info["goal_current_geometric"] = self._odometry.goal_in(self._goal_start)
         return self._estimate(frame, status, time.perf_counter() - t0, info)
 
     # -- helpers --------------------------------------------------------------------------
@@ -194,12 +192,6 @@ class ImplicitLocalizer:
             raise ValueError(f"only {int(good.sum())} valid depth pixels")
         cfg = self.model.config
         return resize_rgbd(rgb, depth, cfg.width, cfg.height)
-
-    def _goal_in(self, pose: np.ndarray) -> np.ndarray:
-        g = self._goal_start
-        c, s = math.cos(pose[2]), math.sin(pose[2])
-        d = g - pose[:2]
-        return np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1]])
 
     def _update_mount(self, T_base_cam: np.ndarray) -> None:
         if self.config.use_given_mount and self.given_mount is not None:
@@ -219,7 +211,7 @@ class ImplicitLocalizer:
         from logogeo.lie import SE3
         from logogeo.mount import CameraMount
 
-        planar = SE2.from_xytheta(*self._pose)
+        planar = SE2.from_xytheta(*self._odometry.pose)  # T_world_base (x, y, yaw)
         T_world_base = SE3.from_planar(planar)
         mount = self.mount if self.mount is not None else CameraMount(0.5, 0.0)
         return Estimate(
