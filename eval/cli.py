@@ -6,9 +6,6 @@ Each subcommand lives in its own module of :mod:`eval` and imports its heavy dep
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
-
 import typer
 
 app = typer.Typer(
@@ -25,35 +22,19 @@ train_app = typer.Typer(help="Train the learned models (implicit localizer, plan
 app.add_typer(train_app, name="train")
 
 
-def _forwarded(target: str, prog: str, doc: str) -> Any:
-    """A command whose options live in a module that imports torch: it is imported (and its
-    options parsed) only when the command runs, so ``logogeo --help`` stays light."""
-
-    def command(ctx: typer.Context) -> None:
-        module, name = target.split(":")
-        sub = typer.Typer(add_completion=False, pretty_exceptions_enable=False)
-        sub.command()(getattr(importlib.import_module(module), name))
-        typer.main.get_command(sub).main(args=list(ctx.args), prog_name=prog)
-
-    command.__doc__ = doc
-    return command
-
-
 def _register() -> None:
-    from eval import drift, generate, navigate, train, walkthrough
+    from eval import catalog, drift, generate, navigate, train, walkthrough
 
     app.command("walkthrough", help=walkthrough.walkthrough.__doc__)(walkthrough.walkthrough)
     app.command("demo", help=walkthrough.demo.__doc__)(walkthrough.demo)
     app.command("drift", help=drift.drift_command.__doc__)(drift.drift_command)
     app.command("generate", help=generate.generate.__doc__)(generate.generate)
     app.command("navigate", help=navigate.navigate_command.__doc__)(navigate.navigate_command)
+    app.command("localizers", help=catalog.localizers_command.__doc__)(catalog.localizers_command)
+    app.command("planners", help=catalog.planners_command.__doc__)(catalog.planners_command)
     train_app.command("localizer", help=train.train_localizer.__doc__)(train.train_localizer)
-    train_app.command(
-        "planner", add_help_option=False,
-        context_settings={"allow_extra_args": True, "ignore_unknown_options": True},
-    )(_forwarded("planners.train:train_planner", "logogeo train planner",
-                 "Train a learned planner (--variant diffusion|logoplanner) on expert episodes of "
-                 "the embedded world; `logogeo train planner --help` lists its options."))
+    train_app.command("planner", help=train.train_planner.__doc__)(train.train_planner)
+    train_app.command("reconstruction", help=train.reconstruction.__doc__)(train.reconstruction)
 
 
 _register()

@@ -1,9 +1,12 @@
-"""``logogeo train localizer``: train the implicit localizer (and, for its docs, evaluate it).
+"""``logogeo train localizer|planner|reconstruction``: train the learned models (and, for the docs,
+evaluate the implicit localizer).
 
-The command function :func:`train_localizer` is registered by ``eval.cli`` as
-``logogeo train localizer``; it runs :func:`localizers.implicit.train.train` (the same code as
-``python -m localizers.implicit.train`` and ``torchrun ... -m localizers.implicit.train``).
-torch is imported inside the command only.
+The command functions are registered by ``eval.cli``. :data:`train_localizer` and
+:data:`train_planner` are built from the config dataclasses (``localizers.implicit.train_config``,
+``planners.train_config``; :func:`eval.dataclass_cli.dataclass_command`), so their options are
+the same as those of ``python -m localizers.implicit.train`` and ``python -m planners.train``
+(and ``torchrun ... -m ...``). torch is imported inside the commands only.
+:func:`reconstruction` makes ``docs/figures/implicit_points.png`` (:func:`reconstruction_study`).
 
 :func:`evaluate_implicit` is the study behind docs/implicit.md: held-out embedded sequences at
 three mounts, the implicit localizer beside the classical ones, drift of the planar chassis
@@ -22,7 +25,14 @@ from typing import Any
 import numpy as np
 import typer
 
-__all__ = ["train_localizer", "evaluate_implicit", "EVAL_MOUNTS", "EVAL_SEED"]
+from eval.dataclass_cli import dataclass_command
+from localizers.implicit.train_config import RunOptions as LocalizerRunOptions
+from localizers.implicit.train_config import TrainConfig as LocalizerTrainConfig
+from planners.train_config import RunOptions as PlannerRunOptions
+from planners.train_config import TrainConfig as PlannerTrainConfig
+
+__all__ = ["train_localizer", "train_planner", "reconstruction", "evaluate_implicit", "reconstruction_study",
+           "EVAL_MOUNTS", "EVAL_SEED"]
 
 EVAL_SEED = 60_606
 """Run seed of the held-out evaluation sequences (training scenes use 50505, validation 50506)."""
@@ -31,60 +41,57 @@ EVAL_MOUNTS: dict[str, tuple[float, float]] = {"low": (0.25, 0.0), "mid": (0.75,
 """Mount extremes and middle: name -> (height m, pitch degrees)."""
 
 
-def train_localizer(
-    minutes: float = typer.Option(15.5, help="Training time budget in minutes (the step count is fixed from "
-                                  "the speed of the first steps unless --steps is given)."),
-    out: Path = typer.Option(Path("runs/implicit"), help="Output folder: model.safetensors, last.pt (resume), "
-                             "metrics.jsonl, curves.png."),
-    seed: int = typer.Option(0, help="Seed of the initialisation and of the batch order."),
-    no_points: bool = typer.Option(False, "--no-points", help="Ablation: no local/world point losses."),
-    no_goal: bool = typer.Option(False, "--no-goal", help="Ablation: no goal loss."),
-    no_odometry: bool = typer.Option(False, "--no-odometry", help="Ablation: no chassis-odometry loss (the "
-                                     "localizer then derives the chassis motion from the camera poses)."),
-    steps: int = typer.Option(0, help="Fixed number of steps (0: as many as fit in --minutes; otherwise "
-                              "--minutes is ignored); fixed steps make a run reproducible."),
-    data: Path = typer.Option(None, help="Cache folder of the rendered windows (default: "
-                              "$LOGOGEO_CACHE/implicit/<key>); built once."),
-    batch: int = typer.Option(16, help="Global batch size (split across torchrun processes)."),
-    lr: float = typer.Option(1.5e-3, help="Peak learning rate (AdamW, warm-up then cosine)."),
-    threads: int = typer.Option(1, help="torch CPU threads per process (1 is fastest on a shared 2-core machine)."),
-    scenes: int = typer.Option(36, help="Training scenes (both families)."),
-    val_scenes: int = typer.Option(4, help="Held-out validation scenes."),
-    episodes: int = typer.Option(3, help="Episodes per scene, each with a random mount."),
-    max_frames: int = typer.Option(120, help="Frames per start-goal episode."),
-    loop_episodes: int = typer.Option(1, help="Loop episodes per scene (out and back, with turns on the spot)."),
-    loop_max_frames: int = typer.Option(240, help="Frames per loop episode."),
-    mount_margin: float = typer.Option(0.1, help="Widen the mount range (height 0.25-1.25 m, pitch 0-30 deg) by "
-                                       "this fraction of its span at both ends."),
-    eval_every: int = typer.Option(200, help="Validate every N steps."),
-    turn_weight: float = typer.Option(2.0, help="Draw training windows that end in a turn on the spot this much more "
-                                      "often (1: uniform)."),
-    ship: bool = typer.Option(False, "--ship", help="Copy the result over the checkpoint shipped in the package."),
-) -> None:
+def _echo_result(res: dict[str, Any], t0: float) -> None:
+    v = res["validation"]
+    typer.echo(f"trained {res['step']} steps in {res['train_seconds'] / 60:.1f} min "
+               f"(data {res['data_seconds']:.0f} s, total {(time.perf_counter() - t0) / 60:.1f} min): "
+               + ", ".join(f"{k} {x:.4g}" for k, x in v.items() if isinstance(x, float)))
+    typer.echo(f"weights: {Path(res['out']) / 'model.safetensors'}; curves: {Path(res['out']) / 'curves.png'}")
+    if res.get("shipped"):
+        typer.echo(f"shipped as {res['shipped']}")
+
+
+def _train_localizer(cfg: LocalizerTrainConfig, opts: LocalizerRunOptions) -> None:
     """Train the implicit (learned) localizer on windows rendered in the embedded world.
 
     Resumable (rerun with the same --out), deterministic for a fixed --steps and --seed; run it with
     ``torchrun --nproc_per_node K -m localizers.implicit.train`` for data-parallel training.
     """
-    import shutil
+    from localizers.implicit.train import run
 
-    from localizers.implicit.checkpoint import DEFAULT_CHECKPOINT
-    from localizers.implicit.train import config_from, train
-
-    cfg = config_from(minutes, steps, seed, batch, lr, threads, scenes, val_scenes, episodes, max_frames,
-                      eval_every=eval_every, no_points=no_points, no_goal=no_goal, no_odometry=no_odometry,
-                      loop_episodes=loop_episodes, loop_max_frames=loop_max_frames, mount_margin=mount_margin,
-                      turn_weight=turn_weight)
     t0 = time.perf_counter()
-    res = train(cfg, out, data)
-    v = res["validation"]
-    typer.echo(f"trained {res['step']} steps in {res['train_seconds'] / 60:.1f} min "
-               f"(data {res['data_seconds']:.0f} s, total {(time.perf_counter() - t0) / 60:.1f} min): "
-               + ", ".join(f"{k} {x:.4g}" for k, x in v.items() if isinstance(x, float)))
-    typer.echo(f"weights: {Path(out) / 'model.safetensors'}; curves: {Path(out) / 'curves.png'}")
-    if ship:
-        shutil.copyfile(Path(out) / "model.safetensors", DEFAULT_CHECKPOINT)
-        typer.echo(f"shipped as {DEFAULT_CHECKPOINT}")
+    _echo_result(run(cfg, opts), t0)
+
+
+def _train_planner(cfg: PlannerTrainConfig, opts: PlannerRunOptions) -> None:
+    """Train a learned planner (--variant diffusion|logoplanner) on expert episodes of the embedded world.
+
+    Resumable (rerun with the same --out), seeded, data-parallel with
+    ``torchrun --nproc_per_node K -m planners.train --variant ...``.
+    """
+    from planners.train import run
+
+    t0 = time.perf_counter()
+    _echo_result(run(cfg, opts, echo=typer.echo), t0)
+
+
+train_localizer = dataclass_command(_train_localizer, LocalizerTrainConfig, LocalizerRunOptions)
+train_planner = dataclass_command(_train_planner, PlannerTrainConfig, PlannerRunOptions)
+
+
+def reconstruction(
+    checkpoint: str = typer.Option("", help="Implicit checkpoint (default: the shipped one)."),
+    data: Path = typer.Option(..., help="Window cache folder (built by `logogeo train localizer`; its "
+                              "held-out split is used)."),
+    out: Path = typer.Option(Path("docs/figures/implicit_points.png"), help="The figure to write."),
+    windows: int = typer.Option(192, help="Held-out windows to measure."),
+) -> None:
+    """Held-out world-point error of the implicit model and the predicted-vs-true point-cloud figure
+    (docs/figures/implicit_points.png)."""
+    if not (data / "meta.json").exists():
+        raise typer.BadParameter(f"{data} is not a window cache (no meta.json)")
+    r = reconstruction_study(checkpoint, data, out, windows)
+    typer.echo(", ".join(f"{k} {v:.4g}" for k, v in r.items()) + f"; figure: {out}")
 
 
 # ----------------------------------------------------------------------------------- evaluation

@@ -15,8 +15,8 @@ import pytest
 torch = pytest.importorskip("torch")
 pytest.importorskip("safetensors")
 
-from localizers.implicit.data import (DataConfig, WindowCache, build_cache, make_batch, mount_matrix,  # noqa: E402
-                                      planar_between)
+from localizers.implicit.data import DataConfig, WindowCache, build_cache, make_batch, mount_matrix  # noqa: E402
+from logogeo.lie.matrix import xytheta_between as planar_between  # noqa: E402
 from localizers.implicit.model import (ImplicitGeometryModel, ModelConfig, inverse_world_point_transform,  # noqa: E402
                                        world_point_transform)
 from localizers.implicit.preprocess import ray_grid, resize_rgbd  # noqa: E402
@@ -241,8 +241,8 @@ def test_torchrun_two_cpu_ranks_stay_in_sync(tmp_path: Path, cache_dir: Path) ->
     out = tmp_path / "ddp"
     cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--standalone",
            "-m", "localizers.implicit.train", "--steps", "4", "--out", str(out), "--data", str(cache_dir),
-           "--scenes", "1", "--val-scenes", "1", "--episodes", "1", "--max-frames", "24", "--loop-max-frames", "12", "--dim", "32",
-           "--pairs", "1", "--batch", "4", "--eval-every", "1000", "--quiet"]
+           "--scenes", "1", "--val-scenes", "1", "--episodes", "1", "--max-frames", "24", "--loop-max-frames", "12",
+           "--model", '{"dim": 32, "pairs": 1}', "--device", "cpu", "--batch", "4", "--eval-every", "1000", "--quiet"]
     env = {**os.environ, "LOGOGEO_CPU": "1", "OMP_NUM_THREADS": "1"}
     p = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=170)
     assert p.returncode == 0, p.stdout[-2000:] + p.stderr[-4000:]

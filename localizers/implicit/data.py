@@ -27,15 +27,16 @@ import math
 import os
 import shutil
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from localizers.implicit.preprocess import ray_grid, resize_rgbd
+from logogeo.lie.matrix import planar_matrix, xytheta_between
 
-__all__ = ["DataConfig", "WindowCache", "build_cache", "make_batch", "planar_between", "TRAIN_SEED"]
+__all__ = ["DataConfig", "WindowCache", "build_cache", "make_batch", "mount_matrix", "TRAIN_SEED"]
 
 TRAIN_SEED = 50_505
 """Run seed of the training scenes (``logogeo.sim.scene_seed(TRAIN_SEED, i)``), away from the small
@@ -63,13 +64,15 @@ class DataConfig:
         seed: run seed of the training scenes (validation uses ``seed + 1``).
     """
 
-    scenes: int = 36
-    val_scenes: int = 4
-    episodes: int = 3
-    max_frames: int = 120
-    loop_episodes: int = 1
-    loop_max_frames: int = 240
-    mount_margin: float = 0.1
+    scenes: int = field(default=36, metadata={"help": "Training scenes (both families)."})
+    val_scenes: int = field(default=4, metadata={"help": "Held-out validation scenes."})
+    episodes: int = field(default=3, metadata={"help": "Start-goal episodes per scene, each with a random mount."})
+    max_frames: int = field(default=120, metadata={"help": "Frames per start-goal episode."})
+    loop_episodes: int = field(default=1, metadata={
+        "help": "Loop episodes per scene (out and back, with turns on the spot)."})
+    loop_max_frames: int = field(default=240, metadata={"help": "Frames per loop episode."})
+    mount_margin: float = field(default=0.1, metadata={
+        "help": "Widen the mount range (height 0.25-1.25 m, pitch 0-30 deg) by this fraction of its span at both ends."})
     width: int = 80
     height: int = 60
     render_width: int = 160
@@ -185,24 +188,6 @@ def build_cache(folder: str | os.PathLike[str], cfg: DataConfig = DataConfig(), 
 
 
 # ------------------------------------------------------------------------------ geometry helpers
-def planar_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``a^-1 b`` of planar poses ``(..., 3)`` (x, y, yaw): pose b in frame a."""
-    dx, dy = b[..., 0] - a[..., 0], b[..., 1] - a[..., 1]
-    c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
-    th = np.arctan2(np.sin(b[..., 2] - a[..., 2]), np.cos(b[..., 2] - a[..., 2]))
-    return np.stack([c * dx + s * dy, -s * dx + c * dy, th], axis=-1)
-
-
-def planar_matrix(p: np.ndarray) -> np.ndarray:
-    """``(..., 3)`` planar poses -> ``(..., 4, 4)`` SE3 matrices on z = 0."""
-    M = np.zeros(p.shape[:-1] + (4, 4))
-    c, s = np.cos(p[..., 2]), np.sin(p[..., 2])
-    M[..., 0, 0], M[..., 0, 1], M[..., 1, 0], M[..., 1, 1] = c, -s, s, c
-    M[..., 2, 2] = M[..., 3, 3] = 1.0
-    M[..., 0, 3], M[..., 1, 3] = p[..., 0], p[..., 1]
-    return M
-
-
 def mount_matrix(height: np.ndarray, pitch: np.ndarray) -> np.ndarray:
     """``T_base_cam`` ``(..., 4, 4)`` of yaw-free mounts (see ``logogeo.mount``)."""
     sp, cp = np.sin(pitch), np.cos(pitch)
@@ -278,7 +263,7 @@ def make_batch(cache: WindowCache, starts: np.ndarray, rng: np.random.Generator 
             idx[b, :k] = idx[b, k]
         flip = rng.random(B) < 0.5
     P = cache.pose[idx]  # (B, N, 3)
-    rel = planar_between(P[:, -1:], P)  # (B, N, 3) pose of frame i in L
+    rel = xytheta_between(P[:, -1:], P)  # (B, N, 3) pose of frame i in L
     rel[flip, :, 1:] *= -1.0
     h, pitch = cache.mount[idx[:, 0], 0], cache.mount[idx[:, 0], 1]
     T_base_cam = mount_matrix(h, pitch)  # (B, 4, 4)
@@ -286,8 +271,8 @@ def make_batch(cache: WindowCache, starts: np.ndarray, rng: np.random.Generator 
     g_world = cache.goal[idx[:, 0]]
     if rng is not None:
         g_world = g_world + rng.normal(0.0, 1.0, g_world.shape)
-    g0 = planar_between(P[:, 0], np.concatenate([g_world, np.zeros((B, 1))], -1))[:, :2]
-    gL = planar_between(P[:, -1], np.concatenate([g_world, np.zeros((B, 1))], -1))[:, :2]
+    g0 = xytheta_between(P[:, 0], np.concatenate([g_world, np.zeros((B, 1))], -1))[:, :2]
+    gL = xytheta_between(P[:, -1], np.concatenate([g_world, np.zeros((B, 1))], -1))[:, :2]
     g0[flip, 1] *= -1
     gL[flip, 1] *= -1
     out: dict[str, np.ndarray] = {"chassis": rel.astype(np.float32), "T_L_cam": T_L_cam.astype(np.float32),
