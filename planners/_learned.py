@@ -97,7 +97,8 @@ def rotated_negatives(actions: np.ndarray, rng: np.random.Generator, n: int,
     for i in range(n):
         d = float(rng.uniform(math.radians(10.0), max_yaw)) * (1.0 if rng.random() < 0.5 else -1.0)
         ang = d * np.minimum(1.0, 2.0 * np.arange(T + 1) / max(T, 1))
-        xy = xytheta_act(np.stack([np.zeros_like(ang), np.zeros_like(ang), ang], -1), P[:, :2])  # rotated about the robot
+        zero = np.zeros_like(ang)
+        xy = xytheta_act(np.stack([zero, zero, ang], -1), P[:, :2])  # rotated about the robot
         step = np.diff(xy, axis=0)
         moving = np.linalg.norm(step, axis=1) > 1e-3
         th = P[:, 2] + ang

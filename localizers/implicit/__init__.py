@@ -5,6 +5,8 @@
 - :mod:`~localizers.implicit.data`: training windows rendered in the embedded world, cached once;
 - :mod:`~localizers.implicit.train`: the training loop (progress, validation, curves, resume, DDP);
 - :mod:`~localizers.implicit.localizer`: :class:`ImplicitLocalizer`, ``localizers.create("implicit")``;
+- :mod:`~localizers.implicit.odometry`: the frame window and the planar odometry chain (shared with
+  ``logoplanner``);
 - :mod:`~localizers.implicit.checkpoint`: safetensors checkpoints; ``default.safetensors`` is shipped.
 
 torch is imported by this package only (never by ``logogeo`` or the other localizers).

@@ -7,7 +7,8 @@ Each :meth:`ImplicitLocalizer.update`:
 2. runs the window of the last ``N`` frames through the model;
 3. chains the chassis increment ``T_k_{k-1}`` (the previous frame's chassis pose in the current
    chassis, from the chassis head; from the camera head when the checkpoint was trained
-   ``--no-odometry``) into the planar trajectory ``T_world_base_k = T_world_base_{k-1} @ inverse(T_k_{k-1})``;
+   ``--no-odometry``) into the planar trajectory ``T_world_base_k = T_world_base_{k-1} @ inverse(T_k_{k-1})``
+   (:mod:`localizers.implicit.odometry`, the chain ``logoplanner`` runs too);
 4. reads the mount off the last frame's predicted camera pose (height and pitch, a running mean
    over the run: no calibration is used), and returns
    ``T_world_cam = T_world_base @ T_base_cam``, the planar chassis pose, the goal in the current
