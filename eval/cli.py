@@ -23,13 +23,15 @@ app.add_typer(train_app, name="train")
 
 
 def _register() -> None:
-    from eval import drift, generate, navigate, train, walkthrough
+    from eval import catalog, drift, generate, navigate, train, walkthrough
 
     app.command("walkthrough", help=walkthrough.walkthrough.__doc__)(walkthrough.walkthrough)
     app.command("demo", help=walkthrough.demo.__doc__)(walkthrough.demo)
     app.command("drift", help=drift.drift_command.__doc__)(drift.drift_command)
     app.command("generate", help=generate.generate.__doc__)(generate.generate)
     app.command("navigate", help=navigate.navigate_command.__doc__)(navigate.navigate_command)
+    app.command("localizers", help=catalog.localizers_command.__doc__)(catalog.localizers_command)
+    app.command("planners", help=catalog.planners_command.__doc__)(catalog.planners_command)
     train_app.command("localizer", help=train.train_localizer.__doc__)(train.train_localizer)
     train_app.command("planner", help=train.train_planner.__doc__)(train.train_planner)
     train_app.command("reconstruction", help=train.reconstruction.__doc__)(train.reconstruction)

@@ -22,6 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from logogeo.lie.matrix import wrap_angle
+
 __all__ = ["PurePursuitConfig", "PurePursuit"]
 
 
@@ -65,7 +67,7 @@ class PurePursuit:
         seg = np.linalg.norm(np.diff(xy, axis=0), axis=1)
         remaining = float(seg.sum()) + float(np.hypot(*xy[0]))
         if remaining < 1e-3:  # no translation: turn in place towards the last heading, or stop
-            dth = math.atan2(math.sin(wp[-1, 2]), math.cos(wp[-1, 2]))
+            dth = wrap_angle(float(wp[-1, 2]))
             if abs(dth) < 1e-3:
                 return 0.0, 0.0
             return 0.0, float(math.copysign(c.w_max, dth))

@@ -30,7 +30,7 @@ import functools
 import math
 import os
 import time
-from collections.abc import Sequence as Seq
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -38,9 +38,10 @@ from typing import Any
 import numpy as np
 import typer
 
-from eval.engines import import_ray, process_pool
-from eval.options import load_name_configs, split_names
+from eval.engines import pending, run_jobs
+from eval.options import bad_parameter, load_name_configs, split_names
 from eval.results import ResultsTable, markdown_table
+from logogeo.config import ConfigError
 
 __all__ = ["DriftJob", "run_job", "run_study", "default_sequences", "drift_command", "COLUMNS"]
 
@@ -229,36 +230,9 @@ def default_sequences(cache: Path | None = None, progress: bool = True) -> list[
     return paths
 
 
-def _run_ray(jobs: list[DriftJob], out: Path, address: str | None) -> Any:
-    ray = import_ray()
-    ray.init(address=address, ignore_reinit_error=True, include_dashboard=False,
-             log_to_driver=False)
-    remote = ray.remote(run_job)
-    pending = {remote.remote(j, str(out)): j for j in jobs}
-    while pending:
-        ready, _ = ray.wait(list(pending), num_returns=1)
-        for ref in ready:
-            job = pending.pop(ref)
-            try:
-                yield job, ray.get(ref), None
-            except Exception as exc:  # the row records the failure, the sweep goes on
-                yield job, None, exc
-
-
-def _run_local(jobs: list[DriftJob], out: Path, workers: int) -> Any:
-    if workers <= 1:
-        for j in jobs:
-            try:
-                yield j, run_job(j, out), None
-            except Exception as exc:
-                yield j, None, exc
-        return
-    yield from process_pool(functools.partial(run_job, out=str(out)), jobs, workers)
-
-
 def run_study(
-    sequences: Seq[Path],
-    localizer_names: Seq[str],
+    sequences: Sequence[Path],
+    localizer_names: Sequence[str],
     out: Path,
     engine: str = "local",
     workers: int = 1,
@@ -268,45 +242,36 @@ def run_study(
     progress: bool = True,
     configs: dict[str, dict[str, Any]] | None = None,
 ) -> list[dict[str, Any]]:
-    """Run localizers × sequences, resuming from ``out/results.json``; returns the rows of these jobs."""
-    from tqdm import tqdm
+    """Run localizers × sequences, resuming from ``out/results.json``; returns the rows of these jobs.
 
+    Failures of single jobs are reported on stderr and leave no row (a rerun retries them). Raises
+    :class:`~logogeo.config.ConfigError` for an unknown localizer or engine.
+    """
     import localizers
 
     unknown = sorted(set(localizer_names) - set(localizers.available()))
     if unknown:
-        raise typer.BadParameter(
-            f"unknown localizer(s) {unknown}; available: {', '.join(localizers.available())}"
+        raise ConfigError(
+            f"unknown localizer(s) {unknown}; available: {', '.join(localizers.available())} "
+            "(see `logogeo localizers`)"
         )
     out.mkdir(parents=True, exist_ok=True)
     # the options are part of the key: a rerun with other options is a new job, not a resume
     # and so are a learned localizer's weights: a retrained checkpoint is a new job
     table = ResultsTable(out, key=RESUME_KEY)
-    done = table.done()
     names = _unique_names(sequences)
     digests = {loc: localizers.weights_digest(loc, (configs or {}).get(loc, {})) for loc in localizer_names}
     all_jobs = [DriftJob(str(p), n, loc, max_frames, tuple(sorted((configs or {}).get(loc, {}).items())), digests[loc])
                 for p, n in zip(sequences, names, strict=True) for loc in localizer_names]
-    wanted = {(j.name, j.localizer, _config_text(j.config), j.weights) for j in all_jobs}
-    jobs = [j for j in all_jobs if (j.name, j.localizer, _config_text(j.config), j.weights) not in done]
-    if engine == "ray":
-        results = _run_ray(jobs, out, address)
-    elif engine == "local":
-        results = _run_local(jobs, out, workers)
-    else:
-        raise typer.BadParameter(f"--engine must be 'local' or 'ray', got {engine!r}")
-    failures = []
-    bar = tqdm(total=len(jobs), desc="drift", unit="run", disable=not progress or not jobs)
-    for job, row, exc in results:
-        bar.update(1)
-        if exc is not None:
-            failures.append(f"{job.name} × {job.localizer}: {type(exc).__name__}: {exc}")
-            continue
+    wanted = {_key(j) for j in all_jobs}
+
+    def on_result(job: DriftJob, row: dict[str, Any]) -> str:
         table.add(row)
-        bar.set_postfix_str(f"{job.name} {job.localizer} ATE {row['ate_rmse_m']:.3f} m")
-    bar.close()
-    for f in failures:
-        typer.echo(f"failed: {f}", err=True)
+        return f"{job.name} {job.localizer} ATE {row['ate_rmse_m']:.3f} m"
+
+    run_jobs(functools.partial(run_job, out=str(out)), pending(all_jobs, table.done(), key=_key), engine=engine,
+             workers=workers, address=address, on_result=on_result, label=lambda j: f"{j.name} × {j.localizer}",
+             desc="drift", unit="run", progress=progress)
     rows = [r for r in table.rows if table.key_of(r) in wanted]  # not older runs with other options or weights
     if plots:
         from eval.plots import plot_drift_study
@@ -315,7 +280,12 @@ def run_study(
     return rows
 
 
-def _unique_names(paths: Seq[Path]) -> list[str]:
+def _key(job: DriftJob) -> tuple[Any, ...]:
+    """The resume key (:data:`RESUME_KEY`) of a job."""
+    return (job.name, job.localizer, _config_text(job.config), job.weights)
+
+
+def _unique_names(paths: Sequence[Path]) -> list[str]:
     names: list[str] = []
     for p in paths:
         resolved = Path(p).resolve()
@@ -365,7 +335,8 @@ def drift_command(
                                "(default: $LOGOGEO_CACHE or ~/.cache/logogeo)."),
     no_plots: bool = typer.Option(False, "--no-plots", help="Skip the PNG plots."),
     config: str = typer.Option(None, "--config", help="JSON (or a JSON file) of per-localizer "
-                               "options, e.g. '{\"open3d-rgbd\": {\"keyframe_translation\": 0}}'."),
+                               "options, e.g. '{\"open3d-rgbd\": {\"keyframe_translation\": 0}}' "
+                               "(`logogeo localizers` lists each one's options)."),
 ) -> None:
     """Localization drift of each localizer on each sequence: ATE, RPE per metre, timing."""
     t0 = time.perf_counter()
@@ -374,8 +345,9 @@ def drift_command(
         if not Path(p).exists():
             raise typer.BadParameter(f"sequence folder {p} does not exist")
     names = split_names(localizers_)
-    rows = run_study(sequences, names, out, engine=engine, workers=workers, address=address,
-                     max_frames=max_frames, plots=not no_plots, configs=load_name_configs(config))
+    with bad_parameter():
+        rows = run_study(sequences, names, out, engine=engine, workers=workers, address=address,
+                         max_frames=max_frames, plots=not no_plots, configs=load_name_configs(config))
     typer.echo(summarize(rows))
     typer.echo(f"\nresults: {out / 'results.json'}, {out / 'results.csv'}; "
                f"trajectories: {out / 'trajectories'}; plots: {out / 'plots'} "

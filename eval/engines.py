@@ -1,32 +1,166 @@
-"""Where experiment jobs run: in this process, a local process pool, or a Ray cluster.
+"""Where experiment jobs run: in this process, a local pool of spawned processes, or Ray.
 
-Each engine is a generator of ``(job, result, exception)`` triples in completion order, so the
-caller writes each result as it arrives (and a failure is reported without stopping the grid).
+:func:`run_jobs` is the one loop behind ``logogeo drift`` and ``logogeo navigate``: it runs
+``fn`` on every job on the chosen engine, hands each result to a callback as it arrives (so the
+caller writes each row at once and an interrupted study resumes), shows one progress bar, and
+collects the failures without stopping the grid. :func:`pending` is the resume half: the jobs whose
+key is not in the results table yet.
+
+Per-worker state (a planner loaded once, a renderer): ``initializer(*initargs)`` runs once per
+worker (in this process, in each spawned process, in each Ray actor) and its return value is
+passed to ``fn(state, job)``; a state with a ``close()`` method is closed when an in-process run
+ends. Without an initializer ``fn(job)`` is called, and Ray runs one task per job.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable, Iterator
+import functools
+import sys
+from collections import deque
+from collections.abc import Callable, Collection, Hashable, Iterable, Iterator, Sequence
 from typing import Any, TypeVar
 
-import typer
+from logogeo.config import ConfigError
 
-__all__ = ["process_pool", "import_ray"]
+__all__ = ["ENGINES", "run_jobs", "pending", "import_ray", "check_engine"]
 
 J = TypeVar("J")
+Outcome = Iterator[tuple[Any, Any, "BaseException | None"]]
+
+ENGINES = ("local", "ray")
 
 
-def process_pool(fn: Callable[[J], Any], jobs: Iterable[J], workers: int,
-                 initializer: Callable[..., None] | None = None,
-                 initargs: tuple[Any, ...] = ()) -> Iterator[tuple[J, Any, BaseException | None]]:
-    """Run ``fn(job)`` for every job in ``workers`` spawned processes (spawn: MuJoCo's EGL
-    contexts and Open3D's threads do not survive a fork)."""
+def import_ray() -> Any:
+    """The ``ray`` module, or a :class:`~logogeo.config.ConfigError` saying how to install it."""
+    try:
+        import ray
+    except ImportError:
+        raise ConfigError("--engine ray needs Ray, which is not installed: pip install ray "
+                          "(or pip install 'logogeo[ray]'); or use --engine local") from None
+    return ray
+
+
+def check_engine(engine: str) -> None:
+    """ConfigError for an unknown engine, or for ``ray`` where Ray is not installed."""
+    if engine not in ENGINES:
+        raise ConfigError(f"--engine must be 'local' or 'ray', got {engine!r}")
+    if engine == "ray":
+        import_ray()
+
+
+def pending(jobs: Iterable[J], done: Collection[Hashable], key: Callable[[J], Hashable]) -> list[J]:
+    """The jobs whose ``key(job)`` is not among the ``done`` keys (the resume rule)."""
+    return [j for j in jobs if key(j) not in done]
+
+
+def run_jobs(
+    fn: Callable[..., Any],
+    jobs: Sequence[J],
+    *,
+    engine: str = "local",
+    workers: int = 1,
+    address: str | None = None,
+    initializer: Callable[..., Any] | None = None,
+    initargs: tuple[Any, ...] = (),
+    on_result: Callable[[J, Any], str | None] | None = None,
+    label: Callable[[J], str] = str,
+    desc: str = "jobs",
+    unit: str = "job",
+    progress: bool = True,
+) -> list[tuple[J, BaseException]]:
+    """Run every job; returns the ``(job, exception)`` of the jobs that failed.
+
+    Args:
+        fn: ``fn(job)``, or ``fn(state, job)`` with an ``initializer``; it must be picklable (a
+            module-level function) for ``workers > 1`` and for Ray.
+        jobs: the jobs, run in order in this process, in completion order elsewhere.
+        engine: ``"local"`` (in this process when ``workers <= 1``, else ``workers`` spawned
+            processes: MuJoCo's EGL contexts and Open3D's threads do not survive a fork) or
+            ``"ray"`` (``ray.init(address)``; one actor per worker with an initializer, one task
+            per job without).
+        initializer, initargs: the per-worker state (see the module docstring).
+        on_result: called with each ``(job, result)`` as it arrives; what it returns (if not None)
+            is shown beside the progress bar.
+        label: names a job in the failure report.
+        desc, unit, progress: the progress bar (tqdm).
+
+    Each failure is printed to stderr (``failed: <label>: <Type>: <message>``) after the bar
+    closes; a failed job leaves no result, so a rerun retries it. ConfigError for an unknown engine
+    or a missing Ray.
+    """
+    from tqdm.auto import tqdm
+
+    check_engine(engine)
+    jobs = list(jobs)
+    if engine == "ray":
+        results = _ray(fn, jobs, workers, address, initializer, initargs)
+    elif workers <= 1:
+        results = _in_process(fn, jobs, initializer, initargs)
+    else:
+        results = _process_pool(fn, jobs, workers, initializer, initargs)
+    failures: list[tuple[J, BaseException]] = []
+    bar = tqdm(total=len(jobs), desc=desc, unit=unit, disable=not progress or not jobs)
+    try:
+        for job, result, exc in results:
+            bar.update(1)
+            if exc is not None:
+                failures.append((job, exc))
+                continue
+            note = on_result(job, result) if on_result is not None else None
+            if note is not None:
+                bar.set_postfix_str(note)
+    finally:
+        bar.close()
+    for job, exc in failures:
+        print(f"failed: {label(job)}: {type(exc).__name__}: {exc}", file=sys.stderr)
+    return failures
+
+
+# ------------------------------------------------------------------------------------ engines
+def _call(fn: Callable[..., Any], state: Any, job: Any, stateful: bool) -> Any:
+    return fn(state, job) if stateful else fn(job)
+
+
+def _apply(fn: Callable[[Any], Any], job: Any) -> Any:
+    """``fn(job)``: the body of a Ray task (Ray wraps functions, not ``functools.partial`` objects)."""
+    return fn(job)
+
+
+def _in_process(fn: Callable[..., Any], jobs: list[Any], initializer: Callable[..., Any] | None,
+                initargs: tuple[Any, ...]) -> Outcome:
+    state = initializer(*initargs) if initializer is not None else None
+    try:
+        for j in jobs:
+            try:
+                yield j, _call(fn, state, j, initializer is not None), None
+            except Exception as exc:  # the failure is reported, the grid goes on
+                yield j, None, exc
+    finally:
+        if hasattr(state, "close"):
+            state.close()
+
+
+_STATE: Any = None  # the per-process state of a pool worker
+
+
+def _pool_init(initializer: Callable[..., Any], initargs: tuple[Any, ...]) -> None:
+    global _STATE
+    _STATE = initializer(*initargs)
+
+
+def _pool_call(fn: Callable[..., Any], job: Any) -> Any:
+    return fn(_STATE, job)
+
+
+def _process_pool(fn: Callable[..., Any], jobs: list[Any], workers: int, initializer: Callable[..., Any] | None,
+                  initargs: tuple[Any, ...]) -> Outcome:
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
-    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
-                             initializer=initializer, initargs=initargs) as pool:
-        futures = {pool.submit(fn, j): j for j in jobs}
+    call = fn if initializer is None else functools.partial(_pool_call, fn)
+    init = None if initializer is None else functools.partial(_pool_init, initializer, initargs)
+    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"), initializer=init) as pool:
+        futures = {pool.submit(call, j): j for j in jobs}
         for fut in as_completed(futures):
             j = futures[fut]
             try:
@@ -35,11 +169,46 @@ def process_pool(fn: Callable[[J], Any], jobs: Iterable[J], workers: int,
                 yield j, None, exc
 
 
-def import_ray() -> Any:
-    """The ``ray`` module, or a clear error saying how to install it."""
-    try:
-        import ray
-    except ImportError:
-        raise typer.BadParameter("--engine ray needs Ray, which is not installed: pip install ray "
-                                 "(or pip install 'logogeo[ray]'); or use --engine local") from None
-    return ray
+class _RayWorker:
+    """The body of a Ray actor: holds one worker's state and runs jobs on it."""
+
+    def __init__(self, fn: Callable[..., Any], initializer: Callable[..., Any], initargs: tuple[Any, ...]) -> None:
+        self.fn = fn
+        self.state = initializer(*initargs)
+
+    def run(self, job: Any) -> Any:
+        return self.fn(self.state, job)
+
+
+def _ray(fn: Callable[..., Any], jobs: list[Any], workers: int, address: str | None,
+         initializer: Callable[..., Any] | None, initargs: tuple[Any, ...]) -> Outcome:
+    """With an initializer, ``workers`` actors each run one job at a time; without, one task per job
+    (Ray schedules them over the cluster's CPUs)."""
+    ray = import_ray()
+    ray.init(address=address, ignore_reinit_error=True, include_dashboard=False, log_to_driver=False)
+    if initializer is None:
+        task = ray.remote(_apply)
+        slots: list[Callable[[Any], Any]] = [functools.partial(task.remote, fn)] * len(jobs)
+    else:
+        actor = ray.remote(_RayWorker)
+        slots = [actor.remote(fn, initializer, initargs).run.remote
+                 for _ in range(max(1, min(workers, len(jobs))))]
+    todo = deque(jobs)
+    running: dict[Any, tuple[Any, Callable[[Any], Any]]] = {}
+
+    def launch(slot: Callable[[Any], Any]) -> None:
+        if todo:
+            j = todo.popleft()
+            running[slot(j)] = (j, slot)
+
+    for slot in slots:
+        launch(slot)
+    while running:
+        ready, _ = ray.wait(list(running), num_returns=1)
+        for ref in ready:
+            j, slot = running.pop(ref)
+            try:
+                yield j, ray.get(ref), None
+            except Exception as exc:  # the failure is reported, the grid goes on
+                yield j, None, exc
+            launch(slot)

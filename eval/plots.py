@@ -1,4 +1,10 @@
-"""Report plots (PNG, matplotlib with the Agg backend): trajectories over maps, errors along distance."""
+"""Report plots (PNG, matplotlib with the Agg backend) and the episode GIF (Pillow).
+
+The drift study's trajectories over maps and errors along distance (:func:`plot_drift_study`); the
+navigation benchmark's episode paths (:func:`plot_episode`), episode animation (:func:`write_gif`)
+and success against drift (:func:`plot_drift_sweep`). matplotlib is imported inside each function,
+so importing this module needs numpy only.
+"""
 
 from __future__ import annotations
 
@@ -7,7 +13,9 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["plot_drift_study", "load_tum_xy"]
+from eval.episodes import NO_LOCALIZER
+
+__all__ = ["plot_drift_study", "load_tum_xy", "plot_episode", "write_gif", "plot_drift_sweep"]
 
 
 def _plt() -> Any:
@@ -110,3 +118,126 @@ def plot_drift_study(rows: list[dict[str, Any]], out: Path) -> list[Path]:
         plt.close(fig)
         written.append(target)
     return written
+
+
+def plot_episode(scene: Any, ep: Any, poses: np.ndarray, est_xy: np.ndarray, path: Path, row: dict[str, Any]) -> None:
+    """The episode over its map: occupancy (inflated band grey), expert path, true path, estimated path, start, goal."""
+    from logogeo.sim import navigation_grid
+
+    plt = _plt()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    grid = scene.grid(0.05, (0.02, 1.4))
+    ny, nx = grid.shape
+    fig, ax = plt.subplots(figsize=(6.0, max(2.5, 6.0 * ny / max(nx, 1)) + 0.5), dpi=100)
+    grid.plot(ax, inflated=navigation_grid(scene))
+    ax.plot(ep.path[:, 0], ep.path[:, 1], "--", color="tab:green", lw=1.2, label=f"shortest {ep.geodesic:.1f} m")
+    ax.plot(poses[:, 0], poses[:, 1], "-", color="tab:blue", lw=1.6, label=f"robot {row['path_length_m']:.1f} m")
+    if len(est_xy):
+        ax.plot(est_xy[:, 0], est_xy[:, 1], "-", color="tab:orange", lw=1.0, alpha=0.8, label="estimated")
+    ax.plot(*ep.start[:2], "o", color="tab:green", ms=7, zorder=4)
+    ax.plot(*ep.goal[:2], "*", color="tab:red", ms=12, zorder=4)
+    ax.add_patch(plt.Circle(tuple(ep.goal[:2]), 1.0, fill=False, ls=":", color="tab:red"))
+    ax.legend(loc="upper right", fontsize=6)
+    ax.set_title(f"{row['planner']} / {row['localizer']} / {row['family']} s{row['scene']} p{row['pair']}: "
+                 f"{row['outcome']}, SPL {row['spl']:.2f}, NE {row['ne_m']:.2f} m", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def write_gif(scene: Any, ep: Any, frames: list[dict[str, Any]], path: Path, title: str = "") -> None:
+    """An animated GIF (pillow): RGB | depth (turbo) | top-down map with the path so far and the current plan."""
+    from matplotlib import colormaps
+    from PIL import Image, ImageDraw
+
+    grid = scene.grid(0.05, (0.02, 1.4))
+    ny, nx = grid.shape
+    H = 240
+    scale = H / ny
+    W = max(int(round(nx * scale)), 1)
+    base = np.full((ny, nx, 3), 255, np.uint8)
+    base[grid.occupied] = 40
+    base_img = Image.fromarray(base[::-1]).resize((W, H), Image.NEAREST)
+    x0, y0 = grid.origin
+
+    def px(xy: np.ndarray) -> list[tuple[float, float]]:
+        xy = np.atleast_2d(xy)
+        return [(float((x - x0) * (W / (nx * grid.resolution))), float(H - (y - y0) * scale / grid.resolution))
+                for x, y in xy]
+
+    dmax = 6.0
+    turbo = colormaps["turbo"]
+    out = []
+    trail: list[np.ndarray] = []
+    for f in frames:
+        rgb = Image.fromarray(np.asarray(f["rgb"])).resize((320, 240), Image.NEAREST)
+        d = np.asarray(f["depth"])
+        dc = (turbo(np.clip(d / dmax, 0, 1))[..., :3] * 255).astype(np.uint8)
+        dc[d <= 0] = 0
+        dimg = Image.fromarray(dc).resize((320, 240), Image.NEAREST)
+        m = base_img.copy().convert("RGB")
+        dr = ImageDraw.Draw(m)
+        trail.append(f["pose"][:2])
+        if len(trail) > 1:
+            dr.line(px(np.array(trail)), fill=(30, 90, 220), width=2)
+        if len(f["plan"]) > 1:
+            dr.line(px(f["plan"]), fill=(240, 140, 0), width=2)
+        gx, gy = px(ep.goal[:2])[0]
+        dr.ellipse([gx - 4, gy - 4, gx + 4, gy + 4], fill=(220, 30, 30))
+        rx, ry = px(f["pose"][:2])[0]
+        dr.ellipse([rx - 3, ry - 3, rx + 3, ry + 3], fill=(30, 160, 30))
+        canvas = Image.new("RGB", (640 + W + 8, 240 + 16), (20, 20, 20))
+        canvas.paste(rgb, (0, 16))
+        canvas.paste(dimg, (322, 16))
+        canvas.paste(m, (648, 16))
+        ImageDraw.Draw(canvas).text((4, 2), f"{title}  [{f['status']}]", fill=(255, 255, 255))
+        out.append(canvas.convert("P", palette=Image.ADAPTIVE))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp.gif")
+    out[0].save(tmp, save_all=True, append_images=out[1:], duration=300, loop=0)
+    tmp.replace(path)
+
+
+def plot_drift_sweep(rows: list[dict[str, Any]], path: Path) -> Path | None:
+    """Success rate against drift strength (percent per metre), one line per planner (and family)."""
+    pts = [r for r in rows if r.get("drift_pct") is not None]
+    if not pts:
+        return None
+    flat = [r for r in rows if r.get("localizer") == NO_LOCALIZER]
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7.8, 3.6), dpi=120)
+    planners_ = sorted({r["planner"] for r in pts} | {r["planner"] for r in flat})
+    fams = sorted({r["family"] for r in pts})
+    styles = {"home": "-o", "commercial": "--s"}
+    x_range = (min(r["drift_pct"] for r in pts), max(r["drift_pct"] for r in pts))
+    for k, p in enumerate(planners_):
+        for fam in fams:  # an end-to-end planner reads no localizer: one result, flat across the sweep
+            r = next((r for r in flat if r["planner"] == p and r["family"] == fam), None)
+            if r is None:
+                continue
+            ls = "-" if fam == "home" else "--"
+            ax.hlines(100 * r["sr"], *x_range, colors=f"C{k}", linestyles=ls, lw=1.3,
+                      label=f"{p} ({fam}, no localizer)")
+            ax.fill_between(x_range, 100 * r["sr_lo"], 100 * r["sr_hi"], color=f"C{k}", alpha=0.08, lw=0)
+        color = f"C{k}"
+        for fam in fams:
+            rs = sorted((r for r in pts if r["planner"] == p and r["family"] == fam), key=lambda r: r["drift_pct"])
+            if not rs:
+                continue
+            x = [r["drift_pct"] for r in rs]
+            y = [100 * r["sr"] for r in rs]
+            lo = [100 * (r["sr"] - r["sr_lo"]) for r in rs]
+            hi = [100 * (r["sr_hi"] - r["sr"]) for r in rs]
+            ax.errorbar(x, y, yerr=[lo, hi], fmt=styles.get(fam, "-^"), color=color, capsize=2, lw=1.3,
+                        label=f"{p} ({fam})")
+    ax.set_xlabel("drift strength (% per metre, random walk)")
+    ax.set_ylabel("success rate (%)")
+    ax.set_ylim(-5, 105)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    ax.set_title("Success against localization drift", fontsize=9)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+    return path

@@ -25,7 +25,8 @@ def walkthrough(
     out: Path = typer.Option(Path("out/walkthrough"), help="Folder for the TUM files and the plot."),
     height: float = typer.Option(0.8, help="Camera height above the ground (m)."),
     pitch_deg: float = typer.Option(15.0, help="Camera pitch, down is positive (degrees)."),
-    step_noise_pct: float = typer.Option(2.0, help="Odometry noise per step (% of the step length), integrated as a random walk."),
+    step_noise_pct: float = typer.Option(2.0, help="Odometry noise per step (% of the step length), "
+                                         "integrated as a random walk."),
     seed: int = typer.Option(0, help="Seed of the injected drift."),
 ) -> None:
     """Tour the geometry core: mount, planar decomposition, drift metrics, TUM files, a plot."""

@@ -8,10 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from eval.results import ResultsTable, markdown_table
 from logogeo import SE2, SE3, CameraMount, PinholeCamera
 from logogeo.io import RGBDFrame, write_sequence
-
-from eval.results import ResultsTable, markdown_table
 
 
 def _straight_sequence(path: Path, n: int = 30) -> Path:
@@ -110,12 +109,13 @@ def test_drift_study_reruns_when_the_weights_change(tmp_path: Path, monkeypatch:
 
 
 def test_drift_study_unknown_localizer(tmp_path: Path) -> None:
-    import typer
-
     from eval.drift import run_study
+    from logogeo.config import ConfigError
 
-    with pytest.raises(typer.BadParameter, match="unknown localizer"):
+    with pytest.raises(ConfigError, match="unknown localizer"):
         run_study([tmp_path], ["no-such-localizer"], tmp_path / "out", progress=False)
+    with pytest.raises(ConfigError, match="'local' or 'ray'"):
+        run_study([tmp_path], ["oracle"], tmp_path / "out", engine="spark", progress=False)
 
 
 def test_drift_cli_help() -> None:
@@ -139,18 +139,74 @@ def test_drift_study_process_pool_matches_in_process(tmp_path: Path) -> None:
         assert r1["ate_rmse_m"] == pytest.approx(r2["ate_rmse_m"], abs=1e-12)
 
 
-def test_drift_ray_engine_without_ray_says_how_to_install(tmp_path: Path) -> None:
-    import importlib.util
-
-    import typer
+def test_drift_ray_engine_without_ray_says_how_to_install(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import builtins
 
     from eval.drift import run_study
+    from logogeo.config import ConfigError
 
-    if importlib.util.find_spec("ray") is not None:
-        pytest.skip("ray is installed")
+    real = builtins.__import__
+
+    def no_ray(name, *a, **k):  # type: ignore[no-untyped-def]
+        if name == "ray":
+            raise ImportError("no ray")
+        return real(name, *a, **k)
+
+    monkeypatch.setattr(builtins, "__import__", no_ray)
     seq = _straight_sequence(tmp_path / "straight", n=5)
-    with pytest.raises(typer.BadParameter, match="pip install ray"):
+    with pytest.raises(ConfigError, match="pip install ray"):
         run_study([seq], ["oracle"], tmp_path / "out", engine="ray", progress=False)
+
+
+def test_drift_command_reports_library_errors_as_usage_errors(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from eval.cli import app
+
+    seq = _straight_sequence(tmp_path / "straight", n=5)
+    res = CliRunner().invoke(app, ["drift", "-d", str(seq), "-l", "no-such-localizer", "-o", str(tmp_path / "o")])
+    assert res.exit_code == 2 and "unknown localizer" in res.output
+
+
+def test_localizers_and_planners_commands_list_names_options_and_availability() -> None:
+    import dataclasses
+
+    from typer.testing import CliRunner
+
+    import localizers
+    import planners
+    from eval.catalog import catalog
+    from eval.cli import app
+
+    entries = {e.name: e for e in catalog("localizers")}
+    assert sorted(entries) == localizers.registered()
+    assert {n for n, e in entries.items() if e.available} == set(localizers.available())
+    oracle = entries["oracle"]
+    assert oracle.description.startswith("Ground truth")
+    assert dict(oracle.options) == {f.name: f.default for f in dataclasses.fields(localizers.config_class("oracle"))}
+    assert {e.name for e in catalog("planners")} == set(planners.registered())
+    runner = CliRunner()
+    loc = runner.invoke(app, ["localizers"])
+    assert loc.exit_code == 0, loc.output
+    for name in localizers.registered():
+        assert f"{name}  [" in loc.output
+    assert "estimate_mount=" in loc.output and "--config" in loc.output
+    pl = runner.invoke(app, ["planners"])
+    assert pl.exit_code == 0 and "astar  [available]" in pl.output and "history=40" in pl.output
+    assert "logogeo localizers" in runner.invoke(app, ["drift", "--help"]).output
+    nav_help = " ".join(runner.invoke(app, ["navigate", "--help"]).output.split())
+    assert "logogeo planners" in nav_help and "logogeo localizers" in nav_help
+
+
+def test_catalog_says_what_an_unavailable_entry_needs(monkeypatch: pytest.MonkeyPatch) -> None:
+    import localizers
+    from eval import catalog as cat
+
+    entries = localizers.REGISTRY.entries
+    monkeypatch.setitem(entries, "needs-nothing-here", ("localizers.oracle:OracleLocalizer", ("no_such_module_xyz",)))
+    entry = next(e for e in cat.catalog("localizers") if e.name == "needs-nothing-here")
+    assert not entry.available and "no_such_module_xyz" in entry.description and "pip install" in entry.description
+    assert "needs-nothing-here  [not available]" in cat.format_catalog([entry])
 
 
 def test_cli_lists_every_command_and_forwards_train_planner_help() -> None:
@@ -161,7 +217,7 @@ def test_cli_lists_every_command_and_forwards_train_planner_help() -> None:
     runner = CliRunner()
     top = runner.invoke(app, ["--help"])
     assert top.exit_code == 0
-    for name in ("demo", "drift", "generate", "navigate", "train", "walkthrough"):
+    for name in ("demo", "drift", "generate", "navigate", "train", "walkthrough", "localizers", "planners"):
         assert name in top.output
     sub = runner.invoke(app, ["train", "planner", "--help"])
     assert sub.exit_code == 0 and "--variant" in sub.output

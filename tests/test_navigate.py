@@ -1,4 +1,5 @@
-"""The closed loop (eval.navigate): metrics, resume, outputs, CLI wiring; one short real episode."""
+"""The navigation benchmark (eval.navigate and its parts: eval.episodes, eval.closed_loop, eval.nav_metrics):
+metrics, resume, outputs, CLI wiring; one short real episode; the Ray engine."""
 
 from __future__ import annotations
 
@@ -10,7 +11,9 @@ import pytest
 
 pytest.importorskip("mujoco")
 
+from eval import nav_metrics  # noqa: E402
 from eval import navigate as nav  # noqa: E402
+from logogeo.config import ConfigError  # noqa: E402
 
 
 def _row(planner="astar", localizer="oracle", family="home", scene=0, pair=0, success=True, spl=0.9, steps=10):
@@ -50,14 +53,14 @@ def test_bootstrap_and_summary():
 def test_stuck_rule():
     s = nav.NavSettings()
     still = [np.array([0.0, 0.0, 0.0])] * 40
-    assert nav._stuck(still, s)
+    assert nav_metrics.stuck(still, s)
     turning = [np.array([0.0, 0.0, 0.05 * k]) for k in range(40)]
-    assert not nav._stuck(turning, s)  # turning on the spot towards a new heading is not stuck ...
+    assert not nav_metrics.stuck(turning, s)  # turning on the spot towards a new heading is not stuck ...
     spinning = [np.array([0.0, 0.0, 0.05 * k]) for k in range(130)]
-    assert nav._stuck(spinning, s)  # ... spinning for 12 s is
-    assert nav._stuck(turning, nav.NavSettings(stuck_turn=0.0))  # the plain rule
+    assert nav_metrics.stuck(spinning, s)  # ... spinning for 12 s is
+    assert nav_metrics.stuck(turning, nav.NavSettings(stuck_turn=0.0))  # the plain rule
     moving = [np.array([0.01 * k, 0.0, 0.0]) for k in range(40)]
-    assert not nav._stuck(moving, s)
+    assert not nav_metrics.stuck(moving, s)
 
 
 def test_episode_spec_is_deterministic_and_held_out():
@@ -73,20 +76,29 @@ def test_episode_spec_is_deterministic_and_held_out():
 
 
 def test_unknown_names_give_clear_errors(tmp_path):
-    import typer
-
-    with pytest.raises(typer.BadParameter, match="available"):
+    with pytest.raises(ConfigError, match="available"):
         nav.run_navigation(["nope"], ["oracle"], tmp_path)
-    with pytest.raises(typer.BadParameter, match="available"):
+    with pytest.raises(ConfigError, match="available"):
         nav.run_navigation(["astar"], ["nope"], tmp_path)
-    with pytest.raises(typer.BadParameter, match="family"):
+    with pytest.raises(ConfigError, match="family"):
         nav.run_navigation(["astar"], ["oracle"], tmp_path, families=["moon"])
+    with pytest.raises(ConfigError, match="--engine"):
+        nav.run_navigation(["astar"], ["oracle"], tmp_path, engine="spark")
+
+
+def test_command_turns_library_errors_into_usage_errors(tmp_path):
+    """Library code raises ConfigError; the typer command reports it as a usage error (exit 2), no traceback."""
+    from typer.testing import CliRunner
+
+    from eval.cli import app
+
+    res = CliRunner().invoke(app, ["navigate", "--planners", "nope", "--out", str(tmp_path)])
+    assert res.exit_code == 2 and "unknown or unavailable planner" in res.output
+    assert "logogeo planners" in res.output
 
 
 def test_ray_engine_error_names_the_install(tmp_path, monkeypatch):
     import builtins
-
-    import typer
 
     real = builtins.__import__
 
@@ -96,7 +108,7 @@ def test_ray_engine_error_names_the_install(tmp_path, monkeypatch):
         return real(name, *a, **k)
 
     monkeypatch.setattr(builtins, "__import__", fake)
-    with pytest.raises(typer.BadParameter, match="pip install ray"):
+    with pytest.raises(ConfigError, match="pip install ray"):
         nav.run_navigation(["astar"], ["oracle"], tmp_path, engine="ray")
 
 
@@ -124,9 +136,7 @@ def test_one_episode_end_to_end_and_resume(tmp_path):
                                   pairs=1, settings=settings, progress=False)
     assert (tmp_path / "episodes" / "results.json").stat().st_mtime_ns == mtime  # nothing re-run
     assert [r["steps"] for r in rows2] == [r["steps"] for r in rows]
-    import typer
-
-    with pytest.raises(typer.BadParameter, match="other settings"):
+    with pytest.raises(ConfigError, match="other settings"):
         nav.run_navigation(["astar"], ["oracle"], tmp_path, families=["home"], scenes=1, pairs=1,
                            settings=nav.NavSettings(max_seconds=5.0), progress=False)
 
@@ -169,12 +179,11 @@ def test_end_to_end_planner_runs_once_beside_no_localizer(tmp_path):
     """logoplanner reads no estimate: one row per episode labelled 'none', flat in the drift-sweep plot."""
     pytest.importorskip("torch")
     import planners
-    import typer
 
     assert planners.uses_localizer("astar") and planners.uses_localizer("diffusion")
     assert not planners.uses_localizer("logoplanner")
     assert nav.parse_localizer(nav.NO_LOCALIZER) == ("oracle", {}, None)
-    with pytest.raises(typer.BadParameter, match="not a localizer"):
+    with pytest.raises(ConfigError, match="not a localizer"):
         nav.run_navigation(["astar"], [nav.NO_LOCALIZER], tmp_path)
     settings = nav.NavSettings(max_seconds=0.5)
     rows, summ = nav.run_navigation(["astar", "logoplanner"], ["drifted@0", "drifted@5"], tmp_path,

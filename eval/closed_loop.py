@@ -1,0 +1,276 @@
+"""The closed loop of the navigation benchmark: one planner with one localizer on one episode, at 10 Hz.
+
+One step (``limits.rate`` = 10 Hz) of :meth:`EpisodeRunner.run`:
+
+1. render the RGB-D frame at the robot's true pose (ground truth goes with the frame, for the oracle);
+2. ``estimate = localizer.update(frame)``;
+3. ``plan = planner.plan(frame, estimate)`` (the goal was given once, in the start chassis frame;
+   the planner moves it into the current frame with the *estimated* pose);
+4. pure pursuit (:mod:`eval.controller`) turns the plan's first waypoints into ``(v, w)``;
+5. ``world.step(v, w)`` moves the robot with collision checking (a colliding move is refused).
+
+Termination: success, collision (unless ``allow_contacts``), stuck or timeout, by the rules of
+:mod:`eval.nav_metrics`. The episode row holds the outcome and the metrics (SPL, NE, PE, timings);
+with an output folder the runner also writes the episode's trajectory (``trajectories/*.npz``), its
+path over the map (``paths/*.png``) and, for a ``record`` job, ``episode.gif``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from eval.controller import PurePursuit, PurePursuitConfig
+from eval.episodes import EpisodeSpec, NavJob, episode_seed, heldout_scene_seed, make_episode, parse_localizer
+from eval.nav_metrics import reached, shortest_to_region, spl, stuck
+from logogeo.lie.matrix import xytheta_act
+
+__all__ = ["NavSettings", "EpisodeRunner"]
+
+
+@dataclass(frozen=True)
+class NavSettings:
+    """Everything about the closed loop that is not a planner, a localizer or an episode.
+
+    Attributes:
+        success_radius: success when the true position is this close to the goal, metres. 1.0.
+        max_seconds: timeout, seconds of simulated time. 120.
+        stuck_window, stuck_distance, stuck_turn: stuck when the robot moved less than
+            ``stuck_distance`` metres over ``stuck_window`` steps and turned less than ``stuck_turn``
+            radians net, or moved less than ``stuck_distance`` over ``4 * stuck_window`` steps.
+            30, 0.1, 0.5 (``stuck_turn=0``: plain "moved < 0.1 m over 30 steps").
+        allow_contacts: a collision does not end the episode (contacts are counted). False.
+        noise: sensor noise on depth and RGB (``logogeo.sim.NoiseSpec``). False.
+        width, height: image size (fovy 58 degrees). 160, 120.
+        controller: pure-pursuit gains.
+    """
+
+    success_radius: float = 1.0
+    max_seconds: float = 120.0
+    stuck_window: int = 30
+    stuck_distance: float = 0.1
+    stuck_turn: float = 0.5
+    allow_contacts: bool = False
+    noise: bool = False
+    width: int = 160
+    height: int = 120
+    controller: PurePursuitConfig = field(default_factory=PurePursuitConfig)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-friendly form."""
+        return dataclasses.asdict(self)
+
+
+@dataclass
+class _Trace:
+    """What one episode records step by step."""
+
+    poses: list[np.ndarray]
+    est_xy: list[np.ndarray] = field(default_factory=list)
+    pe: list[float] = field(default_factory=list)
+    pe_est: list[float] = field(default_factory=list)
+    plan_ms: list[float] = field(default_factory=list)
+    loc_ms: list[float] = field(default_factory=list)
+    loop_ms: list[float] = field(default_factory=list)
+    statuses: dict[str, int] = field(default_factory=dict)
+    frames: list[dict[str, Any]] = field(default_factory=list)
+    lost: int = 0
+    contacts: int = 0
+    outcome: str = "timeout"
+
+
+def _mean(values: list[float]) -> float | None:
+    return float(np.mean(values)) if values else None
+
+
+class EpisodeRunner:
+    """Runs episodes; holds the planners (made once, e.g. loading checkpoints once) and the current world.
+
+    Args:
+        planner_names: the planners to hold (made with :func:`planners.create`).
+        settings: the closed-loop settings.
+        configs: per-name config overrides, ``{"astar": {...}, "kiss-icp": {...}}``.
+        out: output folder for the per-episode plots, trajectories and the GIF (None: none written).
+    """
+
+    def __init__(self, planner_names: Sequence[str], settings: NavSettings = NavSettings(),
+                 configs: dict[str, dict[str, Any]] | None = None, out: Path | None = None) -> None:
+        import planners
+
+        self.settings = settings
+        self.configs = dict(configs or {})
+        self.planners = {n: planners.create(n, **self.configs.get(n, {})) for n in planner_names}
+        self.out = Path(out) if out is not None else None
+        self.controller = PurePursuit(settings.controller)
+        self._scene_key: tuple[str, int, int] | None = None
+        self._scene: Any = None
+        self._world: Any = None
+
+    def close(self) -> None:
+        """Free the renderer."""
+        if self._world is not None:
+            self._world.close()
+        self._world = None
+        self._scene_key = None
+
+    def world_for(self, spec: EpisodeSpec) -> tuple[Any, Any]:
+        """The (scene, world) of a spec, reused while consecutive jobs share the scene."""
+        from logogeo.camera import PinholeCamera
+        from logogeo.sim import NoiseSpec, World, make_scene
+
+        key = (spec.family, spec.scene, spec.seed)
+        if key != self._scene_key:
+            self.close()
+            self._scene = make_scene(spec.family, heldout_scene_seed(spec.seed, spec.scene))
+            s = self.settings
+            cam = PinholeCamera.from_fov(s.width, s.height, math.radians(58.0))
+            self._world = World(self._scene, camera=cam, noise=NoiseSpec() if s.noise else None)
+            self._scene_key = key
+        return self._scene, self._world
+
+    def planner(self, name: str) -> Any:
+        """The held planner ``name`` (made on first use when not among ``planner_names``)."""
+        if name not in self.planners:
+            import planners
+
+            self.planners[name] = planners.create(name, **self.configs.get(name, {}))
+        return self.planners[name]
+
+    def run(self, job: NavJob) -> dict[str, Any]:
+        """Run one job; returns its episode row (and writes its plot and, for ``record``, the GIF)."""
+        import localizers
+
+        spec = job.episode
+        scene, world = self.world_for(spec)
+        scene, ep, mount = make_episode(spec, scene, world)
+        world.set_mount(mount)
+        world.rng = np.random.default_rng(episode_seed(spec))
+        name, loc_cfg, drift = parse_localizer(job.localizer)
+        loc = localizers.create(name, **{**self.configs.get(name, {}), **loc_cfg})
+        if hasattr(loc.config, "seed"):
+            loc.config.seed = episode_seed(spec)
+        planner = self.planner(job.planner)
+        world.reset(ep.start)
+        loc.reset(world.camera, mount)
+        planner.reset(world.camera, mount, ep.to_start_frame(ep.goal))
+        t_start = time.perf_counter()
+        trace = self._loop(job, world, ep, loc, planner)
+        row = self._row(job, scene, ep, mount, drift, trace)
+        row["wall_s"] = time.perf_counter() - t_start
+        if self.out is not None:
+            self._write(job, scene, ep, trace, row)
+        return row
+
+    def _loop(self, job: NavJob, world: Any, ep: Any, loc: Any, planner: Any) -> _Trace:
+        """Step the loop until success, collision, stuck or timeout."""
+        from logogeo.io import RGBDFrame
+
+        s = self.settings
+        cam = world.camera
+        dt = 1.0 / world.limits.rate
+        goal_w = np.asarray(ep.goal, float)
+        tr = _Trace(poses=[world.pose])
+        for k in range(int(round(s.max_seconds * world.limits.rate))):
+            pose = tr.poses[-1]
+            if reached(pose, goal_w, s.success_radius):
+                tr.outcome = "success"
+                break
+            t0 = time.perf_counter()
+            rgb, depth = world.render()
+            frame = RGBDFrame(timestamp=k * dt, rgb=rgb, depth=depth, camera=cam, T_world_cam=world.T_world_cam,
+                              index=k)
+            est = loc.update(frame)
+            tr.lost += int(est.status.name == "LOST")
+            tr.loc_ms.append(est.seconds * 1e3)
+            plan = planner.plan(frame, est)
+            tr.plan_ms.append(plan.seconds * 1e3)
+            tr.statuses[plan.status] = tr.statuses.get(plan.status, 0) + 1
+            end_w = xytheta_act(pose, plan.end)  # where the plan ends, placed with the true pose
+            tr.pe.append(float(np.hypot(*(end_w - goal_w))))
+            tr.pe_est.append(float(np.hypot(*(plan.end - plan.goal))) if np.isfinite(plan.goal).all() else math.nan)
+            if est.planar is not None:  # the estimate is in the start chassis frame
+                tr.est_xy.append(xytheta_act(ep.start, np.asarray(est.planar.xytheta)[:2]))
+            v, w = self.controller.command(plan.waypoints)
+            hit = world.step(v, w)
+            tr.loop_ms.append((time.perf_counter() - t0) * 1e3)
+            if job.record and k % 3 == 0 and len(tr.frames) < 200:
+                tr.frames.append({"rgb": rgb, "depth": depth, "pose": pose.copy(),
+                                  "plan": xytheta_act(pose, plan.waypoints[:, :2]), "status": plan.status})
+            tr.poses.append(world.pose)
+            if hit:
+                tr.contacts += 1
+                if not s.allow_contacts:
+                    tr.outcome = "collision"
+                    break
+            if stuck(tr.poses, s):
+                tr.outcome = "stuck"
+                break
+        else:
+            if reached(tr.poses[-1], goal_w, s.success_radius):
+                tr.outcome = "success"
+        return tr
+
+    def _row(self, job: NavJob, scene: Any, ep: Any, mount: Any, drift: float | None, tr: _Trace) -> dict[str, Any]:
+        """The episode row (``wall_s`` is added by :meth:`run`)."""
+        spec = job.episode
+        goal_w = np.asarray(ep.goal, float)
+        dt = 1.0 / self._world.limits.rate
+        P = np.array(tr.poses)
+        length = float(np.linalg.norm(np.diff(P[:, :2], axis=0), axis=1).sum())
+        success = tr.outcome == "success"
+        shortest = shortest_to_region(scene, ep, self.settings.success_radius)
+        final_err = None
+        if tr.est_xy:
+            final_err = float(np.hypot(*(tr.est_xy[-1] - P[len(tr.est_xy) - 1, :2])))
+        return {
+            "planner": job.planner, "localizer": job.localizer, "family": spec.family, "scene": spec.scene,
+            "pair": spec.pair, "weights": job.weights, "seed": spec.seed, "scene_seed": int(scene.seed),
+            "layout": scene.layout,
+            "drift_pct": drift, "mount_height_m": mount.height, "mount_pitch_deg": math.degrees(mount.pitch),
+            "geodesic_m": float(ep.geodesic), "euclidean_m": float(np.hypot(*(ep.start[:2] - goal_w))),
+            "outcome": tr.outcome, "success": success,
+            "shortest_m": shortest, "spl": spl(success, shortest, length),
+            "ne_m": float(np.hypot(*(P[-1, :2] - goal_w))),
+            "pe_m": _mean(tr.pe),
+            "pe_est_m": float(np.nanmean(tr.pe_est)) if tr.pe_est and np.isfinite(tr.pe_est).any() else None,
+            "path_length_m": length, "steps": len(tr.poses) - 1, "sim_seconds": (len(tr.poses) - 1) * dt,
+            "collisions": tr.contacts, "ms_per_step": _mean(tr.plan_ms),
+            "loc_ms_per_step": _mean(tr.loc_ms),
+            "loop_ms_per_step": _mean(tr.loop_ms),
+            "lost_frames": tr.lost, "final_pose_error_m": final_err,
+            "no_path_steps": tr.statuses.get("no_path", 0),
+        }
+
+    def _write(self, job: NavJob, scene: Any, ep: Any, tr: _Trace, row: dict[str, Any]) -> None:
+        """The episode's trajectory, its plot and (for a ``record`` job) the GIF; a plot never loses an episode."""
+        from eval.plots import plot_episode, write_gif
+
+        assert self.out is not None
+        spec = job.episode
+        P = np.array(tr.poses)
+        xy_est = np.array(tr.est_xy) if tr.est_xy else np.zeros((0, 2))
+        try:
+            _save_trajectory(self.out / "trajectories" / f"{job.stem}.npz", P, xy_est, ep)
+            plot_episode(scene, ep, P, xy_est, self.out / "paths" / f"{job.stem}.png", row)
+            if job.record and tr.frames:
+                write_gif(scene, ep, tr.frames, self.out / "episode.gif", title=f"{job.planner} / {job.localizer} / "
+                          f"{spec.family} s{spec.scene} p{spec.pair}: {tr.outcome}")
+        except Exception as exc:
+            row["plot_error"] = f"{type(exc).__name__}: {exc}"
+
+
+def _save_trajectory(path: Path, poses: np.ndarray, est_xy: np.ndarray, ep: Any) -> None:
+    import io
+
+    from logogeo.atomic import atomic_write
+
+    buf = io.BytesIO()
+    np.savez_compressed(buf, poses=poses, est_xy=est_xy, start=ep.start, goal=ep.goal, expert_path=ep.path)
+    atomic_write(path, buf.getvalue())
