@@ -92,7 +92,8 @@ def perturb_increment(T_rel: np.ndarray, cfg: DeadReckoningConfig, rng: np.rando
     s_r = cfg.rot_noise_per_rad * math.sqrt(ang) + cfg.rot_noise_per_m * math.sqrt(d)
     n = rng.standard_normal(6)
     out = np.eye(4)
-    out[:3, :3] = np.asarray(SO3.from_rotvec(s_r * n[3:] + np.array([0, cfg.yaw_drift_per_m * d, 0])).as_matrix()) @ T_rel[:3, :3]
+    rotvec = s_r * n[3:] + np.array([0, cfg.yaw_drift_per_m * d, 0])
+    out[:3, :3] = np.asarray(SO3.from_rotvec(rotvec).as_matrix()) @ T_rel[:3, :3]
     out[:3, 3] = t * (1 + cfg.scale_error) + s_t * n[:3]
     return out
 

@@ -151,7 +151,10 @@ class PoseGraphLocalizer(TrackingLocalizer):
         params.setRelinearizeThreshold(c.relinearize_threshold)
         params.relinearizeSkip = 1
         self._isam = gtsam.ISAM2(params)
-        sig = lambda r, t: gtsam.noiseModel.Diagonal.Sigmas(np.array([r, r, r, t, t, t], dtype=float))
+
+        def sig(r: float, t: float) -> Any:
+            return gtsam.noiseModel.Diagonal.Sigmas(np.array([r, r, r, t, t, t], dtype=float))
+
         self._odo_noise = sig(c.odometry_sigma_rotation, c.odometry_sigma_translation)
         self._loop_noise = gtsam.noiseModel.Robust.Create(
             gtsam.noiseModel.mEstimator.Huber.Create(c.loop_huber),

@@ -283,7 +283,11 @@ def _bad_frames(frames: list) -> list:
     return [*frames[:10], zero, nan, *frames[12:20]]
 
 
-@pytest.mark.parametrize(("name", "cfg"), [p for p in FAST_SPECS if (p[0] if isinstance(p, tuple) else p.values[0]) not in ("oracle", "dead-reckoning")])
+def _spec_name(p: Any) -> str:
+    return p[0] if isinstance(p, tuple) else p.values[0]
+
+
+@pytest.mark.parametrize(("name", "cfg"), [p for p in FAST_SPECS if _spec_name(p) not in ("oracle", "dead-reckoning")])
 def test_lost_and_recovered_on_bad_depth(name: str, cfg: dict, arc_frames: list) -> None:
     frames = _bad_frames(arc_frames)
     ests = run(localizers.create(name, **cfg), frames)

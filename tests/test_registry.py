@@ -58,7 +58,8 @@ def test_create_builds_the_config(reg: Registry) -> None:
 
 
 def test_create_config_errors(reg: Registry) -> None:
-    with pytest.raises(ConfigError, match=r"unknown config key\(s\) 'gian' for 'dummy' \(DummyConfig\); valid keys: gain, label"):
+    unknown = r"unknown config key\(s\) 'gian' for 'dummy' \(DummyConfig\); valid keys: gain, label"
+    with pytest.raises(ConfigError, match=unknown):
         reg.create("dummy", gian=1.0)
     with pytest.raises(ConfigError, match="DummyConfig.gain must be a number"):
         reg.create("dummy", gain="high")
@@ -85,7 +86,8 @@ def test_missing_module_and_missing_dependency(reg: Registry) -> None:
     with pytest.raises(ImportError, match=r"widget 'ghost' is registered as .* does not exist .*available: dummy"):
         reg.create("ghost")
     reg.register("needy", f"{HERE}:Dummy", requires=("numpy", "no_such_dep_xyz"))
-    with pytest.raises(ImportError, match=r"widget 'needy' needs no_such_dep_xyz: pip install 'logogeo\[no-such-dep-xyz\]'"):
+    needs = r"widget 'needy' needs no_such_dep_xyz: pip install 'logogeo\[no-such-dep-xyz\]'"
+    with pytest.raises(ImportError, match=needs):
         reg.create("needy")
     assert reg.registered() == ["dummy", "ghost", "needy"]
     assert reg.available() == ["dummy"]
