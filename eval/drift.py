@@ -33,7 +33,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import typer
@@ -42,6 +42,9 @@ from eval.engines import pending, run_jobs
 from eval.options import bad_parameter, load_name_configs, split_names
 from eval.results import ResultsTable, markdown_table
 from logogeo.config import ConfigError
+
+if TYPE_CHECKING:
+    from logogeo.io import RGBDSequence
 
 __all__ = ["DriftJob", "run_job", "run_study", "default_sequences", "drift_command", "COLUMNS"]
 
@@ -103,7 +106,7 @@ def run_job(job: DriftJob, out: str | os.PathLike[str]) -> dict[str, Any]:
     from logogeo import SE3, Trajectory, metrics, read_sequence
     from logogeo.trajectory import write_tum
 
-    seq = read_sequence(job.sequence)
+    seq: RGBDSequence = read_sequence(job.sequence)
     frames = seq if job.max_frames is None else seq[: job.max_frames]
     loc = localizers.create(job.localizer, **dict(job.config))
     loc.reset(seq.camera, seq.mount)
