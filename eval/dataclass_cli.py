@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import functools
 import inspect
-from typing import Any, Callable, Optional
+from collections.abc import Callable
+from typing import Any, Optional
 
 import typer
 
@@ -28,7 +29,7 @@ def dataclass_command(fn: Callable[..., Any], *classes: type) -> Callable[..., N
     for o in fields:
         decl = f"{o.flag}/--no-{o.flag[2:]}" if o.type is bool else o.flag
         tp: Any = str if o.type is dict else o.type
-        tp = Optional[tp] if o.optional else tp
+        tp = Optional[tp] if o.optional else tp  # noqa: UP045 - typer reads it at runtime
         default = str(o.default).replace("'", '"') if o.type is dict else o.default
         option = typer.Option(default, decl, help=o.help, show_default=True)
         params.append(inspect.Parameter(o.name, inspect.Parameter.KEYWORD_ONLY, default=option, annotation=tp))

@@ -1,8 +1,8 @@
 """Command-line options read from config dataclasses: each option and its default live once, in a field.
 
 A field is an option when its metadata has a ``help`` string
-(``dataclasses.field(default=..., metadata={"help": "..."})``, optionally a ``flag`` name); a field whose default factory is
-itself a dataclass (a nested config) contributes its own option fields under their leaf names.
+(``dataclasses.field(default=..., metadata={"help": "..."})``, optionally a ``flag`` name); a
+field whose default factory is itself a dataclass (a nested config) contributes its own option fields under their leaf names.
 :func:`option_fields` lists them, :func:`build` makes the config objects from flat values, and
 :func:`argument_parser` / :func:`parse_args` are the tiny argparse front end of the ``python -m``
 and ``torchrun`` entry points (the ``logogeo`` command builds typer commands from the same fields,
@@ -20,8 +20,9 @@ import json
 import sys
 import types
 import typing
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 __all__ = ["OptionField", "option_fields", "build", "argument_parser", "parse_args", "parse_value"]
 

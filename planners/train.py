@@ -34,7 +34,8 @@ in the scene's true occupancy grid (:func:`planners._learned.clearance_label`).
 
 Training (:func:`train`)
 ------------------------
-AdamW, linear warm-up then cosine (``torch.optim.lr_scheduler.LambdaLR``), batch 64, ``loss = diffusion MSE + critic_weight * critic BCE``; the
+AdamW, linear warm-up then cosine (``torch.optim.lr_scheduler.LambdaLR``), batch 64,
+``loss = diffusion MSE + critic_weight * critic BCE``; the
 diffusion planner's batches are mirrored (y -> -y) half of the time. ``logoplanner`` has two stages,
 as in the paper: stage 1 is the geometry backbone (the implicit localizer's training,
 :mod:`localizers.implicit.train`; by default the shipped ``localizers/implicit/default.safetensors``
@@ -52,9 +53,10 @@ from __future__ import annotations
 import os
 import shutil
 import time
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import torch
 
@@ -77,8 +79,8 @@ def train(cfg: TrainConfig, out: str | os.PathLike[str], data_dir: str | os.Path
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     env = training.setup(cfg.device, cfg.threads)
-    data_dir = Path(data_dir) if data_dir else Path(os.environ.get("LOGOGEO_CACHE", Path.home() / ".cache" / "logogeo")) \
-        / "planners" / cfg.data.key()
+    cache_root = Path(os.environ.get("LOGOGEO_CACHE", Path.home() / ".cache" / "logogeo"))
+    data_dir = Path(data_dir) if data_dir else cache_root / "planners" / cfg.data.key()
     bb_src = None
     if cfg.variant == "logoplanner":
         from localizers.implicit.checkpoint import DEFAULT_CHECKPOINT
@@ -129,12 +131,13 @@ def train(cfg: TrainConfig, out: str | os.PathLike[str], data_dir: str | os.Path
     return summary(st)
 
 
-def run(cfg: TrainConfig, opts: RunOptions = RunOptions(),
+def run(cfg: TrainConfig, opts: RunOptions | None = None,
         echo: Callable[[str], Any] = print) -> dict[str, Any]:
     """:func:`train` with the run options: logoplanner's stage 1 first when asked (``stage1_minutes``
     or an ablation switch, without ``backbone``), then ``opts.ship`` copies the result into
     ``planners/checkpoints``. Returns the summary (with ``out``)."""
     cfg.validate()
+    opts = opts or RunOptions()
     if cfg.variant == "diffusion" and (opts.ablate or opts.stage1_minutes or opts.backbone):
         raise ValueError("--no-odometry/--no-goal/--no-points/--stage1-minutes/--backbone apply to "
                          "--variant logoplanner (the diffusion planner has no backbone)")

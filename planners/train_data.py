@@ -20,8 +20,13 @@ import numpy as np
 import torch
 
 from logogeo.lie.matrix import xytheta_act, xytheta_compose
-from planners._learned import (actions_to_poses, clearance_label, pose_token_features, poses_to_actions,
-                               rotated_negatives)
+from planners._learned import (
+    actions_to_poses,
+    clearance_label,
+    pose_token_features,
+    poses_to_actions,
+    rotated_negatives,
+)
 from planners.diffusion import bev_grid, frame_points, relative_poses
 from planners.train_config import BACKBONE_OFFSETS, DataConfig
 
@@ -37,7 +42,7 @@ def file_hash(path: Path) -> str:
     return h.hexdigest()[:12]
 
 
-def build_data(folder: str | os.PathLike[str], cfg: DataConfig = DataConfig(), backbone: str | None = None,
+def build_data(folder: str | os.PathLike[str], cfg: DataConfig | None = None, backbone: str | None = None,
                progress: bool = True) -> dict[str, Path]:
     """Render the samples into ``folder`` (skipped when present). With ``backbone`` (a path to an
     implicit checkpoint) the backbone features are computed too. Returns the files."""
@@ -45,6 +50,7 @@ def build_data(folder: str | os.PathLike[str], cfg: DataConfig = DataConfig(), b
     from logogeo.sim import World, make_scene, navigation_grid, plan_path, sample_episode, sample_mount, scene_seed
     from logogeo.sim.planning import time_parameterize
 
+    cfg = cfg or DataConfig()
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     geo_file, bb_file = folder / "geometry.npz", folder / "backbone.npz"
@@ -145,7 +151,8 @@ def build_data(folder: str | os.PathLike[str], cfg: DataConfig = DataConfig(), b
                 pts = [frame_points(frames[o][1], rays, T_base_cam, g) for o in g.bev_offsets]
                 rel = relative_poses(cur, np.stack([pose_of(o) for o in g.bev_offsets]))
                 D["bev"].append(bev_grid(pts, rel, g).astype(np.float16))
-                D["poses"].append(pose_token_features(relative_poses(cur, np.stack([pose_of(o) for o in g.pose_offsets]))))
+                state = relative_poses(cur, np.stack([pose_of(o) for o in g.pose_offsets]))
+                D["poses"].append(pose_token_features(state))
                 D["goal"].append(relative_poses(cur, np.array([ep.goal[0], ep.goal[1], 0.0]))[:2].astype(np.float32))
                 # target: the next K tokens (stride frames each), held at the end
                 sel = np.minimum(np.arange(K + 1) * h.stride, len(target) - 1)

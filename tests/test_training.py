@@ -93,7 +93,8 @@ def _toy_fit(out: Path, steps: int, minutes: float = 5.0, resume: bool = True) -
         return e, {"mse": e}
 
     st = training.fit(env=env, model=model, optimizer=opt, scheduler=sched, budget=training.Budget(minutes, steps),
-                      seed=0, out=out, sample=sample, loss=loss, validate=lambda: {"w_err": float((model.weight - w).norm().detach())},
+                      seed=0, out=out, sample=sample, loss=loss,
+                      validate=lambda: {"w_err": float((model.weight - w).norm().detach())},
                       export=lambda s: exported.append(s.step),
                       plot=lambda s, p: training.plot_curves(s.history, s.vals, p, ("mse",), [("w", ("w_err",), True)]),
                       eval_every=2, progress=False, resume=resume)

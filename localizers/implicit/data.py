@@ -29,7 +29,6 @@ import shutil
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -72,7 +71,8 @@ class DataConfig:
         "help": "Loop episodes per scene (out and back, with turns on the spot)."})
     loop_max_frames: int = field(default=240, metadata={"help": "Frames per loop episode."})
     mount_margin: float = field(default=0.1, metadata={
-        "help": "Widen the mount range (height 0.25-1.25 m, pitch 0-30 deg) by this fraction of its span at both ends."})
+        "help": "Widen the mount range (height 0.25-1.25 m, pitch 0-30 deg) by this fraction of its span at "
+                "both ends."})
     width: int = 80
     height: int = 60
     render_width: int = 160

@@ -53,7 +53,8 @@ def _to_torch(batch: dict[str, np.ndarray], device: torch.device) -> dict[str, t
     return {k: torch.from_numpy(np.ascontiguousarray(v)).to(device) for k, v in batch.items()}
 
 
-def losses(model: Any, out: dict[str, torch.Tensor], b: dict[str, torch.Tensor], cfg: TrainConfig) -> dict[str, torch.Tensor]:
+def losses(model: Any, out: dict[str, torch.Tensor], b: dict[str, torch.Tensor],
+           cfg: TrainConfig) -> dict[str, torch.Tensor]:
     """The loss terms of a batch (see the module docstring); ``total`` is their weighted sum."""
     m = model.module if hasattr(model, "module") else model
     N = m.config.window
@@ -153,8 +154,8 @@ def evaluate(model: Any, cache: WindowCache, starts: np.ndarray, cfg: TrainConfi
 def _plot(st: training.LoopState, path: Path) -> None:
     training.plot_curves(st.history, st.vals, path,
                          losses=("total", "chassis", "camera", "local_points", "world_points", "goal"),
-                         panels=[("validation (held-out scenes)", ("inc_trans_mm", "window_trans_mm", "mount_height_cm"),
-                                  False),
+                         panels=[("validation (held-out scenes)",
+                                  ("inc_trans_mm", "window_trans_mm", "mount_height_cm"), False),
                                  ("", ("inc_yaw_deg", "mount_pitch_deg", "world_points_median_m", "inc_scale_pct"),
                                   True)])
 
@@ -246,7 +247,8 @@ def train(cfg: TrainConfig, out: str | os.PathLike[str], data_dir: str | os.Path
     model.train()
     st = training.fit(env=env, model=model, optimizer=opt, scheduler=sched,
                       budget=training.Budget(cfg.minutes, cfg.steps, probe=(12, 2), margin=1.06), seed=cfg.seed,
-                      out=out, sample=sample, loss=loss, validate=lambda: evaluate(model, cache, val_starts, cfg, device),
+                      out=out, sample=sample, loss=loss,
+                      validate=lambda: evaluate(model, cache, val_starts, cfg, device),
                       export=export, plot=_plot, clip=5.0, eval_every=cfg.eval_every,
                       checkpoint_every_s=cfg.checkpoint_every_s, resume=resume, progress=progress,
                       desc="train implicit", postfix=("total",),
@@ -261,8 +263,9 @@ def train(cfg: TrainConfig, out: str | os.PathLike[str], data_dir: str | os.Path
     return result
 
 
-def run(cfg: TrainConfig, opts: RunOptions = RunOptions()) -> dict[str, Any]:
+def run(cfg: TrainConfig, opts: RunOptions | None = None) -> dict[str, Any]:
     """:func:`train` with the run options; ``opts.ship`` copies the result over the shipped checkpoint."""
+    opts = opts or RunOptions()
     res = train(cfg, opts.out, opts.data_dir, progress=not opts.quiet, resume=opts.resume)
     if opts.ship and res["rank"] == 0:
         from localizers.implicit.checkpoint import DEFAULT_CHECKPOINT
