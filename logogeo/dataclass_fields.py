@@ -2,7 +2,8 @@
 
 A field is an option when its metadata has a ``help`` string
 (``dataclasses.field(default=..., metadata={"help": "..."})``, optionally a ``flag`` name); a
-field whose default factory is itself a dataclass (a nested config) contributes its own option fields under their leaf names.
+field whose default factory is itself a dataclass (a nested config) contributes its own option
+fields under their leaf names.
 :func:`option_fields` lists them, :func:`build` makes the config objects from flat values, and
 :func:`argument_parser` / :func:`parse_args` are the tiny argparse front end of the ``python -m``
 and ``torchrun`` entry points (the ``logogeo`` command builds typer commands from the same fields,
