@@ -12,7 +12,8 @@ Usage (from the repository root)::
 A localizer is given as ``name[:key=value,...]``; for the pose graph ``fe.key=value`` goes into
 ``front_end_config``. Columns: median milliseconds per frame (``Estimate.seconds``, reading the
 images excluded), the mean, the median CPU time (``time.process_time``, all threads: less
-sensitive to a loaded machine than wall time), the real-time factor at 10 Hz (``100 ms / median``), LOST frames and, with
+sensitive to a loaded machine than wall time), the real-time factor at 10 Hz (``100 ms / median``), LOST
+frames and, with
 ``--ate``, the ATE RMSE (SE3 Umeyama alignment, ``logogeo.metrics.ate``) of the online estimates
 over frames 0-299 and over all frames, and for the pose graph also of its final smoothed
 trajectory. 7-Scenes is resolved as ``../shared/data/7scenes_500`` (``LOGOGEO_SHARED_DATA``
@@ -101,7 +102,7 @@ def downscale(frame: Any, factor: int, camera: Any) -> Any:
 
 def run(spec: str, seq: Any, n: int, factor: int, mount: Any, estimate_mount: bool) -> dict[str, Any]:
     name, cfg = parse_spec(spec)
-    if not estimate_mount:
+    if not estimate_mount and name != "implicit":  # the implicit one reads its mount off its camera head
         cfg.setdefault("estimate_mount", False)
     loc = localizers.create(name, **cfg)
     cam = seq.camera if factor == 1 else seq.camera.resized(seq.camera.width // factor, seq.camera.height // factor)
@@ -167,7 +168,7 @@ def sim_sequence(tmp: Path) -> tuple[Any, str]:
 
 
 def table(title: str, rows: list[dict[str, Any]], with_ate: bool, hz: float, with_drift: bool = False) -> str:
-    head = "| localizer | median ms/frame | mean ms | median CPU ms | real-time x at %g Hz | LOST |" % hz
+    head = f"| localizer | median ms/frame | mean ms | median CPU ms | real-time x at {hz:g} Hz | LOST |"
     sep = "|---|---:|---:|---:|---:|---:|"
     if with_ate:
         head += " ATE 0-299 (m) | ATE all (m) | smoothed ATE all (m) |"

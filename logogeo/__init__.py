@@ -46,8 +46,6 @@ def __getattr__(name: str) -> Any:
         value = getattr(importlib.import_module(_EXPORTS[name]), name)
         globals()[name] = value
         return value
-    if name == "Sequence":  # deprecated alias of RGBDSequence (logogeo.io warns)
-        return importlib.import_module("logogeo.io").Sequence
     if name in ("metrics", "io", "lie", "camera", "mount", "trajectory", "alignment", "tum_file"):
         module = importlib.import_module(f"logogeo.{name}")
         globals()[name] = module

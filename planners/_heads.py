@@ -87,7 +87,8 @@ class CosineSchedule:
 class Block(nn.Module):
     """Pre-norm decoder block: self-attention (optional), cross-attention to a memory (optional), MLP."""
 
-    def __init__(self, dim: int, heads: int, self_attn: bool = True, cross: bool = True, mlp_ratio: float = 2.0) -> None:
+    def __init__(self, dim: int, heads: int, self_attn: bool = True, cross: bool = True,
+                 mlp_ratio: float = 2.0) -> None:
         super().__init__()
         self.heads = heads
         self.self_attn = self_attn
@@ -145,7 +146,8 @@ class QueryFuser(nn.Module):
         self.fuse = nn.ModuleList([Block(C, cfg.heads, cross=False) for _ in range(cfg.fuse_layers)])
         self.norm = nn.LayerNorm(C)
 
-    def forward(self, state_memory: torch.Tensor, geometry_memory: torch.Tensor, goal_feat: torch.Tensor) -> torch.Tensor:
+    def forward(self, state_memory: torch.Tensor, geometry_memory: torch.Tensor,
+                goal_feat: torch.Tensor) -> torch.Tensor:
         B = goal_feat.shape[0]
         s = self.state_attn(self.state_q.expand(B, -1, -1), state_memory) + self.type_embed[0]
         g = self.geom_attn(self.geom_q.expand(B, -1, -1), geometry_memory) + self.type_embed[1]
@@ -228,7 +230,8 @@ class PlanningHead(nn.Module):
         self.critic = Critic(cfg)
         self.schedule = CosineSchedule(cfg.diffusion_steps)
 
-    def context(self, state_memory: torch.Tensor, geometry_memory: torch.Tensor, goal_feat: torch.Tensor) -> torch.Tensor:
+    def context(self, state_memory: torch.Tensor, geometry_memory: torch.Tensor,
+                goal_feat: torch.Tensor) -> torch.Tensor:
         return self.fuser(state_memory, geometry_memory, goal_feat)
 
     def losses(self, context: torch.Tensor, actions: torch.Tensor, candidates: torch.Tensor | None = None,
@@ -236,8 +239,10 @@ class PlanningHead(nn.Module):
         """DDPM loss on normalised expert ``actions (B, T, 3)``; critic BCE on ``candidates (B, M, T, 3)``
         (normalised) with soft ``labels (B, M)``."""
         B = actions.shape[0]
-        k = torch.randint(0, self.cfg.diffusion_steps, (B,), generator=generator)
-        eps = torch.randn(actions.shape, generator=generator)
+        # drawn where the generator lives (the CPU for the seeded ones), then moved to the batch's
+        # device: the same draws on every device, and no CPU/CUDA mix in the loss
+        k = torch.randint(0, self.cfg.diffusion_steps, (B,), generator=generator).to(actions.device)
+        eps = torch.randn(actions.shape, generator=generator).to(actions.device)
         xt = self.schedule.add_noise(actions, k, eps)
         out = {"diffusion": F.mse_loss(self.denoiser(xt, k, context), eps)}
         if candidates is not None and labels is not None:
@@ -253,11 +258,11 @@ class PlanningHead(nn.Module):
         """``n`` plans for one context ``(1, L, C)`` by DDIM (eta 0) with the clean sample clipped;
         returns normalised actions ``(n, T, 3)``."""
         cfg = self.cfg
-        ab = self.schedule.alpha_bar
-        x = torch.randn((n, cfg.horizon, 3), generator=generator)
+        ab = self.schedule.alpha_bar.to(context.device)
+        x = torch.randn((n, cfg.horizon, 3), generator=generator).to(context.device)
         levels = self.schedule.ddim_levels(steps or cfg.sample_steps)
         for i, k in enumerate(levels):
-            kk = torch.full((n,), k, dtype=torch.long)
+            kk = torch.full((n,), k, dtype=torch.long, device=context.device)
             eps = self.denoiser(x, kk, context)
             a = ab[k]
             x0 = ((x - (1 - a).sqrt() * eps) / a.sqrt()).clamp(-1.0, 1.0)

@@ -57,3 +57,17 @@ def test_import_logogeo_loads_numpy_only() -> None:
         "assert not bad, f'imported by the core: {bad}'\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True, env=_env(), cwd=ROOT)
+
+
+def test_modules_do_one_thing_and_stay_small() -> None:
+    """No module of logogeo/, localizers/, planners/ or eval/ above 500 lines, except the Lie
+    group kernels (logogeo/lie/) and the procedural scene generator (logogeo/sim/scene.py)."""
+    exempt = ("logogeo/lie/", "logogeo/sim/scene.py")
+    big = {}
+    for top in ("logogeo", "localizers", "planners", "eval"):
+        for path in (ROOT / top).rglob("*.py"):
+            rel = path.relative_to(ROOT).as_posix()
+            n = len(path.read_text().splitlines())
+            if n > 500 and not rel.startswith(exempt):
+                big[rel] = n
+    assert not big, f"modules over 500 lines: {big}"

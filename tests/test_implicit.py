@@ -16,10 +16,14 @@ torch = pytest.importorskip("torch")
 pytest.importorskip("safetensors")
 
 from localizers.implicit.data import DataConfig, WindowCache, build_cache, make_batch, mount_matrix  # noqa: E402
-from logogeo.lie.matrix import xytheta_between as planar_between  # noqa: E402
-from localizers.implicit.model import (ImplicitGeometryModel, ModelConfig, inverse_world_point_transform,  # noqa: E402
-                                       world_point_transform)
+from localizers.implicit.model import (  # noqa: E402
+    ImplicitGeometryModel,
+    ModelConfig,
+    inverse_world_point_transform,
+    world_point_transform,
+)
 from localizers.implicit.preprocess import ray_grid, resize_rgbd  # noqa: E402
+from logogeo.lie.matrix import xytheta_between as planar_between  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ModelConfig(dim=32, heads=2, pairs=1)
@@ -71,7 +75,8 @@ def test_mount_matrix_matches_camera_mount() -> None:
     from logogeo.mount import CameraMount
 
     for h, p in [(0.25, 0.0), (0.75, 0.26), (1.25, 0.52)]:
-        np.testing.assert_allclose(mount_matrix(np.array(h), np.array(p)), CameraMount(h, p).matrix_base_cam, atol=1e-12)
+        np.testing.assert_allclose(mount_matrix(np.array(h), np.array(p)), CameraMount(h, p).matrix_base_cam,
+                                   atol=1e-12)
 
 
 def test_planar_between_matches_se2() -> None:
@@ -135,7 +140,8 @@ def test_model_outputs_and_shapes() -> None:
     assert out["goal"].shape == (2, 2) and out["goal_features"].shape == (2, C)
     assert out["pose_features"].shape == (2, N, C) and out["point_features"].shape == (2, N, P, C)
     R = out["T_L_cam"][..., :3, :3]
-    np.testing.assert_allclose((R.transpose(-1, -2) @ R).detach().numpy(), np.broadcast_to(np.eye(3), R.shape), atol=1e-5)
+    np.testing.assert_allclose((R.transpose(-1, -2) @ R).detach().numpy(), np.broadcast_to(np.eye(3), R.shape),
+                               atol=1e-5)
     assert torch.all(out["chassis"][:, -1] == 0)
     z = torch.linspace(-3, 3, 13)
     np.testing.assert_allclose(inverse_world_point_transform(world_point_transform(z)).numpy(), z.numpy(), atol=1e-5)
@@ -167,7 +173,8 @@ def test_checkpoint_roundtrip_is_safetensors(tmp_path: Path) -> None:
     rgb, depth, rays = _inputs(TINY)
     m.eval()
     with torch.no_grad():
-        np.testing.assert_allclose(m(rgb, depth, rays)["chassis"].numpy(), m2(rgb, depth, rays)["chassis"].numpy(), atol=1e-6)
+        np.testing.assert_allclose(m(rgb, depth, rays)["chassis"].numpy(), m2(rgb, depth, rays)["chassis"].numpy(),
+                                   atol=1e-6)
     assert float(m2.chassis_std[0, 0]) == 0.5  # normalisation statistics travel as tensors
     assert p.read_bytes()[:8] != b"\x80\x02\x8a\x0al\xfc\x9cF"  # not a pickle
 
@@ -200,7 +207,8 @@ def test_training_is_deterministic_and_resumable(tmp_path: Path, cache_dir: Path
 
     st = torch.load(tmp_path / "c" / "last.pt", weights_only=True)  # no pickle of anything but tensors/numbers
     assert st["step"] == 3
-    cfg = TrainConfig(steps=6, minutes=5, batch=4, eval_every=1000, eval_windows=8, model=TINY, data=TINY_DATA, warmup=2)
+    cfg = TrainConfig(steps=6, minutes=5, batch=4, eval_every=1000, eval_windows=8, model=TINY, data=TINY_DATA,
+                      warmup=2)
     st["total_steps"] = 6
     torch.save(st, tmp_path / "c" / "last.pt")
     c = train(cfg, tmp_path / "c", cache_dir, progress=False)
@@ -229,7 +237,8 @@ def test_train_command(tmp_path: Path, cache_dir: Path) -> None:
     app = typer.Typer()
     app.command()(train_localizer)
     res = CliRunner().invoke(app, ["--steps", "2", "--out", str(tmp_path / "cli"), "--data", str(cache_dir),
-                                   "--scenes", "1", "--val-scenes", "1", "--episodes", "1", "--max-frames", "24", "--loop-max-frames", "12",
+                                   "--scenes", "1", "--val-scenes", "1", "--episodes", "1", "--max-frames", "24",
+                                   "--loop-max-frames", "12",
                                    "--batch", "2", "--eval-every", "1000", "--no-goal"])
     # the CLI uses the default model size: the cache is shared, the config key differs only in the model
     assert res.exit_code == 0, res.output
@@ -288,15 +297,13 @@ def test_localizer_protocol(cache_dir: Path) -> None:
     bad = RGBDFrame(timestamp=9.0, rgb=frames[0].rgb, depth=np.zeros_like(frames[0].depth), camera=cam, index=99)
     assert loc.update(bad).status is Status.LOST
     assert loc.update(frames[-1]).status is Status.RECOVERED
-    with pytest.raises(Exception):
+    with pytest.raises(localizers.ConfigError):
         localizers.create("implicit", no_such_option=1)
 
 
-def test_imports_stay_in_their_layer() -> None:
+def test_torch_is_not_imported_by_the_light_modules() -> None:
     code = ("import sys, logogeo, localizers, localizers.base, localizers.implicit; "
             "assert 'torch' not in sys.modules, 'torch imported too early'")
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
-    for f in (ROOT / "localizers" / "implicit").glob("*.py"):
-        text = f.read_text()
-        assert "import planners" not in text and "from planners" not in text, f
-        assert "import eval" not in text and "from eval" not in text, f
+    # the layering itself (no import of planners or eval) is import-linter's contract:
+    # tests/test_architecture.py

@@ -28,7 +28,8 @@ def test_implicit_defaults_say_what_it_does() -> None:
     c = ImplicitConfig()
     c.validate()
     assert c.planar and c.planar_with_estimated_mount  # planar with its estimated mount, by construction
-    ImplicitConfig(estimate_mount=False).validate()  # inherited, accepted (the bench sets it for all)
+    with pytest.raises(ConfigError, match="estimate_mount=False cannot be honoured"):
+        ImplicitConfig(estimate_mount=False).validate()  # inherited; its mount always comes from the model
     assert "estimate_mount" not in ImplicitConfig.__annotations__  # no second, unread copy of the option
 
 

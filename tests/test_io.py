@@ -596,14 +596,14 @@ def test_image_backend_missing_names_what_to_install(monkeypatch):
         images._load_backend.cache_clear()
 
 
-def test_sequence_is_a_deprecated_alias():
+def test_sequence_is_renamed_rgbd_sequence():
     import logogeo
     import logogeo.io
 
-    with pytest.warns(DeprecationWarning, match="RGBDSequence"):
-        assert logogeo.io.Sequence is RGBDSequence
-    with pytest.warns(DeprecationWarning):
-        assert logogeo.Sequence is RGBDSequence
+    with pytest.raises(AttributeError, match="RGBDSequence"):
+        logogeo.io.Sequence  # noqa: B018
+    with pytest.raises(AttributeError):
+        logogeo.Sequence  # noqa: B018
     assert logogeo.RGBDSequence is RGBDSequence and "Sequence" not in logogeo.io.__all__
 
 

@@ -227,16 +227,6 @@ def test_import_is_light() -> None:
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)})
 
 
-def test_layering_no_planner_or_eval_imports() -> None:
-    for path in (ROOT / "localizers").glob("*.py"):
-        text = path.read_text()
-        assert "import planners" not in text and "from planners" not in text, path
-        assert "import eval" not in text and "from eval" not in text, path
-        for lib, home in (("open3d", "open3d_rgbd.py"), ("kiss_icp", "kiss_icp.py"), ("gtsam", "pose_graph.py")):
-            if path.name != home:
-                assert f"import {lib}" not in text and f"from {lib}" not in text, (path, lib)
-
-
 # ------------------------------------------------------------------------------ world frame
 def test_world_frame_with_and_without_mount(arc_frames: list) -> None:
     oracle = localizers.create("oracle")

@@ -1,4 +1,5 @@
-"""``localizers.create("implicit")``: the learned geometry model behind the :class:`~localizers.base.Localizer` protocol.
+"""``localizers.create("implicit")``: the learned geometry model behind the
+:class:`~localizers.base.Localizer` protocol.
 
 Each :meth:`ImplicitLocalizer.update`:
 
@@ -33,10 +34,9 @@ from typing import Any
 
 import numpy as np
 
-from logogeo.lie import SE2
-
 from localizers.base import ConfigError, Estimate, LocalizerConfig, Status, make_config
 from localizers.implicit.odometry import FrameWindow, PlanarOdometry, previous_chassis
+from logogeo.lie import SE2
 
 DEFAULT_CHECKPOINT = Path(__file__).with_name("default.safetensors")
 """The checkpoint shipped inside the package (see docs/implicit.md for how it was trained)."""
@@ -60,7 +60,8 @@ class ImplicitConfig(LocalizerConfig):
             setting either to False is a :class:`ConfigError`.
         estimate_mount: (from :class:`~localizers.base.LocalizerConfig`) the classical trackers'
             ground-plane mount estimate does not apply: the mount is always read off the model's
-            camera head, unless ``use_given_mount``. Either value is accepted and has no effect.
+            camera head, unless ``use_given_mount``. True (the default) is what it does; False
+            cannot be honoured and is a :class:`ConfigError`.
     """
 
     checkpoint: str = ""
@@ -73,6 +74,9 @@ class ImplicitConfig(LocalizerConfig):
         super().validate()
         if self.threads < 0:
             raise ConfigError(f"threads must be >= 0, got {self.threads}")
+        if not self.estimate_mount:
+            raise ConfigError("implicit: estimate_mount=False cannot be honoured: the mount is always read off "
+                              "the model's camera head (use_given_mount=True uses the mount given to reset)")
         for key in ("planar", "planar_with_estimated_mount"):
             if not getattr(self, key):
                 raise ConfigError(f"implicit: {key}=False cannot be honoured: the localizer chains the "
@@ -108,9 +112,9 @@ class ImplicitLocalizer:
     # -- protocol -------------------------------------------------------------------------
     def reset(self, camera: Any, mount: Any = None) -> None:
         """Start a run; ``mount`` is ignored unless ``use_given_mount`` (no calibration is needed)."""
-        from localizers.implicit.preprocess import ray_grid
-
         import torch
+
+        from localizers.implicit.preprocess import ray_grid
 
         cfg = self.model.config
         self.camera = camera
@@ -149,7 +153,8 @@ class ImplicitLocalizer:
                 p0 = self._poses[k0] if not first else self._odometry.pose
                 goal_in = self._odometry.goal_in(self._goal_start, p0)
             with torch.inference_mode():
-                out = self.model(r, d, self._rays, None if goal_in is None else torch.tensor(goal_in[None], dtype=torch.float32))
+                out = self.model(r, d, self._rays,
+                                 None if goal_in is None else torch.tensor(goal_in[None], dtype=torch.float32))
             T_L_cam = out["T_L_cam"][0].double().numpy()
             if first:
                 inc = np.zeros(3)

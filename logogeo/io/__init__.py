@@ -14,15 +14,14 @@
 Image files are read with OpenCV or Pillow, imported on first use (``import logogeo.io``
 imports numpy only).
 
-``Sequence`` is a deprecated alias of :class:`RGBDSequence` (the old name shadowed
-``collections.abc.Sequence``); it warns and will be removed.
+The reader type is :class:`RGBDSequence` (not ``Sequence``, which would shadow
+``collections.abc.Sequence``).
 """
 
 from __future__ import annotations
 
 import inspect
 import os
-import warnings
 from pathlib import Path
 from typing import Any
 
@@ -134,11 +133,6 @@ def read_sequence(path: str | os.PathLike[str], *, layout: str | None = None, **
 
 def __getattr__(name: str) -> Any:
     if name == "Sequence":
-        warnings.warn(
-            "logogeo.io.Sequence is deprecated: use logogeo.io.RGBDSequence (the old name "
-            "shadowed collections.abc.Sequence)",
-            DeprecationWarning,
-            stacklevel=2,
-        )
-        return RGBDSequence
+        raise AttributeError("logogeo.io.Sequence is now logogeo.io.RGBDSequence (the old name "
+                             "shadowed collections.abc.Sequence)")
     raise AttributeError(f"module 'logogeo.io' has no attribute {name!r}")

@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from logogeo.lie.matrix import wrap_angle
 from logogeo.sim.grid import OccupancyGrid, footprint_mask
 
 __all__ = [
@@ -91,7 +92,7 @@ class Primitive:
             yaw += math.pi / 2
         if self.kind == "cylinder":
             yaw = 0.0
-        yaw = math.atan2(math.sin(yaw), math.cos(yaw))
+        yaw = wrap_angle(yaw)
         if self.kind == "box":  # a box is symmetric under a half turn: keep yaw in (-pi/2, pi/2]
             if yaw <= -math.pi / 2 + 1e-9:
                 yaw += math.pi
@@ -334,7 +335,8 @@ class _Builder:
     # ---------------------------------------------------------------- walls
     def wall(self, a: tuple[float, float], b: tuple[float, float], doors: list[tuple[float, float]] = (),
              t: float = 0.12, tex: int | None = None, lintel: bool = True) -> None:
-        """An axis-aligned wall from ``a`` to ``b`` with door gaps ``[(lo, hi)]`` (distances along the wall from ``a``)."""
+        """An axis-aligned wall from ``a`` to ``b`` with door gaps ``[(lo, hi)]`` (distances along the wall
+        from ``a``)."""
         ax, ay = a
         bx, by = b
         L = math.hypot(bx - ax, by - ay)
