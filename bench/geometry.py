@@ -31,7 +31,8 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMEXPR_NUM_THREADS", "VECLIB_MAXIMUM_THREADS"):
+for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMEXPR_NUM_THREADS",
+             "VECLIB_MAXIMUM_THREADS"):
     os.environ[_var] = "1"
 
 import numpy as np  # noqa: E402
@@ -203,7 +204,8 @@ def run(ns: list[int], repeats: int, skip_peers: bool) -> str:
         lines.append("|---|---|---|---|")
         for row in urows:
             ratio = row.get("ratio_vs_open3d")
-            lines.append(f"| {row.get('op', '')} | {row.get('impl', '')} | {row.get('median_ms', float('nan')):.3g} | {'–' if ratio is None else f'{ratio:.2f}'} |")
+            lines.append(f"| {row.get('op', '')} | {row.get('impl', '')} | {row.get('median_ms', float('nan')):.3g} | "
+                         f"{'–' if ratio is None else f'{ratio:.2f}'} |")
     except ImportError as exc:
         all_notes.append(f"bench/unproject_rows.py not importable ({exc}): no unprojection rows")
     if all_notes:
@@ -237,7 +239,8 @@ def layout_study(n: int, repeats: int) -> str:
         "SE3 log": (SE3._k_log, 6, False, 7),
     }
     lines = [f"\n### Storage layout study, N = {n:,} (median of {repeats}, ms)\n",
-             "| kernel | (N, P) batch-last | (P, N) component-first | (P, N) blocked by %d |" % base.CHUNK, "|---|---|---|---|"]
+             f"| kernel | (N, P) batch-last | (P, N) component-first | (P, N) blocked by {base.CHUNK:d} |",
+             "|---|---|---|---|"]
     for name, (kernel, n_out, first_out, p) in cases.items():
         two = kernel.__name__ == "_k_compose"
         la = [last_a[:, :p]] + ([last_b[:, :p]] if two else [])
@@ -265,7 +268,8 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     import platform
 
-    print(f"bench/geometry.py  numpy {np.__version__}  python {platform.python_version()}  {platform.processor() or platform.machine()}")
+    print(f"bench/geometry.py  numpy {np.__version__}  python {platform.python_version()}  "
+          f"{platform.processor() or platform.machine()}")
     print(run(args.n, args.repeats, args.skip_peers))
     if args.layout:
         print(layout_study(max(args.n), args.repeats))

@@ -49,8 +49,16 @@ from torch import nn
 
 from logogeo.checkpoint import read_metadata, save_state_dict
 from logogeo.lie.matrix import xytheta_act, xytheta_between, xytheta_compose
-from planners._heads import Block, CosineSchedule, Critic, Denoiser, HeadConfig, PlanningHead, QueryFuser
-from planners._heads import _chain  # noqa: F401  (re-exported: planners/train.py and the tests use it)
+from planners._heads import (
+    Block,
+    CosineSchedule,
+    Critic,
+    Denoiser,
+    HeadConfig,
+    PlanningHead,
+    QueryFuser,
+    _chain,  # noqa: F401  (re-exported: planners/train.py and the tests use it)
+)
 from planners.base import BasePlanner, ConfigError, Plan, PlannerConfig, PlanStatus
 
 __all__ = [

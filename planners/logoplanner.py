@@ -30,11 +30,10 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-
-from logogeo.lie import SE2
 import torch
 from torch import nn
 
+from logogeo.lie import SE2
 from planners._learned import HeadConfig, LearnedConfig, LearnedPlanner, PlanningHead, goal_token_features
 from planners.base import Plan, PlanStatus
 
@@ -50,7 +49,8 @@ def move_planar(points: np.ndarray, rel: np.ndarray) -> np.ndarray:
 
 
 def patch_points(world_points: torch.Tensor, depth: torch.Tensor, patch: int) -> torch.Tensor:
-    """Mean predicted 3-D point of every patch over its valid pixels: ``(B, H, W, 3)``, ``(B, H, W)`` -> ``(B, P, 3)``."""
+    """Mean predicted 3-D point of every patch over its valid pixels: ``(B, H, W, 3)``, ``(B, H, W)`` ->
+    ``(B, P, 3)``."""
     B, H, W, _ = world_points.shape
     r, c = H // patch, W // patch
     v = (depth > 0).to(world_points.dtype)[..., None]
@@ -61,7 +61,8 @@ def patch_points(world_points: torch.Tensor, depth: torch.Tensor, patch: int) ->
 
 def backbone_features(backbone: nn.Module, rgb: torch.Tensor, depth: torch.Tensor, rays: torch.Tensor,
                       odometry_head: bool = True) -> dict[str, torch.Tensor]:
-    """The backbone's outputs the planner uses, for windows ``rgb (B, N, H, W, 3)`` in [0, 1] and ``depth (B, N, H, W)``.
+    """The backbone's outputs the planner uses, for windows ``rgb (B, N, H, W, 3)`` in [0, 1] and
+    ``depth (B, N, H, W)``.
 
     Returns ``pose_features (B, N, C_b)``, ``point_features (B, P, C_b)`` (last frame),
     ``patch_points (B, P, 3)`` (last frame, metres, current chassis frame) and ``previous (B, 3)``:

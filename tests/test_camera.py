@@ -138,7 +138,7 @@ def test_rays_cached_and_fast() -> None:
     assert cam.rays_as(np.float64).dtype == np.float64
     t0 = time.perf_counter()
     for _ in range(1000):
-        cam.rays
+        cam.rays  # noqa: B018  (deliberate: times the cached property access)
     per_access = (time.perf_counter() - t0) / 1000
     assert per_access < 1e-4  # a cache hit, not a recomputation (~1 ms for this size)
 

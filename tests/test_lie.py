@@ -77,7 +77,8 @@ class Case:
         data = np.ascontiguousarray(np.moveaxis(p, -1, 0)).astype(self.dtype)
         return self.group._wrap(torch.from_numpy(data) if self.backend == "torch" else data)
 
-    def tangent(self, rng: np.random.Generator, shape: tuple[int, ...] | None = None, max_angle: float = math.pi - 1e-6) -> np.ndarray:
+    def tangent(self, rng: np.random.Generator, shape: tuple[int, ...] | None = None,
+                max_angle: float = math.pi - 1e-6) -> np.ndarray:
         """A float64 tangent ``(*shape, k)`` whose angles cover every regime, angle < ``max_angle``."""
         shape = self.shape if shape is None else shape
         k = self.group.tangent_dim
@@ -177,7 +178,8 @@ def test_inverse(case: Case, rng: np.random.Generator) -> None:
 def test_identity(case: Case, rng: np.random.Generator) -> None:
     a = case.element(rng)
     like = a._data
-    e = case.group.identity(case.shape, like=like) if case.backend == "torch" else case.group.identity(case.shape, dtype=case.dtype)
+    e = (case.group.identity(case.shape, like=like) if case.backend == "torch"
+         else case.group.identity(case.shape, dtype=case.dtype))
     assert e.dtype == a.dtype and e.shape == case.shape
     close((e @ a).as_matrix(), mat(a), case.tol, "e a")
     close((a @ e).as_matrix(), mat(a), case.tol, "a e")
@@ -253,7 +255,8 @@ def test_matrix_roundtrip(case: Case, rng: np.random.Generator) -> None:
         case.group.from_matrix(case.arr(M if case.shape else M))
     c = case.group.from_matrix(case.arr(M), project=True)
     R = mat(c)[..., : case.group.space_dim, : case.group.space_dim]
-    close(np.swapaxes(R, -1, -2) @ R, np.broadcast_to(np.eye(case.group.space_dim), R.shape), case.tol * 10, "projected")
+    close(np.swapaxes(R, -1, -2) @ R, np.broadcast_to(np.eye(case.group.space_dim), R.shape), case.tol * 10,
+          "projected")
     close(mat(c), mat(a), 0.1, "projection is near")
 
 
@@ -314,7 +317,8 @@ def test_quaternion_double_cover(case: Case, rng: np.random.Generator) -> None:
     a = case.element(rng)
     q = np_(a.quat_xyzw)
     t = np_(a.translation) if case.group is SE3 else None
-    mk = (lambda q: SO3.from_quat_xyzw(case.arr(q))) if case.group is SO3 else (lambda q: SE3.from_quat_xyzw(case.arr(q), case.arr(t)))
+    mk = ((lambda q: SO3.from_quat_xyzw(case.arr(q))) if case.group is SO3
+          else (lambda q: SE3.from_quat_xyzw(case.arr(q), case.arr(t))))
     b, c = mk(q), mk(-q)
     close(c.as_matrix(), mat(b), case.tol * 10, "-q is the same rotation")
     close(c.log(), np_(b.log()), case.tol * 100, "log(-q) == log(q)")
@@ -322,7 +326,8 @@ def test_quaternion_double_cover(case: Case, rng: np.random.Generator) -> None:
 
 
 # ----------------------------------------------------------------------------- edge cases
-EDGE_ANGLES = [0.0, 1e-12, 1e-10, 1e-8, 1e-6, 1e-4, 5e-3, 1e-2, 2e-2, 0.5, 3.0, math.pi - 1e-3, math.pi - 1e-6, math.pi - 1e-7]
+EDGE_ANGLES = [0.0, 1e-12, 1e-10, 1e-8, 1e-6, 1e-4, 5e-3, 1e-2, 2e-2, 0.5, 3.0,
+               math.pi - 1e-3, math.pi - 1e-6, math.pi - 1e-7]
 
 
 def _mp_expm_se3(xi: np.ndarray) -> np.ndarray:
@@ -373,7 +378,8 @@ def test_se3_left_jacobian_series() -> None:
 @pytest.mark.parametrize("dtype", DTYPES)
 @pytest.mark.parametrize("theta", EDGE_ANGLES + [math.pi])
 def test_rotation_edge_angles(group: type, dtype: str, theta: float) -> None:
-    axis = np.array([[1.0, 0, 0], [0, 0, 1.0], [0.48, -0.6, 0.64]]) if group is SO3 else np.array([[1.0], [-1.0], [1.0]])
+    axis = (np.array([[1.0, 0, 0], [0, 0, 1.0], [0.48, -0.6, 0.64]]) if group is SO3
+            else np.array([[1.0], [-1.0], [1.0]]))
     w = (axis / np.linalg.norm(axis, axis=-1, keepdims=True) * theta).astype(dtype)
     g = group.exp(w)
     th = np.linalg.norm(w.astype(np.float64), axis=-1)
@@ -420,7 +426,8 @@ def test_conventions_against_scipy() -> None:
     # to_planar reads yaw of the ZYX decomposition
     Tp = SE3.from_rotation_translation(SO3.from_ypr(0.7, 0.2, -0.1), np.array([1.0, 2.0, 3.0]))
     close(Tp.to_planar().xytheta, [1.0, 2.0, 0.7], 1e-12, "to_planar")
-    close(SE2.from_xytheta(1.0, 2.0, 0.7).as_matrix(), [[math.cos(0.7), -math.sin(0.7), 1], [math.sin(0.7), math.cos(0.7), 2], [0, 0, 1]], 1e-15, "SE2 matrix")
+    close(SE2.from_xytheta(1.0, 2.0, 0.7).as_matrix(),
+          [[math.cos(0.7), -math.sin(0.7), 1], [math.sin(0.7), math.cos(0.7), 2], [0, 0, 1]], 1e-15, "SE2 matrix")
 
 
 def test_so3_left_jacobian_finite_differences() -> None:
@@ -483,7 +490,8 @@ def test_errors() -> None:
 
 
 def test_import_does_not_import_torch() -> None:
-    code = "import sys, logogeo.lie, logogeo; from logogeo import SE3; SE3.exp([0.1]*6).log(); assert 'torch' not in sys.modules"
+    code = ("import sys, logogeo.lie, logogeo; from logogeo import SE3; SE3.exp([0.1]*6).log(); "
+            "assert 'torch' not in sys.modules")
     subprocess.run([sys.executable, "-c", code], check=True)
 
 

@@ -15,8 +15,6 @@ import os
 from pathlib import Path
 from typing import Any
 
-import torch
-
 from localizers.implicit.localizer import DEFAULT_CHECKPOINT
 from localizers.implicit.model import ImplicitGeometryModel, ModelConfig
 from logogeo.checkpoint import read_metadata, save_state_dict
@@ -26,12 +24,14 @@ __all__ = ["save_weights", "load_model", "read_metadata", "DEFAULT_CHECKPOINT", 
 FORMAT = "logogeo-implicit/1"
 
 
-def save_weights(model: ImplicitGeometryModel, path: str | os.PathLike[str], extra: dict[str, Any] | None = None) -> Path:
+def save_weights(model: ImplicitGeometryModel, path: str | os.PathLike[str],
+                 extra: dict[str, Any] | None = None) -> Path:
     """Write ``model``'s state (parameters and persistent buffers) to ``path`` atomically."""
     return save_state_dict(model, path, {"format": FORMAT, "model_config": model.config.to_json(), **(extra or {})})
 
 
-def load_model(path: str | os.PathLike[str] | None = None, device: str = "cpu") -> tuple[ImplicitGeometryModel, dict[str, Any]]:
+def load_model(path: str | os.PathLike[str] | None = None,
+               device: str = "cpu") -> tuple[ImplicitGeometryModel, dict[str, Any]]:
     """Load a checkpoint (default: the shipped one); returns ``(model in eval mode, metadata)``."""
     from safetensors.torch import load_file
 

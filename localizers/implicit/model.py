@@ -172,7 +172,8 @@ def inverse_world_point_transform(p: torch.Tensor) -> torch.Tensor:
     return torch.sign(p) * torch.log1p(p.abs())
 
 
-def _rope_tables(rows: torch.Tensor, cols: torch.Tensor, head_dim: int, base: float = 100.0) -> tuple[torch.Tensor, torch.Tensor]:
+def _rope_tables(rows: torch.Tensor, cols: torch.Tensor, head_dim: int,
+                 base: float = 100.0) -> tuple[torch.Tensor, torch.Tensor]:
     """cos/sin tables ``(T, head_dim/2)`` for 2-D RoPE: half the pairs rotate with the row, half with the column."""
     q = head_dim // 4
     freqs = base ** (-torch.arange(q, dtype=torch.float32) / q)
@@ -369,17 +370,18 @@ def _selftest() -> None:  # pragma: no cover - manual timing helper
     d = torch.rand(B, N, 60, 80) * 4
     rays = torch.zeros(60, 80, 2)
     opt = torch.optim.AdamW(m.parameters(), 1e-3)
-    for i in range(6):
+    for _i in range(6):
         t0 = time.perf_counter()
         out = m(rgb, d, rays)
-        loss = sum(v.float().pow(2).mean() for k, v in out.items() if k in ("chassis_norm", "cam_t_norm", "local_points"))
+        loss = sum(v.float().pow(2).mean() for k, v in out.items()
+                   if k in ("chassis_norm", "cam_t_norm", "local_points"))
         opt.zero_grad()
         loss.backward()
         opt.step()
         print("step", time.perf_counter() - t0)
     m.eval()
     with torch.no_grad():
-        for i in range(5):
+        for _i in range(5):
             t0 = time.perf_counter()
             m(rgb[:1], d[:1], rays)
             print("infer", time.perf_counter() - t0)

@@ -328,7 +328,8 @@ class LieGroup(abc.ABC):
         """``self @ other`` (broadcasting batch shapes)."""
         xp = namespace(self._data, other._data)
         k = self._k_compose
-        return type(self)._wrap(run_kernel(xp, lambda a, b: k(xp, a, b), [(self._data, True), (other._data, True)], self.param_dim, True))
+        return type(self)._wrap(run_kernel(xp, lambda a, b: k(xp, a, b), [(self._data, True), (other._data, True)],
+                                           self.param_dim, True))
 
     def inverse(self: G) -> G:
         """The group inverse."""
@@ -388,7 +389,8 @@ class LieGroup(abc.ABC):
         """``self.inverse() @ other``: ``other`` expressed in ``self``'s frame (manif's ⊖)."""
         xp = namespace(self._data, other._data)
         ki, kc = self._k_inverse, self._k_compose
-        return type(self)._wrap(run_kernel(xp, lambda a, b: kc(xp, ki(xp, a), b), [(self._data, True), (other._data, True)], self.param_dim, True))
+        return type(self)._wrap(run_kernel(xp, lambda a, b: kc(xp, ki(xp, a), b),
+                                           [(self._data, True), (other._data, True)], self.param_dim, True))
 
     def interpolate(self: G, other: G, t: Any) -> G:
         """Geodesic interpolation ``self @ exp(t * log(self^-1 @ other))``; t=0 -> self, 1 -> other.
@@ -474,7 +476,8 @@ class SOBase(LieGroup):
 
     @classmethod
     @abc.abstractmethod
-    def sample_uniform(cls, rng: Any = None, shape: int | Sequence[int] = (), dtype: Any = None, like: Array | None = None) -> Any: ...
+    def sample_uniform(cls, rng: Any = None, shape: int | Sequence[int] = (), dtype: Any = None,
+                       like: Array | None = None) -> Any: ...
 
 
 def default_atol(dtype: Any) -> float:
@@ -487,7 +490,8 @@ def draw(rng: Any, kind: str, shape: tuple[int, ...], dtype: Any, like: Array | 
     if rng is not None and type(rng).__module__.startswith("torch"):
         import torch
 
-        xp, dt, device = resolve_dtype(dtype if dtype is not None else (like.dtype if like is not None else torch.float64), like)
+        xp, dt, device = resolve_dtype(
+            dtype if dtype is not None else (like.dtype if like is not None else torch.float64), like)
         if kind == "normal":
             return torch.randn(shape, generator=rng, dtype=dt, device=rng.device).to(device)
         return (torch.rand(shape, generator=rng, dtype=dt, device=rng.device) * 2 - 1).to(device)
@@ -529,7 +533,8 @@ class SEBase(LieGroup):
     def from_rotation_translation(cls, rotation: SOBase, translation: Array) -> Any:
         """From a rotation element and a translation ``(..., n)`` (batch shapes broadcast)."""
         if not isinstance(rotation, cls.Rot):
-            raise TypeError(f"{cls.__name__}.from_rotation_translation: expected a {cls.Rot.__name__}, got {type(rotation).__name__}")
+            raise TypeError(f"{cls.__name__}.from_rotation_translation: expected a {cls.Rot.__name__}, "
+                            f"got {type(rotation).__name__}")
         xp = namespace(rotation._data, translation)
         _, t = as_float_array(translation, f"{cls.__name__} translation", xp=xp)
         check_last_dim(t, cls.space_dim, f"{cls.__name__}.from_rotation_translation(translation)")
@@ -563,12 +568,14 @@ class SEBase(LieGroup):
                 expect = xp.asarray([0.0] * n + [1.0], dtype=M.dtype, device=device_of(M))
                 err = max_abs(xp, M[..., n, :] - expect)
             if err > tol:
-                raise ValueError(f"{cls.__name__}.from_matrix: last row must be [0 ... 0 1] (max deviation {err:.3g} > atol {tol:.3g}); pass project=True to ignore it")
+                raise ValueError(f"{cls.__name__}.from_matrix: last row must be [0 ... 0 1] (max deviation {err:.3g} "
+                                 f"> atol {tol:.3g}); pass project=True to ignore it")
         rot = cls.Rot.from_matrix(M[..., :n, :n], project=project, atol=atol)
         return cls.from_rotation_translation(rot, M[..., :n, n])
 
     @classmethod
-    def sample_uniform(cls, rng: Any = None, shape: int | Sequence[int] = (), dtype: Any = None, like: Array | None = None) -> Any:
+    def sample_uniform(cls, rng: Any = None, shape: int | Sequence[int] = (), dtype: Any = None,
+                       like: Array | None = None) -> Any:
         """Uniform rotation (Haar measure) and translation uniform in ``[-1, 1)^n``."""
         if rng is None or isinstance(rng, int):
             rng = np.random.default_rng(rng)

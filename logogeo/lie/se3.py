@@ -43,7 +43,8 @@ class SE3(SEBase):
     def _with_translation(cls, rot: SO3, translation: Array | None) -> SE3:
         if translation is None:
             xp = namespace(rot._data)
-            translation = xp.zeros((*rot.shape, 3), dtype=rot.dtype, device=None if xp.__name__ == "numpy" else rot._data.device)
+            translation = xp.zeros((*rot.shape, 3), dtype=rot.dtype,
+                                   device=None if xp.__name__ == "numpy" else rot._data.device)
         else:
             xp = namespace(rot._data, translation)
             _, t = as_float_array(translation, "SE3 translation", xp=xp)

@@ -47,7 +47,8 @@ def half_cot(xp: Any, c: Array, s: Array) -> tuple[Array, Array]:
     num = xp.where(pos, 1.0 + c, s)
     den = xp.where(pos, s, 1.0 - c)
     den = xp.where(small, 1.0, den)
-    alpha = xp.where(small, 1.0 - t2 * (1.0 / 12.0) - t2 * t2 * (1.0 / 720.0) - t2 * t2 * t2 * (1.0 / 30240.0), 0.5 * theta * num / den)
+    alpha = xp.where(small, 1.0 - t2 * (1.0 / 12.0) - t2 * t2 * (1.0 / 720.0) - t2 * t2 * t2 * (1.0 / 30240.0),
+                     0.5 * theta * num / den)
     return theta, alpha
 
 
@@ -87,7 +88,8 @@ class SO2(SOBase):
                     max_abs(xp, r00 * r00 + r10 * r10 - 1.0),
                 )
                 if err > tol:
-                    raise ValueError(f"SO2.from_matrix: not a rotation matrix (deviation {err:.3g} > atol {tol:.3g}); pass project=True to project onto SO(2)")
+                    raise ValueError(f"SO2.from_matrix: not a rotation matrix (deviation {err:.3g} > atol {tol:.3g}); "
+                                     "pass project=True to project onto SO(2)")
         n2 = c * c + s * s
         if math.prod(R.shape) and bool(xp.any(n2 < 1e-24)):
             raise ValueError("SO2.from_matrix: cannot project a (near) zero matrix")
@@ -95,7 +97,8 @@ class SO2(SOBase):
         return cls._from_comps(xp, [c * inv, s * inv])
 
     @classmethod
-    def sample_uniform(cls, rng: Any = None, shape: int | Sequence[int] = (), dtype: Any = None, like: Array | None = None) -> SO2:
+    def sample_uniform(cls, rng: Any = None, shape: int | Sequence[int] = (), dtype: Any = None,
+                       like: Array | None = None) -> SO2:
         """Angles uniform in ``[-pi, pi)``."""
         shape = (shape,) if isinstance(shape, int) else tuple(shape)
         u = draw(rng, "uniform", shape, dtype, like)

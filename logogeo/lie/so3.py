@@ -191,7 +191,8 @@ class SO3(SOBase):
             det_err = max_abs(xp, xp.linalg.det(R) - 1.0)
             if err > tol or det_err > tol:
                 raise ValueError(
-                    f"SO3.from_matrix: not a rotation matrix (max |R^T R - I| = {err:.3g}, max |det R - 1| = {det_err:.3g}, atol {tol:.3g}); pass project=True to project onto SO(3)"
+                    f"SO3.from_matrix: not a rotation matrix (max |R^T R - I| = {err:.3g}, "
+                    f"max |det R - 1| = {det_err:.3g}, atol {tol:.3g}); pass project=True to project onto SO(3)"
                 )
         return cls._from_comps(xp, cls._k_from_matrix(xp, R))
 
@@ -222,7 +223,8 @@ class SO3(SOBase):
         return [qi * inv for qi in q]
 
     @classmethod
-    def sample_uniform(cls, rng: Any = None, shape: int | Sequence[int] = (), dtype: Any = None, like: Array | None = None) -> SO3:
+    def sample_uniform(cls, rng: Any = None, shape: int | Sequence[int] = (), dtype: Any = None,
+                       like: Array | None = None) -> SO3:
         """Rotations uniform in the Haar measure (normalised Gaussian quaternions).
 
         ``rng``: a ``numpy.random.Generator``, a seed, ``None``, or a ``torch.Generator``.
@@ -335,7 +337,8 @@ class SO3(SOBase):
         A = 2.0 * k * k
         B = xp.where(
             theta2 < _SMALL,
-            1.0 / 6.0 - theta2 * (1.0 / 120.0) + theta2 * theta2 * (1.0 / 5040.0) - theta2 * theta2 * theta2 * (1.0 / 362880.0),
+            1.0 / 6.0 - theta2 * (1.0 / 120.0) + theta2 * theta2 * (1.0 / 5040.0)
+            - theta2 * theta2 * theta2 * (1.0 / 362880.0),
             (1.0 - 2.0 * k * c) / safe,
         )
         wv = _cross(xp, omega, v)

@@ -61,8 +61,17 @@ if TYPE_CHECKING:  # pragma: no cover
     from logogeo.sim.episode import Episode, EpisodeError, navigation_grid, sample_episode
     from logogeo.sim.grid import OccupancyGrid
     from logogeo.sim.noise import kinect_sigma, noisy_odometry
-    from logogeo.sim.planning import (PlannedPath, TimedPath, geodesic_from, plan_path, shortcut, shortest_path,
-                                      smooth, time_parameterize, unicycle)
+    from logogeo.sim.planning import (
+        PlannedPath,
+        TimedPath,
+        geodesic_from,
+        plan_path,
+        shortcut,
+        shortest_path,
+        smooth,
+        time_parameterize,
+        unicycle,
+    )
     from logogeo.sim.scene import FAMILIES, LAYOUTS, Primitive, Scene, SceneOptions, make_scene
     from logogeo.sim.world import World, compile_scene
 

@@ -124,7 +124,8 @@ def _node(grid: OccupancyGrid, xy: np.ndarray) -> int:
 
 
 def geodesic_from(grid: OccupancyGrid, start_xy: np.ndarray) -> np.ndarray:
-    """Geodesic (8-connected grid path) distance in metres from ``start_xy`` to every cell, ``(ny, nx)``; inf where unreachable."""
+    """Geodesic (8-connected grid path) distance in metres from ``start_xy`` to every cell, ``(ny, nx)``; inf where
+    unreachable."""
     G = grid_graph(grid, clearance_weight=0.0)
     d = dijkstra(G, directed=True, indices=_node(grid, start_xy))
     return d.reshape(grid.shape)

@@ -219,7 +219,8 @@ class World:
         mujoco.mj_camlight(self.model, data)
 
     def set_pose(self, pose: np.ndarray) -> bool:
-        """Teleport the robot to the SE2 pose ``(x, y, theta)`` (array or ``logogeo.lie.SE2``); returns whether it collides there."""
+        """Teleport the robot to the SE2 pose ``(x, y, theta)`` (array or ``logogeo.lie.SE2``); returns whether it
+        collides there."""
         pose = _as_xytheta(pose)
         self._pose = pose.copy()
         self._write_pose(self.data, pose)
@@ -275,7 +276,8 @@ class World:
         return bool(self._contacts(d))
 
     def clearance(self, pose: np.ndarray, distmax: float = 1.0) -> float:
-        """Distance (metres) from the robot cylinder at ``pose`` to the nearest solid geom (``mj_geomDistance``), capped at ``distmax``."""
+        """Distance (metres) from the robot cylinder at ``pose`` to the nearest solid geom (``mj_geomDistance``),
+        capped at ``distmax``."""
         d = self._qdata
         self._write_pose(d, _as_xytheta(pose))
         mujoco.mj_kinematics(self.model, d)
