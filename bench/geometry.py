@@ -25,9 +25,7 @@ from __future__ import annotations
 
 import argparse
 import os
-import statistics
 import sys
-import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -41,6 +39,8 @@ _ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(_ROOT))
 sys.path.insert(0, str(_ROOT / "bench"))
 
+from unproject_rows import _times_ms  # noqa: E402  (the bench folder is on sys.path)
+
 from logogeo.lie import SE3  # noqa: E402
 
 OPS = ("compose", "inverse", "act", "exp", "log")
@@ -49,15 +49,7 @@ BASELINE = "numpy 4x4"
 
 def _time(fns: dict[str, Callable[[], object]], repeats: int) -> dict[str, float]:
     """Median wall time (ms) per function, interleaved round-robin after one warm-up each."""
-    for fn in fns.values():
-        fn()
-    times: dict[str, list[float]] = {k: [] for k in fns}
-    for _ in range(max(1, repeats)):
-        for name, fn in fns.items():
-            t0 = time.perf_counter()
-            fn()
-            times[name].append(time.perf_counter() - t0)
-    return {k: 1e3 * statistics.median(v) for k, v in times.items()}
+    return {k: median for k, (median, _) in _times_ms(fns, repeats).items()}
 
 
 def _implementations(n: int, skip_peers: bool) -> tuple[dict[str, dict[str, Callable[[], object]]], list[str]]:

@@ -28,14 +28,14 @@ _ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(_ROOT))
 
 
-def _frames(family: str, n: int) -> tuple[list, list, object, object, np.ndarray]:
-    """The first ``n`` consecutive frames of bench/planners.py's episode, with oracle estimates."""
+def _bench_planners():
+    """bench/planners.py as a module (its episode frames and its timing loop)."""
     import importlib.util
 
     spec = importlib.util.spec_from_file_location("bench_planners", Path(__file__).with_name("planners.py"))
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
-    return module._frames(family, n, consecutive=True)
+    return module
 
 
 class _Timer:
@@ -64,9 +64,11 @@ def main(argv: list[str] | None = None) -> str:
     ap.add_argument("--frames", type=int, default=40)
     ap.add_argument("--repeats", type=int, default=2)
     args = ap.parse_args(argv)
+    bench = _bench_planners()
     rows = []
     for fam in args.families:
-        frames, ests, cam, mount, goal = _frames(fam, args.frames)
+        # the first frames in a row of bench/planners.py's episode, with oracle estimates
+        frames, ests, cam, mount, goal = bench._frames(fam, args.frames, consecutive=True)
         for name in args.planners:
             p = planners.create(name, threads=1)
             head = p.model.head
@@ -78,16 +80,13 @@ def main(argv: list[str] | None = None) -> str:
             if name == "logoplanner":
                 bbt = _Timer(p._features)
                 p._features = bbt
-            ms: list[float] = []
-            for _ in range(args.repeats):
-                p.reset(cam, mount, goal)
-                for t in (enc, smp, crt) + ((bbt,) if bbt else ()):
+            timers = (enc, smp, crt) + ((bbt,) if bbt else ())
+
+            def mark_warm_up(timers: tuple[_Timer, ...] = timers) -> None:
+                for t in timers:
                     t.ms.append(np.nan)  # marks the warm-up call
-                for k, (f, e) in enumerate(zip(frames, ests, strict=True)):
-                    t0 = time.perf_counter()
-                    p.plan(f, e)
-                    if k:
-                        ms.append((time.perf_counter() - t0) * 1e3)
+
+            ms = bench._plan_ms(p, frames, ests, cam, mount, goal, args.repeats, on_reset=mark_warm_up)
 
             def med(t: _Timer | None) -> float | None:
                 if t is None:

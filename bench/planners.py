@@ -15,6 +15,7 @@ import argparse
 import os
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMEXPR_NUM_THREADS"):
@@ -54,6 +55,23 @@ def _frames(family: str, n: int, consecutive: bool = False) -> tuple[list, list,
     return frames, ests, world.camera, mount, ep.to_start_frame(ep.goal)
 
 
+def _plan_ms(planner, frames: list, ests: list, camera, mount, goal: np.ndarray, repeats: int,
+             on_reset: Callable[[], None] | None = None) -> list[float]:
+    """Milliseconds of each ``planner.plan`` call, the frames in order, over ``repeats`` runs (each after
+    ``planner.reset`` and then ``on_reset``); the first call of each run is a warm-up and not counted."""
+    ms: list[float] = []
+    for _ in range(repeats):
+        planner.reset(camera, mount, goal)
+        if on_reset is not None:
+            on_reset()
+        for k, (f, e) in enumerate(zip(frames, ests, strict=True)):
+            t0 = time.perf_counter()
+            planner.plan(f, e)
+            if k:
+                ms.append((time.perf_counter() - t0) * 1e3)
+    return ms
+
+
 def main(argv: list[str] | None = None) -> str:
     import planners
     from eval.results import markdown_table
@@ -69,14 +87,7 @@ def main(argv: list[str] | None = None) -> str:
         frames, ests, cam, mount, goal = _frames(fam, args.frames)
         for name in args.planners:
             p = planners.create(name)
-            ms: list[float] = []
-            for _ in range(args.repeats):
-                p.reset(cam, mount, goal)
-                for k, (f, e) in enumerate(zip(frames, ests, strict=True)):
-                    t0 = time.perf_counter()
-                    p.plan(f, e)
-                    if k:
-                        ms.append((time.perf_counter() - t0) * 1e3)
+            ms = _plan_ms(p, frames, ests, cam, mount, goal, args.repeats)
             n = getattr(p, "n", None)
             rows.append({"planner": name, "family": fam, "calls": len(ms), "median": float(np.median(ms)),
                          "p10": float(np.percentile(ms, 10)), "p90": float(np.percentile(ms, 90)),

@@ -39,7 +39,7 @@ from typing import TYPE_CHECKING, Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
-from logogeo.config import ConfigError, make_config
+from logogeo.config import ConfigError, check_min, make_config
 from logogeo.lie import SE3
 from logogeo.lie.matrix import flatten, orthonormalize, rigid_inverse, rotation_angle
 from logogeo.registry import Registry
@@ -165,8 +165,7 @@ class LocalizerConfig:
         """Raise :class:`ConfigError` for out-of-range values (subclasses extend this)."""
         if not 0.0 <= self.min_valid_fraction <= 1.0:
             raise ConfigError(f"min_valid_fraction must be in [0, 1], got {self.min_valid_fraction}")
-        if self.max_step_translation <= 0 or self.max_step_rotation <= 0:
-            raise ConfigError("max_step_translation and max_step_rotation must be positive")
+        check_min(self, 0, "max_step_translation", "max_step_rotation", strict=True)
 
 
 # ---------------------------------------------------------------------------------- skeleton

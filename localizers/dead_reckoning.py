@@ -33,8 +33,9 @@ from typing import Any
 
 import numpy as np
 
-from localizers.base import ConfigError, LocalizerConfig, RegistrationFailed, TrackingLocalizer
+from localizers.base import LocalizerConfig, RegistrationFailed, TrackingLocalizer
 from localizers.oracle import frame_pose
+from logogeo.config import check_min
 from logogeo.lie import SO3
 from logogeo.lie.matrix import planar_matrix, planar_of, rigid_inverse, rotation_angle
 
@@ -66,9 +67,7 @@ class DeadReckoningConfig(LocalizerConfig):
 
     def validate(self) -> None:
         super().validate()
-        for k in ("trans_noise_per_m", "rot_noise_per_rad", "rot_noise_per_m"):
-            if getattr(self, k) < 0:
-                raise ConfigError(f"{k} must be >= 0, got {getattr(self, k)}")
+        check_min(self, 0, "trans_noise_per_m", "rot_noise_per_rad", "rot_noise_per_m")
 
 
 def perturb_increment(T_rel: np.ndarray, cfg: DeadReckoningConfig, rng: np.random.Generator,

@@ -36,6 +36,7 @@ import numpy as np
 
 from localizers.base import ConfigError
 from localizers.oracle import OracleConfig, OracleLocalizer
+from logogeo.config import check_min
 from logogeo.lie import SO3
 from logogeo.lie.matrix import flatten, planar_matrix, rigid_inverse
 
@@ -61,8 +62,7 @@ class DriftedConfig(OracleConfig):
         super().validate()
         if not (self.strength_pct >= 0 and math.isfinite(self.strength_pct)):
             raise ConfigError(f"strength_pct must be a finite number >= 0, got {self.strength_pct}")
-        if not self.rot_deg_per_pct >= 0:
-            raise ConfigError(f"rot_deg_per_pct must be >= 0, got {self.rot_deg_per_pct}")
+        check_min(self, 0, "rot_deg_per_pct")
 
 
 class DriftedLocalizer(OracleLocalizer):

@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from localizers.base import ConfigError, LocalizerConfig, RegistrationFailed, TrackingLocalizer
+from logogeo.config import check_min
 from logogeo.lie.matrix import rigid_inverse
 
 __all__ = ["KissICPConfig", "KissICPLocalizer"]
@@ -63,12 +64,11 @@ class KissICPConfig(LocalizerConfig):
 
     def validate(self) -> None:
         super().validate()
-        if self.voxel_size <= 0:
-            raise ConfigError(f"voxel_size must be positive, got {self.voxel_size}")
+        check_min(self, 0, "voxel_size", strict=True)
         if not 0 <= self.min_range < self.max_range:
             raise ConfigError(f"need 0 <= min_range < max_range, got {self.min_range}, {self.max_range}")
-        if self.pixel_stride < 0 or self.max_num_iterations < 1:
-            raise ConfigError("pixel_stride must be >= 0 and max_num_iterations >= 1")
+        check_min(self, 0, "pixel_stride")
+        check_min(self, 1, "max_num_iterations")
 
 
 class KissICPLocalizer(TrackingLocalizer):

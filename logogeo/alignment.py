@@ -154,18 +154,23 @@ def align(
     return Aligned(moved, T, float(s))
 
 
-def _check_pair(ref: Trajectory, est: Trajectory) -> None:
+def _check_kinds(ref: Trajectory, est: Trajectory) -> None:
+    """TypeError unless ``ref`` and ``est`` are both SE3 or both SE2 :class:`~logogeo.trajectory.Trajectory`."""
     from logogeo.trajectory import Trajectory
 
     for name, tr in (("ref", ref), ("est", est)):
         if not isinstance(tr, Trajectory):
-            raise TypeError(f"{name} must be a Trajectory, got {type(tr).__name__}")
+            raise TypeError(f"{name} must be a logogeo Trajectory, got {type(tr).__name__}")
     if ref.is_planar != est.is_planar:
         raise TypeError(
             "ref and est must both be SE3 or both SE2 trajectories "
             f"(got {'SE2' if ref.is_planar else 'SE3'} and {'SE2' if est.is_planar else 'SE3'}); "
             "use Trajectory.to_planar() or to_se3()"
         )
+
+
+def _check_pair(ref: Trajectory, est: Trajectory) -> None:
+    _check_kinds(ref, est)
     if len(ref) != len(est):
         raise ValueError(
             f"ref and est must be associated (equal lengths), got {len(ref)} and {len(est)}; "

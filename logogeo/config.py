@@ -16,13 +16,25 @@ from typing import Any, TypeVar
 
 import numpy as np
 
-__all__ = ["ConfigError", "check_type", "make_config"]
+__all__ = ["ConfigError", "check_min", "check_type", "make_config"]
 
 C = TypeVar("C")
 
 
 class ConfigError(ValueError):
     """An unknown key or a wrongly typed or out-of-range value in a configuration."""
+
+
+def check_min(cfg: Any, minimum: float, *names: str, strict: bool = False) -> None:
+    """Raise :class:`ConfigError` for the first field of ``cfg`` in ``names`` below ``minimum`` (or NaN).
+
+    For a ``validate()``: ``check_min(self, 1, "samples")`` needs ``samples >= 1``; ``strict=True``
+    needs ``> minimum``. The message names the field, the bound and the value.
+    """
+    for name in names:
+        value = getattr(cfg, name)
+        if not (value > minimum if strict else value >= minimum):
+            raise ConfigError(f"{name} must be {'>' if strict else '>='} {minimum}, got {value}")
 
 
 def check_type(cls: type, name: str, value: Any, hint: Any) -> Any:

@@ -123,14 +123,7 @@ def _prepare(
     align: str,
     n_align: int | None = None,
 ) -> tuple[Trajectory, Trajectory]:
-    for name, tr in (("ref", ref), ("est", est)):
-        if not isinstance(tr, Trajectory):
-            raise TypeError(f"{name} must be a logogeo Trajectory, got {type(tr).__name__}")
-    if ref.is_planar != est.is_planar:
-        raise TypeError(
-            "ref and est must both be SE3 or both SE2 trajectories; "
-            "use Trajectory.to_planar() (or to_se3()) on one of them"
-        )
+    _alignment._check_kinds(ref, est)
     if associate:
         ref, est = _traj.associate(ref, est, max_diff=max_diff, offset=offset)
     elif len(ref) != len(est):

@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -48,6 +49,7 @@ import torch
 from torch import nn
 
 from logogeo.checkpoint import read_metadata, save_state_dict
+from logogeo.config import check_min
 from logogeo.lie.matrix import xytheta_act, xytheta_between, xytheta_compose
 from planners._heads import (
     Block,
@@ -59,7 +61,7 @@ from planners._heads import (
     QueryFuser,
     _chain,  # noqa: F401  (re-exported: planners/train.py and the tests use it)
 )
-from planners.base import BasePlanner, ConfigError, Plan, PlannerConfig, PlanStatus
+from planners.base import BasePlanner, Plan, PlannerConfig, PlanStatus
 
 __all__ = [
     "HeadConfig", "CosineSchedule", "Block", "QueryFuser", "Denoiser", "Critic", "PlanningHead",
@@ -186,10 +188,8 @@ class LearnedConfig(PlannerConfig):
 
     def validate(self) -> None:
         super().validate()
-        if self.samples < 1:
-            raise ConfigError(f"samples must be >= 1, got {self.samples}")
-        if self.sample_steps < 0 or self.threads < 0:
-            raise ConfigError("sample_steps and threads must be >= 0")
+        check_min(self, 1, "samples")
+        check_min(self, 0, "sample_steps", "threads")
 
 
 class LearnedPlanner(BasePlanner):
@@ -212,6 +212,15 @@ class LearnedPlanner(BasePlanner):
         if c.threads > 0:
             torch.set_num_threads(c.threads)
         return load_checkpoint(self.weights_file({"checkpoint": c.checkpoint}), self.variant)
+
+    def _load_model(self, build: Callable[[dict[str, Any]], nn.Module]) -> None:
+        """Set ``self.meta`` to the checkpoint's metadata and ``self.model`` to ``build(metadata)`` with the
+        checkpoint's weights (strict: every state-dict name must match), in eval mode."""
+        state, meta = self._load()
+        self.meta = meta
+        self.model = build(meta)
+        self.model.load_state_dict(state, strict=True)
+        self.model.eval()
 
     def _reset(self) -> None:
         c: LearnedConfig = self.config  # type: ignore[assignment]

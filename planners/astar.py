@@ -55,6 +55,7 @@ import numpy as np
 from scipy import ndimage
 from scipy.sparse.csgraph import dijkstra
 
+from logogeo.config import check_min
 from logogeo.lie.matrix import rigid_inverse
 from logogeo.sim.lattice import GridLattice, clearance_factor, trace_path
 from planners.base import BasePlanner, ConfigError, Plan, PlannerConfig, PlanStatus
@@ -117,18 +118,14 @@ class AStarConfig(PlannerConfig):
 
     def validate(self) -> None:
         super().validate()
-        if self.history < 1:
-            raise ConfigError(f"history must be >= 1 frame, got {self.history}")
-        if self.resolution <= 0 or self.half_size <= 2 * self.resolution:
-            raise ConfigError("resolution must be > 0 and half_size larger than two cells")
+        check_min(self, 1, "history", "pixel_stride", "min_hits")
+        check_min(self, 0, "resolution", "max_range", "waypoint_spacing", "clearance_pref", strict=True)
+        check_min(self, 0, "robot_radius", "inflation_margin")
+        if self.half_size <= 2 * self.resolution:
+            raise ConfigError(f"half_size must be larger than two cells (2 * resolution = {2 * self.resolution}), "
+                              f"got {self.half_size}")
         if not self.z_min < self.z_max:
             raise ConfigError(f"z_min ({self.z_min}) must be below z_max ({self.z_max})")
-        if self.pixel_stride < 1 or self.min_hits < 1:
-            raise ConfigError("pixel_stride and min_hits must be >= 1")
-        if self.robot_radius < 0 or self.inflation_margin < 0 or self.max_range <= 0:
-            raise ConfigError("robot_radius and inflation_margin must be >= 0, max_range > 0")
-        if self.waypoint_spacing <= 0 or self.clearance_pref <= 0:
-            raise ConfigError("waypoint_spacing and clearance_pref must be > 0")
 
 
 class LocalMap:

@@ -41,7 +41,7 @@ from typing import TYPE_CHECKING, Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
-from logogeo.config import ConfigError, make_config
+from logogeo.config import ConfigError, check_min, make_config
 from logogeo.registry import Registry
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -173,8 +173,7 @@ class PlannerConfig:
 
     def validate(self) -> None:
         """Raise :class:`ConfigError` for out-of-range values (subclasses extend this)."""
-        if not self.goal_tolerance >= 0:
-            raise ConfigError(f"goal_tolerance must be >= 0, got {self.goal_tolerance}")
+        check_min(self, 0, "goal_tolerance")
 
 
 # ---------------------------------------------------------------------------------- base class

@@ -192,11 +192,8 @@ class DiffusionPlanner(LearnedPlanner):
 
     def __init__(self, config: DiffusionConfig | dict[str, Any] | None = None, **overrides: Any) -> None:
         super().__init__(config, **overrides)
-        state, meta = self._load()
-        self.meta = meta
-        self.model = DiffusionModel(HeadConfig.from_dict(meta["head"]), GeometryConfig.from_dict(meta["geometry"]))
-        self.model.load_state_dict(state, strict=True)
-        self.model.eval()
+        self._load_model(lambda meta: DiffusionModel(HeadConfig.from_dict(meta["head"]),
+                                                     GeometryConfig.from_dict(meta["geometry"])))
         self.geometry = self.model.geometry
         self._hist: deque[tuple[np.ndarray, np.ndarray, np.ndarray]] = deque(maxlen=32)
         self._reset()

@@ -148,14 +148,10 @@ class LoGoPlanner(LearnedPlanner):
         from localizers.implicit.model import ModelConfig
 
         super().__init__(config, **overrides)
-        state, meta = self._load()
-        self.meta = meta
-        bcfg = meta["backbone_config"]
-        self.model = LoGoModel(HeadConfig.from_dict(meta["head"]), ModelConfig(**bcfg),
-                               memory=tuple(meta.get("memory", (0,))))
-        self.model.load_state_dict(state, strict=True)
-        self.model.eval()
-        self.odometry_head = bool(meta.get("backbone_heads", {}).get("odometry", True))
+        self._load_model(lambda meta: LoGoModel(HeadConfig.from_dict(meta["head"]),
+                                                ModelConfig(**meta["backbone_config"]),
+                                                memory=tuple(meta.get("memory", (0,)))))
+        self.odometry_head = bool(self.meta.get("backbone_heads", {}).get("odometry", True))
         self._reset()
 
     def _reset(self) -> None:

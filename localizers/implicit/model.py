@@ -44,6 +44,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from logogeo.config import check_min
+
 __all__ = ["ModelConfig", "ImplicitGeometryModel", "rotation_6d_to_matrix", "world_point_transform",
            "inverse_world_point_transform"]
 
@@ -80,8 +82,7 @@ class ModelConfig:
             raise ValueError(f"patch {self.patch} must divide the input size {self.width}x{self.height}")
         if self.dim % self.heads or (self.dim // self.heads) % 4:
             raise ValueError("dim / heads must be a multiple of 4 (2-D rotary embeddings)")
-        if self.window < 2:
-            raise ValueError("window must be >= 2")
+        check_min(self, 2, "window")  # a ConfigError, i.e. a ValueError
 
     @property
     def grid(self) -> tuple[int, int]:
