@@ -13,6 +13,7 @@ environment variable ``LOGOGEO_IMAGE_BACKEND`` (``cv2`` or ``pil``) forces one o
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from functools import cache
 from pathlib import Path
 from typing import Any
@@ -65,6 +66,37 @@ def _check_file(path: Path) -> None:
         raise FileNotFoundError(f"image file not found: {path}")
 
 
+def _cv2_imread(path: Path, what: str) -> np.ndarray:
+    """The image as stored (OpenCV, ``IMREAD_UNCHANGED``); OSError ``"cannot decode <what> <path>"``."""
+    cv2 = _load_backend("cv2")
+    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise OSError(f"cannot decode {what} {path}")
+    return img
+
+
+def _decode(path: Path, what: str, from_pil: Callable[[Any], np.ndarray]) -> tuple[str, np.ndarray]:
+    """``(backend name, array)`` of an existing image file: OpenCV's as stored, or ``from_pil`` of
+    the open Pillow image; FileNotFoundError or OSError naming ``what`` and the file."""
+    _check_file(path)
+    name = backend()
+    if name == "cv2":
+        return name, _cv2_imread(path, what)
+    Image = _load_backend("pil")
+    try:
+        with Image.open(path) as im:
+            return name, from_pil(im)
+    except OSError as exc:
+        raise OSError(f"cannot decode {what} {path}: {exc}") from exc
+
+
+def _pil_rgb(im: Any) -> np.ndarray:
+    if im.mode in ("I;16", "I;16B", "I;16L", "I"):
+        raw = np.asarray(im)
+        return np.repeat((raw.astype(np.uint32) >> 8).astype(np.uint8)[:, :, None], 3, 2)
+    return np.asarray(im.convert("RGB"))
+
+
 def read_rgb(path: str | os.PathLike[str]) -> np.ndarray:
     """Read a colour image (JPEG, PNG, ...) as an ``(H, W, 3)`` ``uint8`` RGB array.
 
@@ -72,13 +104,9 @@ def read_rgb(path: str | os.PathLike[str]) -> np.ndarray:
     PNGs are reduced to 8 bits (most significant byte).
     """
     path = Path(path)
-    _check_file(path)
-    name = backend()
+    name, img = _decode(path, "image", _pil_rgb)
     if name == "cv2":
         cv2 = _load_backend("cv2")
-        img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-        if img is None:
-            raise OSError(f"cannot decode image {path}")
         if img.ndim == 3 and img.shape[2] == 4:
             img = cv2.cvtColor(img, cv2.COLOR_BGRA2RGB)
         elif img.ndim == 3 and img.shape[2] == 3:
@@ -87,17 +115,6 @@ def read_rgb(path: str | os.PathLike[str]) -> np.ndarray:
             img = np.repeat(img[:, :, None], 3, axis=2)
         else:
             raise OSError(f"{path}: unsupported image layout with shape {img.shape}")
-    else:
-        Image = _load_backend("pil")
-        try:
-            with Image.open(path) as im:
-                if im.mode in ("I;16", "I;16B", "I;16L", "I"):
-                    raw = np.asarray(im)
-                    img = np.repeat((raw.astype(np.uint32) >> 8).astype(np.uint8)[:, :, None], 3, 2)
-                else:
-                    img = np.asarray(im.convert("RGB"))
-        except OSError as exc:
-            raise OSError(f"cannot decode image {path}: {exc}") from exc
     if img.dtype == np.uint16:
         img = (img >> 8).astype(np.uint8)
     if img.dtype != np.uint8:
@@ -112,20 +129,8 @@ def read_depth_raw(path: str | os.PathLike[str]) -> np.ndarray:
     16-bit grey PNG.
     """
     path = Path(path)
-    _check_file(path)
-    name = backend()
-    if name == "cv2":
-        cv2 = _load_backend("cv2")
-        img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-        if img is None:
-            raise OSError(f"cannot decode depth image {path}")
-    else:
-        Image = _load_backend("pil")
-        try:
-            with Image.open(path) as im:
-                img = np.asarray(im)
-        except OSError as exc:
-            raise OSError(f"cannot decode depth image {path}: {exc}") from exc
+    name, img = _decode(path, "depth image", np.asarray)
+    if name != "cv2":
         if img.dtype in (np.int32, np.uint32) and img.ndim == 2:
             if img.size and (img.min() < 0 or img.max() > 65535):
                 raise ValueError(f"{path}: depth values outside the 16-bit range")
@@ -184,8 +189,6 @@ def image_size(path: str | os.PathLike[str]) -> tuple[int, int]:
                 return int(im.size[0]), int(im.size[1])
         except OSError as exc:
             raise OSError(f"cannot read the header of image {path}: {exc}") from exc
-    cv2 = _load_backend(backend())
-    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    if img is None:
-        raise OSError(f"cannot decode image {path}")
+    backend()  # the ImportError / ValueError of an unusable backend; past it, the backend is OpenCV
+    img = _cv2_imread(path, "image")
     return int(img.shape[1]), int(img.shape[0])

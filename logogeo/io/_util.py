@@ -1,15 +1,69 @@
-"""Small helpers shared by the readers (private): list files, timestamp association, pose checks."""
+"""Small helpers shared by the readers (private): folder and file checks, numbered frame files,
+list files, timestamp association, pose checks, JSON, intrinsics."""
 
 from __future__ import annotations
 
 import json
 import math
+import os
+import re
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .frames import SequenceError
+from .frames import SequenceError, check_files_exist
+
+
+def sequence_folder(path: str | os.PathLike[str], what: str) -> Path:
+    """``path`` as a Path; FileNotFoundError ``"<what> folder not found: <path>"`` if it is no folder."""
+    folder = Path(path)
+    if not folder.is_dir():
+        raise FileNotFoundError(f"{what} folder not found: {folder}")
+    return folder
+
+
+def check_fps(fps: float) -> None:
+    """ValueError unless ``fps`` (the rate of synthesised timestamps) is positive."""
+    if not (fps > 0):
+        raise ValueError(f"fps must be positive, got {fps}")
+
+
+def require_files(folder: Path, names: Iterable[str], what: str) -> None:
+    """SequenceError ``"<folder>: <what>: <name> is missing"`` for the first of ``names`` that is
+    not a file in ``folder``."""
+    for name in names:
+        if not (folder / name).is_file():
+            raise SequenceError(f"{folder}: {what}: {name} is missing")
+
+
+def numbered_files(folder: Path, pattern: re.Pattern[str], what: str) -> dict[int, Path]:
+    """The files of ``folder`` whose name matches ``pattern``, by the frame number in its first
+    group (empty if ``folder`` is not a folder); SequenceError when two files share a number."""
+    found: dict[int, Path] = {}
+    if not folder.is_dir():
+        return found
+    for entry in os.scandir(folder):
+        m = pattern.match(entry.name)
+        if m and entry.is_file():
+            n = int(m.group(1))
+            if n in found:
+                raise SequenceError(f"{folder}: two {what} for frame {n}: {found[n].name}, {entry.name}")
+            found[n] = Path(entry.path)
+    return found
+
+
+def numbered_frames(
+    colors: dict[int, Path], depth_file: Callable[[int], Path], folder: Path
+) -> tuple[list[int], list[Path], list[Path]]:
+    """``(frame numbers, colour files, depth files)`` in frame-number order, from the colour files
+    by number and the depth file of a number; FileNotFoundError naming missing depth files."""
+    numbers = sorted(colors)
+    rgb_files = [colors[n] for n in numbers]
+    depth_files = [depth_file(n) for n in numbers]
+    check_files_exist(depth_files, "depth image", folder)
+    return numbers, rgb_files, depth_files
 
 
 def read_list_file(path: Path) -> tuple[np.ndarray, list[str]]:
@@ -117,6 +171,34 @@ def load_json(path: Path) -> Any:
         return json.loads(text)
     except json.JSONDecodeError as exc:
         raise SequenceError(f"{path}: invalid JSON at line {exc.lineno} column {exc.colno}: {exc.msg}") from None
+
+
+def load_json_object(path: Path) -> dict[str, Any]:
+    """:func:`load_json` of a file that must hold a JSON object at the top level."""
+    data = load_json(path)
+    if not isinstance(data, dict):
+        raise SequenceError(f"{path}: expected a JSON object at the top level")
+    return data
+
+
+def require_keys(data: dict[str, Any], keys: Iterable[str], where: str) -> None:
+    """SequenceError ``"<where>: missing key '<key>'"`` for the first of ``keys`` not in ``data``."""
+    for key in keys:
+        if key not in data:
+            raise SequenceError(f"{where}: missing key {key!r}")
+
+
+def camera_at_size(
+    intrinsics: tuple[float, float, float, float], width: int, height: int, native: tuple[int, int] = (640, 480)
+) -> Any:
+    """A PinholeCamera with published ``(fx, fy, cx, cy)`` at the ``native`` size, resized to
+    ``width x height`` where that differs."""
+    from logogeo.camera import PinholeCamera
+
+    cam = PinholeCamera(*intrinsics, *native)
+    if (width, height) != native:
+        cam = cam.resized(width, height)
+    return cam
 
 
 def camera_from_intrinsics(value: Any, width: int | None, height: int | None, where: str) -> Any:

@@ -35,8 +35,19 @@ import numpy as np
 
 from logogeo.lie.matrix import rigid_inverse
 
-from ._util import camera_from_intrinsics, check_camera_option, check_pose_matrices, load_json
-from .frames import FileSequence, SequenceError, check_files_exist
+from ._util import (
+    camera_from_intrinsics,
+    check_camera_option,
+    check_fps,
+    check_pose_matrices,
+    load_json_object,
+    numbered_files,
+    numbered_frames,
+    require_files,
+    require_keys,
+    sequence_folder,
+)
+from .frames import FileSequence, SequenceError
 
 if TYPE_CHECKING:  # pragma: no cover
     from logogeo.camera import PinholeCamera
@@ -49,20 +60,6 @@ INTERNDATA_DEPTH_SCALE = 10000.0
 
 _NUM_RE = re.compile(r"^(\d+)\.(jpg|jpeg|png)$", re.IGNORECASE)
 _KNOWN_KEYS = ("camera_trajectory", "camera_intrinsic", "camera_extrinsic", "timestamps")
-
-
-def _numbered(folder: Path, exts: tuple[str, ...]) -> dict[int, Path]:
-    found: dict[int, Path] = {}
-    if not folder.is_dir():
-        return found
-    for entry in os.scandir(folder):
-        m = _NUM_RE.match(entry.name)
-        if m and m.group(2).lower() in exts and entry.is_file():
-            n = int(m.group(1))
-            if n in found:
-                raise SequenceError(f"{folder}: two images for frame {n}: {found[n].name}, {entry.name}")
-            found[n] = Path(entry.path)
-    return found
 
 
 def is_interndata(folder: Path) -> bool:
@@ -152,31 +149,20 @@ def read_interndata(
     ``extrinsic_convention`` (what ``camera_extrinsic`` was read as), ``T_cam_base`` (a 4x4
     list, when there is an extrinsic) and ``data_json`` (the other keys of data.json).
     """
-    folder = Path(path)
-    if not folder.is_dir():
-        raise FileNotFoundError(f"InternData-N1 folder not found: {folder}")
+    folder = sequence_folder(path, "InternData-N1")
     check_camera_option(camera)
     if extrinsic not in ("auto", "T_cam_base", "T_base_cam"):
         raise ValueError(f"extrinsic must be 'auto', 'T_cam_base' or 'T_base_cam', got {extrinsic!r}")
-    if not (fps > 0):
-        raise ValueError(f"fps must be positive, got {fps}")
+    check_fps(fps)
     json_path = folder / "data.json"
-    if not json_path.is_file():
-        raise SequenceError(f"{folder}: not an InternData-N1 folder: data.json is missing")
-    data = load_json(json_path)
-    if not isinstance(data, dict):
-        raise SequenceError(f"{json_path}: expected a JSON object at the top level")
-    for key in ("camera_trajectory", "camera_intrinsic"):
-        if key not in data:
-            raise SequenceError(f"{json_path}: missing key {key!r}")
+    require_files(folder, ("data.json",), "not an InternData-N1 folder")
+    data = load_json_object(json_path)
+    require_keys(data, ("camera_trajectory", "camera_intrinsic"), str(json_path))
 
-    colors = _numbered(folder / "rgb", ("jpg", "jpeg", "png"))
+    colors = numbered_files(folder / "rgb", _NUM_RE, "images")
     if not colors:
         raise SequenceError(f"{folder}: no colour images rgb/<n>.jpg")
-    numbers = sorted(colors)
-    rgb_files = [colors[n] for n in numbers]
-    depth_files = [folder / "depth" / f"{n}.png" for n in numbers]
-    check_files_exist(depth_files, "depth image", folder)
+    numbers, rgb_files, depth_files = numbered_frames(colors, lambda n: folder / "depth" / f"{n}.png", folder)
 
     mats = _trajectory_matrices(data["camera_trajectory"], str(json_path))
     if numbers[-1] >= mats.shape[0]:

@@ -57,7 +57,14 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 
 from ._sidecar import camera_dict, format_sidecar, sidecar_fields
-from ._util import camera_from_intrinsics, check_camera_option, load_json
+from ._util import (
+    camera_from_intrinsics,
+    check_camera_option,
+    load_json_object,
+    require_files,
+    require_keys,
+    sequence_folder,
+)
 from .frames import FileSequence, RGBDFrame, SequenceError
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -262,16 +269,11 @@ def read_project(
         camera: intrinsics override (default: the sidecar's camera).
         name: name override (default: the sidecar's name).
     """
-    folder = Path(path)
-    if not folder.is_dir():
-        raise FileNotFoundError(f"sequence folder not found: {folder}")
+    folder = sequence_folder(path, "sequence")
     check_camera_option(camera)
     side_path = folder / SIDECAR_NAME
-    if not side_path.is_file():
-        raise SequenceError(f"{folder}: not a logogeo sequence: {SIDECAR_NAME} is missing")
-    side = load_json(side_path)
-    if not isinstance(side, dict):
-        raise SequenceError(f"{side_path}: expected a JSON object at the top level")
+    require_files(folder, (SIDECAR_NAME,), "not a logogeo sequence")
+    side = load_json_object(side_path)
     if side.get("format") != SIDECAR_FORMAT:
         raise SequenceError(f"{side_path}: 'format' must be {SIDECAR_FORMAT!r}, got {side.get('format')!r}")
     version = side.get("version")
@@ -279,12 +281,8 @@ def read_project(
         raise SequenceError(
             f"{side_path}: unsupported sidecar version {version!r} (this logogeo reads up to {SIDECAR_VERSION})"
         )
-    for key in ("camera", "depth_scale", "num_frames"):
-        if key not in side:
-            raise SequenceError(f"{side_path}: missing key {key!r}")
-    for required in ("rgb.txt", "depth.txt"):
-        if not (folder / required).is_file():
-            raise SequenceError(f"{folder}: incomplete logogeo sequence: {required} is missing")
+    require_keys(side, ("camera", "depth_scale", "num_frames"), str(side_path))
+    require_files(folder, ("rgb.txt", "depth.txt"), "incomplete logogeo sequence")
     if camera is None:
         cam_value = side["camera"]
         if not isinstance(cam_value, dict) or "width" not in cam_value or "height" not in cam_value:

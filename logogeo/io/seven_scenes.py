@@ -24,7 +24,16 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ._util import camera_from_intrinsics, check_camera_option, check_pose_matrices
+from ._util import (
+    camera_at_size,
+    camera_from_intrinsics,
+    check_camera_option,
+    check_fps,
+    check_pose_matrices,
+    numbered_files,
+    numbered_frames,
+    sequence_folder,
+)
 from .frames import FileSequence, SequenceError, check_files_exist
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -39,18 +48,6 @@ SEVEN_SCENES_INTRINSICS = (585.0, 585.0, 320.0, 240.0)
 """(fx, fy, cx, cy) at 640x480, used where ``camera-intrinsics.txt`` is absent."""
 
 _COLOR_RE = re.compile(r"^frame-(\d+)\.color\.(png|jpg|jpeg)$", re.IGNORECASE)
-
-
-def _color_files(folder: Path) -> dict[int, Path]:
-    found: dict[int, Path] = {}
-    for entry in os.scandir(folder):
-        m = _COLOR_RE.match(entry.name)
-        if m and entry.is_file():
-            num = int(m.group(1))
-            if num in found:
-                raise SequenceError(f"{folder}: two colour images for frame {num}: {found[num].name}, {entry.name}")
-            found[num] = Path(entry.path)
-    return found
 
 
 def is_seven_scenes(folder: Path) -> bool:
@@ -92,20 +89,14 @@ def read_seven_scenes(
     Frames are sorted by frame number. ``meta`` holds ``layout="7scenes"``, ``depth_scale``,
     ``frame_numbers`` and ``camera_source`` (``"file"``, ``"default"`` or ``"option"``).
     """
-    folder = Path(path)
-    if not folder.is_dir():
-        raise FileNotFoundError(f"7-Scenes folder not found: {folder}")
+    folder = sequence_folder(path, "7-Scenes")
     check_camera_option(camera)
-    if not (fps > 0):
-        raise ValueError(f"fps must be positive, got {fps}")
-    colors = _color_files(folder)
+    check_fps(fps)
+    colors = numbered_files(folder, _COLOR_RE, "colour images")
     if not colors:
         raise SequenceError(f"{folder}: not a 7-Scenes folder: no frame-XXXXXX.color.png/.jpg files")
-    numbers = sorted(colors)
-    rgb_files = [colors[n] for n in numbers]
-    depth_files = [folder / f"frame-{n:06d}.depth.png" for n in numbers]
+    numbers, rgb_files, depth_files = numbered_frames(colors, lambda n: folder / f"frame-{n:06d}.depth.png", folder)
     pose_files = [folder / f"frame-{n:06d}.pose.txt" for n in numbers]
-    check_files_exist(depth_files, "depth image", folder)
 
     have_pose = [p.is_file() for p in pose_files]
     poses = None
@@ -124,11 +115,7 @@ def read_seven_scenes(
             camera = camera_from_intrinsics(_read_matrix(k_path, (3, 3)), width, height, str(k_path))
             source = "file"
         else:
-            from logogeo.camera import PinholeCamera
-
-            camera = PinholeCamera(*SEVEN_SCENES_INTRINSICS, 640, 480)
-            if (width, height) != (640, 480):
-                camera = camera.resized(width, height)
+            camera = camera_at_size(SEVEN_SCENES_INTRINSICS, width, height)
             source = "default"
     else:
         source = "option"

@@ -29,7 +29,14 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ._util import associate_timestamps, check_camera_option, read_list_file
+from ._util import (
+    associate_timestamps,
+    camera_at_size,
+    check_camera_option,
+    read_list_file,
+    require_files,
+    sequence_folder,
+)
 from .frames import FileSequence, SequenceError, check_files_exist
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -61,15 +68,10 @@ def freiburg_sensor(name: str) -> int | None:
 
 def freiburg_camera(name_or_sensor: str | int | None, width: int = 640, height: int = 480) -> PinholeCamera:
     """The TUM calibration for a sensor number or a folder name, resized to ``width x height``."""
-    from logogeo.camera import PinholeCamera
-
     sensor = freiburg_sensor(name_or_sensor) if isinstance(name_or_sensor, str) else name_or_sensor
     if sensor not in FREIBURG_INTRINSICS:
         raise ValueError(f"unknown Freiburg sensor {sensor!r}: expected 1, 2 or 3")
-    cam = PinholeCamera(*FREIBURG_INTRINSICS[sensor], 640, 480)
-    if (width, height) != (640, 480):
-        cam = cam.resized(width, height)
-    return cam
+    return camera_at_size(FREIBURG_INTRINSICS[sensor], width, height)
 
 
 def _sorted_entries(ts: np.ndarray, names: list[str]) -> tuple[np.ndarray, list[str]]:
@@ -190,12 +192,8 @@ def read_tum_rgbd(
     ``camera_source`` (``"freiburg"``, ``"default"`` or ``"option"``), the associated file names,
     ``unmatched_rgb`` and ``groundtruth_poses`` (lines in groundtruth.txt).
     """
-    folder = Path(path)
-    if not folder.is_dir():
-        raise FileNotFoundError(f"TUM RGB-D folder not found: {folder}")
-    for required in ("rgb.txt", "depth.txt"):
-        if not (folder / required).is_file():
-            raise SequenceError(f"{folder}: not a TUM RGB-D folder: {required} is missing")
+    folder = sequence_folder(path, "TUM RGB-D")
+    require_files(folder, ("rgb.txt", "depth.txt"), "not a TUM RGB-D folder")
     check_camera_option(camera)
     sensor = freiburg_sensor(folder.resolve().name)
     extra: dict[str, Any] = {"sensor": sensor}
