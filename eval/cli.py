@@ -40,9 +40,36 @@ def _register() -> None:
 _register()
 
 
-def main() -> None:
-    """Entry point of the ``logogeo`` console script."""
-    app()
+def _base(name: str) -> type[BaseException]:
+    """click's ``ClickException`` / ``UsageError`` (typer may vendor click: found through BadParameter)."""
+    return next(c for c in typer.BadParameter.__mro__ if c.__name__ == name)
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Entry point of the ``logogeo`` console script.
+
+    A usage error (a bad option value, a missing or unreadable input, a malformed config: exit code
+    2) is printed as one line, ``Error: <what and how to fix it> (see 'logogeo <command> --help')``,
+    without a traceback and without the usage box.
+    """
+    import sys
+
+    click_error, usage_error = _base("ClickException"), _base("UsageError")
+    try:
+        code = app(args=argv, prog_name="logogeo", standalone_mode=False)
+    except typer.Abort:
+        typer.echo("Aborted!", err=True)
+        sys.exit(1)
+    except click_error as exc:
+        if type(exc).__name__ == "NoArgsIsHelpError":  # bare `logogeo`: the help
+            exc.show()  # type: ignore[attr-defined]
+            sys.exit(2)
+        where = getattr(getattr(exc, "ctx", None), "command_path", None)
+        hint = f" (see '{where} --help')" if where and isinstance(exc, usage_error) else ""
+        message = " ".join(exc.format_message().split())  # type: ignore[attr-defined]  # one line
+        typer.echo(f"Error: {message}{hint}", err=True)
+        sys.exit(getattr(exc, "exit_code", 1))
+    sys.exit(code if isinstance(code, int) else 0)
 
 
 if __name__ == "__main__":  # pragma: no cover

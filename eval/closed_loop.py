@@ -187,7 +187,7 @@ class EpisodeRunner:
             frame = RGBDFrame(timestamp=k * dt, rgb=rgb, depth=depth, camera=cam, T_world_cam=world.T_world_cam,
                               index=k)
             est = loc.update(frame)
-            tr.lost += int(est.status.name == "LOST")
+            tr.lost += int(not est.ok)  # LOST, or any status that is not a confident estimate
             tr.loc_ms.append(est.seconds * 1e3)
             plan = planner.plan(frame, est)
             tr.plan_ms.append(plan.seconds * 1e3)
@@ -219,7 +219,6 @@ class EpisodeRunner:
 
     def _row(self, job: NavJob, scene: Any, ep: Any, mount: Any, drift: float | None, tr: _Trace) -> dict[str, Any]:
         """The episode row (``wall_s`` is added by :meth:`run`)."""
-        spec = job.episode
         goal_w = np.asarray(ep.goal, float)
         dt = 1.0 / self._world.limits.rate
         P = np.array(tr.poses)
@@ -230,8 +229,7 @@ class EpisodeRunner:
         if tr.est_xy:
             final_err = float(np.hypot(*(tr.est_xy[-1] - P[len(tr.est_xy) - 1, :2])))
         return {
-            "planner": job.planner, "localizer": job.localizer, "family": spec.family, "scene": spec.scene,
-            "pair": spec.pair, "weights": job.weights, "seed": spec.seed, "scene_seed": int(scene.seed),
+            **job.fields(), "status": "ok", "scene_seed": int(scene.seed),
             "layout": scene.layout,
             "drift_pct": drift, "mount_height_m": mount.height, "mount_pitch_deg": math.degrees(mount.pitch),
             "geodesic_m": float(ep.geodesic), "euclidean_m": float(np.hypot(*(ep.start[:2] - goal_w))),

@@ -16,9 +16,16 @@ Per sequence and localizer it reports (``results.json`` / ``results.csv`` rows):
   percent of the distance and degrees per metre (:func:`logogeo.metrics.drift`);
 - ``final_drift_m`` / ``final_drift_pct``: the end-point error with the first poses coinciding;
 - ``ms_per_frame`` (mean update time), ``realtime_factor`` (frame period / update time),
-  ``lost_frames``.
+  ``lost_frames`` (frames whose estimate is not ``ok``: LOST, or any low-confidence status).
 
-Rows are written atomically as each job finishes; a rerun with the same ``--out`` resumes.
+Rows are written atomically as each job finishes; a rerun with the same ``--out`` resumes. A row's
+key (:data:`RESUME_KEY`) holds everything that changes its figures: the results schema
+(:data:`eval.results.RESULTS_SCHEMA`), the sequence's resolved path and a digest of its frame list,
+camera, mount, sidecar and ground truth (:func:`sequence_digest`), ``--max-frames``,
+``--bad-frames``, the localizer, its options and its weights' digest; rows of an older key scheme
+are rerun. A job that raises, or whose localizer was lost on more than half of the frames, leaves a
+failure row (``status`` "failed", the error, no metrics) that counts against the localizer in the
+summary; a rerun retries it only with ``--retry-failed``.
 Estimated trajectories are written in TUM format (readable by evo) under ``trajectories/``, and
 plots under ``plots/``: top-down trajectories (over the occupancy map for embedded sequences)
 and the position error along the travelled distance.
@@ -38,15 +45,24 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import typer
 
-from eval.engines import pending, run_jobs
-from eval.options import bad_parameter, load_name_configs, split_names
-from eval.results import ResultsTable, markdown_table
+from eval.engines import check_engine, pending, run_jobs
+from eval.options import (
+    bad_parameter,
+    check_config_names,
+    check_configs,
+    load_name_configs,
+    output_folder,
+    report_failures,
+    require_names,
+)
+from eval.results import FAILED, RESULTS_SCHEMA, ResultsTable, failure_row, is_failed, markdown_table
 from logogeo.config import ConfigError
 
 if TYPE_CHECKING:
     from logogeo.io import RGBDSequence
 
-__all__ = ["DriftJob", "run_job", "run_study", "default_sequences", "drift_command", "COLUMNS"]
+__all__ = ["DriftJob", "run_job", "run_study", "default_sequences", "drift_command", "COLUMNS", "RESUME_KEY",
+           "BAD_FRAMES", "sequence_digest"]
 
 COLUMNS: list[tuple[str, str, str]] = [
     ("sequence", "sequence", ""),
@@ -61,10 +77,16 @@ COLUMNS: list[tuple[str, str, str]] = [
     ("ms_per_frame", "ms/frame", ".1f"),
     ("realtime_factor", "× real time", ".1f"),
     ("lost_frames", "lost", "d"),
+    ("status", "status", ""),
 ]
 
-RESUME_KEY = ("sequence", "localizer", "config", "weights")
-"""The fields that identify a drift job in ``results.json``."""
+RESUME_KEY = ("schema", "sequence", "sequence_path", "sequence_digest", "max_frames", "bad_frames", "localizer",
+              "config", "weights")
+"""The fields that identify a drift job in ``results.json``: everything that changes its figures."""
+
+BAD_FRAMES = ("raise", "lost")
+"""``--bad-frames``: a corrupt or unreadable image stops the job (raise), or reaches the localizer as a
+frame it reports LOST (lost; the reader's skip mode)."""
 
 DEFAULT_LOCALIZERS = ("oracle", "dead-reckoning", "open3d-rgbd", "kiss-icp", "pose-graph", "implicit")
 
@@ -79,6 +101,65 @@ class DriftJob:
     max_frames: int | None = None
     config: tuple[tuple[str, Any], ...] = ()
     weights: str | None = None  # digest of a learned localizer's checkpoint (part of the resume key)
+    sequence_digest: str | None = None  # :func:`sequence_digest` of the sequence when the study was planned
+    bad_frames: str = "raise"
+
+    def fields(self) -> dict[str, Any]:
+        """The row fields that name the job: its key (:data:`RESUME_KEY`) and nothing else."""
+        return {"schema": RESULTS_SCHEMA, "sequence": self.name, "sequence_path": str(self.sequence),
+                "sequence_digest": self.sequence_digest, "max_frames": self.max_frames,
+                "bad_frames": self.bad_frames, "localizer": self.localizer, "config": _config_text(self.config),
+                "weights": self.weights}
+
+    @property
+    def key(self) -> tuple[Any, ...]:
+        """The resume key (:data:`RESUME_KEY`)."""
+        f = self.fields()
+        return tuple(f[k] for k in RESUME_KEY)
+
+
+def open_sequence(path: str | os.PathLike[str], bad_frames: str = "raise") -> RGBDSequence:
+    """``logogeo.read_sequence(path)``, with the reader's skip mode for ``bad_frames="lost"``.
+
+    Raises ConfigError for an unknown ``bad_frames`` or a reader without the skip mode.
+    """
+    from logogeo import read_sequence
+
+    if bad_frames not in BAD_FRAMES:
+        raise ConfigError(f"--bad-frames must be one of {', '.join(BAD_FRAMES)}, got {bad_frames!r}")
+    if bad_frames == "raise":
+        return read_sequence(path)
+    try:
+        return read_sequence(path, bad_frames=bad_frames)
+    except TypeError as exc:
+        if "bad_frames" not in str(exc):
+            raise
+        raise ConfigError(f"--bad-frames {bad_frames}: the reader of {path} has no skip mode; "
+                          "use --bad-frames raise") from None
+
+
+def sequence_digest(seq: RGBDSequence) -> str:
+    """A digest of what a sequence gives a localizer, cheap to compute: the frame file names, the
+    timestamps, the camera, the mount, the ``logogeo.json`` sidecar and the ground-truth poses
+    (not the image bytes). Two datasets in folders of one name, or a dataset edited in place, differ."""
+    import hashlib
+
+    h = hashlib.sha1()
+    h.update(repr((len(seq), seq.meta.get("layout"), repr(seq.camera), repr(seq.mount))).encode())
+    h.update(np.ascontiguousarray(seq.timestamps, dtype=np.float64).tobytes())
+    files = getattr(seq, "files", None)
+    if callable(files):
+        for i in range(len(seq)):
+            rgb, depth = files(i)
+            h.update(f"{Path(rgb).name}|{Path(depth).name}\n".encode())
+    gt = seq.groundtruth
+    if gt is not None:
+        h.update(np.ascontiguousarray(gt.timestamps, dtype=np.float64).tobytes())
+        h.update(np.ascontiguousarray(np.asarray(gt.poses.as_matrix()), dtype=np.float64).tobytes())
+    sidecar = None if seq.path is None else Path(seq.path) / "logogeo.json"
+    if sidecar is not None and sidecar.is_file():
+        h.update(sidecar.read_bytes())
+    return h.hexdigest()[:16]
 
 
 def _config_text(config: tuple[tuple[str, Any], ...]) -> str:
@@ -103,11 +184,15 @@ def run_job(job: DriftJob, out: str | os.PathLike[str]) -> dict[str, Any]:
     ``out/trajectories/<sequence>/``.
     """
     import localizers
-    from logogeo import SE3, Trajectory, metrics, read_sequence
+    from logogeo import SE3, Trajectory, metrics
     from logogeo.trajectory import write_tum
 
-    seq: RGBDSequence = read_sequence(job.sequence)
+    if job.max_frames is not None and job.max_frames < 1:
+        raise ConfigError(f"max_frames must be >= 1, got {job.max_frames}")
+    seq: RGBDSequence = open_sequence(job.sequence, job.bad_frames)
     frames = seq if job.max_frames is None else seq[: job.max_frames]
+    if len(frames) == 0:
+        raise ValueError(f"{job.name}: the sequence has no frames")
     loc = localizers.create(job.localizer, **dict(job.config))
     loc.reset(seq.camera, seq.mount)
     odometry = seq.meta.get("odometry")
@@ -124,7 +209,7 @@ def run_job(job: DriftJob, out: str | os.PathLike[str]) -> dict[str, Any]:
     for k, frame in enumerate(frames):
         est = loc.update(frame)
         seconds.append(est.seconds)
-        lost += int(est.status.name == "LOST")
+        lost += int(not est.ok)  # LOST, or any other status that is not a confident estimate
         mount_estimated = mount_estimated or est.mount_estimated
         est_mount = est.mount or est_mount
         if frame.T_world_cam is None:
@@ -133,6 +218,9 @@ def run_job(job: DriftJob, out: str | os.PathLike[str]) -> dict[str, Any]:
         stamps.append(frame.timestamp)
         est_poses.append(est.T_world_cam)
         gt_poses.append(frame.T_world_cam)
+    if 2 * lost > len(seconds):
+        raise ValueError(f"{job.name}: {job.localizer} was lost on {lost} of {len(seconds)} frames (more than half); "
+                         "its ATE would describe a constant-velocity guess, so none is reported")
     if len(stamps) < 2:
         raise ValueError(f"{job.name}: fewer than two frames with ground truth")
     ts = np.asarray(stamps)
@@ -169,12 +257,15 @@ def run_job(job: DriftJob, out: str | os.PathLike[str]) -> dict[str, Any]:
         stem += "-" + hashlib.sha1(_config_text(job.config).encode()).hexdigest()[:8]
     if job.weights:  # so do runs of other checkpoints
         stem += f"-w{job.weights[:8]}"
+    if job.max_frames is not None:  # and of other lengths
+        stem += f"-n{job.max_frames}"
+    if job.bad_frames != "raise":
+        stem += f"-{job.bad_frames}"
     write_tum(folder / f"{stem}.txt", est_traj)
-    if not (folder / "groundtruth.txt").exists():
-        write_tum(folder / "groundtruth.txt", gt)
+    write_tum(folder / "groundtruth.txt", gt)  # this run's: the plots draw this run's rows over it
     return {
-        "sequence": job.name,
-        "localizer": job.localizer,
+        **job.fields(),
+        "status": "ok",
         "frames": len(seconds),
         "path_length_m": length,
         "ate_rmse_m": ate.rmse,
@@ -182,8 +273,6 @@ def run_job(job: DriftJob, out: str | os.PathLike[str]) -> dict[str, Any]:
         "ate_online_m": _safe(metrics.ate, gt, online, align=ate_align, associate=False).rmse
         if smoothed else ate.rmse,
         "smoothed": smoothed,
-        "config": _config_text(job.config),
-        "weights": job.weights,
         "trajectory_file": f"{stem}.txt",
         "ate_planar_m": ate_planar,
         "rpe_trans_pct": None if dr is None else dr.trans_pct,
@@ -195,7 +284,6 @@ def run_job(job: DriftJob, out: str | os.PathLike[str]) -> dict[str, Any]:
         "realtime_factor": period / mean_s if mean_s > 0 else None,
         "lost_frames": lost,
         "mount_estimated": mount_estimated,
-        "sequence_path": str(job.sequence),
     }
 
 
@@ -244,48 +332,82 @@ def run_study(
     plots: bool = True,
     progress: bool = True,
     configs: dict[str, dict[str, Any]] | None = None,
+    bad_frames: str = "raise",
+    retry_failed: bool = False,
 ) -> list[dict[str, Any]]:
     """Run localizers × sequences, resuming from ``out/results.json``; returns the rows of these jobs.
 
-    Failures of single jobs are reported on stderr and leave no row (a rerun retries them). Raises
-    :class:`~logogeo.config.ConfigError` for an unknown localizer or engine.
+    What can be checked before running is, and raises :class:`~logogeo.config.ConfigError`: an
+    empty list, an unknown localizer or engine, options of an unused localizer or an unknown key,
+    a missing checkpoint, a sequence that cannot be opened, a non-positive ``max_frames`` or
+    ``workers``, a corrupt ``results.json``. A job that fails while running leaves a failure row
+    (``status`` "failed", see :func:`eval.results.failure_row`), rerun only with ``retry_failed``.
     """
     import localizers
 
+    configs = dict(configs or {})
+    if not localizer_names:
+        raise ConfigError("no localizer to run: name at least one (see `logogeo localizers`)")
+    if not sequences:
+        raise ConfigError("no sequence to run on")
     unknown = sorted(set(localizer_names) - set(localizers.available()))
     if unknown:
         raise ConfigError(
             f"unknown localizer(s) {unknown}; available: {', '.join(localizers.available())} "
             "(see `logogeo localizers`)"
         )
-    out.mkdir(parents=True, exist_ok=True)
-    # the options are part of the key: a rerun with other options is a new job, not a resume
-    # and so are a learned localizer's weights: a retrained checkpoint is a new job
+    if max_frames is not None and max_frames < 1:
+        raise ConfigError(f"--max-frames must be a positive number of frames, got {max_frames}")
+    if workers < 1:
+        raise ConfigError(f"--workers must be >= 1, got {workers}")
+    check_engine(engine)
+    check_config_names(configs, localizer_names)
+    check_configs(localizers, configs, localizer_names)
+    digests: dict[str, str | None] = {}
+    for loc in localizer_names:
+        try:
+            digests[loc] = localizers.weights_digest(loc, configs.get(loc, {}))
+        except FileNotFoundError as exc:
+            raise ConfigError(f"{loc}: {exc}: point its 'checkpoint' option at a trained model") from None
+    paths = [Path(p).resolve() for p in sequences]
+    seq_digests = []
+    for p in paths:  # opening reads the lists and the ground truth only, no images
+        try:
+            seq_digests.append(sequence_digest(open_sequence(p, bad_frames)))
+        except ConfigError:
+            raise
+        except (ValueError, OSError) as exc:
+            raise ConfigError(f"cannot read the sequence {p}: {exc}") from None
+    out = output_folder(out)
     table = ResultsTable(out, key=RESUME_KEY)
-    names = _unique_names(sequences)
-    digests = {loc: localizers.weights_digest(loc, (configs or {}).get(loc, {})) for loc in localizer_names}
-    all_jobs = [DriftJob(str(p), n, loc, max_frames, tuple(sorted((configs or {}).get(loc, {}).items())), digests[loc])
-                for p, n in zip(sequences, names, strict=True) for loc in localizer_names]
-    wanted = {_key(j) for j in all_jobs}
+    names = _unique_names(paths)
+    all_jobs = [DriftJob(str(p), n, loc, max_frames, tuple(sorted(configs.get(loc, {}).items())), digests[loc],
+                         d, bad_frames)
+                for p, n, d in zip(paths, names, seq_digests, strict=True) for loc in localizer_names]
+    wanted = {j.key for j in all_jobs}
 
     def on_result(job: DriftJob, row: dict[str, Any]) -> str:
         table.add(row)
         return f"{job.name} {job.localizer} ATE {row['ate_rmse_m']:.3f} m"
 
-    run_jobs(functools.partial(run_job, out=str(out)), pending(all_jobs, table.done(), key=_key), engine=engine,
-             workers=workers, address=address, on_result=on_result, label=lambda j: f"{j.name} × {j.localizer}",
-             desc="drift", unit="run", progress=progress)
+    def on_failure(job: DriftJob, exc: BaseException) -> None:
+        table.add(failure_row(job.fields(), exc))
+
+    run_jobs(functools.partial(run_job, out=str(out)), pending(all_jobs, table.done(retry_failed), key=_key),
+             engine=engine, workers=workers, address=address, on_result=on_result, on_failure=on_failure,
+             report=False, label=lambda j: f"{j.name} × {j.localizer}", desc="drift", unit="run",
+             progress=progress)
     rows = [r for r in table.rows if table.key_of(r) in wanted]  # not older runs with other options or weights
     if plots:
         from eval.plots import plot_drift_study
 
-        plot_drift_study(rows, out)
+        plot_drift_study([r for r in rows if not is_failed(r)], out)
     return rows
 
 
 def _key(job: DriftJob) -> tuple[Any, ...]:
     """The resume key (:data:`RESUME_KEY`) of a job."""
-    return (job.name, job.localizer, _config_text(job.config), job.weights)
+    return job.key
 
 
 def _unique_names(paths: Sequence[Path]) -> list[str]:
@@ -303,7 +425,11 @@ def _unique_names(paths: Sequence[Path]) -> list[str]:
 
 
 def summarize(rows: list[dict[str, Any]]) -> str:
-    """The terminal report: every row, then the mean per localizer."""
+    """The terminal report: every row (failure rows with their status), then the mean per localizer.
+
+    A failed run counts against its localizer: its mean row says how many failed and gives no mean
+    metric (a mean over the runs that succeeded would flatter a localizer that fails on the hard ones).
+    """
     rows = sorted(rows, key=lambda r: (r["sequence"], r["localizer"]))
     text = markdown_table(rows, COLUMNS)
     by_loc: dict[str, list[dict[str, Any]]] = {}
@@ -311,11 +437,13 @@ def summarize(rows: list[dict[str, Any]]) -> str:
         by_loc.setdefault(r["localizer"], []).append(r)
     means = []
     for loc, rs in by_loc.items():
+        failed = sum(is_failed(r) for r in rs)
         m: dict[str, Any] = {"sequence": f"mean of {len(rs)}", "localizer": loc,
-                             "frames": int(sum(r["frames"] for r in rs))}
-        for f, _, _ in COLUMNS[3:]:
+                             "frames": int(sum(r.get("frames") or 0 for r in rs)),
+                             "status": f"{failed} of {len(rs)} {FAILED}" if failed else "ok"}
+        for f, _, _ in COLUMNS[3:-1]:
             vals = [r[f] for r in rs if r.get(f) is not None]
-            m[f] = (int(sum(vals)) if f == "lost_frames" else float(np.mean(vals))) if vals else None
+            m[f] = (int(sum(vals)) if f == "lost_frames" else float(np.mean(vals))) if vals and not failed else None
         means.append(m)
     return text + "\n\n" + markdown_table(means, COLUMNS)
 
@@ -329,33 +457,53 @@ def drift_command(
         help="Comma-separated localizer names (see `logogeo localizers`)."),
     out: Path = typer.Option(Path("out/drift"), "--out", "-o", help="Output folder (resumable)."),
     engine: str = typer.Option("local", help="local (a process pool) or ray (one task per run)."),
-    workers: int = typer.Option(1, help="Processes for --engine local (1 = in this process, "
+    workers: int = typer.Option(1, min=1, help="Processes for --engine local (1 = in this process, "
                                 "which gives the cleanest per-frame timings)."),
     address: str = typer.Option(None, help="Ray cluster address for --engine ray (default: a "
                                 "local Ray instance)."),
-    max_frames: int = typer.Option(None, help="Use only the first N frames of each sequence."),
+    max_frames: int = typer.Option(None, min=1, help="Use only the first N frames of each sequence (N >= 1)."),
     cache: Path = typer.Option(None, help="Cache folder for the embedded default sequences "
                                "(default: $LOGOGEO_CACHE or ~/.cache/logogeo)."),
     no_plots: bool = typer.Option(False, "--no-plots", help="Skip the PNG plots."),
     config: str = typer.Option(None, "--config", help="JSON (or a JSON file) of per-localizer "
                                "options, e.g. '{\"open3d-rgbd\": {\"keyframe_translation\": 0}}' "
                                "(`logogeo localizers` lists each one's options)."),
+    bad_frames: str = typer.Option("raise", "--bad-frames", help="A corrupt or unreadable image: 'raise' "
+                                   "(the run fails, naming the file) or 'lost' (the localizer gets a LOST "
+                                   "frame)."),
+    retry_failed: bool = typer.Option(False, "--retry-failed", help="Rerun the runs that failed in --out "
+                                      "(by default a failure row is kept, like any finished run)."),
 ) -> None:
-    """Localization drift of each localizer on each sequence: ATE, RPE per metre, timing."""
+    """Localization drift of each localizer on each sequence: ATE, RPE per metre, timing.
+
+    Exit code 2 for bad input (options, paths, --config, a corrupt results.json), 1 when every run
+    failed; a partial failure lists the failed runs last.
+    """
     t0 = time.perf_counter()
-    sequences = list(dataset) if dataset else default_sequences(cache)
-    for p in sequences:
+    if bad_frames not in BAD_FRAMES:
+        raise typer.BadParameter(f"must be one of {', '.join(BAD_FRAMES)}, got {bad_frames!r}",
+                                 param_hint="--bad-frames")
+    with bad_parameter():
+        names = require_names(localizers_, "--localizers", "localizer")
+        configs = load_name_configs(config)
+    for p in dataset or []:
         if not Path(p).exists():
-            raise typer.BadParameter(f"sequence folder {p} does not exist")
-    names = split_names(localizers_)
+            raise typer.BadParameter(f"sequence folder {p} does not exist", param_hint="--dataset")
+        if not Path(p).is_dir():
+            raise typer.BadParameter(f"{p} is not a folder: give a sequence folder", param_hint="--dataset")
+    sequences = list(dataset) if dataset else default_sequences(cache)
     with bad_parameter():
         rows = run_study(sequences, names, out, engine=engine, workers=workers, address=address,
-                         max_frames=max_frames, plots=not no_plots, configs=load_name_configs(config))
+                         max_frames=max_frames, plots=not no_plots, configs=configs, bad_frames=bad_frames,
+                         retry_failed=retry_failed)
+    label = lambda r: f"{r['sequence']} × {r['localizer']}"  # noqa: E731
+    if rows and all(is_failed(r) for r in rows):
+        report_failures(rows, label, "runs")  # exits 1
     typer.echo(summarize(rows))
     typer.echo(f"\nresults: {out / 'results.json'}, {out / 'results.csv'}; "
                f"trajectories: {out / 'trajectories'}; plots: {out / 'plots'} "
                f"({time.perf_counter() - t0:.0f} s)")
-
+    report_failures(rows, label, "runs")
 
 if __name__ == "__main__":  # pragma: no cover
     typer.run(drift_command)

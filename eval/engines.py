@@ -63,6 +63,8 @@ def run_jobs(
     initializer: Callable[..., Any] | None = None,
     initargs: tuple[Any, ...] = (),
     on_result: Callable[[J, Any], str | None] | None = None,
+    on_failure: Callable[[J, BaseException], None] | None = None,
+    report: bool = True,
     label: Callable[[J], str] = str,
     desc: str = "jobs",
     unit: str = "job",
@@ -81,12 +83,16 @@ def run_jobs(
         initializer, initargs: the per-worker state (see the module docstring).
         on_result: called with each ``(job, result)`` as it arrives; what it returns (if not None)
             is shown beside the progress bar.
+        on_failure: called with each ``(job, exception)`` of a failed job as it arrives (e.g. to
+            write its failure row at once).
+        report: print the failures to stderr after the bar closes (a caller that reports them
+            itself, after its summary, passes False).
         label: names a job in the failure report.
         desc, unit, progress: the progress bar (tqdm).
 
     Each failure is printed to stderr (``failed: <label>: <Type>: <message>``) after the bar
-    closes; a failed job leaves no result, so a rerun retries it. ConfigError for an unknown engine
-    or a missing Ray.
+    closes (unless ``report=False``); a failed job gives no result, only ``on_failure``.
+    ConfigError for an unknown engine or a missing Ray.
     """
     from tqdm.auto import tqdm
 
@@ -105,14 +111,17 @@ def run_jobs(
             bar.update(1)
             if exc is not None:
                 failures.append((job, exc))
+                if on_failure is not None:
+                    on_failure(job, exc)
                 continue
             note = on_result(job, result) if on_result is not None else None
             if note is not None:
                 bar.set_postfix_str(note)
     finally:
         bar.close()
-    for job, exc in failures:
-        print(f"failed: {label(job)}: {type(exc).__name__}: {exc}", file=sys.stderr)
+    if report:
+        for job, exc in failures:
+            print(f"failed: {label(job)}: {type(exc).__name__}: {exc}", file=sys.stderr)
     return failures
 
 

@@ -23,6 +23,7 @@ from logogeo.config import ConfigError
 __all__ = [
     "HELDOUT_SEED_OFFSET",
     "DEFAULT_FAMILIES",
+    "EPISODE_KEY",
     "NO_LOCALIZER",
     "EpisodeSpec",
     "NavJob",
@@ -37,6 +38,9 @@ HELDOUT_SEED_OFFSET = 1 << 20
 """Scene seeds of the benchmark are ``scene_seed(seed + HELDOUT_SEED_OFFSET, i)``: held out from training."""
 
 DEFAULT_FAMILIES = ("home", "commercial")
+
+EPISODE_KEY = ("schema", "planner", "localizer", "family", "scene", "pair", "seed", "settings", "config", "weights")
+"""The fields that identify an episode job in ``episodes/results.json`` (see :meth:`NavJob.fields`)."""
 
 NO_LOCALIZER = "none"
 """The localizer label of an end-to-end planner's rows (``planners.uses_localizer(name)`` is False): such a
@@ -63,12 +67,24 @@ class NavJob:
     episode: EpisodeSpec
     record: bool = False  # keep the frames for the GIF
     weights: str | None = None  # digests of the learned checkpoints in the loop ("diffusion:1a2b..."), else None
+    config: str = "{}"  # the planner's and the localizer's options (canonical JSON)
+    settings: str | None = None  # digest of the closed-loop settings (NavSettings) and the held-out offset
+
+    def fields(self) -> dict[str, Any]:
+        """The row fields that name the job: its key (:data:`EPISODE_KEY`) and nothing else."""
+        from eval.results import RESULTS_SCHEMA
+
+        e = self.episode
+        return {"schema": RESULTS_SCHEMA, "planner": self.planner, "localizer": self.localizer, "family": e.family,
+                "scene": e.scene, "pair": e.pair, "seed": e.seed, "settings": self.settings, "config": self.config,
+                "weights": self.weights}
 
     @property
     def key(self) -> tuple[Any, ...]:
-        """The episode-table key (a retrained checkpoint makes a new job, never a resume)."""
-        e = self.episode
-        return (self.planner, self.localizer, e.family, e.scene, e.pair, self.weights)
+        """The episode-table key (:data:`EPISODE_KEY`): everything that changes the episode's figures (a
+        retrained checkpoint, other options or settings make a new job, never a resume)."""
+        f = self.fields()
+        return tuple(f[k] for k in EPISODE_KEY)
 
     @property
     def stem(self) -> str:

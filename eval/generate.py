@@ -16,7 +16,7 @@ def generate(
                                "(office, supermarket, hospital, library halls)."),
     scenes: int = typer.Option(3, min=1, help="Number of scenes."),
     episodes: int = typer.Option(2, min=1, help="Episodes (sequences) per scene."),
-    seed: int = typer.Option(0, help="Run seed: the same seed gives byte-identical scenes and frames."),
+    seed: int = typer.Option(0, min=0, help="Run seed: the same seed gives byte-identical scenes and frames."),
     out: Path = typer.Option(Path("out/sequences"), "--out", "-o", help="Output folder; one sequence folder "
                              "per episode: <family>_s<scene>_e<episode>/."),
     width: int = typer.Option(160, min=8, help="Image width in pixels."),
@@ -31,8 +31,8 @@ def generate(
                                "(default: drawn per scene)."),
     max_frames: int = typer.Option(None, min=1, help="Cap on frames per sequence (default: the whole "
                                    "expert episode, 4-10 m at 10 Hz)."),
-    fovy: float = typer.Option(58.0, help="Vertical field of view in degrees."),
-    rate: float = typer.Option(10.0, help="Frame rate in Hz."),
+    fovy: float = typer.Option(58.0, help="Vertical field of view in degrees, in (0, 180)."),
+    rate: float = typer.Option(10.0, help="Frame rate in Hz (> 0)."),
     previews: bool = typer.Option(True, "--previews/--no-previews", help="Write contact_sheet.png and "
                                   "map.png into each sequence folder."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace existing sequence folders."),
@@ -44,14 +44,28 @@ def generate(
     scene family, seed and MJCF, goal, expert path, chassis poses, actions, noisy odometry), plus a
     contact sheet and a top-down map with the expert path.
     """
+    import math
+
+    from eval.options import bad_parameter, output_folder
     from logogeo.sim import Limits
     from logogeo.sim import generate as sim_generate
 
     if family not in ("home", "commercial"):
         raise typer.BadParameter(f"family must be home or commercial, got {family!r}", param_hint="--family")
-    paths = sim_generate(out, family=family, scenes=scenes, episodes=episodes, seed=seed, width=width,
-                         height=height, noise=noise, loop=loop, low_texture=low_texture, layout=layout,
-                         max_frames=max_frames, fovy_deg=fovy, limits=Limits(rate=rate), previews=previews,
-                         overwrite=overwrite, progress=True)
+    if not (math.isfinite(rate) and rate > 0):
+        raise typer.BadParameter(f"the frame rate must be > 0 Hz, got {rate}", param_hint="--rate")
+    if not (0.0 < fovy < 180.0):
+        raise typer.BadParameter(f"the field of view must be in (0, 180) degrees, got {fovy}", param_hint="--fovy")
+    with bad_parameter():
+        output_folder(out)
+    try:
+        with bad_parameter():  # the library's checks of the other options
+            paths = sim_generate(out, family=family, scenes=scenes, episodes=episodes, seed=seed, width=width,
+                                 height=height, noise=noise, loop=loop, low_texture=low_texture, layout=layout,
+                                 max_frames=max_frames, fovy_deg=fovy, limits=Limits(rate=rate),
+                                 previews=previews, overwrite=overwrite, progress=True)
+    except FileExistsError as exc:
+        raise typer.BadParameter(str(exc).replace("overwrite=True (--overwrite)", "--overwrite"),
+                                 param_hint="--out") from None
     for p in paths:
         typer.echo(str(p))

@@ -86,7 +86,12 @@ def bootstrap_ci(values: Sequence[float], n: int = 2000, level: float = 0.95, se
 
 
 def summarize(episodes: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
-    """One row per planner × localizer × family from episode rows (see the module docstring)."""
+    """One row per planner × localizer × family from episode rows (see the module docstring).
+
+    A failure row (the episode raised: ``outcome`` "failed") counts against its method: it is an
+    episode without success (SR and SPL 0) and shows in ``outcomes`` and ``failed``; it has no
+    distance or timing, so NE, PE and ms per step are over the episodes that ran.
+    """
     groups: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
     for r in episodes:
         groups.setdefault((r["planner"], r["localizer"], r["family"]), []).append(r)
@@ -94,9 +99,10 @@ def summarize(episodes: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     for (p, loc, fam), rs in sorted(groups.items()):
         sr = [float(bool(r["success"])) for r in rs]
         spls = [float(r["spl"]) for r in rs]
-        steps = sum(int(r["steps"]) for r in rs)
-        ms = sum((r["ms_per_step"] or 0.0) * int(r["steps"]) for r in rs)
-        lms = sum((r.get("loc_ms_per_step") or 0.0) * int(r["steps"]) for r in rs)
+        steps = sum(int(r.get("steps") or 0) for r in rs)
+        nes = [r["ne_m"] for r in rs if r.get("ne_m") is not None]
+        ms = sum((r.get("ms_per_step") or 0.0) * int(r.get("steps") or 0) for r in rs)
+        lms = sum((r.get("loc_ms_per_step") or 0.0) * int(r.get("steps") or 0) for r in rs)
         pes = [r["pe_m"] for r in rs if r.get("pe_m") is not None]
         sr_lo, sr_hi = bootstrap_ci(sr)
         spl_lo, spl_hi = bootstrap_ci(spls)
@@ -108,10 +114,11 @@ def summarize(episodes: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
             "drift_pct": rs[0].get("drift_pct"),
             "sr": float(np.mean(sr)), "sr_lo": sr_lo, "sr_hi": sr_hi,
             "spl": float(np.mean(spls)), "spl_lo": spl_lo, "spl_hi": spl_hi,
-            "ne_m": float(np.mean([r["ne_m"] for r in rs])),
+            "ne_m": float(np.mean(nes)) if nes else None,
             "pe_m": float(np.mean(pes)) if pes else None,
-            "collisions": int(sum(int(r["collisions"]) for r in rs)),
-            "collision_episodes": int(sum(int(r["collisions"]) > 0 for r in rs)),
+            "collisions": int(sum(int(r.get("collisions") or 0) for r in rs)),
+            "collision_episodes": int(sum(int(r.get("collisions") or 0) > 0 for r in rs)),
+            "failed": int(sum(r.get("outcome") == "failed" for r in rs)),
             "ms_per_step": ms / steps if steps else None,
             "loc_ms_per_step": lms / steps if steps else None,
             "outcomes": ", ".join(f"{k} {v}" for k, v in sorted(outcomes.items())),

@@ -59,6 +59,7 @@ from eval.closed_loop import EpisodeRunner, NavSettings
 from eval.engines import check_engine, pending, run_jobs
 from eval.episodes import (
     DEFAULT_FAMILIES,
+    EPISODE_KEY,
     HELDOUT_SEED_OFFSET,
     NO_LOCALIZER,
     EpisodeSpec,
@@ -69,8 +70,17 @@ from eval.episodes import (
     parse_localizer,
 )
 from eval.nav_metrics import bootstrap_ci, metrics_table, stuck, summarize, table_one
-from eval.options import bad_parameter, load_name_configs, split_names
-from eval.results import ResultsTable
+from eval.options import (
+    bad_parameter,
+    check_config_names,
+    check_configs,
+    load_name_configs,
+    output_folder,
+    report_failures,
+    require_names,
+    split_names,
+)
+from eval.results import FAILED, ResultsTable, failure_row, is_failed
 from logogeo.config import ConfigError
 
 __all__ = [
@@ -91,7 +101,6 @@ __all__ = [
     "table_one",
 ]
 
-EPISODE_KEY = ("planner", "localizer", "family", "scene", "pair", "weights")
 SUMMARY_KEY = ("planner", "localizer", "family")
 
 
@@ -110,6 +119,19 @@ def _weights_of(planner: str, localizer_label: str, configs: dict[str, dict[str,
         if d:
             parts.append(f"{name}:{d}")
     return "|".join(parts) or None
+
+
+def _digest(obj: Any) -> str:
+    import hashlib
+
+    return hashlib.sha1(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()[:12]
+
+
+def _job_config(planner: str, localizer_label: str, configs: dict[str, dict[str, Any]]) -> str:
+    """The options of a job's planner and localizer as canonical JSON (part of the episode key)."""
+    loc = parse_localizer(localizer_label)[0] if localizer_label != NO_LOCALIZER else None
+    used = {n: configs[n] for n in (planner, loc) if n is not None and n in configs}
+    return json.dumps(used, sort_keys=True, default=str)
 
 
 def _check_names(planner_names: Sequence[str], localizer_labels: Sequence[str], families: Sequence[str]) -> None:
@@ -139,7 +161,12 @@ def _check_settings(out: Path, stamp: dict[str, Any], fresh: bool) -> None:
 
     path = out / "settings.json"
     if path.exists() and not fresh:
-        old = json.loads(path.read_text())
+        try:
+            old = json.loads(path.read_text())
+        except (OSError, ValueError) as exc:
+            raise ConfigError(f"{path} is corrupt ({exc}); move it away, use another --out, or --fresh") from None
+        if not isinstance(old, dict):
+            raise ConfigError(f"{path} is corrupt (not a JSON object); move it away, use another --out, or --fresh")
         if old != stamp:
             diff = sorted(k for k in set(old) | set(stamp) if old.get(k) != stamp.get(k))
             raise ConfigError(
@@ -168,13 +195,17 @@ def run_navigation(
     gif: bool = True,
     fresh: bool = False,
     progress: bool = True,
+    retry_failed: bool = False,
 ) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     """Run planners × localizers × episodes (resuming from ``out/episodes``); returns ``(episodes, summary)`` rows.
 
     The summary (``out/results.json``, ``out/results.csv``, ``out/table.md``) covers the episodes of
-    this grid. ``settings`` defaults to ``NavSettings()``. Failures of single jobs are reported on
-    stderr and leave no row (a rerun retries them). Raises :class:`~logogeo.config.ConfigError` for
-    unknown names, a bad engine or an ``out`` that holds episodes of other settings.
+    this grid. ``settings`` defaults to ``NavSettings()``. A job that fails leaves a failure row
+    (``status`` and ``outcome`` "failed", not a success, SPL 0) that counts against its method; a
+    rerun retries it only with ``retry_failed``. Raises :class:`~logogeo.config.ConfigError`, before
+    running anything, for empty or unknown names, options of an unused name or an unknown key, a
+    non-positive count, a bad engine, an ``out`` that cannot be written or holds episodes of other
+    settings, a corrupt results file.
     """
     import planners
     from eval.plots import plot_drift_sweep
@@ -182,21 +213,41 @@ def run_navigation(
 
     settings = settings if settings is not None else NavSettings()
     configs = dict(configs or {})
+    import localizers
+
+    if not planner_names or not families:
+        raise ConfigError("need at least one planner and one scene family")
+    for what, n in (("--scenes", scenes), ("--pairs", pairs), ("--workers", workers)):
+        if int(n) < 1:
+            raise ConfigError(f"{what} must be >= 1, got {n}")
+    if int(seed) < 0:
+        raise ConfigError(f"--seed must be >= 0, got {seed}")
     _check_names(planner_names, localizer_labels, families)
     check_engine(engine)
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    loc_names = sorted({parse_localizer(lab)[0] for lab in localizer_labels})
+    check_config_names(configs, [*planner_names, *loc_names])
+    check_configs(planners, configs, planner_names)
+    check_configs(localizers, configs, loc_names)
+    out = output_folder(Path(out))
     stamp = {"seed": int(seed), "settings": settings.to_dict(), "configs": configs,
              "heldout_seed_offset": HELDOUT_SEED_OFFSET}
     _check_settings(out, json.loads(json.dumps(stamp)), fresh)
     episodes = ResultsTable(out / "episodes", key=EPISODE_KEY)
     labels_of = {p: (list(localizer_labels) if planners.uses_localizer(p) else [NO_LOCALIZER]) for p in planner_names}
-    weights = {(p, loc): _weights_of(p, loc, configs) for p in planner_names for loc in labels_of[p]}  # hashed once
-    all_jobs = [NavJob(p, loc, EpisodeSpec(fam, i, j, int(seed)), weights=weights[p, loc])
+    weights: dict[tuple[str, str], str | None] = {}
+    for p in planner_names:
+        for loc in labels_of[p]:
+            try:
+                weights[p, loc] = _weights_of(p, loc, configs)  # hashed once
+            except FileNotFoundError as exc:
+                raise ConfigError(f"{p} / {loc}: {exc}: point the 'checkpoint' option at a trained model") from None
+    settings_digest = _digest({"settings": settings.to_dict(), "heldout_seed_offset": HELDOUT_SEED_OFFSET})
+    all_jobs = [NavJob(p, loc, EpisodeSpec(fam, i, j, int(seed)), weights=weights[p, loc],
+                       config=_job_config(p, loc, configs), settings=settings_digest)
                 for fam in families for i in range(scenes) for j in range(pairs)
                 for p in planner_names for loc in labels_of[p]]
     wanted = {j.key for j in all_jobs}
-    jobs = pending(all_jobs, episodes.done(), key=lambda j: j.key)
+    jobs = pending(all_jobs, episodes.done(retry_failed), key=lambda j: j.key)
     if gif and jobs and not (out / "episode.gif").exists():
         jobs[0] = dataclasses.replace(jobs[0], record=True)
     seen = {"ok": 0, "n": 0}
@@ -208,9 +259,15 @@ def run_navigation(
         return (f"{job.planner}/{job.localizer}/{job.episode.family} {row['outcome']} "
                 f"(success {seen['ok']}/{seen['n']})")
 
+    def on_failure(job: NavJob, exc: BaseException) -> None:
+        episodes.add({**failure_row(job.fields(), exc), "outcome": FAILED, "success": False, "spl": 0.0,
+                      "drift_pct": parse_localizer(job.localizer)[2]})
+        seen["n"] += 1
+
     run_jobs(EpisodeRunner.run, jobs, engine=engine, workers=workers, address=address,
              initializer=EpisodeRunner, initargs=(list(planner_names), settings, configs, out),
-             on_result=on_result, label=lambda j: str(j.key), desc="navigate", unit="ep", progress=progress)
+             on_result=on_result, on_failure=on_failure, report=False, label=lambda j: str(j.key),
+             desc="navigate", unit="ep", progress=progress)
     rows = [r for r in episodes.rows if episodes.key_of(r) in wanted]
     summary = summarize(rows)
     table = ResultsTable(out, key=SUMMARY_KEY)
@@ -236,14 +293,14 @@ def navigate_command(
     localizers_: str = typer.Option("oracle,kiss-icp", "--localizers", "-l", help="Comma-separated localizer "
                                     "names (see `logogeo localizers`); 'drifted@S' is the oracle with S % per metre "
                                     "of random-walk drift."),
-    scenes: int = typer.Option(3, help="Held-out scenes per family."),
-    pairs: int = typer.Option(2, help="Start/goal pairs (episodes) per scene."),
+    scenes: int = typer.Option(3, min=1, help="Held-out scenes per family."),
+    pairs: int = typer.Option(2, min=1, help="Start/goal pairs (episodes) per scene."),
     families: str = typer.Option("home,commercial", help="Scene families."),
-    seed: int = typer.Option(0, help="Run seed (scenes, mounts, start/goal pairs, noise)."),
+    seed: int = typer.Option(0, min=0, help="Run seed (scenes, mounts, start/goal pairs, noise)."),
     out: Path = typer.Option(Path("out/navigate"), "--out", "-o", help="Output folder (resumable)."),
     engine: str = typer.Option("local", help="local (in this process, or a process pool with --workers) or ray "
                                "(one actor per worker, planners loaded once per actor)."),
-    workers: int = typer.Option(1, help="Parallel workers (processes for local, actors for ray)."),
+    workers: int = typer.Option(1, min=1, help="Parallel workers (processes for local, actors for ray)."),
     address: str = typer.Option(None, help="Ray cluster address for --engine ray (default: a local instance)."),
     drift_sweep: str = typer.Option("", "--drift-sweep", help="Comma-separated drift strengths in % per metre "
                                     "(e.g. 0,1,2,5,10): adds the 'drifted' localizer at each and plots SR "
@@ -251,20 +308,23 @@ def navigate_command(
     allow_contacts: bool = typer.Option(False, "--allow-contacts", help="Count collisions and go on "
                                         "(default: a collision ends the episode as a failure)."),
     noise: bool = typer.Option(False, "--noise", help="Sensor noise on depth and RGB."),
-    max_seconds: float = typer.Option(120.0, help="Timeout per episode, simulated seconds."),
-    stuck_turn: float = typer.Option(0.5, help="A robot that moved < 0.1 m over 30 steps is not stuck while it "
-                                     "turned more than this (radians) on the spot, for up to 120 steps; "
+    max_seconds: float = typer.Option(120.0, min=0.1, help="Timeout per episode, simulated seconds."),
+    stuck_turn: float = typer.Option(0.5, min=0.0, help="A robot that moved < 0.1 m over 30 steps is not stuck "
+                                     "while it turned more than this (radians) on the spot, for up to 120 steps; "
                                      "0: plain rule."),
     config: str = typer.Option(None, "--config", help="JSON (or a JSON file) of per-name options, e.g. "
                                "'{\"astar\": {\"history\": 30}, \"kiss-icp\": {\"voxel_size\": 0.05}}' "
                                "(`logogeo planners` and `logogeo localizers` list the keys)."),
     gif: bool = typer.Option(True, "--gif/--no-gif", help="Write episode.gif for the first episode run."),
     fresh: bool = typer.Option(False, "--fresh", help="Discard the episodes already in --out."),
+    retry_failed: bool = typer.Option(False, "--retry-failed", help="Rerun the episodes that failed (raised) in "
+                                      "--out (by default a failure row is kept and counts as a failed episode)."),
 ) -> None:
     """Closed-loop navigation benchmark: SR, SPL, NE, PE, collisions, ms/step per planner × localizer × family.
 
     `logogeo planners` and `logogeo localizers` list the names, their options (for --config) and
-    whether their dependencies are installed.
+    whether their dependencies are installed. Exit code 2 for bad input (options, --config, a corrupt
+    results file), 1 when every episode failed (raised); a partial failure lists the failed ones last.
     """
     t0 = time.perf_counter()
     locs = split_names(localizers_)
@@ -273,24 +333,33 @@ def navigate_command(
             v = float(s)
         except ValueError:
             raise typer.BadParameter(f"--drift-sweep takes numbers (percent per metre), got {s!r}") from None
+        if not (math.isfinite(v) and v >= 0):
+            raise typer.BadParameter(f"--drift-sweep strengths must be finite and >= 0, got {s!r}")
         locs.append(f"drifted@{v:g}")
-    names = split_names(planners_)
+    with bad_parameter():
+        names = require_names(planners_, "--planners", "planner")
+        fams = require_names(families, "--families", "scene family")
     import planners
 
-    if not names or (not locs and any(planners.uses_localizer(n) for n in names if n in planners.available())):
-        raise typer.BadParameter("need at least one planner, and one localizer for each planner that reads one")
+    if not locs and any(planners.uses_localizer(n) for n in names if n in planners.available()):
+        raise typer.BadParameter("--localizers is empty: need one localizer for each planner that reads one, "
+                                 "e.g. --localizers oracle")
     settings = NavSettings(allow_contacts=allow_contacts, noise=noise, max_seconds=max_seconds,
                            stuck_turn=stuck_turn)
     with bad_parameter():
-        rows, summary = run_navigation(names, list(dict.fromkeys(locs)), out, families=split_names(families),
+        rows, summary = run_navigation(names, list(dict.fromkeys(locs)), out, families=fams,
                                        scenes=scenes, pairs=pairs, seed=seed, settings=settings,
                                        configs=load_name_configs(config), engine=engine, workers=workers,
-                                       address=address, gif=gif, fresh=fresh)
+                                       address=address, gif=gif, fresh=fresh, retry_failed=retry_failed)
+    label = lambda r: f"{r['planner']}/{r['localizer']}/{r['family']} s{r['scene']} p{r['pair']}"  # noqa: E731
+    if rows and all(is_failed(r) for r in rows):
+        report_failures(rows, label, "episodes")  # exits 1
     typer.echo(table_one(summary))
     typer.echo("")
     typer.echo(metrics_table(summary))
     typer.echo(f"\n{len(rows)} episodes; results: {out / 'results.json'}, {out / 'table.md'}, "
                f"episodes: {out / 'episodes'}, paths: {out / 'paths'} ({time.perf_counter() - t0:.0f} s)")
+    report_failures(rows, label, "episodes")
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -7,7 +7,8 @@ command runs it inside :func:`bad_parameter`, which turns that into ``typer.BadP
 from __future__ import annotations
 
 import json
-from collections.abc import Iterator
+import os
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -16,7 +17,8 @@ import typer
 
 from logogeo.config import ConfigError
 
-__all__ = ["split_names", "load_name_configs", "bad_parameter"]
+__all__ = ["split_names", "require_names", "load_name_configs", "check_configs", "output_folder", "bad_parameter",
+           "check_config_names", "report_failures"]
 
 
 def split_names(text: str | None) -> list[str]:
@@ -24,12 +26,62 @@ def split_names(text: str | None) -> list[str]:
     return [x.strip() for x in (text or "").split(",") if x.strip()]
 
 
+_EXAMPLE = {"localizer": "oracle", "planner": "astar", "scene family": "home"}
+
+
+def require_names(text: str | None, option: str, what: str) -> list[str]:
+    """:func:`split_names`, or ConfigError when the list is empty (``-l ""`` would run nothing)."""
+    names = split_names(text)
+    if not names:
+        raise ConfigError(f"{option} is empty: give at least one {what} name, e.g. {option} {_EXAMPLE.get(what, 'x')}")
+    return names
+
+
+
+def output_folder(path: Path) -> Path:
+    """Create the output folder ``path`` (and its parents); ConfigError when it cannot be created or written."""
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise ConfigError(f"--out {path} exists and is not a folder: choose another --out") from None
+    except OSError as exc:
+        raise ConfigError(f"cannot create --out {path}: {exc.strerror or exc}; choose a writable folder") from None
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise ConfigError(f"--out {path} is not writable: choose a writable folder")
+    return path
+
+
+def check_configs(registry: Any, configs: dict[str, dict[str, Any]], used: Sequence[str]) -> None:
+    """ConfigError for options of a name this run does not use, or an unknown or bad key (checked before running).
+
+    ``registry`` is :mod:`localizers` or :mod:`planners` (with ``config_class``); ``used`` are the
+    names of that kind in this run.
+    """
+    from logogeo.config import make_config
+
+    for name in used:
+        if name in configs:
+            make_config(registry.config_class(name), configs[name], owner=name)
+
+
+def check_config_names(configs: dict[str, dict[str, Any]], used: Sequence[str]) -> None:
+    """ConfigError for a ``--config`` entry that names nothing this run uses (a typo would be ignored)."""
+    unused = sorted(set(configs) - set(used))
+    if unused:
+        raise ConfigError(f"--config has options for {', '.join(map(repr, unused))}, which this run does not use "
+                          f"(it runs {', '.join(used)}): check the spelling")
+
+
 def load_name_configs(text: str | None) -> dict[str, dict[str, Any]]:
     """Per-name options from JSON text or a JSON file: ``{"astar": {"history": 30}}`` (ConfigError if malformed)."""
     if not text:
         return {}
     p = Path(text)
-    raw = p.read_text() if p.exists() else text
+    try:
+        raw = p.read_text() if len(text) < 4096 and p.is_file() else text
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"--config file {p} cannot be read: {exc}") from None
     try:
         cfg = json.loads(raw)
     except json.JSONDecodeError as exc:
@@ -48,3 +100,21 @@ def bad_parameter() -> Iterator[None]:
         yield
     except ConfigError as exc:
         raise typer.BadParameter(str(exc)) from None
+
+
+def report_failures(rows: Sequence[dict[str, Any]], label: Callable[[dict[str, Any]], str], what: str) -> None:
+    """After a command's summary: print its failure rows last (stderr); exit 1 when every job failed.
+
+    A partial failure keeps exit code 0 (the summary counts the failures against their methods).
+    """
+    from eval.results import is_failed
+
+    failed = [r for r in rows if is_failed(r)]
+    for r in failed:
+        typer.echo(f"failed: {label(r)}: {r.get('error')}", err=True)
+    if rows and len(failed) == len(rows):
+        typer.echo(f"error: all {len(rows)} {what} failed (kept as failure rows in results.json; "
+                   "fix the cause and rerun with --retry-failed)", err=True)
+        raise typer.Exit(1)
+    if failed:
+        typer.echo(f"{len(failed)} of {len(rows)} {what} failed (rerun them with --retry-failed)", err=True)

@@ -17,8 +17,37 @@ from pathlib import Path
 from typing import Any
 
 from logogeo.atomic import atomic_write
+from logogeo.config import ConfigError
 
-__all__ = ["ResultsTable", "markdown_table"]
+__all__ = ["RESULTS_SCHEMA", "FAILED", "ResultsFileError", "ResultsTable", "failure_row", "is_failed",
+           "markdown_table"]
+
+RESULTS_SCHEMA = 2
+"""Version of the result rows, part of every resume key (the ``schema`` field of a row).
+
+Bump it whenever a figure of an unchanged job would change: a metric's definition (ATE alignment,
+RPE segments, SPL, the success or stuck rule), a default that a job does not name in its key (a
+localizer's or planner's config default, a closed-loop or reader default), or the meaning of a
+row field. Rows of an older schema are then rerun, never reported beside new ones.
+History: 1 (no ``schema`` field: keys without the dataset digest and the run options), 2.
+"""
+
+FAILED = "failed"
+"""The ``status`` of a failure row: the job raised (or was lost on most frames); metrics are empty."""
+
+
+class ResultsFileError(ConfigError):
+    """A ``results.json`` that is not a list of rows (truncated, ``{}``, ``[1, 2]``): a usage error."""
+
+
+def failure_row(fields: dict[str, Any], exc: BaseException) -> dict[str, Any]:
+    """The row of a failed job: its key and name ``fields``, ``status`` "failed" and the error text."""
+    return {**fields, "status": FAILED, "error": f"{type(exc).__name__}: {exc}"}
+
+
+def is_failed(row: dict[str, Any]) -> bool:
+    """Whether a row is a failure row (:func:`failure_row`)."""
+    return row.get("status") == FAILED
 
 
 def _clean(value: Any) -> Any:
@@ -45,23 +74,36 @@ class ResultsTable:
         self.csv_path = self.out / "results.csv"
         self.rows: list[dict[str, Any]] = []
         if self.json_path.exists():
-            try:
-                loaded = json.loads(self.json_path.read_text())
-            except json.JSONDecodeError as exc:
-                raise ValueError(
-                    f"{self.json_path} is not valid JSON ({exc}); move it away to start afresh"
-                ) from exc
-            if not isinstance(loaded, list):
-                raise ValueError(f"{self.json_path} must hold a list of rows")
-            self.rows = [dict(r) for r in loaded]
+            self.rows = self._load()
+
+    def _corrupt(self, why: str) -> ResultsFileError:
+        return ResultsFileError(
+            f"{self.json_path} is corrupt ({why}); it is left untouched: move it away (or delete it) "
+            f"to start afresh, or use a fresh --out")
+
+    def _load(self) -> list[dict[str, Any]]:
+        try:
+            loaded = json.loads(self.json_path.read_text(encoding="utf-8"))
+        except json.JSONDecodeError as exc:
+            raise self._corrupt(f"not valid JSON: {exc}") from None
+        except UnicodeDecodeError:
+            raise self._corrupt("not UTF-8 text") from None
+        except OSError as exc:
+            raise self._corrupt(f"unreadable: {exc.strerror or exc}") from None
+        if not isinstance(loaded, list):
+            raise self._corrupt(f"a JSON {type(loaded).__name__}, not a list of rows")
+        bad = [k for k, r in enumerate(loaded) if not isinstance(r, dict)]
+        if bad:
+            raise self._corrupt(f"entry {bad[0]} is {json.dumps(loaded[bad[0]])[:40]}, not a row object")
+        return [dict(r) for r in loaded]
 
     def key_of(self, row: dict[str, Any]) -> tuple[Any, ...]:
         """The job key of a row (or of a job description with the key fields)."""
         return tuple(row.get(k) for k in self.key)  # a row from an older key scheme never matches
 
-    def done(self) -> set[tuple[Any, ...]]:
-        """Keys of the jobs already in the table."""
-        return {self.key_of(r) for r in self.rows}
+    def done(self, retry_failed: bool = False) -> set[tuple[Any, ...]]:
+        """Keys of the jobs already in the table (without the failed ones if ``retry_failed``)."""
+        return {self.key_of(r) for r in self.rows if not (retry_failed and is_failed(r))}
 
     def add(self, row: dict[str, Any]) -> None:
         """Add (or replace, same key) one row and rewrite both files atomically."""

@@ -24,7 +24,7 @@ import numpy as np
 from logogeo.sim.config import Limits, MountRange, NoiseSpec, RobotSpec, sample_mount
 from logogeo.sim.episode import Episode, EpisodeError, navigation_grid, sample_episode
 from logogeo.sim.noise import noisy_odometry
-from logogeo.sim.scene import FAMILIES, Scene, make_scene
+from logogeo.sim.scene import FAMILIES, LAYOUTS, Scene, make_scene
 
 __all__ = ["GenerateConfig", "generate", "scene_seed", "render_episode", "episode_meta", "contact_sheet",
            "plot_episode_map"]
@@ -60,6 +60,31 @@ class GenerateConfig:
     znear: float = 0.05
     zfar: float = 30.0
     previews: bool = True
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    def validate(self) -> None:
+        """ConfigError naming the first option out of range (checked before anything is rendered)."""
+        from logogeo.config import ConfigError, check_min
+
+        if self.family not in FAMILIES:
+            raise ConfigError(f"unknown scene family {self.family!r}; expected one of {FAMILIES}")
+        if self.layout is not None and self.layout not in LAYOUTS[self.family]:
+            raise ConfigError(f"unknown {self.family} layout {self.layout!r}; expected one of "
+                              f"{', '.join(LAYOUTS[self.family])}")
+        check_min(self, 1, "scenes", "episodes")
+        check_min(self, 0, "seed")
+        check_min(self, 8, "width", "height")
+        if self.max_frames is not None:
+            check_min(self, 1, "max_frames")
+        if not (0.0 < self.fovy_deg < 180.0):
+            raise ConfigError(f"fovy_deg must be in (0, 180) degrees, got {self.fovy_deg}")
+        rate = self.limits.rate
+        if not (math.isfinite(rate) and rate > 0):
+            raise ConfigError(f"limits.rate (the frame rate) must be > 0 Hz, got {rate}")
+        if not (0 < self.znear < self.zfar):
+            raise ConfigError(f"need 0 < znear < zfar, got znear={self.znear}, zfar={self.zfar}")
 
 
 def render_episode(world: Any, episode: Episode, max_frames: int | None = None) -> Iterator[Any]:
@@ -196,10 +221,15 @@ def generate(out: str | Path, family: str = "home", scenes: int = 3, episodes: i
                          fovy_deg=fovy_deg, noise=noise, loop=loop, low_texture=low_texture, layout=layout,
                          max_frames=max_frames, robot=robot, limits=limits, mount_range=mount_range,
                          noise_spec=noise_spec or NoiseSpec(), previews=previews)
-    if family not in FAMILIES:
-        raise ValueError(f"unknown scene family {family!r}; expected one of {FAMILIES}")
     fam = FAMILIES.index(family)
     out = Path(out)
+    if not overwrite:  # before rendering anything, not after the first scene
+        existing = [out / f"{family}_s{i:03d}_e{j:02d}" for i in range(scenes) for j in range(episodes)]
+        existing = [p for p in existing if p.exists()]
+        if existing:
+            more = f" and {len(existing) - 1} more" if len(existing) > 1 else ""
+            raise FileExistsError(f"{existing[0]}{more} already exist(s): pass overwrite=True (--overwrite) "
+                                  "to replace, or choose another output folder")
     out.mkdir(parents=True, exist_ok=True)
     camera = PinholeCamera.from_fov(width, height, math.radians(fovy_deg))
     bar = None
