@@ -112,4 +112,4 @@ def demo(
 
     drift_command(dataset=[], localizers_=",".join(DEFAULT_LOCALIZERS), out=out, engine="local",
                   workers=1, address=None, max_frames=None, cache=None, no_plots=False,
-                  config=None)
+                  config=None, bad_frames="raise", retry_failed=False)
