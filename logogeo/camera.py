@@ -336,9 +336,10 @@ class PinholeCamera:
         uv:
             ``(..., 2)`` pixel coordinates ``(u, v)`` = (column, row), float (float32 stays
             float32, anything else becomes float64). Points at or behind the camera
-            (``z <= 0``) get NaN; out-of-image points keep their coordinates.
+            (``z <= 0``) and points with a NaN or infinite coordinate get NaN; out-of-image
+            points keep their coordinates.
         valid:
-            ``(...)`` bool: ``z > 0`` (and inside the image when ``within_image``).
+            ``(...)`` bool: finite and ``z > 0`` (and inside the image when ``within_image``).
         """
         p = np.asarray(points)
         if p.dtype != np.float32:
@@ -346,7 +347,8 @@ class PinholeCamera:
         if p.ndim < 1 or p.shape[-1] != 3:
             raise ValueError(f"points must have shape (..., 3), got {p.shape}")
         x, y, z = p[..., 0], p[..., 1], p[..., 2]
-        valid = z > 0
+        with np.errstate(invalid="ignore"):
+            valid = (z > 0) & np.isfinite(p).all(axis=-1)
         with np.errstate(divide="ignore", invalid="ignore"):
             inv_z = np.where(valid, 1.0 / np.where(valid, z, 1), np.nan).astype(p.dtype, copy=False)
         uv = np.empty((*p.shape[:-1], 2), dtype=p.dtype)

@@ -99,7 +99,8 @@ class CameraMount:
     Parameters
     ----------
     height:
-        Height of the camera centre above the ground plane (the chassis origin), metres.
+        Height of the camera centre above the ground plane (the chassis origin), metres; finite
+        and > 0.
     pitch:
         Downward pitch of the optical axis in radians (positive = down), ``|pitch| < pi/2``.
     forward:
@@ -114,6 +115,10 @@ class CameraMount:
         object.__setattr__(self, "height", _check_finite("height", self.height))
         object.__setattr__(self, "pitch", _check_finite("pitch", self.pitch))
         object.__setattr__(self, "forward", _check_finite("forward", self.forward))
+        if not self.height > 0.0:
+            raise ValueError(
+                f"height must be > 0 (metres above the ground plane), got {self.height!r}"
+            )
         if not abs(self.pitch) < _MAX_ABS_PITCH:
             raise ValueError(
                 f"pitch must be in (-pi/2, pi/2) radians (positive = down), got {self.pitch!r}"
@@ -297,6 +302,11 @@ def decompose(T_world_cam: SE3, forward: float = 0.0) -> MountDecomposition:
             "decompose: a camera looks (nearly) straight down or up; the yaw is undefined there"
         )
     height = float(np.median(p[..., 2]))
+    if not height > 0.0:
+        raise ValueError(
+            f"decompose: the median camera height is {height!r} m, not above the ground plane z = 0; "
+            "the world frame must be z up with the ground at z = 0"
+        )
     pitch_m = float(np.median(pitch))
     mount = CameraMount(height=height, pitch=pitch_m, forward=forward)
     x = p[..., 0] - forward * np.cos(yaw)

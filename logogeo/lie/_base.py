@@ -138,8 +138,12 @@ def check_matrix_shape(x: Array, n: int, what: str) -> None:
 
 
 def check_finite(xp: Any, x: Array, what: str) -> None:
+    """Raise ValueError when ``x`` holds a NaN or an infinity (constructors only: a full pass)."""
     if any_nan(xp, x):
         raise ValueError(f"{what}: input contains NaN")
+    finite = np.isfinite(x).all() if xp is np else xp.all(xp.isfinite(x))
+    if not bool(finite):
+        raise ValueError(f"{what}: input contains inf (values must be finite)")
 
 
 class LieGroup(abc.ABC):
