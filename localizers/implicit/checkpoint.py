@@ -17,7 +17,7 @@ from typing import Any
 
 from localizers.implicit.localizer import DEFAULT_CHECKPOINT
 from localizers.implicit.model import ImplicitGeometryModel, ModelConfig
-from logogeo.checkpoint import read_metadata, save_state_dict
+from logogeo.checkpoint import load_state_dict, read_metadata, save_state_dict
 
 __all__ = ["save_weights", "load_model", "read_metadata", "DEFAULT_CHECKPOINT", "FORMAT"]
 
@@ -32,18 +32,22 @@ def save_weights(model: ImplicitGeometryModel, path: str | os.PathLike[str],
 
 def load_model(path: str | os.PathLike[str] | None = None,
                device: str = "cpu") -> tuple[ImplicitGeometryModel, dict[str, Any]]:
-    """Load a checkpoint (default: the shipped one); returns ``(model in eval mode, metadata)``."""
-    from safetensors.torch import load_file
+    """Load a checkpoint (default: the shipped one); returns ``(model in eval mode, metadata)``.
 
+    The tensors are verified (:func:`logogeo.checkpoint.load_state_dict`): a damaged file, a
+    non-safetensors file or NaN weights raise a ValueError naming the path; a folder raises
+    IsADirectoryError.
+    """
     path = Path(path) if path else DEFAULT_CHECKPOINT
     if not path.exists():
         raise FileNotFoundError(f"no implicit-model checkpoint at {path}; train one with `logogeo train localizer`")
     meta = read_metadata(path)
     if meta.get("format") != FORMAT:
         raise ValueError(f"{path} is not a logogeo implicit checkpoint (format {meta.get('format')!r})")
+    tensors, meta = load_state_dict(path, device=device)
     cfg = meta["model_config"]
     config = ModelConfig.from_json(json.dumps(cfg) if isinstance(cfg, dict) else cfg)
     model = ImplicitGeometryModel(config)
-    model.load_state_dict(load_file(str(path), device=device), strict=True)
+    model.load_state_dict(tensors, strict=True)
     model.to(device).eval()
     return model, meta
