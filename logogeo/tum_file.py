@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Union
 
 import numpy as np
 
+from logogeo._text import read_text
 from logogeo.atomic import atomic_write
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -38,8 +39,8 @@ def read_tum(path: PathLike) -> Trajectory:
     are separated by whitespace (commas are accepted too). Accepts ``str`` or ``Path``.
     Quaternions are normalised. Raises :class:`TUMFormatError` (a ``ValueError``) naming the file
     and the 1-based line number for a row with the wrong number of columns, a non-numeric or
-    non-finite value, a zero quaternion or a timestamp smaller than the previous one;
-    ``FileNotFoundError`` if the file does not exist.
+    non-finite value, a zero quaternion, a timestamp smaller than the previous one or bytes that
+    are not UTF-8 text; ``FileNotFoundError`` / ``IsADirectoryError`` naming the path.
     """
     from logogeo.lie import SE3
     from logogeo.trajectory import Trajectory
@@ -47,41 +48,41 @@ def read_tum(path: PathLike) -> Trajectory:
     p = Path(path)
     rows: list[list[float]] = []
     linenos: list[int] = []
-    with open(p, encoding="utf-8-sig") as f:
-        for lineno, raw in enumerate(f, start=1):
-            line = raw.split("#", 1)[0].strip()
-            if not line:
-                continue
-            fields = line.replace(",", " ").split()
-            if len(fields) != 8:
-                raise TUMFormatError(
-                    f"{p}:{lineno}: expected 8 columns ({_TUM_COLUMNS}), got {len(fields)}: "
-                    f"{raw.rstrip()!r}"
-                )
-            try:
-                values = [float(x) for x in fields]
-            except ValueError:
-                bad = next(x for x in fields if not _is_float(x))
-                raise TUMFormatError(
-                    f"{p}:{lineno}: non-numeric value {bad!r} in column "
-                    f"{fields.index(bad) + 1} ({_TUM_COLUMNS.split()[fields.index(bad)]})"
-                ) from None
-            if not all(math.isfinite(v) for v in values):
-                col = next(i for i, v in enumerate(values) if not math.isfinite(v))
-                raise TUMFormatError(
-                    f"{p}:{lineno}: non-finite value {fields[col]!r} in column {col + 1} "
-                    f"({_TUM_COLUMNS.split()[col]})"
-                )
-            qn = math.sqrt(sum(v * v for v in values[4:]))
-            if qn < 1e-12:
-                raise TUMFormatError(f"{p}:{lineno}: zero quaternion (qx qy qz qw all 0)")
-            if rows and values[0] < rows[-1][0]:
-                raise TUMFormatError(
-                    f"{p}:{lineno}: timestamp {fields[0]} is smaller than the previous one "
-                    f"{rows[-1][0]!r} (line {linenos[-1]}); timestamps must be non-decreasing"
-                )
-            rows.append(values)
-            linenos.append(lineno)
+    text = read_text(p, TUMFormatError, "TUM trajectory file")
+    for lineno, raw in enumerate(text.split("\n"), start=1):
+        line = raw.split("#", 1)[0].strip()
+        if not line:
+            continue
+        fields = line.replace(",", " ").split()
+        if len(fields) != 8:
+            raise TUMFormatError(
+                f"{p}:{lineno}: expected 8 columns ({_TUM_COLUMNS}), got {len(fields)}: "
+                f"{raw.rstrip()!r}"
+            )
+        try:
+            values = [float(x) for x in fields]
+        except ValueError:
+            bad = next(x for x in fields if not _is_float(x))
+            raise TUMFormatError(
+                f"{p}:{lineno}: non-numeric value {bad!r} in column "
+                f"{fields.index(bad) + 1} ({_TUM_COLUMNS.split()[fields.index(bad)]})"
+            ) from None
+        if not all(math.isfinite(v) for v in values):
+            col = next(i for i, v in enumerate(values) if not math.isfinite(v))
+            raise TUMFormatError(
+                f"{p}:{lineno}: non-finite value {fields[col]!r} in column {col + 1} "
+                f"({_TUM_COLUMNS.split()[col]})"
+            )
+        qn = math.sqrt(sum(v * v for v in values[4:]))
+        if qn < 1e-12:
+            raise TUMFormatError(f"{p}:{lineno}: zero quaternion (qx qy qz qw all 0)")
+        if rows and values[0] < rows[-1][0]:
+            raise TUMFormatError(
+                f"{p}:{lineno}: timestamp {fields[0]} is smaller than the previous one "
+                f"{rows[-1][0]!r} (line {linenos[-1]}); timestamps must be non-decreasing"
+            )
+        rows.append(values)
+        linenos.append(lineno)
     if not rows:
         raise TUMFormatError(f"{p}: no poses found (expected lines '{_TUM_COLUMNS}')")
     data = np.asarray(rows, dtype=np.float64)

@@ -25,7 +25,8 @@ import os
 from pathlib import Path
 from typing import Any
 
-from .frames import FileSequence, InMemorySequence, RGBDFrame, RGBDSequence, SequenceError
+from ._images import ImageReadError
+from .frames import BAD_FRAMES, FileSequence, InMemorySequence, RGBDFrame, RGBDSequence, SequenceError
 from .interndata import read_interndata
 from .project import read_project, write_sequence
 from .seven_scenes import read_seven_scenes
@@ -37,6 +38,8 @@ __all__ = [
     "FileSequence",
     "InMemorySequence",
     "SequenceError",
+    "ImageReadError",
+    "BAD_FRAMES",
     "read_sequence",
     "write_sequence",
     "read_project",
@@ -110,7 +113,10 @@ def read_sequence(path: str | os.PathLike[str], *, layout: str | None = None, **
         **options: passed to the layout's reader, e.g. ``camera=PinholeCamera(...)`` (all
             readers), ``max_diff=0.02`` (TUM), ``fps=30.0`` (7-Scenes, InternData),
             ``depth_scale=`` (TUM, 7-Scenes, InternData), ``extrinsic="auto"`` (InternData),
-            ``name=`` (all). An option the reader does not take raises TypeError.
+            ``name=`` (all), ``bad_frames="raise"`` or ``"lost"`` (all: a frame whose image is
+            missing, truncated or corrupt raises naming the file, or is returned black with
+            all-0 depth, a LOST frame for a localizer, with ``frame.read_error`` set).
+            An option the reader does not take raises TypeError.
 
     Returns:
         a lazy :class:`RGBDSequence` (a :class:`FileSequence`); ``seq.meta["layout"]`` says which.

@@ -8,10 +8,16 @@ Two backends are supported, imported only when an image is first read or written
 ``import logogeo`` stays numpy-only: OpenCV (``opencv-python-headless``, the ``opencv`` extra;
 preferred when installed: fast and exact for 16-bit PNG) and Pillow (a core dependency). The
 environment variable ``LOGOGEO_IMAGE_BACKEND`` (``cv2`` or ``pil``) forces one of them.
+
+A truncated JPEG or PNG is rejected before decoding (libjpeg would fill the missing rows with
+grey and only print a warning): the JPEG's end-of-image marker after its scan data and the PNG's
+IEND chunk must be there. Undecodable, truncated and corrupt files raise :class:`ImageReadError`
+(a :class:`~logogeo.io.SequenceError`, so a ValueError) naming the file.
 """
 
 from __future__ import annotations
 
+import io
 import os
 from collections.abc import Callable
 from functools import cache
@@ -20,7 +26,9 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["read_rgb", "read_depth_raw", "write_rgb_png", "write_depth_png", "image_size", "backend"]
+from .frames import SequenceError
+
+__all__ = ["ImageReadError", "read_rgb", "read_depth_raw", "write_rgb_png", "write_depth_png", "image_size", "backend"]
 
 _BACKENDS = ("cv2", "pil")
 
@@ -61,33 +69,101 @@ def backend() -> str:
     )
 
 
+class ImageReadError(SequenceError):
+    """An image file that cannot be decoded, or is truncated or corrupt; the message names it."""
+
+
 def _check_file(path: Path) -> None:
+    if path.is_dir():
+        raise IsADirectoryError(f"expected an image file, but {path} is a folder")
     if not path.is_file():
         raise FileNotFoundError(f"image file not found: {path}")
 
 
-def _cv2_imread(path: Path, what: str) -> np.ndarray:
-    """The image as stored (OpenCV, ``IMREAD_UNCHANGED``); OSError ``"cannot decode <what> <path>"``."""
+_JPEG_SOI = b"\xff\xd8\xff"
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def _jpeg_problem(data: bytes) -> str | None:
+    """Why a JPEG's bytes are incomplete, or None: the segments before the first scan are walked
+    (an EXIF thumbnail's own end marker is skipped over) and the end-of-image marker FFD9 must
+    follow that scan (inside entropy-coded data 0xFF is always followed by 0x00 or a restart)."""
+    pos, n = 2, len(data)
+    while True:
+        while pos < n and data[pos] == 0xFF and pos + 1 < n and data[pos + 1] == 0xFF:
+            pos += 1  # fill bytes
+        if pos + 4 > n:
+            return "it ends before the image data"
+        if data[pos] != 0xFF:
+            return f"no JPEG marker at byte {pos}"
+        marker = data[pos + 1]
+        if marker == 0xD9:
+            return "it ends before the image data"
+        if 0xD0 <= marker <= 0xD7 or marker == 0x01:
+            pos += 2
+            continue
+        length = int.from_bytes(data[pos + 2:pos + 4], "big")
+        if marker == 0xDA:  # start of scan: the compressed data follows
+            break
+        pos += 2 + length
+    if data.rfind(b"\xff\xd9") < pos:
+        return "no JPEG end-of-image marker (FFD9): the file was cut short"
+    return None
+
+
+def _png_problem(data: bytes) -> str | None:
+    """Why a PNG's bytes are incomplete, or None: the chunks are walked up to IEND."""
+    pos, n = 8, len(data)
+    while pos + 8 <= n:
+        length = int.from_bytes(data[pos:pos + 4], "big")
+        kind = data[pos + 4:pos + 8]
+        pos += 12 + length
+        if pos > n:
+            return f"chunk {kind.decode('latin-1')!r} runs past the end of the file: it was cut short"
+        if kind == b"IEND":
+            return None
+    return "no IEND chunk: the file was cut short"
+
+
+def _read_bytes(path: Path, what: str) -> bytes:
+    """The bytes of an existing image file, checked to be complete (JPEG and PNG)."""
+    _check_file(path)
+    data = path.read_bytes()
+    problem = None
+    if not data:
+        problem = "the file is empty"
+    elif data.startswith(_JPEG_SOI):
+        problem = _jpeg_problem(data)
+    elif data.startswith(_PNG_SIGNATURE):
+        problem = _png_problem(data)
+    if problem:
+        raise ImageReadError(f"truncated or corrupt {what} {path}: {problem}")
+    return data
+
+
+def _cv2_decode(data: bytes, path: Path, what: str) -> np.ndarray:
+    """The image as stored (OpenCV, ``IMREAD_UNCHANGED``); ImageReadError naming ``what`` and ``path``."""
     cv2 = _load_backend("cv2")
-    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    img = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
     if img is None:
-        raise OSError(f"cannot decode {what} {path}")
+        raise ImageReadError(f"cannot decode {what} {path}: not an image OpenCV reads, or corrupt")
     return img
 
 
 def _decode(path: Path, what: str, from_pil: Callable[[Any], np.ndarray]) -> tuple[str, np.ndarray]:
     """``(backend name, array)`` of an existing image file: OpenCV's as stored, or ``from_pil`` of
-    the open Pillow image; FileNotFoundError or OSError naming ``what`` and the file."""
-    _check_file(path)
+    the open Pillow image. FileNotFoundError, IsADirectoryError or ImageReadError (a ValueError:
+    undecodable, truncated or corrupt) naming ``what`` and the file."""
     name = backend()
+    data = _read_bytes(path, what)
     if name == "cv2":
-        return name, _cv2_imread(path, what)
+        return name, _cv2_decode(data, path, what)
     Image = _load_backend("pil")
     try:
-        with Image.open(path) as im:
+        with Image.open(io.BytesIO(data)) as im:
             return name, from_pil(im)
-    except OSError as exc:
-        raise OSError(f"cannot decode {what} {path}: {exc}") from exc
+    except Exception as exc:  # Pillow raises OSError, SyntaxError, ValueError or zlib.error here
+        raise ImageReadError(f"cannot decode {what} {path}: {exc}") from exc
 
 
 def _pil_rgb(im: Any) -> np.ndarray:
@@ -114,11 +190,11 @@ def read_rgb(path: str | os.PathLike[str]) -> np.ndarray:
         elif img.ndim == 2:
             img = np.repeat(img[:, :, None], 3, axis=2)
         else:
-            raise OSError(f"{path}: unsupported image layout with shape {img.shape}")
+            raise ImageReadError(f"{path}: unsupported image layout with shape {img.shape}")
     if img.dtype == np.uint16:
         img = (img >> 8).astype(np.uint8)
     if img.dtype != np.uint8:
-        raise OSError(f"{path}: unsupported colour image dtype {img.dtype}")
+        raise ImageReadError(f"{path}: unsupported colour image dtype {img.dtype}")
     return np.ascontiguousarray(img)
 
 
@@ -188,7 +264,7 @@ def image_size(path: str | os.PathLike[str]) -> tuple[int, int]:
             with Image.open(path) as im:
                 return int(im.size[0]), int(im.size[1])
         except OSError as exc:
-            raise OSError(f"cannot read the header of image {path}: {exc}") from exc
+            raise ImageReadError(f"cannot read the header of image {path}: {exc}") from exc
     backend()  # the ImportError / ValueError of an unusable backend; past it, the backend is OpenCV
-    img = _cv2_imread(path, "image")
+    img = _cv2_decode(_read_bytes(path, "image"), path, "image")
     return int(img.shape[1]), int(img.shape[0])

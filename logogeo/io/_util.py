@@ -13,7 +13,9 @@ from typing import Any
 
 import numpy as np
 
-from .frames import SequenceError, check_files_exist
+from logogeo._text import read_text
+
+from .frames import SequenceError
 
 
 def sequence_folder(path: str | os.PathLike[str], what: str) -> Path:
@@ -73,11 +75,8 @@ def read_list_file(path: Path) -> tuple[np.ndarray, list[str]]:
     """
     stamps: list[float] = []
     names: list[str] = []
-    try:
-        text = path.read_text()
-    except UnicodeDecodeError as exc:
-        raise SequenceError(f"{path}: not a text file ({exc})") from None
-    for lineno, line in enumerate(text.splitlines(), start=1):
+    text = read_text(path, SequenceError, "timestamp list file")
+    for lineno, line in enumerate(text.split("\n"), start=1):
         line = line.strip()
         if not line or line.startswith("#"):
             continue
@@ -163,10 +162,7 @@ def check_pose_matrices(poses: np.ndarray, where: list[str], tol: float = 1e-3) 
 
 def load_json(path: Path) -> Any:
     """Parse a JSON file, with a SequenceError that names the file and position on bad JSON."""
-    try:
-        text = path.read_text()
-    except UnicodeDecodeError as exc:
-        raise SequenceError(f"{path}: not a UTF-8 text file ({exc})") from None
+    text = read_text(path, SequenceError, "JSON file")
     try:
         return json.loads(text)
     except json.JSONDecodeError as exc:
@@ -188,23 +184,56 @@ def require_keys(data: dict[str, Any], keys: Iterable[str], where: str) -> None:
             raise SequenceError(f"{where}: missing key {key!r}")
 
 
+def fit_camera(camera: Any, width: int, height: int, where: str) -> Any:
+    """``camera`` (intrinsics for ``camera.width x camera.height`` images) for ``width x height``
+    images: unchanged at the same size, resized when the sizes differ by the same factor in x and
+    y (an exact ratio: ``W * h == H * w``), otherwise a SequenceError naming both sizes."""
+    cw, ch = int(camera.width), int(camera.height)
+    if (cw, ch) == (int(width), int(height)):
+        return camera
+    if cw * int(height) == ch * int(width):
+        return camera.resized(int(width), int(height))
+    raise SequenceError(
+        f"{where}: intrinsics for {cw}x{ch} images do not fit the {width}x{height} images "
+        f"(x scale {width / cw:.6g}, y scale {height / ch:.6g}; only a uniform rescale is applied): "
+        "give intrinsics for that image size"
+    )
+
+
+def _principal_point_fits(cx: float, cy: float, width: int, height: int) -> bool:
+    """Whether ``(cx, cy)`` is plausibly the principal point of a ``width x height`` image (within
+    a quarter of the image size of its centre; real cameras are within a few per cent)."""
+    return abs(cx - (width - 1) / 2) <= 0.25 * width and abs(cy - (height - 1) / 2) <= 0.25 * height
+
+
 def camera_at_size(
-    intrinsics: tuple[float, float, float, float], width: int, height: int, native: tuple[int, int] = (640, 480)
+    intrinsics: tuple[float, float, float, float],
+    width: int,
+    height: int,
+    native: tuple[int, int] = (640, 480),
+    where: str = "built-in intrinsics",
 ) -> Any:
-    """A PinholeCamera with published ``(fx, fy, cx, cy)`` at the ``native`` size, resized to
-    ``width x height`` where that differs."""
+    """A PinholeCamera with published ``(fx, fy, cx, cy)`` at the ``native`` size, for
+    ``width x height`` images (:func:`fit_camera`: rescaled by an exact ratio, or rejected)."""
     from logogeo.camera import PinholeCamera
 
-    cam = PinholeCamera(*intrinsics, *native)
-    if (width, height) != native:
-        cam = cam.resized(width, height)
-    return cam
+    return fit_camera(PinholeCamera(*intrinsics, *native), width, height, where)
 
 
-def camera_from_intrinsics(value: Any, width: int | None, height: int | None, where: str) -> Any:
-    """A PinholeCamera from a 3x3 matrix or a ``{fx, fy, cx, cy[, width, height]}`` mapping."""
+def camera_from_intrinsics(
+    value: Any, width: int | None, height: int | None, where: str, native: tuple[int, int] | None = None
+) -> Any:
+    """A PinholeCamera from a 3x3 matrix or a ``{fx, fy, cx, cy[, width, height]}`` mapping, for
+    images of ``width x height`` (None: the mapping's size).
+
+    Intrinsics whose own size is known (the mapping's ``width``/``height``) and differs from the
+    images' are rescaled by :func:`fit_camera` (exact ratio) or rejected. A bare matrix is taken
+    to be for the images' size when its principal point fits them; otherwise for the ``native``
+    size of the layout (rescaled by an exact ratio), or rejected when there is none.
+    """
     from logogeo.camera import PinholeCamera
 
+    own: tuple[int, int] | None = None
     if isinstance(value, dict):
         try:
             fx, fy, cx, cy = (float(value[k]) for k in ("fx", "fy", "cx", "cy"))
@@ -212,8 +241,11 @@ def camera_from_intrinsics(value: Any, width: int | None, height: int | None, wh
             raise SequenceError(f"{where}: intrinsics mapping lacks {exc.args[0]!r} (needs fx, fy, cx, cy)") from None
         except (TypeError, ValueError):
             raise SequenceError(f"{where}: intrinsics fx, fy, cx, cy must be numbers") from None
-        width = int(value.get("width", width) or 0) or width
-        height = int(value.get("height", height) or 0) or height
+        if value.get("width") or value.get("height"):
+            try:
+                own = (int(value.get("width") or width or 0), int(value.get("height") or height or 0))
+            except (TypeError, ValueError):
+                raise SequenceError(f"{where}: intrinsics width and height must be integers") from None
     else:
         try:
             K = np.asarray(value, dtype=np.float64)
@@ -222,14 +254,38 @@ def camera_from_intrinsics(value: Any, width: int | None, height: int | None, wh
         if K.shape != (3, 3):
             raise SequenceError(f"{where}: intrinsic matrix must be 3x3, got shape {K.shape}")
         fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
-    if width is None or height is None:
-        raise SequenceError(f"{where}: image size unknown")
+    if own is None:
+        if width is None or height is None:
+            raise SequenceError(f"{where}: image size unknown")
+        own = (int(width), int(height))
+        if native is not None and own != native and not _principal_point_fits(float(cx), float(cy), *own):
+            own = native
     try:
-        return PinholeCamera(float(fx), float(fy), float(cx), float(cy), int(width), int(height))
+        cam = PinholeCamera(float(fx), float(fy), float(cx), float(cy), *own)
     except (TypeError, ValueError) as exc:
         raise SequenceError(f"{where}: invalid intrinsics: {exc}") from None
+    if width is None or height is None:
+        return cam
+    cam = fit_camera(cam, int(width), int(height), where)
+    if not _principal_point_fits(cam.cx, cam.cy, cam.width, cam.height):
+        raise SequenceError(
+            f"{where}: principal point ({cam.cx:g}, {cam.cy:g}) is far from the centre of the "
+            f"{cam.width}x{cam.height} images: intrinsics for another image size? give them for "
+            f"{cam.width}x{cam.height}"
+            + ("" if isinstance(value, dict) else " or as a mapping with width and height")
+        )
+    return cam
 
 
 def check_camera_option(camera: Any) -> None:
     if camera is not None and not (hasattr(camera, "fx") and hasattr(camera, "width")):
         raise TypeError(f"camera= must be a logogeo.camera.PinholeCamera, got {type(camera).__name__}")
+
+
+def check_files_exist(paths: list[Path], what: str, folder: Path) -> None:
+    """Raise FileNotFoundError naming (up to 5 of) the missing files."""
+    missing = [p for p in paths if not p.is_file()]
+    if missing:
+        shown = ", ".join(str(p.relative_to(folder)) if p.is_relative_to(folder) else str(p) for p in missing[:5])
+        more = f" and {len(missing) - 5} more" if len(missing) > 5 else ""
+        raise FileNotFoundError(f"{folder}: {len(missing)} {what} file(s) missing: {shown}{more}")

@@ -30,7 +30,10 @@ if TYPE_CHECKING:  # pragma: no cover
     from logogeo.mount import CameraMount
     from logogeo.trajectory import Trajectory
 
-__all__ = ["RGBDFrame", "RGBDSequence", "FileSequence", "InMemorySequence", "SequenceError"]
+__all__ = ["RGBDFrame", "RGBDSequence", "FileSequence", "InMemorySequence", "SequenceError", "BAD_FRAMES"]
+
+BAD_FRAMES = ("raise", "lost")
+"""What a sequence does with a frame whose images cannot be read (see :class:`RGBDSequence`)."""
 
 
 class SequenceError(ValueError):
@@ -59,6 +62,9 @@ class RGBDFrame:
             :class:`~logogeo.lie.SE3`), or None where the dataset has none for this frame.
         index: position of the frame in the sequence it was read from (a slice of a sequence
             keeps the positions of the original).
+        read_error: None, or why the images could not be read (a sequence opened with
+            ``bad_frames="lost"``): then rgb is black and depth all 0, which a localizer reports
+            as LOST.
 
     The image arrays are stored as read-only views: a frame is immutable like the Lie group
     types, so frames can be shared between a localizer and a planner safely. Copy an array
@@ -71,6 +77,7 @@ class RGBDFrame:
     camera: PinholeCamera
     T_world_cam: SE3 | None = None
     index: int = 0
+    read_error: str | None = None
 
     def __post_init__(self) -> None:
         try:
@@ -175,6 +182,8 @@ class RGBDSequence(ABC):
             (hand-held data, or a mount that is not yaw-free).
         meta: a dict of layout-specific information (always has ``"layout"``).
         path: the folder it was read from, or None.
+        bad_frames: ``"raise"`` (a frame whose images cannot be read raises, naming the file) or
+            ``"lost"`` (it is returned black with all-0 depth and ``frame.read_error`` set).
         timestamps: ``(N,)`` float64 frame timestamps in seconds.
     """
 
@@ -189,6 +198,7 @@ class RGBDSequence(ABC):
         meta: dict[str, Any] | None = None,
         path: str | os.PathLike[str] | None = None,
         indices: np.ndarray | None = None,
+        bad_frames: str = "raise",
     ) -> None:
         """
         Args:
@@ -201,7 +211,11 @@ class RGBDSequence(ABC):
             meta: free-form information about the sequence.
             path: the folder on disk, if any.
             indices: ``(N,)`` the ``index`` reported by each frame (default ``0..N-1``).
+            bad_frames: ``"raise"`` or ``"lost"``, see the class attributes.
         """
+        if bad_frames not in BAD_FRAMES:
+            raise ValueError(f"bad_frames must be one of {BAD_FRAMES}, got {bad_frames!r}")
+        self._bad_frames = bad_frames
         ts = np.asarray(timestamps, dtype=np.float64).reshape(-1)
         n = ts.shape[0]
         if poses is not None:
@@ -245,6 +259,10 @@ class RGBDSequence(ABC):
     @property
     def path(self) -> Path | None:
         return self._path
+
+    @property
+    def bad_frames(self) -> str:
+        return self._bad_frames
 
     @property
     def timestamps(self) -> np.ndarray:
@@ -302,7 +320,15 @@ class RGBDSequence(ABC):
         if isinstance(key, slice):
             return _SequenceSlice(self, np.arange(len(self))[key])
         i = self._normalise_index(key)
-        rgb, depth = self._read_images(i)
+        error = None
+        try:
+            rgb, depth = self._read_images(i)
+        except (OSError, ValueError) as exc:  # a missing, truncated or corrupt image file
+            if self._bad_frames == "raise":
+                raise
+            error = f"{type(exc).__name__}: {exc}"
+            rgb = np.zeros((self._camera.height, self._camera.width, 3), np.uint8)
+            depth = np.zeros((self._camera.height, self._camera.width), np.float32)
         return RGBDFrame(
             timestamp=float(self._timestamps[i]),
             rgb=rgb,
@@ -310,6 +336,7 @@ class RGBDSequence(ABC):
             camera=self._camera,
             T_world_cam=self.pose(i),
             index=int(self._indices[i]),
+            read_error=error,
         )
 
     def __iter__(self) -> Iterator[RGBDFrame]:
@@ -342,6 +369,7 @@ class _SequenceSlice(RGBDSequence):
             meta=parent.meta,
             path=parent.path,
             indices=parent._indices[positions],
+            bad_frames=parent.bad_frames,
         )
 
     def _read_images(self, i: int) -> tuple[np.ndarray, np.ndarray]:
@@ -461,13 +489,4 @@ class FileSequence(RGBDSequence):
                 f"but colour {f.rgb.name} is {rgb.shape[1]}x{rgb.shape[0]}"
             )
         return rgb, depth
-
-
-def check_files_exist(paths: list[Path], what: str, folder: Path) -> None:
-    """Raise FileNotFoundError naming (up to 5 of) the missing files."""
-    missing = [p for p in paths if not p.is_file()]
-    if missing:
-        shown = ", ".join(str(p.relative_to(folder)) if p.is_relative_to(folder) else str(p) for p in missing[:5])
-        more = f" and {len(missing) - 5} more" if len(missing) > 5 else ""
-        raise FileNotFoundError(f"{folder}: {len(missing)} {what} file(s) missing: {shown}{more}")
 

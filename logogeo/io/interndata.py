@@ -134,6 +134,7 @@ def read_interndata(
     depth_scale: float = INTERNDATA_DEPTH_SCALE,
     extrinsic: Literal["auto", "T_cam_base", "T_base_cam"] = "auto",
     name: str | None = None,
+    bad_frames: str = "raise",
 ) -> FileSequence:
     """Open an InternData-N1 trajectory folder (lazy: images are read when a frame is accessed).
 
@@ -144,6 +145,9 @@ def read_interndata(
         depth_scale: raw depth units per metre (10000).
         extrinsic: how to read ``camera_extrinsic`` (see the module docstring).
         name: the sequence name (default: the folder name).
+        bad_frames: ``"raise"`` (default: a frame whose image cannot be read raises, naming the
+            file) or ``"lost"`` (the frame comes back black with all-0 depth, which a localizer
+            reports as LOST, and ``frame.read_error`` says why).
 
     ``meta`` holds ``layout="interndata"``, ``depth_scale``, ``frame_numbers``,
     ``extrinsic_convention`` (what ``camera_extrinsic`` was read as), ``T_cam_base`` (a 4x4
@@ -236,4 +240,5 @@ def read_interndata(
         mount=mount,
         meta=meta,
         path=folder,
+        bad_frames=bad_frames,
     )

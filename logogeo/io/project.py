@@ -61,6 +61,7 @@ from ._util import (
     camera_from_intrinsics,
     check_camera_option,
     load_json_object,
+    read_list_file,
     require_files,
     require_keys,
     sequence_folder,
@@ -256,11 +257,23 @@ def _array_or_none(value: Any, where: str, ndim: int) -> np.ndarray | None:
     return arr
 
 
+def _first_image_size(folder: Path) -> tuple[int | None, int | None]:
+    """``(width, height)`` of the first colour image rgb.txt lists, or ``(None, None)`` when there
+    is none (the reader reports that later)."""
+    from ._images import image_size
+
+    _, names = read_list_file(folder / "rgb.txt")
+    if not names or not (folder / names[0]).is_file():
+        return None, None
+    return image_size(folder / names[0])
+
+
 def read_project(
     path: str | os.PathLike[str],
     *,
     camera: PinholeCamera | None = None,
     name: str | None = None,
+    bad_frames: str = "raise",
 ) -> FileSequence:
     """Open a sequence in the project's own layout (lazy: images are read on access).
 
@@ -268,6 +281,9 @@ def read_project(
         path: the folder holding ``logogeo.json`` (see the module docstring).
         camera: intrinsics override (default: the sidecar's camera).
         name: name override (default: the sidecar's name).
+        bad_frames: ``"raise"`` (default: a frame whose image cannot be read raises, naming the
+            file) or ``"lost"`` (the frame comes back black with all-0 depth, which a localizer
+            reports as LOST, and ``frame.read_error`` says why).
     """
     folder = sequence_folder(path, "sequence")
     check_camera_option(camera)
@@ -287,7 +303,7 @@ def read_project(
         cam_value = side["camera"]
         if not isinstance(cam_value, dict) or "width" not in cam_value or "height" not in cam_value:
             raise SequenceError(f"{side_path}: 'camera' must be {{fx, fy, cx, cy, width, height}}")
-        camera = camera_from_intrinsics(cam_value, None, None, f"{side_path}: camera")
+        camera = camera_from_intrinsics(cam_value, *_first_image_size(folder), f"{side_path}: camera")
     try:
         depth_scale = float(side["depth_scale"])
     except (TypeError, ValueError):
@@ -344,6 +360,7 @@ def read_project(
         mount=mount,
         meta=meta,
         pair_by_order=True,
+        bad_frames=bad_frames,
     )
     for k in ("rgb_files", "depth_files"):
         seq.meta.pop(k, None)

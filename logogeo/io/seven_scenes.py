@@ -11,12 +11,15 @@ frame number ``XXXXXX`` (six digits, not necessarily starting at 0 or contiguous
   Non-finite entries mean no pose for that frame.
 
 and optionally ``camera-intrinsics.txt`` (a 3x3 K); without it the published 7-Scenes
-intrinsics fx = fy = 585, cx = 320, cy = 240 are used. There are no timestamps: frame number n
-gets ``n / fps`` seconds (30 Hz). The camera is hand-held: there is no mount.
+intrinsics fx = fy = 585, cx = 320, cy = 240 are used. Intrinsics for 640x480 (the file's,
+recognised by a principal point that does not fit smaller images, or the default) are rescaled
+to images of another size when the ratio is exact (320x240: by 1/2), and rejected otherwise.
+There are no timestamps: frame number n gets ``n / fps`` seconds (30 Hz). The camera is hand-held: there is no mount.
 """
 
 from __future__ import annotations
 
+import io
 import os
 import re
 from pathlib import Path
@@ -24,17 +27,20 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from logogeo._text import read_text
+
 from ._util import (
     camera_at_size,
     camera_from_intrinsics,
     check_camera_option,
+    check_files_exist,
     check_fps,
     check_pose_matrices,
     numbered_files,
     numbered_frames,
     sequence_folder,
 )
-from .frames import FileSequence, SequenceError, check_files_exist
+from .frames import FileSequence, SequenceError
 
 if TYPE_CHECKING:  # pragma: no cover
     from logogeo.camera import PinholeCamera
@@ -46,6 +52,9 @@ SEVEN_SCENES_DEPTH_SCALE = 1000.0
 
 SEVEN_SCENES_INTRINSICS = (585.0, 585.0, 320.0, 240.0)
 """(fx, fy, cx, cy) at 640x480, used where ``camera-intrinsics.txt`` is absent."""
+
+SEVEN_SCENES_SIZE = (640, 480)
+"""The sensor's image size (width, height), for which ``camera-intrinsics.txt`` is written."""
 
 _COLOR_RE = re.compile(r"^frame-(\d+)\.color\.(png|jpg|jpeg)$", re.IGNORECASE)
 
@@ -59,8 +68,9 @@ def is_seven_scenes(folder: Path) -> bool:
 
 
 def _read_matrix(path: Path, shape: tuple[int, int]) -> np.ndarray:
+    text = read_text(path, SequenceError, f"{shape[0]}x{shape[1]} matrix file")
     try:
-        m = np.loadtxt(path, dtype=np.float64, ndmin=2)
+        m = np.loadtxt(io.StringIO(text), dtype=np.float64, ndmin=2)
     except ValueError as exc:
         raise SequenceError(f"{path}: not a {shape[0]}x{shape[1]} matrix of numbers ({exc})") from None
     if m.shape != shape:
@@ -75,6 +85,7 @@ def read_seven_scenes(
     fps: float = 30.0,
     depth_scale: float = SEVEN_SCENES_DEPTH_SCALE,
     name: str | None = None,
+    bad_frames: str = "raise",
 ) -> FileSequence:
     """Open a 7-Scenes sequence folder (lazy: images are read when a frame is accessed).
 
@@ -85,6 +96,9 @@ def read_seven_scenes(
         fps: frame rate used to synthesise timestamps ``frame_number / fps``.
         depth_scale: raw depth units per metre (1000: millimetres).
         name: the sequence name (default: the folder name).
+        bad_frames: ``"raise"`` (default: a frame whose image cannot be read raises, naming the
+            file) or ``"lost"`` (the frame comes back black with all-0 depth, which a localizer
+            reports as LOST, and ``frame.read_error`` says why).
 
     Frames are sorted by frame number. ``meta`` holds ``layout="7scenes"``, ``depth_scale``,
     ``frame_numbers`` and ``camera_source`` (``"file"``, ``"default"`` or ``"option"``).
@@ -112,10 +126,12 @@ def read_seven_scenes(
         width, height = image_size(rgb_files[0])
         k_path = folder / "camera-intrinsics.txt"
         if k_path.is_file():
-            camera = camera_from_intrinsics(_read_matrix(k_path, (3, 3)), width, height, str(k_path))
+            camera = camera_from_intrinsics(_read_matrix(k_path, (3, 3)), width, height, str(k_path),
+                                            native=SEVEN_SCENES_SIZE)
             source = "file"
         else:
-            camera = camera_at_size(SEVEN_SCENES_INTRINSICS, width, height)
+            camera = camera_at_size(SEVEN_SCENES_INTRINSICS, width, height, SEVEN_SCENES_SIZE,
+                                    f"{folder}: the default 7-Scenes intrinsics")
             source = "default"
     else:
         source = "option"
@@ -138,4 +154,5 @@ def read_seven_scenes(
             "fps": float(fps),
         },
         path=folder,
+        bad_frames=bad_frames,
     )

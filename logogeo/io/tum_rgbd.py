@@ -33,11 +33,12 @@ from ._util import (
     associate_timestamps,
     camera_at_size,
     check_camera_option,
+    check_files_exist,
     read_list_file,
     require_files,
     sequence_folder,
 )
-from .frames import FileSequence, SequenceError, check_files_exist
+from .frames import FileSequence, SequenceError
 
 if TYPE_CHECKING:  # pragma: no cover
     from logogeo.camera import PinholeCamera
@@ -104,6 +105,7 @@ def open_tum_layout(
     mount: CameraMount | None = None,
     meta: dict[str, Any] | None = None,
     pair_by_order: bool = False,
+    bad_frames: str = "raise",
 ) -> FileSequence:
     """Open a TUM-style folder (shared by :func:`read_tum_rgbd` and the project's reader).
 
@@ -168,6 +170,7 @@ def open_tum_layout(
         mount=mount,
         meta=info,
         path=folder,
+        bad_frames=bad_frames,
     )
 
 
@@ -178,6 +181,7 @@ def read_tum_rgbd(
     max_diff: float = 0.02,
     depth_scale: float = TUM_DEPTH_SCALE,
     name: str | None = None,
+    bad_frames: str = "raise",
 ) -> FileSequence:
     """Open a TUM RGB-D sequence folder (lazy: images are read when a frame is accessed).
 
@@ -187,6 +191,9 @@ def read_tum_rgbd(
         max_diff: association tolerance in seconds, for depth-to-colour and ground-truth-to-frame.
         depth_scale: raw depth units per metre (5000 in TUM RGB-D).
         name: the sequence name (default: the folder name).
+        bad_frames: ``"raise"`` (default: a frame whose image cannot be read raises, naming the
+            file) or ``"lost"`` (the frame comes back black with all-0 depth, which a localizer
+            reports as LOST, and ``frame.read_error`` says why).
 
     ``meta`` holds ``layout="tum"``, ``depth_scale``, ``sensor`` (1, 2, 3 or None),
     ``camera_source`` (``"freiburg"``, ``"default"`` or ``"option"``), the associated file names,
@@ -218,4 +225,5 @@ def read_tum_rgbd(
         layout="tum",
         name=name or folder.resolve().name,
         meta=extra,
+        bad_frames=bad_frames,
     )
