@@ -146,8 +146,9 @@ def save_checkpoint(model: nn.Module, path: str | os.PathLike[str], metadata: di
 
 
 def load_checkpoint(path: str | os.PathLike[str], variant: str) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
-    """``(state dict, metadata)`` of a planner checkpoint; checks format and variant."""
-    from safetensors.torch import load_file
+    """``(state dict, metadata)`` of a planner checkpoint; checks format and variant, and (through
+    :func:`logogeo.checkpoint.load_state_dict`) the tensors' digest and that they are finite."""
+    from logogeo.checkpoint import load_state_dict
 
     path = Path(path)
     if not path.exists():
@@ -157,7 +158,8 @@ def load_checkpoint(path: str | os.PathLike[str], variant: str) -> tuple[dict[st
     if meta.get("format") != FORMAT or meta.get("variant") != variant:
         raise ValueError(f"{path} is not a logogeo {variant!r} planner checkpoint "
                          f"(format {meta.get('format')!r}, variant {meta.get('variant')!r})")
-    return load_file(str(path)), meta
+    state, _ = load_state_dict(path)
+    return state, meta
 
 
 # ====================================================================================== the planner skeleton

@@ -325,3 +325,14 @@ def test_geometry_memory_moves_points_with_the_own_odometry():
     p.pose = np.array([1.0, 0.0, math.pi / 2])  # moved 1 m forward, turned left
     _, moved = p._geometry_memory()
     np.testing.assert_allclose(moved[0, 0].numpy(), [[0.0, 0.0, 0.5]] * 48, atol=1e-6)
+
+
+def test_a_damaged_planner_checkpoint_is_refused_naming_its_path(tmp_path: Path) -> None:
+    from logogeo.checkpoint import CheckpointError
+
+    data = bytearray((CKPT / "diffusion.safetensors").read_bytes())
+    data[-100] ^= 0xFF  # one flipped byte in the last tensor: the digest no longer matches
+    bad = tmp_path / "diffusion.safetensors"
+    bad.write_bytes(bytes(data))
+    with pytest.raises(CheckpointError, match=str(bad)):
+        L.load_checkpoint(bad, "diffusion")
