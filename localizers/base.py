@@ -58,6 +58,7 @@ __all__ = [
     "TrackingLocalizer",
     "ConfigError",
     "RegistrationFailed",
+    "depth_consistency",
     "REGISTRY",
     "register",
     "create",
@@ -166,6 +167,31 @@ class LocalizerConfig:
         if not 0.0 <= self.min_valid_fraction <= 1.0:
             raise ConfigError(f"min_valid_fraction must be in [0, 1], got {self.min_valid_fraction}")
         check_min(self, 0, "max_step_translation", "max_step_rotation", strict=True)
+
+
+def depth_consistency(camera: PinholeCamera, depth_src: np.ndarray, depth_tgt: np.ndarray,
+                      T_tgt_src: np.ndarray, tolerance: float, stride: int = 1) -> float:
+    """The fraction of the valid pixels of ``depth_src`` that, moved by ``T_tgt_src`` (4x4) into the
+    target camera, land inside the target image on a valid target depth within ``tolerance``
+    metres of their own depth (0.0 when ``depth_src`` has no valid pixel).
+
+    A check of a registered relative pose that needs no backend: a pose that explains the motion
+    makes most of the overlapping surface agree, a wrong one (a frame from another place
+    registered to the reference) leaves few pixels consistent. Both images are ``(H, W)`` float
+    metres (0 = invalid) for ``camera``; ``stride`` subsamples the source pixels.
+    """
+    pts, valid = camera.unproject(np.asarray(depth_src, dtype=np.float64))
+    pts = pts[::stride, ::stride][valid[::stride, ::stride]]
+    if pts.shape[0] == 0:
+        return 0.0
+    T = np.asarray(T_tgt_src, dtype=np.float64)
+    q = pts @ T[:3, :3].T + T[:3, 3]
+    uv, ok = camera.project(q, within_image=True)
+    col = np.rint(np.where(ok, uv[:, 0], 0)).astype(np.intp).clip(0, camera.width - 1)
+    row = np.rint(np.where(ok, uv[:, 1], 0)).astype(np.intp).clip(0, camera.height - 1)
+    d = np.asarray(depth_tgt)[row, col]
+    good = ok & (d > 0) & (np.abs(d - q[:, 2]) <= tolerance)
+    return float(np.count_nonzero(good)) / pts.shape[0]
 
 
 # ---------------------------------------------------------------------------------- skeleton

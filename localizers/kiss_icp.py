@@ -47,6 +47,12 @@ class KissICPConfig(LocalizerConfig):
         pixel_stride: use every n-th pixel in both directions; 0 = automatic
             (``max(1, width // 320)``: 2 at 640x480, 1 at 160x120). 0.
         min_points: frames with fewer valid points after subsampling are LOST. 200.
+        min_overlap: a registration is failed (LOST) when fewer than this fraction of the
+            frame's (voxelized) points have a map point within the adaptive threshold (KISS-ICP's
+            ``sigma``, the kernel scale of the alignment) after it: a frame from another place
+            aligned to the map. 0.6: normal frames measured 0.71-1.0 (lowest 0.983 on 7-Scenes
+            0-499, 0.71 on the embedded commercial_s001), the 7-Scenes jump from frame 14 to
+            frame 400 0.25 (after frames 0-14) and 0.48 (after frame 14 alone).
     """
 
     voxel_size: float = 0.05
@@ -61,6 +67,7 @@ class KissICPConfig(LocalizerConfig):
     max_num_threads: int = 1
     pixel_stride: int = 0
     min_points: int = 200
+    min_overlap: float = 0.6
 
     def validate(self) -> None:
         super().validate()
@@ -69,6 +76,8 @@ class KissICPConfig(LocalizerConfig):
             raise ConfigError(f"need 0 <= min_range < max_range, got {self.min_range}, {self.max_range}")
         check_min(self, 0, "pixel_stride")
         check_min(self, 1, "max_num_iterations")
+        if not 0.0 <= self.min_overlap <= 1.0:
+            raise ConfigError(f"min_overlap must be in [0, 1], got {self.min_overlap}")
 
 
 class KissICPLocalizer(TrackingLocalizer):
@@ -131,10 +140,26 @@ class KissICPLocalizer(TrackingLocalizer):
         new_pose = np.asarray(new_pose, dtype=np.float64)
         if not np.isfinite(new_pose).all():
             raise RegistrationFailed("ICP diverged")
+        self._last = {"threshold": float(sigma), "points": int(source.shape[0])}
+        if not k.local_map.empty():
+            overlap = self._overlap(source, new_pose, sigma)
+            self._last["overlap"] = overlap
+            if not overlap >= self.config.min_overlap:
+                raise RegistrationFailed(f"only {overlap:.2f} of the points are within {sigma:.3f} m of the map "
+                                         f"after ICP (min_overlap {self.config.min_overlap})")
         # the skeleton may still reject the pose (jump check): the map is updated in _accept
         self._pending = (guess, frame_downsample)
-        self._last = {"threshold": float(sigma), "points": int(source.shape[0])}
         return new_pose
+
+    def _overlap(self, source: np.ndarray, T_odom_cam: np.ndarray, distance: float) -> float:
+        """The fraction of ``source`` points (camera frame) that, moved by ``T_odom_cam``, have a
+        local-map point within ``distance`` metres."""
+        from scipy.spatial import cKDTree
+
+        src = np.asarray(source, dtype=np.float64) @ T_odom_cam[:3, :3].T + T_odom_cam[:3, 3]
+        tree = cKDTree(self._kiss.local_map.point_cloud())
+        d, _ = tree.query(src, k=1, distance_upper_bound=distance)
+        return float(np.count_nonzero(np.isfinite(d))) / max(1, src.shape[0])
 
     def _commit(self, new_pose: np.ndarray) -> None:
         guess, frame_downsample = self._pending

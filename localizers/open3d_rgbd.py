@@ -29,7 +29,8 @@ from typing import Any
 
 import numpy as np
 
-from localizers.base import ConfigError, LocalizerConfig, RegistrationFailed, TrackingLocalizer
+from localizers.base import ConfigError, LocalizerConfig, RegistrationFailed, TrackingLocalizer, depth_consistency
+from logogeo.config import check_min
 from logogeo.lie.matrix import orthonormalize, rigid_inverse, rotation_angle
 
 __all__ = ["Open3DRGBDConfig", "Open3DRGBDLocalizer", "METHODS", "make_cloud", "icp"]
@@ -63,8 +64,13 @@ class Open3DRGBDConfig(LocalizerConfig):
         depth_outlier_trunc, depth_huber_delta, intensity_huber_delta: tensor loss parameters
             (Open3D defaults 0.07, 0.05, 0.1; intensity in [0, 1]).
         depth_diff_max: legacy correspondence depth gate in metres. 0.03.
-        min_fitness: tensor results with a lower fitness (fraction of pixels with a valid
-            correspondence) are a failed registration (LOST). 0.05.
+        min_fitness: a registration with a lower fitness is failed (LOST): a frame from another
+            place registered to the reference. The fitness is Open3D's for the tensor methods
+            (correspondences per pixel of the registered image) and, for the legacy methods (whose
+            Python API reports only success), :func:`~localizers.base.depth_consistency` of the
+            result (valid pixels whose depth agrees within ``depth_diff_max`` after the motion).
+            0.25: normal frames measured 0.57-0.97 (7-Scenes 0-499 frame to frame, lowest 0.569 at
+            frame 383) and the 7-Scenes jump from frame 14 to frame 400 0.048-0.057 (0.05 passed it).
         keyframe_translation, keyframe_rotation: register against a keyframe that is replaced
             once the camera moved more than this many metres / radians from it (or the fitness
             drops below ``keyframe_min_fitness``); 0 and 0 = plain frame to frame. 0.1, 0.1.
@@ -77,6 +83,11 @@ class Open3DRGBDConfig(LocalizerConfig):
             cheaper. 0 = automatic, ``max(1, width // 320)``: 2 at 640x480 (as accurate on
             7-Scenes and 2-3x cheaper), 1 at 160x120. 0.
         device: Open3D device for the tensor API. "CPU:0".
+        threads: Open3D's CPU thread limit (``open3d.utility.set_max_threads``, process-wide, set
+            by :meth:`reset`); 0 = Open3D's default (every core). 1: Open3D's parallel reductions
+            (TBB) sum in a different order on every call with more than one thread, so the same
+            run gave a different trajectory each time (ATE 0.002405 / 0.002549 / 0.002460 m on 20
+            frames); with one thread a run repeats bit for bit (see docs/results.md).
     """
 
     method: str = "hybrid"
@@ -87,12 +98,13 @@ class Open3DRGBDConfig(LocalizerConfig):
     depth_huber_delta: float = 0.05
     intensity_huber_delta: float = 0.1
     depth_diff_max: float = 0.03
-    min_fitness: float = 0.05
+    min_fitness: float = 0.25
     keyframe_translation: float = 0.1
     keyframe_rotation: float = 0.1
     keyframe_min_fitness: float = 0.0
     downsample: int = 0
     device: str = "CPU:0"
+    threads: int = 1
 
     def validate(self) -> None:
         super().validate()
@@ -104,6 +116,9 @@ class Open3DRGBDConfig(LocalizerConfig):
             raise ConfigError(f"downsample must be >= 0 (0 = automatic), got {self.downsample}")
         if not self.iterations or any(i < 1 for i in self.iterations):
             raise ConfigError(f"iterations must be a non-empty tuple of positive ints, got {self.iterations}")
+        if not 0.0 <= self.min_fitness <= 1.0:
+            raise ConfigError(f"min_fitness must be in [0, 1], got {self.min_fitness}")
+        check_min(self, 0, "threads")
 
 
 class Open3DRGBDLocalizer(TrackingLocalizer):
@@ -115,6 +130,8 @@ class Open3DRGBDLocalizer(TrackingLocalizer):
     def _reset(self) -> None:
         o3d = _open3d()
         cfg = self.config
+        if cfg.threads:
+            o3d.utility.set_max_threads(cfg.threads)
         self._legacy = cfg.method.startswith("legacy")
         n = self._n = cfg.downsample or max(1, self.camera.width // 320)
         cam = self.camera if n == 1 else self.camera.resized(self.camera.width // n, self.camera.height // n)
@@ -150,6 +167,7 @@ class Open3DRGBDLocalizer(TrackingLocalizer):
             )
         self._ref: Any = None  # the reference RGB-D image (previous frame or keyframe)
         self._T_odom_ref = np.eye(4)
+        self._pending: Any = None  # (image, becomes the reference) of the frame being tracked
         self._last: dict[str, Any] = {}
 
     def _image(self, frame: Any, depth: np.ndarray) -> tuple[Any, tuple[np.ndarray, ...]]:
@@ -183,19 +201,24 @@ class Open3DRGBDLocalizer(TrackingLocalizer):
         return img, (color, d)  # the image shares these buffers: keep them alive with it
 
     def register(self, source: Any, target: Any, init_target_source: np.ndarray) -> tuple[np.ndarray, float, float]:
-        """Register RGB-D image ``source`` to ``target``: returns ``(T_target_source, fitness, rmse)``.
+        """Register RGB-D image ``source`` to ``target`` (each as :meth:`_image` returns it, the image
+        and its buffers): returns ``(T_target_source, fitness, rmse)``.
 
-        For the legacy API fitness is 1.0 on success (0.0 on failure) and rmse is NaN.
+        For the legacy API the fitness is the :func:`~localizers.base.depth_consistency` of the
+        result (0.0 when Open3D reports a failure) and rmse is NaN.
         """
         o3d = _open3d()
         init = np.ascontiguousarray(init_target_source, dtype=np.float64)
         if self._legacy:
             ok, T, _ = o3d.pipelines.odometry.compute_rgbd_odometry(
-                source, target, self._intrinsic, init, self._jacobian, self._option
+                source[0], target[0], self._intrinsic, init, self._jacobian, self._option
             )
-            return np.asarray(T), (1.0 if ok else 0.0), math.nan
+            T = np.asarray(T, dtype=np.float64)
+            fitness = (depth_consistency(self._cam, source[1][1], target[1][1], T, self.config.depth_diff_max)
+                       if ok and np.isfinite(T).all() else 0.0)
+            return T, fitness, math.nan
         res = o3d.t.pipelines.odometry.rgbd_odometry_multi_scale(
-            source, target, self._K, o3d.core.Tensor(init), 1.0, self.config.depth_max,
+            source[0], target[0], self._K, o3d.core.Tensor(init), 1.0, self.config.depth_max,
             self._criteria, self._method, self._params,
         )
         return res.transformation.cpu().numpy().astype(np.float64), float(res.fitness), float(res.inlier_rmse)
@@ -207,10 +230,10 @@ class Open3DRGBDLocalizer(TrackingLocalizer):
     def _track(self, frame: Any, depth: np.ndarray | None, guess: np.ndarray) -> np.ndarray:
         cfg = self.config
         cur = self._image(frame, depth)
-        T_ref_cur, fitness, rmse = self.register(cur[0], self._ref[0], rigid_inverse(self._T_odom_ref) @ guess)
+        T_ref_cur, fitness, rmse = self.register(cur, self._ref, rigid_inverse(self._T_odom_ref) @ guess)
         self._last = {"fitness": fitness, "inlier_rmse": rmse}
-        if not np.isfinite(T_ref_cur).all() or fitness < (cfg.min_fitness if not self._legacy else 0.5):
-            raise RegistrationFailed(f"RGB-D odometry failed (fitness {fitness:.3f})")
+        if not np.isfinite(T_ref_cur).all() or not fitness >= cfg.min_fitness:
+            raise RegistrationFailed(f"RGB-D odometry failed (fitness {fitness:.3f} < min_fitness {cfg.min_fitness})")
         # keep every stored pose on SE(3): rigid_inverse of a drifting matrix feeds back through the
         # initial guess and the error then doubles per frame
         T_ref_cur = orthonormalize(T_ref_cur)
@@ -227,12 +250,17 @@ class Open3DRGBDLocalizer(TrackingLocalizer):
                 or (cfg.keyframe_rotation > 0 and moved_r > cfg.keyframe_rotation)
                 or fitness < cfg.keyframe_min_fitness
             )
-        if new_ref:
-            self._ref, self._T_odom_ref = cur, T
+        self._pending = (cur, new_ref)  # the reference changes in _accept, once the skeleton took the pose
         return T
 
+    def _accept(self, frame: Any, T_odom_cam: np.ndarray) -> None:
+        cur, new_ref = self._pending
+        self._pending = None
+        if new_ref:  # never a frame the skeleton rejected (a jump): it would become the reference
+            self._ref, self._T_odom_ref = cur, T_odom_cam
+
     def _on_lost(self, frame: Any, predicted: np.ndarray) -> None:
-        self._last = {}
+        self._last, self._pending = {}, None
 
     def _info(self) -> dict[str, Any]:
         return dict(self._last)

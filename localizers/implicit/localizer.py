@@ -34,14 +34,22 @@ from typing import Any
 
 import numpy as np
 
-from localizers.base import ConfigError, Estimate, LocalizerConfig, Status, make_config
+from localizers.base import ConfigError, Estimate, LocalizerConfig, Status, depth_consistency, make_config
 from localizers.implicit.odometry import FrameWindow, PlanarOdometry, previous_chassis
 from logogeo.lie import SE2
+from logogeo.lie.matrix import planar_matrix, rigid_inverse
 
 DEFAULT_CHECKPOINT = Path(__file__).with_name("default.safetensors")
 """The checkpoint shipped inside the package (see docs/implicit.md for how it was trained)."""
 
-__all__ = ["ImplicitConfig", "ImplicitLocalizer"]
+__all__ = ["ImplicitConfig", "ImplicitLocalizer", "ModelOutputError"]
+
+
+class ModelOutputError(RuntimeError):
+    """The model returned non-finite poses on the first frame it ran on: its weights are broken.
+
+    Raised by :meth:`ImplicitLocalizer.update` (the one error it raises for a frame), so that a
+    broken checkpoint stops the run instead of making every frame LOST."""
 
 
 @dataclass
@@ -54,6 +62,16 @@ class ImplicitConfig(LocalizerConfig):
         use_given_mount: use the mount given to :meth:`reset` instead of the predicted one.
         features: copy the model's features into ``Estimate.info`` (off saves a little time).
         max_step_translation, max_step_rotation: an increment beyond these is LOST (constant velocity).
+        min_depth_consistency: the model has no confidence head, so each increment is checked
+            against the depth it was predicted from: the previous frame's depth (at the model's
+            input size) is moved by the predicted camera motion (the chained chassis increment seen
+            through the predicted mount) into the current frame
+            (:func:`~localizers.base.depth_consistency`); an increment under which fewer than this
+            fraction of its valid pixels land on a current depth within
+            ``depth_consistency_tolerance`` is LOST (a frame from another place). 0 = no check.
+            0.3: normal frames measured 0.64-1.0 (lowest 0.636 on 7-Scenes 0-499, 0.85 on the
+            embedded home/commercial), the 7-Scenes jump from frame 14 to frame 400 0.088.
+        depth_consistency_tolerance: metres, see above. 0.1.
         planar, planar_with_estimated_mount: (from :class:`~localizers.base.LocalizerConfig`) this
             localizer chains planar chassis increments, so its poses are planar by construction, with
             the mount it estimates from the model as much as with a given one: both are True and
@@ -69,9 +87,15 @@ class ImplicitConfig(LocalizerConfig):
     use_given_mount: bool = False
     features: bool = True
     planar_with_estimated_mount: bool = True
+    min_depth_consistency: float = 0.3
+    depth_consistency_tolerance: float = 0.1
 
     def validate(self) -> None:
         super().validate()
+        if not 0.0 <= self.min_depth_consistency <= 1.0:
+            raise ConfigError(f"min_depth_consistency must be in [0, 1], got {self.min_depth_consistency}")
+        if not self.depth_consistency_tolerance > 0:
+            raise ConfigError(f"depth_consistency_tolerance must be > 0, got {self.depth_consistency_tolerance}")
         if self.threads < 0:
             raise ConfigError(f"threads must be >= 0, got {self.threads}")
         if not self.estimate_mount:
@@ -127,6 +151,7 @@ class ImplicitLocalizer:
         self._mount_sum = np.zeros(2)
         self._mount_n = 0
         self._lost = False
+        self._outputs_checked = False  # the first model run checks that the outputs are finite
         self.mount = mount if (self.config.use_given_mount and mount is not None) else None
 
     def set_goal(self, goal_start: Any) -> None:
@@ -142,10 +167,12 @@ class ImplicitLocalizer:
             raise RuntimeError("ImplicitLocalizer.update() called before reset(camera, mount)")
         info: dict[str, Any] = {}
         status = Status.TRACKING
+        pushed = False
         try:
             rgb, depth = self._prepare(frame)
             first = len(self._window) == 0
             r, d = self._window.push(rgb, depth)
+            pushed = not first
             goal_in = None
             if self._goal_start is not None and self._poses:
                 # the goal in the chassis frame of the window's first frame (from the chained poses)
@@ -155,13 +182,18 @@ class ImplicitLocalizer:
             with torch.inference_mode():
                 out = self.model(r, d, self._rays,
                                  None if goal_in is None else torch.tensor(goal_in[None], dtype=torch.float32))
+            if not self._outputs_checked:
+                self._check_outputs(out)
             T_L_cam = out["T_L_cam"][0].double().numpy()
             if first:
                 inc = np.zeros(3)
             else:
-                inc = self._odometry.increment(previous_chassis(out, self.odometry_head)[0].double().numpy())
+                previous = previous_chassis(out, self.odometry_head)[0].double().numpy()
+                inc = self._odometry.increment(previous)
                 if not self._odometry.plausible(inc):
                     raise ValueError(f"implausible increment {inc}")
+                if self.config.min_depth_consistency > 0:
+                    self._check_consistency(previous, T_L_cam[-1], info)
             self._odometry.advance(inc)
             self._update_mount(T_L_cam[-1])
             if goal_in is not None:
@@ -175,7 +207,11 @@ class ImplicitLocalizer:
             if self._lost:
                 status = Status.RECOVERED
             self._lost = False
+        except ModelOutputError:
+            raise
         except Exception as exc:  # a bad frame never stops the run: constant velocity
+            if pushed:  # a rejected frame is not the reference of the next one
+                self._window.pop()
             status = Status.LOST
             info["reason"] = f"{type(exc).__name__}: {exc}"
             self._odometry.coast()
@@ -186,6 +222,29 @@ class ImplicitLocalizer:
         return self._estimate(frame, status, time.perf_counter() - t0, info)
 
     # -- helpers --------------------------------------------------------------------------
+    def _check_outputs(self, out: dict[str, Any]) -> None:
+        """Raise :class:`ModelOutputError` when the pose outputs of the first model run are not finite."""
+        import torch
+
+        bad = [k for k in ("T_L_cam", "chassis") if not bool(torch.isfinite(out[k]).all())]
+        if bad:
+            raise ModelOutputError(
+                f"implicit: the model of checkpoint {self.config.checkpoint or DEFAULT_CHECKPOINT} returned non-finite "
+                f"{' and '.join(bad)} on the first frame: its weights are broken (retrain it or use another "
+                "checkpoint)")
+        self._outputs_checked = True
+
+    def _check_consistency(self, previous: np.ndarray, T_base_cam: np.ndarray, info: dict[str, Any]) -> None:
+        """Raise ValueError when the predicted motion does not move the previous frame's depth onto
+        the current one (see ``ImplicitConfig.min_depth_consistency``)."""
+        T_cur_prev = rigid_inverse(T_base_cam) @ planar_matrix(previous) @ T_base_cam
+        d_prev, d_cur = self._window.frames[-2][1], self._window.frames[-1][1]
+        c = depth_consistency(self._small, d_prev, d_cur, T_cur_prev, self.config.depth_consistency_tolerance)
+        info["depth_consistency"] = c
+        if not c >= self.config.min_depth_consistency:
+            raise ValueError(f"depth consistency {c:.2f} < min_depth_consistency {self.config.min_depth_consistency}: "
+                             "the predicted motion does not explain the frame")
+
     def _prepare(self, frame: Any) -> tuple[np.ndarray, np.ndarray]:
         from localizers.implicit.preprocess import resize_rgbd
 

@@ -52,6 +52,10 @@ class FrameWindow:
         d = torch.from_numpy(np.stack([i[1] for i in items])[None])
         return r, d
 
+    def pop(self) -> None:
+        """Drop the newest frame (one the localizer rejected: it must not stay the reference)."""
+        self.frames.pop()
+
 
 def previous_chassis(out: dict[str, Any], odometry_head: bool = True) -> Any:
     """The previous frame's chassis pose ``(B, 3)`` (x, y, yaw) in the current chassis frame, from the
