@@ -34,17 +34,16 @@ and the position error along the travelled distance.
 from __future__ import annotations
 
 import functools
-import math
 import os
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import typer
 
+from eval.drift_job import BAD_FRAMES, RESUME_KEY, DriftJob, open_sequence, run_job, sequence_digest
 from eval.engines import check_engine, pending, run_jobs
 from eval.options import (
     bad_parameter,
@@ -55,11 +54,11 @@ from eval.options import (
     report_failures,
     require_names,
 )
-from eval.results import FAILED, RESULTS_SCHEMA, ResultsTable, failure_row, is_failed, markdown_table
+from eval.results import FAILED, ResultsTable, failure_row, is_failed, markdown_table
 from logogeo.config import ConfigError
 
 if TYPE_CHECKING:
-    from logogeo.io import RGBDSequence
+    pass
 
 __all__ = ["DriftJob", "run_job", "run_study", "default_sequences", "drift_command", "COLUMNS", "RESUME_KEY",
            "BAD_FRAMES", "sequence_digest"]
@@ -80,211 +79,8 @@ COLUMNS: list[tuple[str, str, str]] = [
     ("status", "status", ""),
 ]
 
-RESUME_KEY = ("schema", "sequence", "sequence_path", "sequence_digest", "max_frames", "bad_frames", "localizer",
-              "config", "weights")
-"""The fields that identify a drift job in ``results.json``: everything that changes its figures."""
-
-BAD_FRAMES = ("raise", "lost")
-"""``--bad-frames``: a corrupt or unreadable image stops the job (raise), or reaches the localizer as a
-frame it reports LOST (lost; the reader's skip mode)."""
 
 DEFAULT_LOCALIZERS = ("oracle", "dead-reckoning", "open3d-rgbd", "kiss-icp", "pose-graph", "implicit")
-
-
-@dataclass(frozen=True)
-class DriftJob:
-    """One localizer on one sequence."""
-
-    sequence: str  # folder of the sequence
-    name: str  # short name of the sequence in tables
-    localizer: str
-    max_frames: int | None = None
-    config: tuple[tuple[str, Any], ...] = ()
-    weights: str | None = None  # digest of a learned localizer's checkpoint (part of the resume key)
-    sequence_digest: str | None = None  # :func:`sequence_digest` of the sequence when the study was planned
-    bad_frames: str = "raise"
-
-    def fields(self) -> dict[str, Any]:
-        """The row fields that name the job: its key (:data:`RESUME_KEY`) and nothing else."""
-        return {"schema": RESULTS_SCHEMA, "sequence": self.name, "sequence_path": str(self.sequence),
-                "sequence_digest": self.sequence_digest, "max_frames": self.max_frames,
-                "bad_frames": self.bad_frames, "localizer": self.localizer, "config": _config_text(self.config),
-                "weights": self.weights}
-
-    @property
-    def key(self) -> tuple[Any, ...]:
-        """The resume key (:data:`RESUME_KEY`)."""
-        f = self.fields()
-        return tuple(f[k] for k in RESUME_KEY)
-
-
-def open_sequence(path: str | os.PathLike[str], bad_frames: str = "raise") -> RGBDSequence:
-    """``logogeo.read_sequence(path)``, with the reader's skip mode for ``bad_frames="lost"``.
-
-    Raises ConfigError for an unknown ``bad_frames`` or a reader without the skip mode.
-    """
-    from logogeo import read_sequence
-
-    if bad_frames not in BAD_FRAMES:
-        raise ConfigError(f"--bad-frames must be one of {', '.join(BAD_FRAMES)}, got {bad_frames!r}")
-    if bad_frames == "raise":
-        return read_sequence(path)
-    try:
-        return read_sequence(path, bad_frames=bad_frames)
-    except TypeError as exc:
-        if "bad_frames" not in str(exc):
-            raise
-        raise ConfigError(f"--bad-frames {bad_frames}: the reader of {path} has no skip mode; "
-                          "use --bad-frames raise") from None
-
-
-def sequence_digest(seq: RGBDSequence) -> str:
-    """A digest of what a sequence gives a localizer, cheap to compute: the frame file names, the
-    timestamps, the camera, the mount, the ``logogeo.json`` sidecar and the ground-truth poses
-    (not the image bytes). Two datasets in folders of one name, or a dataset edited in place, differ."""
-    import hashlib
-
-    h = hashlib.sha1()
-    h.update(repr((len(seq), seq.meta.get("layout"), repr(seq.camera), repr(seq.mount))).encode())
-    h.update(np.ascontiguousarray(seq.timestamps, dtype=np.float64).tobytes())
-    files = getattr(seq, "files", None)
-    if callable(files):
-        for i in range(len(seq)):
-            rgb, depth = files(i)
-            h.update(f"{Path(rgb).name}|{Path(depth).name}\n".encode())
-    gt = seq.groundtruth
-    if gt is not None:
-        h.update(np.ascontiguousarray(gt.timestamps, dtype=np.float64).tobytes())
-        h.update(np.ascontiguousarray(np.asarray(gt.poses.as_matrix()), dtype=np.float64).tobytes())
-    sidecar = None if seq.path is None else Path(seq.path) / "logogeo.json"
-    if sidecar is not None and sidecar.is_file():
-        h.update(sidecar.read_bytes())
-    return h.hexdigest()[:16]
-
-
-def _config_text(config: tuple[tuple[str, Any], ...]) -> str:
-    """The job's localizer options as canonical JSON (part of the resume key)."""
-    import json
-
-    return json.dumps(dict(config), sort_keys=True)
-
-
-def _safe(fn: Any, *args: Any, **kwargs: Any) -> Any:
-    """Call a metric; None where the trajectory is too short for it."""
-    try:
-        return fn(*args, **kwargs)
-    except ValueError:
-        return None
-
-
-def run_job(job: DriftJob, out: str | os.PathLike[str]) -> dict[str, Any]:
-    """Run one localizer over one sequence and measure it; returns the result row.
-
-    The estimated and ground-truth camera trajectories are written (TUM format) to
-    ``out/trajectories/<sequence>/``.
-    """
-    import localizers
-    from logogeo import SE3, Trajectory, metrics
-    from logogeo.trajectory import write_tum
-
-    if job.max_frames is not None and job.max_frames < 1:
-        raise ConfigError(f"max_frames must be >= 1, got {job.max_frames}")
-    seq: RGBDSequence = open_sequence(job.sequence, job.bad_frames)
-    frames = seq if job.max_frames is None else seq[: job.max_frames]
-    if len(frames) == 0:
-        raise ValueError(f"{job.name}: the sequence has no frames")
-    loc = localizers.create(job.localizer, **dict(job.config))
-    loc.reset(seq.camera, seq.mount)
-    odometry = seq.meta.get("odometry")
-    if odometry is not None and hasattr(loc, "set_odometry"):
-        loc.set_odometry(odometry)  # the world's recorded (noisy) wheel odometry
-    stamps: list[float] = []
-    est_poses: list[Any] = []
-    gt_poses: list[Any] = []
-    seconds: list[float] = []
-    est_mount = None
-    lost = 0
-    mount_estimated = False
-    with_gt: list[int] = []
-    for k, frame in enumerate(frames):
-        est = loc.update(frame)
-        seconds.append(est.seconds)
-        lost += int(not est.ok)  # LOST, or any other status that is not a confident estimate
-        mount_estimated = mount_estimated or est.mount_estimated
-        est_mount = est.mount or est_mount
-        if frame.T_world_cam is None:
-            continue
-        with_gt.append(k)
-        stamps.append(frame.timestamp)
-        est_poses.append(est.T_world_cam)
-        gt_poses.append(frame.T_world_cam)
-    if 2 * lost > len(seconds):
-        raise ValueError(f"{job.name}: {job.localizer} was lost on {lost} of {len(seconds)} frames (more than half); "
-                         "its ATE would describe a constant-velocity guess, so none is reported")
-    if len(stamps) < 2:
-        raise ValueError(f"{job.name}: fewer than two frames with ground truth")
-    ts = np.asarray(stamps)
-    gt = Trajectory(ts, SE3.stack(gt_poses))
-    online = Trajectory(ts, SE3.stack(est_poses))
-    # A smoother (the pose graph) revises earlier frames after a loop closure: its final
-    # trajectory is what it outputs, as a SLAM system's is; the online one is kept beside it.
-    smoothed = hasattr(loc, "trajectory")
-    est_traj = Trajectory(ts, loc.trajectory()[np.asarray(with_gt)]) if smoothed else online
-
-    from logogeo.trajectory import AlignmentError
-
-    try:
-        ate, ate_align = metrics.ate(gt, est_traj, align="se3", associate=False), "se3"
-    except AlignmentError:  # a straight path leaves the rotation about it undetermined
-        ate, ate_align = metrics.ate(gt, est_traj, align="origin", associate=False), "origin"
-    dr = _safe(metrics.drift, gt, est_traj, 1.0, associate=False)
-    origin = metrics.ate(gt, est_traj, align="origin", associate=False)
-    length = gt.path_length()
-    ate_planar = None
-    if seq.mount is not None and est_mount is not None:
-        # each side through its own mount: the localizer's may be estimated (or learned)
-        gt_planar = Trajectory(ts, seq.mount.base_from_camera(gt.poses).to_planar())
-        est_planar = Trajectory(ts, est_mount.base_from_camera(est_traj.poses).to_planar())
-        ate_planar = metrics.ate(gt_planar, est_planar, align=ate_align, associate=False).rmse
-
-    period = float(np.median(np.diff(ts))) if len(ts) > 1 else math.nan
-    mean_s = float(np.mean(seconds))
-    folder = Path(out) / "trajectories" / job.name
-    stem = job.localizer
-    if job.config:  # options in the name: runs of one localizer with other options do not collide
-        import hashlib
-
-        stem += "-" + hashlib.sha1(_config_text(job.config).encode()).hexdigest()[:8]
-    if job.weights:  # so do runs of other checkpoints
-        stem += f"-w{job.weights[:8]}"
-    if job.max_frames is not None:  # and of other lengths
-        stem += f"-n{job.max_frames}"
-    if job.bad_frames != "raise":
-        stem += f"-{job.bad_frames}"
-    write_tum(folder / f"{stem}.txt", est_traj)
-    write_tum(folder / "groundtruth.txt", gt)  # this run's: the plots draw this run's rows over it
-    return {
-        **job.fields(),
-        "status": "ok",
-        "frames": len(seconds),
-        "path_length_m": length,
-        "ate_rmse_m": ate.rmse,
-        "ate_alignment": ate_align,
-        "ate_online_m": _safe(metrics.ate, gt, online, align=ate_align, associate=False).rmse
-        if smoothed else ate.rmse,
-        "smoothed": smoothed,
-        "trajectory_file": f"{stem}.txt",
-        "ate_planar_m": ate_planar,
-        "rpe_trans_pct": None if dr is None else dr.trans_pct,
-        "rpe_rot_deg_per_m": None if dr is None else dr.rot_deg_per_m,
-        "final_drift_m": float(origin.errors[-1]),
-        "final_drift_pct": 100.0 * float(origin.errors[-1]) / length if length > 0 else None,
-        "ms_per_frame": 1000.0 * mean_s,
-        "ms_per_frame_median": 1000.0 * float(np.median(seconds)),
-        "realtime_factor": period / mean_s if mean_s > 0 else None,
-        "lost_frames": lost,
-        "mount_estimated": mount_estimated,
-    }
 
 
 #: The embedded default: (group, family, scenes, loop). Seeds are fixed, so every machine renders
@@ -295,6 +91,8 @@ DEFAULT_SET: tuple[tuple[str, str, int, bool], ...] = (
     ("home-loop", "home", 1, True),
     ("commercial-loop", "commercial", 1, True),
 )
+
+
 DEFAULT_SEED = 7
 
 
