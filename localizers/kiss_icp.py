@@ -50,9 +50,10 @@ class KissICPConfig(LocalizerConfig):
         min_overlap: a registration is failed (LOST) when fewer than this fraction of the
             frame's (voxelized) points have a map point within the adaptive threshold (KISS-ICP's
             ``sigma``, the kernel scale of the alignment) after it: a frame from another place
-            aligned to the map. 0.6: normal frames measured 0.71-1.0 (lowest 0.983 on 7-Scenes
-            0-499, 0.71 on the embedded commercial_s001), the 7-Scenes jump from frame 14 to
-            frame 400 0.25 (after frames 0-14) and 0.48 (after frame 14 alone).
+            aligned to the map. 0 = no check (the check costs 5-7 ms per frame). 0.6: normal
+            frames measured 0.71-1.0 (lowest 0.983 on 7-Scenes 0-499, 0.71 on the embedded
+            commercial_s001), the 7-Scenes jump from frame 14 to frame 400 0.25 (after frames
+            0-14) and 0.48 (after frame 14 alone).
     """
 
     voxel_size: float = 0.05
@@ -141,7 +142,7 @@ class KissICPLocalizer(TrackingLocalizer):
         if not np.isfinite(new_pose).all():
             raise RegistrationFailed("ICP diverged")
         self._last = {"threshold": float(sigma), "points": int(source.shape[0])}
-        if not k.local_map.empty():
+        if self.config.min_overlap > 0 and not k.local_map.empty():
             overlap = self._overlap(source, new_pose, sigma)
             self._last["overlap"] = overlap
             if not overlap >= self.config.min_overlap:
@@ -157,7 +158,8 @@ class KissICPLocalizer(TrackingLocalizer):
         from scipy.spatial import cKDTree
 
         src = np.asarray(source, dtype=np.float64) @ T_odom_cam[:3, :3].T + T_odom_cam[:3, 3]
-        tree = cKDTree(self._kiss.local_map.point_cloud())
+        # built once per frame (the map changes every frame): the fast-build options halve its cost
+        tree = cKDTree(self._kiss.local_map.point_cloud(), balanced_tree=False, compact_nodes=False)
         d, _ = tree.query(src, k=1, distance_upper_bound=distance)
         return float(np.count_nonzero(np.isfinite(d))) / max(1, src.shape[0])
 

@@ -69,8 +69,9 @@ class Open3DRGBDConfig(LocalizerConfig):
             (correspondences per pixel of the registered image) and, for the legacy methods (whose
             Python API reports only success), :func:`~localizers.base.depth_consistency` of the
             result (valid pixels whose depth agrees within ``depth_diff_max`` after the motion).
-            0.25: normal frames measured 0.57-0.97 (7-Scenes 0-499 frame to frame, lowest 0.569 at
-            frame 383) and the 7-Scenes jump from frame 14 to frame 400 0.048-0.057 (0.05 passed it).
+            0.2: normal frames measured 0.35-0.97 (lowest 0.569 on 7-Scenes 0-499 at frame 383,
+            0.346 on the embedded home loop, 0.49-0.69 on the other embedded sequences), the
+            7-Scenes jump from frame 14 to frame 400 0.048-0.057 (the old 0.05 passed it).
         keyframe_translation, keyframe_rotation: register against a keyframe that is replaced
             once the camera moved more than this many metres / radians from it (or the fitness
             drops below ``keyframe_min_fitness``); 0 and 0 = plain frame to frame. 0.1, 0.1.
@@ -98,7 +99,7 @@ class Open3DRGBDConfig(LocalizerConfig):
     depth_huber_delta: float = 0.05
     intensity_huber_delta: float = 0.1
     depth_diff_max: float = 0.03
-    min_fitness: float = 0.25
+    min_fitness: float = 0.2
     keyframe_translation: float = 0.1
     keyframe_rotation: float = 0.1
     keyframe_min_fitness: float = 0.0
