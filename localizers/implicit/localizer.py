@@ -270,7 +270,9 @@ class ImplicitLocalizer:
         self._mount_sum += (h, pitch)
         self._mount_n += 1
         h, pitch = self._mount_sum / self._mount_n
-        self.mount = CameraMount(height=float(max(h, 0.0)), pitch=float(np.clip(pitch, -1.5, 1.5)))
+        if h <= 0.0:  # a camera at or below the ground is no mount: keep the previous estimate
+            return
+        self.mount = CameraMount(height=float(h), pitch=float(np.clip(pitch, -1.5, 1.5)))
 
     def _estimate(self, frame: Any, status: Status, seconds: float, info: dict[str, Any]) -> Estimate:
         from logogeo.lie import SE3
