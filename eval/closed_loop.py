@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from eval.controller import PurePursuit, PurePursuitConfig
-from eval.episodes import EpisodeSpec, NavJob, episode_seed, heldout_scene_seed, make_episode, parse_localizer
+from eval.episodes import EpisodeSpec, NavJob, episode_seed, make_episode, parse_localizer, split_scene_seed
 from eval.nav_metrics import reached, shortest_to_region, spl, stuck
 from logogeo.lie.matrix import xytheta_act
 
@@ -66,6 +66,21 @@ class NavSettings:
     def to_dict(self) -> dict[str, Any]:
         """JSON-friendly form."""
         return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> NavSettings:
+        """The inverse of :meth:`to_dict` (ConfigError for an unknown or missing field, e.g. from a manifest)."""
+        from logogeo.config import ConfigError
+
+        names = {f.name for f in dataclasses.fields(cls)}
+        if not isinstance(d, dict) or set(d) != names:
+            got = set(d) if isinstance(d, dict) else set()
+            raise ConfigError(f"closed-loop settings {d!r}: unknown {sorted(got - names)}, missing "
+                              f"{sorted(names - got)}")
+        try:
+            return cls(**{**d, "controller": PurePursuitConfig(**d["controller"])})
+        except TypeError as exc:
+            raise ConfigError(f"closed-loop settings: {exc}") from None
 
 
 @dataclass
@@ -109,7 +124,7 @@ class EpisodeRunner:
         self.planners = {n: planners.create(n, **self.configs.get(n, {})) for n in planner_names}
         self.out = Path(out) if out is not None else None
         self.controller = PurePursuit(settings.controller)
-        self._scene_key: tuple[str, int, int] | None = None
+        self._scene_key: tuple[str, int, int, str] | None = None
         self._scene: Any = None
         self._world: Any = None
 
@@ -125,10 +140,10 @@ class EpisodeRunner:
         from logogeo.camera import PinholeCamera
         from logogeo.sim import NoiseSpec, World, make_scene
 
-        key = (spec.family, spec.scene, spec.seed)
+        key = (spec.family, spec.scene, spec.seed, spec.split)
         if key != self._scene_key:
             self.close()
-            self._scene = make_scene(spec.family, heldout_scene_seed(spec.seed, spec.scene))
+            self._scene = make_scene(spec.family, split_scene_seed(spec.split, spec.seed, spec.scene))
             s = self.settings
             cam = PinholeCamera.from_fov(s.width, s.height, math.radians(58.0))
             self._world = World(self._scene, camera=cam, noise=NoiseSpec() if s.noise else None)

@@ -1,19 +1,35 @@
 """Which episodes the navigation benchmark runs: held-out scenes, seeded mounts and start/goal pairs.
 
-Scene ``i`` of family ``f`` is ``make_scene(f, scene_seed(seed + HELDOUT_SEED_OFFSET, i))``, a seed
-range that training data (``logogeo.sim.generate`` with seeds below 2^20) never uses; pair ``j``
-draws its camera mount (:func:`logogeo.sim.sample_mount`) and its start/goal
+Two splits with disjoint scene seeds (:data:`SPLITS`; :func:`split_scene_seed`):
+
+- ``test`` (the default, the figures the docs report): scene ``i`` of family ``f`` is
+  ``make_scene(f, scene_seed(seed + HELDOUT_SEED_OFFSET, i))``, the benchmark's held-out scenes as
+  they have always been (:func:`heldout_scene_seed`);
+- ``val`` (tuning and model selection): ``scene_seed(seed + VAL_SEED_OFFSET, i) | VAL_SCENE_SEED_BIT``.
+  :func:`logogeo.sim.scene_seed` gives 31-bit seeds, so bit 31 set keeps every validation seed apart
+  from every seed it can give: the test scenes, the training scenes (``logogeo.sim.generate`` and the
+  learned methods' data builders) and the evaluation sequences (a second hashed run seed alone would
+  not: over run seeds 0-99 and scenes 0-999 four of its seeds fall among the test seeds).
+
+Pair ``j`` draws its camera mount (:func:`logogeo.sim.sample_mount`) and its start/goal
 (:func:`logogeo.sim.sample_episode`, 4-10 m geodesic) from
-``default_rng(SeedSequence([seed, family_index, i, j]))``.
+``default_rng(SeedSequence([seed, family_index, i, j]))`` on the test split (``[..., j, 2]`` on val).
 
 A job is one planner with one localizer on one episode (:class:`NavJob`); the localizer label
 ``drifted@S`` is the oracle with a random-walk drift of ``S`` percent per metre
 (:mod:`localizers.drifted`), and :data:`NO_LOCALIZER` labels the rows of end-to-end planners.
+
+A manifest (:func:`episode_record`, :func:`manifest_dict`, :func:`read_manifest`) lists a run's
+episodes (scene seeds, starts, goals, mounts), its split and closed-loop settings, so that the
+benchmark can be rerun exactly, inside the library (``logogeo navigate --manifest``) or outside it.
 """
 
 from __future__ import annotations
 
+import json
+from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -22,6 +38,11 @@ from logogeo.config import ConfigError
 
 __all__ = [
     "HELDOUT_SEED_OFFSET",
+    "VAL_SEED_OFFSET",
+    "VAL_SCENE_SEED_BIT",
+    "SPLITS",
+    "DEFAULT_SPLIT",
+    "MANIFEST_FORMAT",
     "DEFAULT_FAMILIES",
     "EPISODE_KEY",
     "NO_LOCALIZER",
@@ -30,16 +51,41 @@ __all__ = [
     "parse_localizer",
     "family_index",
     "heldout_scene_seed",
+    "split_scene_seed",
+    "check_split",
     "episode_seed",
     "make_episode",
+    "episode_record",
+    "manifest_dict",
+    "NavManifest",
+    "read_manifest",
+    "check_records",
 ]
 
 HELDOUT_SEED_OFFSET = 1 << 20
-"""Scene seeds of the benchmark are ``scene_seed(seed + HELDOUT_SEED_OFFSET, i)``: held out from training."""
+"""Scene seeds of the test split are ``scene_seed(seed + HELDOUT_SEED_OFFSET, i)``: held out from training."""
+
+VAL_SEED_OFFSET = 2 << 20
+"""Scene seeds of the val split are ``scene_seed(seed + VAL_SEED_OFFSET, i) | VAL_SCENE_SEED_BIT``."""
+
+VAL_SCENE_SEED_BIT = 1 << 31
+"""Set in every val scene seed and in no seed of :func:`logogeo.sim.scene_seed` (31 bits): disjoint by construction."""
+
+SPLITS = ("val", "test")
+"""``val``: tuning and model selection; ``test``: the reported figures (today's held-out scenes)."""
+
+DEFAULT_SPLIT = "test"
+
+_SPLIT_STREAM = {"test": (), "val": (2,)}
+"""Extra entropy of a split's mount/pair and noise draws (none on test: its episodes stay as they were)."""
+
+MANIFEST_FORMAT = "logogeo-navigate-manifest"
+"""The ``format`` field of ``manifest.json``."""
 
 DEFAULT_FAMILIES = ("home", "commercial")
 
-EPISODE_KEY = ("schema", "planner", "localizer", "family", "scene", "pair", "seed", "settings", "config", "weights")
+EPISODE_KEY = ("schema", "planner", "localizer", "split", "family", "scene", "pair", "seed", "settings", "config",
+               "weights")
 """The fields that identify an episode job in ``episodes/results.json`` (see :meth:`NavJob.fields`)."""
 
 NO_LOCALIZER = "none"
@@ -50,12 +96,22 @@ the estimate; the drift-sweep plot draws it as a flat line."""
 
 @dataclass(frozen=True)
 class EpisodeSpec:
-    """Which episode: family, scene index, pair index and the run seed."""
+    """Which episode: family, scene index, pair index, the run seed and the split (:data:`SPLITS`)."""
 
     family: str
     scene: int
     pair: int
     seed: int = 0
+    split: str = DEFAULT_SPLIT
+
+    def __post_init__(self) -> None:
+        check_split(self.split)
+
+    @property
+    def label(self) -> str:
+        """``"home s0 p1"`` (``"val home s0 p1"`` on the val split; the run seed when not 0)."""
+        pre = "" if self.split == DEFAULT_SPLIT else f"{self.split} "
+        return f"{pre}{self.family} s{self.scene} p{self.pair}" + (f" seed {self.seed}" if self.seed else "")
 
 
 @dataclass(frozen=True)
@@ -75,7 +131,8 @@ class NavJob:
         from eval.results import RESULTS_SCHEMA
 
         e = self.episode
-        return {"schema": RESULTS_SCHEMA, "planner": self.planner, "localizer": self.localizer, "family": e.family,
+        return {"schema": RESULTS_SCHEMA, "planner": self.planner, "localizer": self.localizer, "split": e.split,
+                "family": e.family,
                 "scene": e.scene, "pair": e.pair, "seed": e.seed, "settings": self.settings, "config": self.config,
                 "weights": self.weights}
 
@@ -88,10 +145,11 @@ class NavJob:
 
     @property
     def stem(self) -> str:
-        """File stem of the episode's plot and trajectory."""
+        """File stem of the episode's plot and trajectory (``val_`` before the family on the val split)."""
         e = self.episode
         loc = self.localizer.replace("@", "_at_")
-        return f"{self.planner}__{loc}__{e.family}_s{e.scene:03d}_p{e.pair:02d}"
+        pre = "" if e.split == DEFAULT_SPLIT else f"{e.split}_"
+        return f"{self.planner}__{loc}__{pre}{e.family}_s{e.scene:03d}_p{e.pair:02d}"
 
 
 def parse_localizer(label: str) -> tuple[str, dict[str, Any], float | None]:
@@ -125,11 +183,27 @@ def family_index(family: str) -> int:
     return FAMILIES.index(family)
 
 
+def check_split(split: str) -> str:
+    """``split`` if it is one of :data:`SPLITS`, else :class:`~logogeo.config.ConfigError`."""
+    if split not in SPLITS:
+        raise ConfigError(f"unknown split {split!r}; expected one of {', '.join(SPLITS)}")
+    return split
+
+
 def heldout_scene_seed(seed: int, scene: int) -> int:
-    """The scene seed of benchmark scene ``scene`` for run seed ``seed`` (held out from training seeds)."""
+    """The scene seed of test-split scene ``scene`` for run seed ``seed`` (held out from training seeds)."""
     from logogeo.sim import scene_seed
 
     return scene_seed(int(seed) + HELDOUT_SEED_OFFSET, int(scene))
+
+
+def split_scene_seed(split: str, seed: int, scene: int) -> int:
+    """The scene seed of scene ``scene`` of ``split`` for run seed ``seed`` (test: :func:`heldout_scene_seed`)."""
+    from logogeo.sim import scene_seed
+
+    if check_split(split) == "test":
+        return heldout_scene_seed(seed, scene)
+    return scene_seed(int(seed) + VAL_SEED_OFFSET, int(scene)) | VAL_SCENE_SEED_BIT
 
 
 def make_episode(spec: EpisodeSpec, scene: Any = None, world: Any = None) -> tuple[Any, Any, Any]:
@@ -141,9 +215,9 @@ def make_episode(spec: EpisodeSpec, scene: Any = None, world: Any = None) -> tup
     from logogeo.sim import EpisodeError, make_scene, navigation_grid, sample_episode, sample_mount
 
     if scene is None:
-        scene = make_scene(spec.family, heldout_scene_seed(spec.seed, spec.scene))
+        scene = make_scene(spec.family, split_scene_seed(spec.split, spec.seed, spec.scene))
     rng = np.random.default_rng(np.random.SeedSequence([int(spec.seed), family_index(spec.family), int(spec.scene),
-                                                        int(spec.pair)]))
+                                                        int(spec.pair), *_SPLIT_STREAM[spec.split]]))
     mount = sample_mount(rng)
     grid = navigation_grid(scene)
     for _ in range(10):
@@ -155,5 +229,112 @@ def make_episode(spec: EpisodeSpec, scene: Any = None, world: Any = None) -> tup
 
 def episode_seed(spec: EpisodeSpec) -> int:
     """The seed of an episode's sensor noise and of a seeded localizer (deterministic in the spec)."""
-    return int(np.random.SeedSequence([int(spec.seed), family_index(spec.family), spec.scene, spec.pair, 7])
-               .generate_state(1)[0] >> 1)
+    return int(np.random.SeedSequence([int(spec.seed), family_index(spec.family), spec.scene, spec.pair, 7,
+                                       *_SPLIT_STREAM[spec.split]]).generate_state(1)[0] >> 1)
+
+
+
+# ----------------------------------------------------------------------------------- the manifest
+def episode_record(spec: EpisodeSpec, scene: Any, ep: Any, mount: Any) -> dict[str, Any]:
+    """One episode of the manifest: what it is (family, scene, pair, run seed, split) and what it gives
+    (the scene seed for ``logogeo.sim.make_scene(family, scene_seed)``, the start chassis pose
+    ``[x, y, theta]`` and the goal ``[x, y]`` in the world, the goal in the start chassis frame, the
+    camera mount: height and pitch down in metres and radians, forward offset), from :func:`make_episode`."""
+    goal = np.asarray(ep.goal, float).reshape(2)
+    return {"family": spec.family, "scene": int(spec.scene), "pair": int(spec.pair), "seed": int(spec.seed),
+            "split": spec.split, "scene_seed": int(scene.seed), "layout": scene.layout,
+            "start": [float(v) for v in np.asarray(ep.start, float).reshape(3)],
+            "goal": [float(v) for v in goal],
+            "goal_start": [float(v) for v in np.asarray(ep.to_start_frame(goal), float).reshape(2)],
+            "mount": {"height": float(mount.height), "pitch": float(mount.pitch),
+                      "forward": float(getattr(mount, "forward", 0.0))},
+            "geodesic_m": float(ep.geodesic)}
+
+
+def manifest_dict(*, split: str, seed: int, settings: dict[str, Any], records: Sequence[dict[str, Any]],
+                  planners: Sequence[str], localizers: Sequence[str], configs: dict[str, Any]) -> dict[str, Any]:
+    """The content of ``manifest.json``: the schema version (:data:`eval.results.RESULTS_SCHEMA`), the
+    split, the closed-loop settings (:class:`eval.closed_loop.NavSettings` as a dict; ``noise`` is the
+    sensor), the episodes (:func:`episode_record`) and, for information, the methods of the run."""
+    from eval.results import RESULTS_SCHEMA
+
+    return {"format": MANIFEST_FORMAT, "schema": RESULTS_SCHEMA, "split": check_split(split), "seed": int(seed),
+            "scene_seeds": {"test": f"scene_seed(seed + {HELDOUT_SEED_OFFSET}, scene)",
+                            "val": f"scene_seed(seed + {VAL_SEED_OFFSET}, scene) | {VAL_SCENE_SEED_BIT}"},
+            "units": "metres and radians; start [x, y, theta] and goal [x, y] in the world (ground plane), "
+                     "goal_start in the start chassis frame (x forward, y left); mount pitch is down",
+            "settings": settings, "sensor": {"noise": bool(settings.get("noise", False))},
+            "planners": list(planners), "localizers": list(localizers), "configs": configs,
+            "episodes": list(records)}
+
+
+@dataclass(frozen=True)
+class NavManifest:
+    """A manifest read back (:func:`read_manifest`): the run's split, seed, settings and episodes."""
+
+    path: Path
+    split: str
+    seed: int
+    settings: dict[str, Any]
+    episodes: tuple[EpisodeSpec, ...]
+    records: tuple[dict[str, Any], ...]
+    planners: tuple[str, ...]
+    localizers: tuple[str, ...]
+    configs: dict[str, Any]
+
+
+def read_manifest(path: str | Path) -> NavManifest:
+    """Read ``manifest.json``; :class:`~logogeo.config.ConfigError` when it cannot be read, is not a
+    navigate manifest, or was written under another schema than this code's (naming both versions)."""
+    from eval.results import RESULTS_SCHEMA
+
+    path = Path(path)
+    try:
+        m = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise ConfigError(f"cannot read the manifest {path}: {exc}") from None
+    if not isinstance(m, dict) or m.get("format") != MANIFEST_FORMAT:
+        raise ConfigError(f"{path} is not a navigate manifest (no \"format\": \"{MANIFEST_FORMAT}\")")
+    if m.get("schema") != RESULTS_SCHEMA:
+        raise ConfigError(f"the manifest {path} has schema {m.get('schema')!r}, this code has schema "
+                          f"{RESULTS_SCHEMA}: its episodes or metrics are defined differently; rerun it with "
+                          "the logogeo version that wrote it")
+    try:
+        split = check_split(m["split"])
+        records = tuple(dict(r) for r in m["episodes"])
+        specs = tuple(EpisodeSpec(str(r["family"]), int(r["scene"]), int(r["pair"]), int(r["seed"]),
+                                  str(r.get("split", split))) for r in records)
+        for s in specs:
+            family_index(s.family)
+        if not specs:
+            raise ConfigError("no episodes")
+        if any(s.split != split for s in specs):
+            raise ConfigError(f"episodes of another split than {split!r}")
+        return NavManifest(path, split, int(m["seed"]), dict(m["settings"]), specs, records,
+                           tuple(m.get("planners", ())), tuple(m.get("localizers", ())), dict(m.get("configs", {})))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ConfigError(f"the manifest {path} is malformed ({type(exc).__name__}: {exc})") from None
+
+
+def check_records(manifest: NavManifest, records: Sequence[dict[str, Any]]) -> None:
+    """ConfigError when the episodes this code generates for the manifest's specs (``records``, in order)
+    are not the manifest's: the scene or episode generator changed since it was written."""
+    for want, got in zip(manifest.records, records, strict=True):
+        for k in ("scene_seed", "start", "goal", "mount"):
+            a, b = want.get(k), got[k]
+            if isinstance(b, dict):
+                same = isinstance(a, dict) and all(_close(a.get(f), v) for f, v in b.items())
+            else:
+                same = _close(a, b)
+            if not same:
+                raise ConfigError(f"{manifest.path}: episode {got['family']} s{got['scene']} p{got['pair']}: "
+                                  f"{k} {a} in the manifest, {b} from this code (the scene or episode generator "
+                                  "changed); rerun it with the logogeo version that wrote it")
+
+
+def _close(a: Any, b: Any) -> bool:
+    try:
+        return bool(np.shape(a) == np.shape(b) and np.allclose(np.asarray(a, float), np.asarray(b, float),
+                                                                 rtol=0.0, atol=1e-9))
+    except (TypeError, ValueError):
+        return False

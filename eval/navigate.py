@@ -1,5 +1,10 @@
 """``logogeo navigate``: every planner × localizer on held-out scenes of both families, in the closed loop.
 
+Splits (``--split``, :data:`eval.episodes.SPLITS`): ``test`` (the default; the figures the docs
+report) and ``val`` (tuning and model selection), with disjoint scene seeds, both disjoint from the
+training scenes (:mod:`eval.episodes`). Every run writes ``manifest.json`` (its split, settings and
+episodes: scene seeds, starts, goals, mounts); ``--manifest FILE`` reruns exactly that benchmark.
+
 :func:`run_navigation` runs a grid of planners × localizers × episodes in the embedded MuJoCo world
 (:mod:`logogeo.sim`) and writes its tables; :func:`navigate_command` is the typer command. The parts
 live beside it, one job each:
@@ -59,15 +64,24 @@ from eval.closed_loop import EpisodeRunner, NavSettings
 from eval.engines import check_engine, pending, run_jobs
 from eval.episodes import (
     DEFAULT_FAMILIES,
+    DEFAULT_SPLIT,
     EPISODE_KEY,
     HELDOUT_SEED_OFFSET,
     NO_LOCALIZER,
+    SPLITS,
     EpisodeSpec,
     NavJob,
+    NavManifest,
+    check_records,
+    check_split,
+    episode_record,
     family_index,
     heldout_scene_seed,
     make_episode,
+    manifest_dict,
     parse_localizer,
+    read_manifest,
+    split_scene_seed,
 )
 from eval.nav_metrics import bootstrap_ci, metrics_table, stuck, summarize, table_one
 from eval.options import (
@@ -92,6 +106,9 @@ __all__ = [
     "EpisodeRunner",
     "make_episode",
     "heldout_scene_seed",
+    "split_scene_seed",
+    "SPLITS",
+    "read_manifest",
     "parse_localizer",
     "summarize",
     "bootstrap_ci",
@@ -156,6 +173,38 @@ def _check_names(planner_names: Sequence[str], localizer_labels: Sequence[str], 
         family_index(fam)
 
 
+_SPLIT_NOTE = {"test": "held-out scenes: the reported figures", "val": "validation scenes: for tuning only"}
+
+
+def _check_against_manifest(m: NavManifest, **given: Any) -> None:
+    """ConfigError naming each value given beside a manifest that differs from the manifest's."""
+    have = {"families": list(dict.fromkeys(e.family for e in m.episodes)),
+            "scenes": 1 + max(e.scene for e in m.episodes), "pairs": 1 + max(e.pair for e in m.episodes),
+            "seed": m.seed, "split": m.split}
+    same = lambda k, a, b: sorted(a) == sorted(b) if k == "families" else a == b  # noqa: E731
+    bad = [f"--{k} {given[k]!r} (the manifest's: {v!r})" for k, v in have.items()
+           if given[k] is not None and not same(k, given[k], v)]
+    if given["settings"] is not None:
+        mine, theirs = given["settings"].to_dict(), NavSettings.from_dict(m.settings).to_dict()
+        bad += [f"settings {k} {mine[k]!r} (the manifest's: {theirs[k]!r})" for k in mine if mine[k] != theirs[k]]
+    if bad:
+        raise ConfigError(f"the manifest {m.path} fixes the episodes and settings; these conflict with it: "
+                          f"{'; '.join(bad)}")
+
+
+def _episode_records(specs: Sequence[EpisodeSpec], settings: NavSettings) -> list[dict[str, Any]]:
+    """The manifest's episodes, drawn as the loop draws them (the runner's world rejects colliding expert paths)."""
+    runner = EpisodeRunner([], settings)
+    records = []
+    try:
+        for spec in specs:
+            scene, world = runner.world_for(spec)
+            records.append(episode_record(spec, *make_episode(spec, scene, world)))
+    finally:
+        runner.close()
+    return records
+
+
 def _check_settings(out: Path, stamp: dict[str, Any], fresh: bool) -> None:
     from logogeo.atomic import atomic_write
 
@@ -183,11 +232,13 @@ def run_navigation(
     localizer_labels: Sequence[str],
     out: Path,
     *,
-    families: Sequence[str] = DEFAULT_FAMILIES,
-    scenes: int = 3,
-    pairs: int = 2,
-    seed: int = 0,
+    families: Sequence[str] | None = None,
+    scenes: int | None = None,
+    pairs: int | None = None,
+    seed: int | None = None,
+    split: str | None = None,
     settings: NavSettings | None = None,
+    manifest: NavManifest | str | Path | None = None,
     configs: dict[str, dict[str, Any]] | None = None,
     engine: str = "local",
     workers: int = 1,
@@ -200,21 +251,36 @@ def run_navigation(
     """Run planners × localizers × episodes (resuming from ``out/episodes``); returns ``(episodes, summary)`` rows.
 
     The summary (``out/results.json``, ``out/results.csv``, ``out/table.md``) covers the episodes of
-    this grid. ``settings`` defaults to ``NavSettings()``. A job that fails leaves a failure row
+    this grid; ``out/manifest.json`` lists them (:func:`eval.episodes.manifest_dict`). Left at None,
+    ``families``, ``scenes``, ``pairs``, ``seed``, ``split`` and ``settings`` are ``("home",
+    "commercial")``, 3, 2, 0, ``"test"`` and ``NavSettings()``, or, with ``manifest`` (a
+    :class:`~eval.episodes.NavManifest` or its path), the manifest's episodes, seed, split and settings;
+    a value given beside a manifest must equal the manifest's (ConfigError otherwise), and the
+    episodes this code generates must be the manifest's (same scene seeds, starts, goals, mounts).
+    A job that fails leaves a failure row
     (``status`` and ``outcome`` "failed", not a success, SPL 0) that counts against its method; a
     rerun retries it only with ``retry_failed``. Raises :class:`~logogeo.config.ConfigError`, before
     running anything, for empty or unknown names, options of an unused name or an unknown key, a
-    non-positive count, a bad engine, an ``out`` that cannot be written or holds episodes of other
-    settings, a corrupt results file.
+    non-positive count, a bad split, a bad engine, an ``out`` that cannot be written or holds episodes
+    of other settings, a corrupt results file, a manifest that conflicts or does not match.
     """
     import planners
     from eval.plots import plot_drift_sweep
     from logogeo.atomic import atomic_write
 
-    settings = settings if settings is not None else NavSettings()
     configs = dict(configs or {})
     import localizers
 
+    m = read_manifest(manifest) if isinstance(manifest, (str, Path)) else manifest
+    if m is not None:
+        _check_against_manifest(m, families=families, scenes=scenes, pairs=pairs, seed=seed, split=split,
+                                settings=settings)
+        settings, seed, split = NavSettings.from_dict(m.settings), m.seed, m.split
+        families = list(dict.fromkeys(e.family for e in m.episodes))
+    settings = settings if settings is not None else NavSettings()
+    families = list(DEFAULT_FAMILIES if families is None else families)
+    scenes, pairs = (3 if scenes is None else scenes), (2 if pairs is None else pairs)
+    seed, split = (0 if seed is None else seed), check_split(DEFAULT_SPLIT if split is None else split)
     if not planner_names or not families:
         raise ConfigError("need at least one planner and one scene family")
     for what, n in (("--scenes", scenes), ("--pairs", pairs), ("--workers", workers)):
@@ -222,6 +288,8 @@ def run_navigation(
             raise ConfigError(f"{what} must be >= 1, got {n}")
     if int(seed) < 0:
         raise ConfigError(f"--seed must be >= 0, got {seed}")
+    specs = (list(m.episodes) if m is not None else [EpisodeSpec(fam, i, j, int(seed), split) for fam in families
+                                                     for i in range(scenes) for j in range(pairs)])
     _check_names(planner_names, localizer_labels, families)
     check_engine(engine)
     loc_names = sorted({parse_localizer(lab)[0] for lab in localizer_labels})
@@ -233,6 +301,8 @@ def run_navigation(
              "heldout_seed_offset": HELDOUT_SEED_OFFSET}
     _check_settings(out, json.loads(json.dumps(stamp)), fresh)
     episodes = ResultsTable(out / "episodes", key=EPISODE_KEY)
+    for r in episodes.rows:  # rows written before there were splits: the held-out scenes are the test split
+        r.setdefault("split", DEFAULT_SPLIT)
     labels_of = {p: (list(localizer_labels) if planners.uses_localizer(p) else [NO_LOCALIZER]) for p in planner_names}
     weights: dict[tuple[str, str], str | None] = {}
     for p in planner_names:
@@ -242,10 +312,15 @@ def run_navigation(
             except FileNotFoundError as exc:
                 raise ConfigError(f"{p} / {loc}: {exc}: point the 'checkpoint' option at a trained model") from None
     settings_digest = _digest({"settings": settings.to_dict(), "heldout_seed_offset": HELDOUT_SEED_OFFSET})
-    all_jobs = [NavJob(p, loc, EpisodeSpec(fam, i, j, int(seed)), weights=weights[p, loc],
-                       config=_job_config(p, loc, configs), settings=settings_digest)
-                for fam in families for i in range(scenes) for j in range(pairs)
-                for p in planner_names for loc in labels_of[p]]
+    records = _episode_records(specs, settings)
+    if m is not None:
+        check_records(m, records)
+    atomic_write(out / "manifest.json", json.dumps(manifest_dict(
+        split=split, seed=int(seed), settings=settings.to_dict(), records=records, planners=list(planner_names),
+        localizers=list(localizer_labels), configs=configs), indent=1) + "\n")
+    all_jobs = [NavJob(p, loc, spec, weights=weights[p, loc], config=_job_config(p, loc, configs),
+                       settings=settings_digest)
+                for spec in specs for p in planner_names for loc in labels_of[p]]
     wanted = {j.key for j in all_jobs}
     jobs = pending(all_jobs, episodes.done(retry_failed), key=lambda j: j.key)
     if gif and jobs and not (out / "episode.gif").exists():
@@ -269,14 +344,15 @@ def run_navigation(
              on_result=on_result, on_failure=on_failure, report=False, label=lambda j: str(j.key),
              desc="navigate", unit="ep", progress=progress)
     rows = [r for r in episodes.rows if episodes.key_of(r) in wanted]
-    summary = summarize(rows)
+    summary = [{**r, "split": split} for r in summarize(rows)]
     table = ResultsTable(out, key=SUMMARY_KEY)
     table.rows = [{k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in r.items()}
                   for r in summary]
     table.write()
     sweep_png = plot_drift_sweep(summary, out / "drift_sweep.png")
     md = ["# Closed-loop navigation", "",
-          f"{len(rows)} episodes; seed {seed}; held-out scenes; success within {settings.success_radius} m, "
+          f"{len(rows)} episodes; {split} split ({_SPLIT_NOTE[split]}; episodes in `manifest.json`); seed {seed}; "
+          f"success within {settings.success_radius} m, "
           f"timeout {settings.max_seconds:.0f} s, "
           f"collisions {'counted' if settings.allow_contacts else 'end the episode'}.",
           "", "## Table I (SR and SPL in %, bootstrap 95 % intervals)", "", table_one(summary), "",
@@ -288,6 +364,7 @@ def run_navigation(
 
 
 def navigate_command(
+    ctx: typer.Context,
     planners_: str = typer.Option("astar", "--planners", "-p", help="Comma-separated planner names "
                                   "(see `logogeo planners`; learned ones plug in by name)."),
     localizers_: str = typer.Option("oracle,kiss-icp", "--localizers", "-l", help="Comma-separated localizer "
@@ -297,6 +374,11 @@ def navigate_command(
     pairs: int = typer.Option(2, min=1, help="Start/goal pairs (episodes) per scene."),
     families: str = typer.Option("home,commercial", help="Scene families."),
     seed: int = typer.Option(0, min=0, help="Run seed (scenes, mounts, start/goal pairs, noise)."),
+    split: str = typer.Option(DEFAULT_SPLIT, "--split", help="Scene split: test (held-out scenes, the reported "
+                              "figures) or val (disjoint scenes for tuning and model selection)."),
+    manifest: Path = typer.Option(None, "--manifest", help="Rerun exactly the episodes and settings of a run's "
+                                  "manifest.json (its planners, localizers and --config unless given); an "
+                                  "episode or settings option that differs from it is a usage error."),
     out: Path = typer.Option(Path("out/navigate"), "--out", "-o", help="Output folder (resumable)."),
     engine: str = typer.Option("local", help="local (in this process, or a process pool with --workers) or ray "
                                "(one actor per worker, planners loaded once per actor)."),
@@ -327,6 +409,15 @@ def navigate_command(
     results file), 1 when every episode failed (raised); a partial failure lists the failed ones last.
     """
     t0 = time.perf_counter()
+    source = {k: getattr(ctx.get_parameter_source(k), "name", None) for k in ctx.params}  # typer's own click
+    given = {k for k, v in source.items() if v in ("COMMANDLINE", "ENVIRONMENT")}
+    m = None
+    if manifest is not None:
+        with bad_parameter():
+            m = read_manifest(manifest)
+        planners_ = planners_ if "planners_" in given else ",".join(m.planners) or planners_
+        localizers_ = localizers_ if "localizers_" in given else ",".join(m.localizers)
+        config = config if "config" in given else json.dumps(m.configs)
     locs = split_names(localizers_)
     for s in split_names(drift_sweep):
         try:
@@ -344,21 +435,34 @@ def navigate_command(
     if not locs and any(planners.uses_localizer(n) for n in names if n in planners.available()):
         raise typer.BadParameter("--localizers is empty: need one localizer for each planner that reads one, "
                                  "e.g. --localizers oracle")
-    settings = NavSettings(allow_contacts=allow_contacts, noise=noise, max_seconds=max_seconds,
-                           stuck_turn=stuck_turn)
+    flags = {"allow_contacts": allow_contacts, "noise": noise, "max_seconds": max_seconds, "stuck_turn": stuck_turn}
+    if m is None:
+        settings: NavSettings | None = NavSettings(**flags)
+    else:  # only what the command line names is compared with the manifest; the rest comes from it
+        mine = {k: v for k, v in flags.items() if k in given}
+        with bad_parameter():
+            settings = dataclasses.replace(NavSettings.from_dict(m.settings), **mine) if mine else None
+            _check_against_manifest(m, families=fams if "families" in given else None,
+                                    scenes=scenes if "scenes" in given else None,
+                                    pairs=pairs if "pairs" in given else None, seed=seed if "seed" in given else None,
+                                    split=split if "split" in given else None, settings=settings)
     with bad_parameter():
-        rows, summary = run_navigation(names, list(dict.fromkeys(locs)), out, families=fams,
-                                       scenes=scenes, pairs=pairs, seed=seed, settings=settings,
-                                       configs=load_name_configs(config), engine=engine, workers=workers,
-                                       address=address, gif=gif, fresh=fresh, retry_failed=retry_failed)
+        rows, summary = run_navigation(names, list(dict.fromkeys(locs)), out, families=None if m else fams,
+                                       scenes=None if m else scenes, pairs=None if m else pairs,
+                                       seed=None if m else seed, split=None if m else split, settings=settings,
+                                       manifest=m, configs=load_name_configs(config), engine=engine,
+                                       workers=workers, address=address, gif=gif, fresh=fresh,
+                                       retry_failed=retry_failed)
     label = lambda r: f"{r['planner']}/{r['localizer']}/{r['family']} s{r['scene']} p{r['pair']}"  # noqa: E731
+    run_split = m.split if m is not None else split
     if rows and all(is_failed(r) for r in rows):
         report_failures(rows, label, "episodes")  # exits 1
     typer.echo(table_one(summary))
     typer.echo("")
     typer.echo(metrics_table(summary))
-    typer.echo(f"\n{len(rows)} episodes; results: {out / 'results.json'}, {out / 'table.md'}, "
-               f"episodes: {out / 'episodes'}, paths: {out / 'paths'} ({time.perf_counter() - t0:.0f} s)")
+    typer.echo(f"\n{len(rows)} episodes ({run_split} split); results: {out / 'results.json'}, {out / 'table.md'}, "
+               f"episodes: {out / 'episodes'}, manifest: {out / 'manifest.json'}, paths: {out / 'paths'} "
+               f"({time.perf_counter() - t0:.0f} s)")
     report_failures(rows, label, "episodes")
 
 

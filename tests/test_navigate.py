@@ -198,3 +198,112 @@ def test_end_to_end_planner_runs_once_beside_no_localizer(tmp_path):
     assert nav._weights_of("diffusion", "implicit", {}).startswith("diffusion:") and "|implicit:" in \
         nav._weights_of("diffusion", "implicit", {})
     assert (tmp_path / "drift_sweep.png").exists()
+
+
+_TIMINGS = ("wall_s", "ms_per_step", "loc_ms_per_step", "loop_ms_per_step")
+
+
+def _plain(output: str) -> str:
+    """A usage error's text without rich's box and line wrapping."""
+    import re
+
+    return re.sub(r"[\s│╭╮╰╯─]+", " ", output).replace("- ", "-")
+
+
+def _episode_rows(out):
+    rows = json.loads((out / "episodes" / "results.json").read_text())
+    return [{k: v for k, v in r.items() if k not in _TIMINGS} for r in rows]
+
+
+def test_navigate_manifest_rerun_gives_identical_rows(tmp_path):
+    """A tiny run writes manifest.json; --manifest reruns exactly its episodes and settings into a fresh
+    folder with identical rows (timings aside); options that conflict with it are usage errors."""
+    from typer.testing import CliRunner
+
+    from eval.cli import app
+    from eval.results import RESULTS_SCHEMA
+
+    a, b = tmp_path / "a", tmp_path / "b"
+    res = CliRunner().invoke(app, ["navigate", "-p", "astar", "-l", "oracle", "--families", "home", "--scenes", "1",
+                                   "--pairs", "1", "--max-seconds", "2", "--no-gif", "-o", str(a)])
+    assert res.exit_code == 0, res.output
+    man = json.loads((a / "manifest.json").read_text())
+    assert man["schema"] == RESULTS_SCHEMA and man["split"] == "test" and man["settings"]["max_seconds"] == 2.0
+    assert man["sensor"] == {"noise": False} and man["planners"] == ["astar"] and man["localizers"] == ["oracle"]
+    (ep,) = man["episodes"]
+    assert (ep["family"], ep["scene"], ep["pair"], ep["seed"]) == ("home", 0, 0, 0)
+    assert ep["scene_seed"] == nav.heldout_scene_seed(0, 0)
+    scene, episode, mount = nav.make_episode(nav.EpisodeSpec("home", 0, 0, 0))
+    assert ep["start"] == pytest.approx(list(episode.start)) and ep["goal"] == pytest.approx(list(episode.goal))
+    assert ep["goal_start"] == pytest.approx(list(episode.to_start_frame(episode.goal)))
+    assert (ep["mount"]["height"], ep["mount"]["pitch"]) == pytest.approx((mount.height, mount.pitch))
+    res = CliRunner().invoke(app, ["navigate", "--manifest", str(a / "manifest.json"), "--no-gif", "-o", str(b)])
+    assert res.exit_code == 0, res.output
+    assert _episode_rows(b) == _episode_rows(a)
+    assert json.loads((b / "manifest.json").read_text()) == man
+    # equal values beside the manifest are fine (and resume); conflicting ones are usage errors
+    res = CliRunner().invoke(app, ["navigate", "--manifest", str(a / "manifest.json"), "--max-seconds", "2",
+                                   "--split", "test", "--no-gif", "-o", str(b)])
+    assert res.exit_code == 0, res.output
+    for opts, what in ((["--scenes", "2"], "--scenes"), (["--max-seconds", "5"], "max_seconds"),
+                       (["--split", "val"], "--split"), (["--noise"], "noise")):
+        res = CliRunner().invoke(app, ["navigate", "--manifest", str(a / "manifest.json"), *opts, "-o",
+                                       str(tmp_path / "c")])
+        assert res.exit_code == 2 and what in _plain(res.output) and "manifest" in res.output, (opts, res.output)
+    # library: the same rerun, and a manifest whose episodes this code does not generate
+    rows, _ = nav.run_navigation(["astar"], ["oracle"], tmp_path / "d", manifest=a / "manifest.json", gif=False,
+                                 progress=False)
+    assert [{k: v for k, v in r.items() if k not in _TIMINGS} for r in rows] == _episode_rows(a)
+    with pytest.raises(ConfigError, match="conflict"):
+        nav.run_navigation(["astar"], ["oracle"], tmp_path / "e", manifest=a / "manifest.json", seed=1)
+    bad = dict(man, episodes=[dict(ep, start=[0.0, 0.0, 0.0])])
+    (tmp_path / "bad.json").write_text(json.dumps(bad))
+    with pytest.raises(ConfigError, match="start"):
+        nav.run_navigation(["astar"], ["oracle"], tmp_path / "e", manifest=tmp_path / "bad.json", progress=False)
+
+
+def test_navigate_manifest_of_another_schema_is_a_usage_error(tmp_path):
+    from typer.testing import CliRunner
+
+    from eval.cli import app
+    from eval.results import RESULTS_SCHEMA
+
+    m = {"format": "logogeo-navigate-manifest", "schema": RESULTS_SCHEMA + 7, "split": "test", "seed": 0,
+         "settings": nav.NavSettings().to_dict(), "episodes": []}
+    (tmp_path / "m.json").write_text(json.dumps(m))
+    res = CliRunner().invoke(app, ["navigate", "--manifest", str(tmp_path / "m.json"), "-o", str(tmp_path / "o")])
+    assert res.exit_code == 2, res.output
+    text = _plain(res.output)
+    assert f"has schema {RESULTS_SCHEMA + 7}," in text and f"this code has schema {RESULTS_SCHEMA}:" in text, text
+    (tmp_path / "x.json").write_text("[1]")
+    res = CliRunner().invoke(app, ["navigate", "--manifest", str(tmp_path / "x.json"), "-o", str(tmp_path / "o")])
+    assert res.exit_code == 2 and "not a navigate manifest" in _plain(res.output)
+
+
+def test_navigate_val_split_rows_key_and_table(tmp_path):
+    """--split val runs other scenes; the split is in the rows, the key (both splits live in one folder),
+    the summary and table.md; rows written before splits existed resume as test rows."""
+    from typer.testing import CliRunner
+
+    from eval.cli import app
+
+    base = ["navigate", "-p", "astar", "-l", "oracle", "--families", "home", "--scenes", "1", "--pairs", "1",
+            "--max-seconds", "1", "--no-gif", "-o", str(tmp_path)]
+    assert CliRunner().invoke(app, base).exit_code == 0
+    res = CliRunner().invoke(app, [*base, "--split", "val"])
+    assert res.exit_code == 0, res.output
+    rows = json.loads((tmp_path / "episodes" / "results.json").read_text())
+    assert sorted(r["split"] for r in rows) == ["test", "val"]
+    val = next(r for r in rows if r["split"] == "val")
+    assert val["scene_seed"] == nav.split_scene_seed("val", 0, 0) != nav.heldout_scene_seed(0, 0)
+    assert "val split" in (tmp_path / "table.md").read_text()
+    assert {r["split"] for r in json.loads((tmp_path / "results.json").read_text())} == {"val"}
+    assert json.loads((tmp_path / "manifest.json").read_text())["split"] == "val"
+    for r in rows:  # an old folder: no split field
+        del r["split"]
+    (tmp_path / "episodes" / "results.json").write_text(json.dumps([r for r in rows if r["scene_seed"] < 2**31]))
+    mtime = (tmp_path / "episodes" / "results.json").stat().st_mtime_ns
+    assert CliRunner().invoke(app, base).exit_code == 0
+    assert (tmp_path / "episodes" / "results.json").stat().st_mtime_ns == mtime  # resumed, nothing re-run
+    res = CliRunner().invoke(app, [*base, "--split", "dev"])
+    assert res.exit_code == 2 and "unknown split 'dev'" in _plain(res.output)
