@@ -47,7 +47,9 @@ class NavSettings:
             radians net, or moved less than ``stuck_distance`` over ``4 * stuck_window`` steps.
             30, 0.1, 0.5 (``stuck_turn=0``: plain "moved < 0.1 m over 30 steps").
         allow_contacts: a collision does not end the episode (contacts are counted). False.
-        noise: sensor noise on depth and RGB (``logogeo.sim.NoiseSpec``). False.
+        sensor: the sensor and base profile (:data:`logogeo.sim.sensor.PROFILES`): ``"kinect-v1"`` (the
+            default: Kinect v1 depth and colour, calibration error, shake, an uncalibrated wheel base) or
+            ``"clean"`` (exact images and wheel odometry). ``"kinect-v1"``.
         width, height: image size (fovy 58 degrees). 160, 120.
         controller: pure-pursuit gains.
     """
@@ -58,7 +60,7 @@ class NavSettings:
     stuck_distance: float = 0.1
     stuck_turn: float = 0.5
     allow_contacts: bool = False
-    noise: bool = False
+    sensor: str = "kinect-v1"
     width: int = 160
     height: int = 120
     controller: PurePursuitConfig = field(default_factory=PurePursuitConfig)
@@ -138,7 +140,7 @@ class EpisodeRunner:
     def world_for(self, spec: EpisodeSpec) -> tuple[Any, Any]:
         """The (scene, world) of a spec, reused while consecutive jobs share the scene."""
         from logogeo.camera import PinholeCamera
-        from logogeo.sim import NoiseSpec, World, make_scene
+        from logogeo.sim import World, make_scene
 
         key = (spec.family, spec.scene, spec.seed, spec.split)
         if key != self._scene_key:
@@ -146,7 +148,7 @@ class EpisodeRunner:
             self._scene = make_scene(spec.family, split_scene_seed(spec.split, spec.seed, spec.scene))
             s = self.settings
             cam = PinholeCamera.from_fov(s.width, s.height, math.radians(58.0))
-            self._world = World(self._scene, camera=cam, noise=NoiseSpec() if s.noise else None)
+            self._world = World(self._scene, camera=cam, sensor=s.sensor)
             self._scene_key = key
         return self._scene, self._world
 

@@ -96,25 +96,29 @@ DEFAULT_SET: tuple[tuple[str, str, int, bool], ...] = (
 DEFAULT_SEED = 7
 
 
-def default_sequences(cache: Path | None = None, progress: bool = True) -> list[Path]:
+def default_sequences(cache: Path | None = None, progress: bool = True, sensor: Any = "kinect-v1") -> list[Path]:
     """The embedded default sequences (:data:`DEFAULT_SET`), generated into ``cache`` on first use.
 
     ``cache`` defaults to ``$LOGOGEO_CACHE`` or ``~/.cache/logogeo``. Each sequence is written
-    atomically, so an interrupted generation is completed by the next call.
+    atomically, so an interrupted generation is completed by the next call. ``sensor`` (a
+    :class:`logogeo.sim.sensor.SensorProfile` or its name) keys the cache folder, so the profiles'
+    sets coexist; the sidecar records the profile, so it is in each sequence's digest.
     """
     from logogeo.sim import generate
     from logogeo.sim.dataset import GENERATOR_VERSION
+    from logogeo.sim.sensor import get_profile, profile_label
 
+    profile = get_profile(sensor)
     if cache is None:
         cache = Path(os.environ.get("LOGOGEO_CACHE", Path.home() / ".cache" / "logogeo"))
-    root = Path(cache) / f"drift-default-v{GENERATOR_VERSION}"
+    root = Path(cache) / f"drift-default-v{GENERATOR_VERSION}" / profile_label(profile)
     paths: list[Path] = []
     for k, (group, family, scenes, loop) in enumerate(DEFAULT_SET):
         folder = root / group
         expected = [folder / f"{family}_s{i:03d}_e00" for i in range(scenes)]
         if not all((p / "logogeo.json").exists() for p in expected):
             generate(folder, family=family, scenes=scenes, episodes=1, seed=DEFAULT_SEED + k,
-                     loop=loop, overwrite=True, progress=progress)
+                     loop=loop, overwrite=True, progress=progress, sensor=profile)
         paths.extend(expected)
     return paths
 
@@ -262,6 +266,8 @@ def drift_command(
     max_frames: int = typer.Option(None, min=1, help="Use only the first N frames of each sequence (N >= 1)."),
     cache: Path = typer.Option(None, help="Cache folder for the embedded default sequences "
                                "(default: $LOGOGEO_CACHE or ~/.cache/logogeo)."),
+    sensor: str = typer.Option("kinect-v1", "--sensor", help="Sensor profile of the embedded default "
+                               "sequences: kinect-v1 or clean (docs/world.md); not used with --dataset."),
     no_plots: bool = typer.Option(False, "--no-plots", help="Skip the PNG plots."),
     config: str = typer.Option(None, "--config", help="JSON (or a JSON file) of per-localizer "
                                "options, e.g. '{\"open3d-rgbd\": {\"keyframe_translation\": 0}}' "
@@ -289,7 +295,11 @@ def drift_command(
             raise typer.BadParameter(f"sequence folder {p} does not exist", param_hint="--dataset")
         if not Path(p).is_dir():
             raise typer.BadParameter(f"{p} is not a folder: give a sequence folder", param_hint="--dataset")
-    sequences = list(dataset) if dataset else default_sequences(cache)
+    with bad_parameter():
+        from logogeo.sim.sensor import get_profile
+
+        profile = get_profile(sensor)
+    sequences = list(dataset) if dataset else default_sequences(cache, sensor=profile)
     with bad_parameter():
         rows = run_study(sequences, names, out, engine=engine, workers=workers, address=address,
                          max_frames=max_frames, plots=not no_plots, configs=configs, bad_frames=bad_frames,

@@ -21,8 +21,14 @@ def generate(
                              "per episode: <family>_s<scene>_e<episode>/."),
     width: int = typer.Option(160, min=8, help="Image width in pixels."),
     height: int = typer.Option(120, min=8, help="Image height in pixels."),
-    noise: bool = typer.Option(False, "--noise/--no-noise", help="Add Kinect-style depth noise, dropouts "
-                               "and RGB noise (wheel odometry in the sidecar is always noisy)."),
+    sensor: str = typer.Option("kinect-v1", "--sensor", help="Sensor and base profile: kinect-v1 (a Kinect v1 "
+                               "on an uncalibrated differential-drive base, see docs/world.md) or clean "
+                               "(exact images and wheel odometry)."),
+    sensor_config: str = typer.Option(None, "--sensor-config", help="JSON (or a JSON file) of SensorProfile "
+                                      "fields overriding --sensor, e.g. '{\"base\": \"clean\", "
+                                      "\"disparity_step_px\": 0.125}' (docs/world.md lists the knobs)."),
+    noise: bool = typer.Option(False, "--noise/--no-noise", hidden=True, help="Deprecated: the default "
+                               "--sensor kinect-v1 replaces it."),
     loop: bool = typer.Option(False, "--loop/--no-loop", help="Loop episodes that come back to their start "
                               "(for loop-closure tests) instead of start-goal episodes."),
     low_texture: bool = typer.Option(False, "--low-texture/--textured", help="Flat unmarked textures (a "
@@ -56,12 +62,18 @@ def generate(
         raise typer.BadParameter(f"the frame rate must be > 0 Hz, got {rate}", param_hint="--rate")
     if not (0.0 < fovy < 180.0):
         raise typer.BadParameter(f"the field of view must be in (0, 180) degrees, got {fovy}", param_hint="--fovy")
+    from logogeo.sim.sensor import get_profile
+
+    if noise:
+        typer.echo("warning: --noise is deprecated and has no effect: the default --sensor kinect-v1 models the "
+                   "sensor noise", err=True)
     with bad_parameter():
         output_folder(out)
+        profile = get_profile(sensor, _json_or_file(sensor_config))
     try:
         with bad_parameter():  # the library's checks of the other options
             paths = sim_generate(out, family=family, scenes=scenes, episodes=episodes, seed=seed, width=width,
-                                 height=height, noise=noise, loop=loop, low_texture=low_texture, layout=layout,
+                                 height=height, sensor=profile, loop=loop, low_texture=low_texture, layout=layout,
                                  max_frames=max_frames, fovy_deg=fovy, limits=Limits(rate=rate),
                                  previews=previews, overwrite=overwrite, progress=True)
     except FileExistsError as exc:
@@ -69,3 +81,11 @@ def generate(
                                  param_hint="--out") from None
     for p in paths:
         typer.echo(str(p))
+
+
+def _json_or_file(text: str | None) -> str | None:
+    """``text`` itself, or the contents of the file it names."""
+    if text is None:
+        return None
+    p = Path(text)
+    return p.read_text() if not text.lstrip().startswith("{") and p.is_file() else text

@@ -389,7 +389,13 @@ def navigate_command(
                                     "against drift."),
     allow_contacts: bool = typer.Option(False, "--allow-contacts", help="Count collisions and go on "
                                         "(default: a collision ends the episode as a failure)."),
-    noise: bool = typer.Option(False, "--noise", help="Sensor noise on depth and RGB."),
+    sensor: str = typer.Option("kinect-v1", "--sensor", help="Sensor and base profile: kinect-v1 (Kinect v1 "
+                               "depth/colour, calibration error, shake, an uncalibrated wheel base; docs/world.md) "
+                               "or clean (exact images and wheel odometry)."),
+    mount: str = typer.Option("given", "--mount", help="given (localizers and planners get the episode's true "
+                              "mount) or estimated (they get none: classical localizers estimate it from the "
+                              "first frame's floor); the rows' mount column says what each method used."),
+    noise: bool = typer.Option(False, "--noise", hidden=True, help="Deprecated alias of --sensor kinect-v1."),
     max_seconds: float = typer.Option(120.0, min=0.1, help="Timeout per episode, simulated seconds."),
     stuck_turn: float = typer.Option(0.5, min=0.0, help="A robot that moved < 0.1 m over 30 steps is not stuck "
                                      "while it turned more than this (radians) on the spot, for up to 120 steps; "
@@ -435,7 +441,15 @@ def navigate_command(
     if not locs and any(planners.uses_localizer(n) for n in names if n in planners.available()):
         raise typer.BadParameter("--localizers is empty: need one localizer for each planner that reads one, "
                                  "e.g. --localizers oracle")
-    flags = {"allow_contacts": allow_contacts, "noise": noise, "max_seconds": max_seconds, "stuck_turn": stuck_turn}
+    if noise:
+        typer.echo("warning: --noise is deprecated: it means --sensor kinect-v1 (the default)", err=True)
+        sensor, given = "kinect-v1", given | {"sensor"}
+    from logogeo.sim.sensor import PROFILES
+
+    if sensor not in PROFILES:
+        raise typer.BadParameter(f"must be one of {', '.join(PROFILES)}, got {sensor!r}", param_hint="--sensor")
+    flags = {"allow_contacts": allow_contacts, "sensor": sensor, "max_seconds": max_seconds,
+             "stuck_turn": stuck_turn}
     if m is None:
         settings: NavSettings | None = NavSettings(**flags)
     else:  # only what the command line names is compared with the manifest; the rest comes from it

@@ -145,9 +145,9 @@ def test_noise_changes_images_reproducibly() -> None:
 def generated(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
     out = tmp_path_factory.mktemp("seq")
     a = generate(out / "a", family="home", scenes=1, episodes=1, seed=3, width=W, height=H, max_frames=8,
-                 progress=False)
+                 progress=False, sensor="clean")
     b = generate(out / "b", family="home", scenes=1, episodes=1, seed=3, width=W, height=H, max_frames=8,
-                 progress=False)
+                 progress=False, sensor="clean")
     c = generate(out / "c", family="commercial", scenes=1, episodes=1, seed=4, width=W, height=H, max_frames=6,
                  progress=False, loop=True, noise=True)
     return [a[0], b[0], c[0]]
@@ -194,7 +194,7 @@ def test_generated_sequence_reads_back(generated: list[Path]) -> None:
         # the first frame's depth agrees with a fresh render (to the 0.2 mm PNG quantisation)
         f0 = seq[0]
         assert f0.depth.shape == (H, W) and f0.rgb.dtype == np.uint8
-        if meta["noise"] is None:
+        if meta["noise"] is None and meta["sensor"]["name"] == "clean":
             with World(rebuilt, mount=seq.mount, camera=seq.camera) as w:
                 w.set_pose(poses[0])
                 rgb, depth = w.render()

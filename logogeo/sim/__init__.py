@@ -29,6 +29,10 @@ _EXPORTS: dict[str, str] = {
     "RobotSpec": "logogeo.sim.config",
     "Limits": "logogeo.sim.config",
     "NoiseSpec": "logogeo.sim.config",
+    "WheelSpec": "logogeo.sim.config",
+    "SensorProfile": "logogeo.sim.sensor",
+    "get_profile": "logogeo.sim.sensor",
+    "PROFILES": "logogeo.sim.sensor",
     "MountRange": "logogeo.sim.config",
     "sample_mount": "logogeo.sim.config",
     "PlannedPath": "logogeo.sim.planning",
@@ -46,6 +50,7 @@ _EXPORTS: dict[str, str] = {
     "sample_episode": "logogeo.sim.episode",
     "kinect_sigma": "logogeo.sim.noise",
     "noisy_odometry": "logogeo.sim.noise",
+    "wheel_odometry": "logogeo.sim.noise",
     "World": "logogeo.sim.world",
     "compile_scene": "logogeo.sim.world",
     "generate": "logogeo.sim.dataset",
@@ -56,11 +61,11 @@ _EXPORTS: dict[str, str] = {
 __all__ = sorted(_EXPORTS)
 
 if TYPE_CHECKING:  # pragma: no cover
-    from logogeo.sim.config import Limits, MountRange, NoiseSpec, RobotSpec, sample_mount
+    from logogeo.sim.config import Limits, MountRange, NoiseSpec, RobotSpec, WheelSpec, sample_mount
     from logogeo.sim.dataset import generate, render_episode, scene_seed
     from logogeo.sim.episode import Episode, EpisodeError, navigation_grid, sample_episode
     from logogeo.sim.grid import OccupancyGrid
-    from logogeo.sim.noise import kinect_sigma, noisy_odometry
+    from logogeo.sim.noise import kinect_sigma, noisy_odometry, wheel_odometry
     from logogeo.sim.planning import (
         PlannedPath,
         TimedPath,
@@ -73,6 +78,7 @@ if TYPE_CHECKING:  # pragma: no cover
         unicycle,
     )
     from logogeo.sim.scene import FAMILIES, LAYOUTS, Primitive, Scene, SceneOptions, make_scene
+    from logogeo.sim.sensor import PROFILES, SensorProfile, get_profile
     from logogeo.sim.world import World, compile_scene
 
 

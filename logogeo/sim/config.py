@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["RobotSpec", "Limits", "NoiseSpec", "MountRange", "sample_mount"]
+__all__ = ["RobotSpec", "Limits", "NoiseSpec", "WheelSpec", "MountRange", "sample_mount"]
 
 
 @dataclass(frozen=True)
@@ -60,7 +60,7 @@ class Limits:
 
 @dataclass(frozen=True)
 class NoiseSpec:
-    """Optional sensor noise.
+    """The legacy noise model (deprecated: use :class:`logogeo.sim.sensor.SensorProfile`).
 
     Attributes:
         depth: Kinect-style axial depth noise, ``sigma = 0.0012 + 0.0019 (z - 0.4)^2`` metres.
@@ -86,6 +86,60 @@ class NoiseSpec:
         if not math.isfinite(d["depth_max"]):
             d["depth_max"] = None
         return d
+
+
+@dataclass(frozen=True)
+class WheelSpec:
+    """Wheel odometry of a differential-drive base: systematic and random errors (0 = exact odometry).
+
+    The model (:func:`logogeo.sim.noise.wheel_odometry`): a true increment is driven as left/right wheel arcs
+    ``s -/+ b_true dtheta / 2`` with ``b_true = Eb b``; each wheel slips by a Gaussian of variance
+    ``slip_per_m^2 |s_wheel|`` (Chong & Kleeman 1997: per-wheel variance proportional to the distance) plus
+    ``slip_per_rad^2 b/2 |dtheta|`` when turning; the encoders turn the wheel arcs into readings with the
+    nominal radius while the true radii differ: right/left ``2 Ed / (Ed + 1)`` and ``2 / (Ed + 1)`` times
+    ``Es`` (UMBmark keeps the mean radius: Borenstein & Feng 1996); the reading is rebuilt with the nominal
+    track width ``b``. On a straight line the odometry then curves by
+    ``kappa = ((Ed + 1) / 2) (1 / Ed - 1) / (Es b)`` rad/m.
+
+    Attributes:
+        track_width: nominal wheel separation ``b``, metres. 0.4 (the 0.25 m radius robot).
+        diameter_ratio_error: ``Ed - 1``, Ed = right/left wheel diameter ratio (signed). UMBmark profile: 0.002.
+        track_width_error: ``Eb - 1``, Eb = true/nominal track width (signed). UMBmark profile: 0.01.
+        scale_error: ``Es - 1``, Es = true/nominal mean wheel diameter (signed). UMBmark profile: -0.005 (worn
+            or under-inflated wheels: the base travels less than it counts).
+        slip_per_m: random slip, standard deviation of each wheel's distance after 1 m of that wheel's
+            travel, metres per sqrt(metre). UMBmark profile: 0.005.
+        slip_per_rad: extra random slip when turning, per wheel, metres per sqrt(metre of turning arc).
+            UMBmark profile: 0.01.
+
+    The systematic errors are one base's (every episode the same unit, so they are a bias, not noise: the
+    wheel odometry of a step is a pure function of the step and the random slip).
+    """
+
+    track_width: float = 0.4
+    diameter_ratio_error: float = 0.0
+    track_width_error: float = 0.0
+    scale_error: float = 0.0
+    slip_per_m: float = 0.0
+    slip_per_rad: float = 0.0
+
+    @classmethod
+    def umbmark(cls) -> WheelSpec:
+        """An uncalibrated indoor base of the order Borenstein & Feng 1996 measured with UMBmark (before their
+        correction, which cut the systematic return errors 10-20x): Ed = 1.002, Eb = 1.01, a -0.5 % scale
+        error and slip of 0.5 % per wheel per sqrt(m) (1 % per sqrt(m) of turning arc)."""
+        return cls(diameter_ratio_error=0.002, track_width_error=0.01, scale_error=-0.005, slip_per_m=0.005,
+                   slip_per_rad=0.01)
+
+    @property
+    def exact(self) -> bool:
+        """Whether the odometry is exact."""
+        return not (self.diameter_ratio_error or self.track_width_error or self.scale_error or self.slip_per_m
+                    or self.slip_per_rad)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-friendly form."""
+        return asdict(self)
 
 
 @dataclass(frozen=True)

@@ -7,8 +7,12 @@ colour map below) and ``map.png`` (occupancy grid, inflated band, expert path, c
 goal). Everything is a pure function of the arguments: the same seed gives the same MJCF and frames.
 
 Seeds: scene ``i`` of a run with seed ``s`` is ``make_scene(family, scene_seed(s, i))``; episode ``j``
-of it draws its mount, path and noise from ``numpy.random.default_rng(SeedSequence([s, i, j, f]))``
-(``f`` = 0 for home, 1 for commercial).
+of it draws its mount, path and wheel slip from ``numpy.random.default_rng(SeedSequence([s, i, j, f]))``
+(``f`` = 0 for home, 1 for commercial) and its image noise and camera shake from
+``SeedSequence([s, i, j, f, 1])``.
+
+The sensor (:class:`logogeo.sim.sensor.SensorProfile`, default ``kinect-v1``) is applied by the world when
+rendering; its ``wheel`` corrupts the recorded odometry. The sidecar records the profile (``sensor``).
 """
 
 from __future__ import annotations
@@ -25,11 +29,12 @@ from logogeo.sim.config import Limits, MountRange, NoiseSpec, RobotSpec, sample_
 from logogeo.sim.episode import Episode, EpisodeError, navigation_grid, sample_episode
 from logogeo.sim.noise import noisy_odometry
 from logogeo.sim.scene import FAMILIES, LAYOUTS, Scene, make_scene
+from logogeo.sim.sensor import DEFAULT_SENSOR, SensorProfile, get_profile
 
 __all__ = ["GenerateConfig", "generate", "scene_seed", "render_episode", "episode_meta", "contact_sheet",
            "plot_episode_map"]
 
-GENERATOR_VERSION = 2
+GENERATOR_VERSION = 3
 
 
 def scene_seed(seed: int, index: int) -> int:
@@ -57,6 +62,7 @@ class GenerateConfig:
     limits: Limits = Limits()
     mount_range: MountRange = MountRange()
     noise_spec: NoiseSpec = field(default_factory=NoiseSpec)
+    sensor: SensorProfile = field(default_factory=lambda: get_profile(DEFAULT_SENSOR))
     znear: float = 0.05
     zfar: float = 30.0
     previews: bool = True
@@ -136,7 +142,8 @@ def episode_meta(scene: Scene, episode: Episode, mount: Any, cfg: GenerateConfig
         "render": {"width": cfg.width, "height": cfg.height, "fovy_deg": cfg.fovy_deg, "znear": cfg.znear,
                    "zfar": cfg.zfar, "shadows": False, "antialias": False},
         "noise": cfg.noise_spec.to_dict() if cfg.noise else None,
-        "odometry_noise": {k: v for k, v in cfg.noise_spec.to_dict().items() if k.startswith("odom")},
+        "sensor": cfg.sensor.to_dict(),
+        "odometry_noise": cfg.sensor.wheel.to_dict(),
     }
 
 
@@ -192,7 +199,8 @@ def generate(out: str | Path, family: str = "home", scenes: int = 3, episodes: i
              low_texture: bool = False, layout: str | None = None, max_frames: int | None = None,
              fovy_deg: float = 58.0, robot: RobotSpec = RobotSpec(), limits: Limits = Limits(),
              mount_range: MountRange = MountRange(), noise_spec: NoiseSpec | None = None, previews: bool = True,
-             overwrite: bool = False, progress: bool = True) -> list[Path]:
+             overwrite: bool = False, progress: bool = True,
+             sensor: str | SensorProfile = DEFAULT_SENSOR) -> list[Path]:
     """Generate ``scenes`` x ``episodes`` sequences under ``out`` and return their folders.
 
     Args:
@@ -201,14 +209,15 @@ def generate(out: str | Path, family: str = "home", scenes: int = 3, episodes: i
         scenes, episodes: number of scenes, episodes per scene.
         seed: run seed (scene seeds derive from it, see :func:`scene_seed`).
         width, height: image size; fovy_deg: vertical field of view (square pixels, centred principal point).
-        noise: add sensor noise to depth and RGB (Kinect-style depth noise, dropouts, RGB noise).
+        noise: legacy: also add the old :class:`NoiseSpec` depth and RGB noise (on top of ``sensor``).
         loop: loop episodes (back to the start through two waypoints) instead of start-goal episodes.
         low_texture: flat, unmarked textures.
         layout: commercial layout (office, supermarket, hospital, library); None draws one per scene.
         max_frames: cap on frames per sequence (None: the whole expert episode).
         robot, limits, mount_range: robot size, motion limits and frame rate, camera mount ranges.
-        noise_spec: the noise model (default :class:`NoiseSpec`); wheel odometry (sidecar ``odometry``) is
-            always noisy with its ``odom_*`` parameters, images only when ``noise``.
+        noise_spec: the legacy noise model used with ``noise`` (default :class:`NoiseSpec`).
+        sensor: the sensor profile or its name (``kinect-v1``, the default, or ``clean``: exact images and
+            exact wheel odometry); its ``wheel`` corrupts the recorded odometry (sidecar ``odometry``).
         previews: also write ``contact_sheet.png`` and ``map.png`` in each sequence folder.
         overwrite: replace existing sequence folders.
         progress: show a tqdm progress bar.
@@ -220,7 +229,7 @@ def generate(out: str | Path, family: str = "home", scenes: int = 3, episodes: i
     cfg = GenerateConfig(family=family, scenes=scenes, episodes=episodes, seed=seed, width=width, height=height,
                          fovy_deg=fovy_deg, noise=noise, loop=loop, low_texture=low_texture, layout=layout,
                          max_frames=max_frames, robot=robot, limits=limits, mount_range=mount_range,
-                         noise_spec=noise_spec or NoiseSpec(), previews=previews)
+                         noise_spec=noise_spec or NoiseSpec(), previews=previews, sensor=get_profile(sensor))
     fam = FAMILIES.index(family)
     out = Path(out)
     if not overwrite:  # before rendering anything, not after the first scene
@@ -242,7 +251,7 @@ def generate(out: str | Path, family: str = "home", scenes: int = 3, episodes: i
         for i in range(scenes):
             scene = make_scene(family, scene_seed(seed, i), low_texture=low_texture, layout=layout)
             world = World(scene, camera=camera, robot=robot, limits=limits, znear=cfg.znear, zfar=cfg.zfar,
-                          noise=cfg.noise_spec if noise else None)
+                          noise=cfg.noise_spec if noise else None, sensor=cfg.sensor)
             grid = navigation_grid(scene, robot)
             try:
                 for j in range(episodes):
@@ -260,7 +269,7 @@ def generate(out: str | Path, family: str = "home", scenes: int = 3, episodes: i
                     if ep is None:
                         raise EpisodeError(f"scene {i}: every sampled expert path collides in MuJoCo")
                     K = len(ep) if max_frames is None else min(len(ep), max_frames)
-                    odo = noisy_odometry(ep.increments, rng, cfg.noise_spec)
+                    odo = noisy_odometry(ep.increments, rng, cfg.sensor.wheel)
                     name = f"{family}_s{i:03d}_e{j:02d}"
                     meta = episode_meta(scene, ep, mount, cfg, name=name, scene_index=i, episode_index=j,
                                         odometry=odo, n_frames=K)

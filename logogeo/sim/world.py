@@ -32,6 +32,7 @@ from logogeo.sim.config import Limits, NoiseSpec, RobotSpec  # noqa: E402
 from logogeo.sim.noise import add_depth_noise, add_rgb_noise  # noqa: E402
 from logogeo.sim.planning import unicycle  # noqa: E402
 from logogeo.sim.scene import Scene  # noqa: E402
+from logogeo.sim.sensor import SensorModel, SensorProfile, get_profile  # noqa: E402
 
 __all__ = ["World", "compile_scene", "robot_mjcf", "CV_FROM_MJ"]
 
@@ -79,7 +80,11 @@ class World:
         width, height: image size used when ``camera`` is None.
         znear, zfar: clipping planes, metres.
         shadows, antialias: rendering options (off by default).
-        noise: sensor noise applied by :meth:`render` (None: exact images).
+        noise: legacy sensor noise applied by :meth:`render` (None: exact images); see ``sensor``.
+        sensor: the sensor profile (:class:`logogeo.sim.sensor.SensorProfile` or a name, ``"kinect-v1"``,
+            ``"clean"``) applied by :meth:`render`: shake, calibration error (the world renders with
+            :attr:`render_camera` while :attr:`camera` stays nominal), motion effects, depth and RGB noise.
+            None: exact images.
         seed: seed of the noise generator.
         render: create the off-screen renderer (False: collision queries only).
     """
@@ -101,6 +106,7 @@ class World:
         noise: NoiseSpec | None = None,
         seed: int = 0,
         render: bool = True,
+        sensor: SensorProfile | str | None = None,
     ) -> None:
         from logogeo.camera import PinholeCamera
         from logogeo.mount import CameraMount
@@ -117,8 +123,11 @@ class World:
         self.limits = limits
         self.noise = noise
         self.rng = np.random.default_rng(seed)
+        self.sensor = None if sensor is None else get_profile(sensor)
+        self._sensor = None if self.sensor is None else SensorModel(self.sensor, camera, limits.rate)
+        self.render_camera = camera if self._sensor is None else self._sensor.render_camera
         self.znear, self.zfar = float(znear), float(zfar)
-        fovy = 2.0 * math.degrees(math.atan((camera.height / 2.0) / camera.fy))
+        fovy = 2.0 * math.degrees(math.atan((camera.height / 2.0) / self.render_camera.fy))
         self.model = compile_scene(scene, robot, fovy)
         m = self.model
         m.vis.map.znear = self.znear / m.stat.extent
@@ -231,6 +240,8 @@ class World:
     def reset(self, pose: np.ndarray) -> bool:
         """Start an episode at ``pose`` (resets the collision counter); returns whether it collides there."""
         self.collisions = 0
+        if self._sensor is not None:
+            self._sensor.reset()
         return self.set_pose(pose)
 
     @property
@@ -323,6 +334,13 @@ class World:
             raise RuntimeError("this World was made with render=False (or closed)")
         self._gl.make_current()  # type: ignore[union-attr]
         m = self.model
+        R_shake = None if self._sensor is None else self._sensor.shake(self.rng)
+        if R_shake is not None:  # the mount vibrates: render the shaken camera, then put the rigid one back
+            M = np.asarray(self.mount.matrix_base_cam, dtype=np.float64)  # type: ignore[attr-defined]
+            q = np.empty(4)
+            mujoco.mju_mat2Quat(q, (M[:3, :3] @ R_shake @ CV_FROM_MJ).reshape(-1))
+            self.model.cam_quat[self._cam_id] = q
+            self._update_kinematics(self.data)
         mujoco.mjv_updateScene(m, self.data, self._opt, self._pert, self._cam, mujoco.mjtCatBit.mjCAT_ALL.value,
                                self._scn)
         mujoco.mjr_render(self._rect, self._scn, self._ctx)
@@ -334,6 +352,11 @@ class World:
         depth = (f * n) / (raw * (f - n) + n)
         depth[raw <= 0.0] = 0.0
         depth = depth.astype(np.float32)
+        if self._sensor is not None:
+            T_true = self.T_world_cam_mujoco()
+            if R_shake is not None:
+                self.set_mount(self.mount)
+            rgb, depth = self._sensor.apply(rgb, depth, T_true, self.rng)
         if self.noise is not None:
             depth = add_depth_noise(depth, self.rng, self.noise)
             rgb = add_rgb_noise(rgb, self.rng, self.noise)
