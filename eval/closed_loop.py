@@ -2,8 +2,10 @@
 
 One step (``limits.rate`` = 10 Hz) of :meth:`EpisodeRunner.run`:
 
-1. render the RGB-D frame at the robot's true pose (ground truth goes with the frame, for the oracle);
-2. ``estimate = localizer.update(frame)``;
+1. render the RGB-D frame at the robot's true pose; the frame carries the base's wheel odometry
+   (``World.odometry``) and no ground truth (only a privileged localizer, the oracle or ``drifted``, is
+   told the true pose, by :func:`localizers.base.feed`);
+2. ``estimate = localizer.update(frame)`` (through ``feed``);
 3. ``plan = planner.plan(frame, estimate)`` (the goal was given once, in the start chassis frame;
    the planner moves it into the current frame with the *estimated* pose);
 4. pure pursuit (:mod:`eval.controller`) turns the plan's first waypoints into ``(v, w)``;
@@ -50,6 +52,9 @@ class NavSettings:
         sensor: the sensor and base profile (:data:`logogeo.sim.sensor.PROFILES`): ``"kinect-v1"`` (the
             default: Kinect v1 depth and colour, calibration error, shake, an uncalibrated wheel base) or
             ``"clean"`` (exact images and wheel odometry). ``"kinect-v1"``.
+        mount: ``"given"`` (the localizer and the planner get the episode's true mount) or
+            ``"estimated"`` (they get None: classical localizers estimate it from the first frame's
+            floor, ``reset(camera, None)``). The row's ``mount`` column says what each method used.
         width, height: image size (fovy 58 degrees). 160, 120.
         controller: pure-pursuit gains.
     """
@@ -61,6 +66,7 @@ class NavSettings:
     stuck_turn: float = 0.5
     allow_contacts: bool = False
     sensor: str = "kinect-v1"
+    mount: str = "given"
     width: int = 160
     height: int = 120
     controller: PurePursuitConfig = field(default_factory=PurePursuitConfig)
@@ -99,6 +105,7 @@ class _Trace:
     statuses: dict[str, int] = field(default_factory=dict)
     frames: list[dict[str, Any]] = field(default_factory=list)
     lost: int = 0
+    mount: str = "none"  # the mount the localizer used at the last step: "given", "estimated" or "none"
     contacts: int = 0
     outcome: str = "timeout"
 
@@ -169,14 +176,16 @@ class EpisodeRunner:
         scene, ep, mount = make_episode(spec, scene, world)
         world.set_mount(mount)
         world.rng = np.random.default_rng(episode_seed(spec))
+        world.odometry_rng = np.random.default_rng([episode_seed(spec), 1])  # the wheel odometry's own stream
         name, loc_cfg, drift = parse_localizer(job.localizer)
         loc = localizers.create(name, **{**self.configs.get(name, {}), **loc_cfg})
         if hasattr(loc.config, "seed"):
             loc.config.seed = episode_seed(spec)
         planner = self.planner(job.planner)
         world.reset(ep.start)
-        loc.reset(world.camera, mount)
-        planner.reset(world.camera, mount, ep.to_start_frame(ep.goal))
+        given = mount if self.settings.mount == "given" else None  # "estimated": from the floor
+        loc.reset(world.camera, given)
+        planner.reset(world.camera, given, ep.to_start_frame(ep.goal))
         t_start = time.perf_counter()
         trace = self._loop(job, world, ep, loc, planner)
         row = self._row(job, scene, ep, mount, drift, trace)
@@ -187,6 +196,7 @@ class EpisodeRunner:
 
     def _loop(self, job: NavJob, world: Any, ep: Any, loc: Any, planner: Any) -> _Trace:
         """Step the loop until success, collision, stuck or timeout."""
+        from localizers.base import feed
         from logogeo.io import RGBDFrame
 
         s = self.settings
@@ -201,9 +211,10 @@ class EpisodeRunner:
                 break
             t0 = time.perf_counter()
             rgb, depth = world.render()
-            frame = RGBDFrame(timestamp=k * dt, rgb=rgb, depth=depth, camera=cam, T_world_cam=world.T_world_cam,
-                              index=k)
-            est = loc.update(frame)
+            # no ground truth on the frame: feed tells it to a privileged localizer (oracle, drifted) only
+            frame = RGBDFrame(timestamp=k * dt, rgb=rgb, depth=depth, camera=cam, index=k, odometry=world.odometry)
+            est = feed(loc, frame, truth=world.T_world_cam)
+            tr.mount = "none" if est.mount is None else "estimated" if est.mount_estimated else "given"
             tr.lost += int(not est.ok)  # LOST, or any status that is not a confident estimate
             tr.loc_ms.append(est.seconds * 1e3)
             plan = planner.plan(frame, est)
@@ -235,7 +246,9 @@ class EpisodeRunner:
         return tr
 
     def _row(self, job: NavJob, scene: Any, ep: Any, mount: Any, drift: float | None, tr: _Trace) -> dict[str, Any]:
-        """The episode row (``wall_s`` is added by :meth:`run`)."""
+        """The episode row (``wall_s`` is added by :meth:`run`). ``mount``: what the localizer used ("given",
+        "estimated" from the floor, "none"); an end-to-end planner reads no mount (its backbone predicts the
+        camera pose): "estimated"."""
         goal_w = np.asarray(ep.goal, float)
         dt = 1.0 / self._world.limits.rate
         P = np.array(tr.poses)
@@ -248,7 +261,8 @@ class EpisodeRunner:
         return {
             **job.fields(), "status": "ok", "scene_seed": int(scene.seed),
             "layout": scene.layout,
-            "drift_pct": drift, "mount_height_m": mount.height, "mount_pitch_deg": math.degrees(mount.pitch),
+            "drift_pct": drift, "mount": tr.mount if self.planner(job.planner).uses_localizer else "estimated",
+            "mount_height_m": mount.height, "mount_pitch_deg": math.degrees(mount.pitch),
             "geodesic_m": float(ep.geodesic), "euclidean_m": float(np.hypot(*(ep.start[:2] - goal_w))),
             "outcome": tr.outcome, "success": success,
             "shortest_m": shortest, "spl": spl(success, shortest, length),

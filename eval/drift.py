@@ -16,13 +16,19 @@ Per sequence and localizer it reports (``results.json`` / ``results.csv`` rows):
   percent of the distance and degrees per metre (:func:`logogeo.metrics.drift`);
 - ``final_drift_m`` / ``final_drift_pct``: the end-point error with the first poses coinciding;
 - ``ms_per_frame`` (mean update time), ``realtime_factor`` (frame period / update time),
-  ``lost_frames`` (frames whose estimate is not ``ok``: LOST, or any low-confidence status).
+  ``lost_frames`` (frames whose estimate is not ``ok``: LOST, or any low-confidence status);
+- ``mount``: the mount the localizer used, ``"given"`` (the sequence's true one), ``"estimated"``
+  (from the first frame's floor, or a learned model's own) or ``"none"``; ``--mount estimated``
+  (``mount_mode``) hands no localizer the true mount.
+
+Every localizer receives the frames without ground truth (:func:`localizers.base.feed`); only the
+oracle and ``drifted`` are told the true pose. Wheel odometry comes on the frames.
 
 Rows are written atomically as each job finishes; a rerun with the same ``--out`` resumes. A row's
 key (:data:`RESUME_KEY`) holds everything that changes its figures: the results schema
 (:data:`eval.results.RESULTS_SCHEMA`), the sequence's resolved path and a digest of its frame list,
 camera, mount, sidecar and ground truth (:func:`sequence_digest`), ``--max-frames``,
-``--bad-frames``, the localizer, its options and its weights' digest; rows of an older key scheme
+``--bad-frames``, ``--mount``, the localizer, its options and its weights' digest; rows of an older key scheme
 are rerun. A job that raises, or whose localizer was lost on more than half of the frames, leaves a
 failure row (``status`` "failed", the error, no metrics) that counts against the localizer in the
 summary; a rerun retries it only with ``--retry-failed``.
@@ -43,7 +49,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import typer
 
-from eval.drift_job import BAD_FRAMES, RESUME_KEY, DriftJob, open_sequence, run_job, sequence_digest
+from eval.drift_job import BAD_FRAMES, MOUNT_MODES, RESUME_KEY, DriftJob, open_sequence, run_job, sequence_digest
 from eval.engines import check_engine, pending, run_jobs
 from eval.options import (
     bad_parameter,
@@ -66,6 +72,7 @@ __all__ = ["DriftJob", "run_job", "run_study", "default_sequences", "drift_comma
 COLUMNS: list[tuple[str, str, str]] = [
     ("sequence", "sequence", ""),
     ("localizer", "localizer", ""),
+    ("mount", "mount", ""),  # what the localizer used: given, estimated (from the floor) or none
     ("frames", "frames", "d"),
     ("ate_rmse_m", "ATE (m)", ".4f"),
     ("ate_planar_m", "ATE planar (m)", ".4f"),
@@ -136,6 +143,7 @@ def run_study(
     configs: dict[str, dict[str, Any]] | None = None,
     bad_frames: str = "raise",
     retry_failed: bool = False,
+    mount: str = "given",
 ) -> list[dict[str, Any]]:
     """Run localizers × sequences, resuming from ``out/results.json``; returns the rows of these jobs.
 
@@ -184,7 +192,7 @@ def run_study(
     table = ResultsTable(out, key=RESUME_KEY)
     names = _unique_names(paths)
     all_jobs = [DriftJob(str(p), n, loc, max_frames, tuple(sorted(configs.get(loc, {}).items())), digests[loc],
-                         d, bad_frames)
+                         d, bad_frames, mount)
                 for p, n, d in zip(paths, names, seq_digests, strict=True) for loc in localizer_names]
     wanted = {j.key for j in all_jobs}
 
@@ -240,10 +248,12 @@ def summarize(rows: list[dict[str, Any]]) -> str:
     means = []
     for loc, rs in by_loc.items():
         failed = sum(is_failed(r) for r in rs)
+        mounts = {r.get("mount") for r in rs if r.get("mount")}
         m: dict[str, Any] = {"sequence": f"mean of {len(rs)}", "localizer": loc,
+                             "mount": mounts.pop() if len(mounts) == 1 else "mixed" if mounts else None,
                              "frames": int(sum(r.get("frames") or 0 for r in rs)),
                              "status": f"{failed} of {len(rs)} {FAILED}" if failed else "ok"}
-        for f, _, _ in COLUMNS[3:-1]:
+        for f, _, _ in COLUMNS[4:-1]:
             vals = [r[f] for r in rs if r.get(f) is not None]
             m[f] = (int(sum(vals)) if f == "lost_frames" else float(np.mean(vals))) if vals and not failed else None
         means.append(m)
@@ -277,6 +287,8 @@ def drift_command(
                                    "frame)."),
     retry_failed: bool = typer.Option(False, "--retry-failed", help="Rerun the runs that failed in --out "
                                       "(by default a failure row is kept, like any finished run)."),
+    mount: str = typer.Option("given", "--mount", help="given (each localizer gets the sequence's true mount) or "
+                              "estimated (it gets none and estimates it from the first frame's floor)."),
 ) -> None:
     """Localization drift of each localizer on each sequence: ATE, RPE per metre, timing.
 
@@ -287,6 +299,8 @@ def drift_command(
     if bad_frames not in BAD_FRAMES:
         raise typer.BadParameter(f"must be one of {', '.join(BAD_FRAMES)}, got {bad_frames!r}",
                                  param_hint="--bad-frames")
+    if mount not in MOUNT_MODES:
+        raise typer.BadParameter(f"must be one of {', '.join(MOUNT_MODES)}, got {mount!r}", param_hint="--mount")
     with bad_parameter():
         names = require_names(localizers_, "--localizers", "localizer")
         configs = load_name_configs(config)
@@ -303,7 +317,7 @@ def drift_command(
     with bad_parameter():
         rows = run_study(sequences, names, out, engine=engine, workers=workers, address=address,
                          max_frames=max_frames, plots=not no_plots, configs=configs, bad_frames=bad_frames,
-                         retry_failed=retry_failed)
+                         retry_failed=retry_failed, mount=mount)
     label = lambda r: f"{r['sequence']} × {r['localizer']}"  # noqa: E731
     if rows and all(is_failed(r) for r in rows):
         report_failures(rows, label, "runs")  # exits 1

@@ -24,12 +24,16 @@ if TYPE_CHECKING:
 __all__ = ["DriftJob", "RESUME_KEY", "BAD_FRAMES", "open_sequence", "sequence_digest", "run_job"]
 
 RESUME_KEY = ("schema", "sequence", "sequence_path", "sequence_digest", "max_frames", "bad_frames", "localizer",
-              "config", "weights")
+              "config", "weights", "mount_mode")
 """The fields that identify a drift job in ``results.json``: everything that changes its figures."""
 
 BAD_FRAMES = ("raise", "lost")
 """``--bad-frames``: a corrupt or unreadable image stops the job (raise), or reaches the localizer as a
 frame it reports LOST (lost; the reader's skip mode)."""
+
+MOUNT_MODES = ("given", "estimated")
+"""``--mount``: the localizer gets the sequence's true mount (given), or None and estimates it from the
+first frame's floor (estimated; ``reset(camera, None)``)."""
 
 
 @dataclass(frozen=True)
@@ -44,13 +48,14 @@ class DriftJob:
     weights: str | None = None  # digest of a learned localizer's checkpoint (part of the resume key)
     sequence_digest: str | None = None  # :func:`sequence_digest` of the sequence when the study was planned
     bad_frames: str = "raise"
+    mount_mode: str = "given"  # MOUNT_MODES
 
     def fields(self) -> dict[str, Any]:
         """The row fields that name the job: its key (:data:`RESUME_KEY`) and nothing else."""
         return {"schema": RESULTS_SCHEMA, "sequence": self.name, "sequence_path": str(self.sequence),
                 "sequence_digest": self.sequence_digest, "max_frames": self.max_frames,
                 "bad_frames": self.bad_frames, "localizer": self.localizer, "config": _config_text(self.config),
-                "weights": self.weights}
+                "weights": self.weights, "mount_mode": self.mount_mode}
 
     @property
     def key(self) -> tuple[Any, ...]:
@@ -121,24 +126,28 @@ def _safe(fn: Any, *args: Any, **kwargs: Any) -> Any:
 def run_job(job: DriftJob, out: str | os.PathLike[str]) -> dict[str, Any]:
     """Run one localizer over one sequence and measure it; returns the result row.
 
+    Frames reach the localizer without ground truth (:func:`localizers.base.feed`: only the oracle and
+    ``drifted`` are told it); wheel odometry comes on the frames (the reader fills it from the sidecar).
+    The row's ``mount`` says what the localizer used: "given", "estimated" or "none".
+
     The estimated and ground-truth camera trajectories are written (TUM format) to
     ``out/trajectories/<sequence>/``.
     """
     import localizers
+    from localizers.base import feed
     from logogeo import SE3, Trajectory, metrics
     from logogeo.trajectory import write_tum
 
     if job.max_frames is not None and job.max_frames < 1:
         raise ConfigError(f"max_frames must be >= 1, got {job.max_frames}")
+    if job.mount_mode not in MOUNT_MODES:
+        raise ConfigError(f"--mount must be one of {', '.join(MOUNT_MODES)}, got {job.mount_mode!r}")
     seq: RGBDSequence = open_sequence(job.sequence, job.bad_frames)
     frames = seq if job.max_frames is None else seq[: job.max_frames]
     if len(frames) == 0:
         raise ValueError(f"{job.name}: the sequence has no frames")
     loc = localizers.create(job.localizer, **dict(job.config))
-    loc.reset(seq.camera, seq.mount)
-    odometry = seq.meta.get("odometry")
-    if odometry is not None and hasattr(loc, "set_odometry"):
-        loc.set_odometry(odometry)  # the world's recorded (noisy) wheel odometry
+    loc.reset(seq.camera, seq.mount if job.mount_mode == "given" else None)
     stamps: list[float] = []
     est_poses: list[Any] = []
     gt_poses: list[Any] = []
@@ -147,8 +156,10 @@ def run_job(job: DriftJob, out: str | os.PathLike[str]) -> dict[str, Any]:
     lost = 0
     mount_estimated = False
     with_gt: list[int] = []
+    used = "none"
     for k, frame in enumerate(frames):
-        est = loc.update(frame)
+        est = feed(loc, frame)  # the truth stays here (the metrics' side); the localizer gets a GT-free copy
+        used = "none" if est.mount is None else "estimated" if est.mount_estimated else "given"
         seconds.append(est.seconds)
         lost += int(not est.ok)  # LOST, or any other status that is not a confident estimate
         mount_estimated = mount_estimated or est.mount_estimated
@@ -225,4 +236,5 @@ def run_job(job: DriftJob, out: str | os.PathLike[str]) -> dict[str, Any]:
         "realtime_factor": period / mean_s if mean_s > 0 else None,
         "lost_frames": lost,
         "mount_estimated": mount_estimated,
+        "mount": used,
     }

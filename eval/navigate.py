@@ -448,8 +448,10 @@ def navigate_command(
 
     if sensor not in PROFILES:
         raise typer.BadParameter(f"must be one of {', '.join(PROFILES)}, got {sensor!r}", param_hint="--sensor")
+    if mount not in ("given", "estimated"):
+        raise typer.BadParameter(f"must be given or estimated, got {mount!r}", param_hint="--mount")
     flags = {"allow_contacts": allow_contacts, "sensor": sensor, "max_seconds": max_seconds,
-             "stuck_turn": stuck_turn}
+             "stuck_turn": stuck_turn, "mount": mount}
     if m is None:
         settings: NavSettings | None = NavSettings(**flags)
     else:  # only what the command line names is compared with the manifest; the rest comes from it

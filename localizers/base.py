@@ -24,6 +24,15 @@ A frame with no usable depth (empty, all invalid, NaN), or one whose registratio
 implausibly, gets status :attr:`Status.LOST` and a constant-velocity prediction; nothing is
 raised and the run goes on. The next good frame is :attr:`Status.RECOVERED`.
 
+Ground truth is privileged
+--------------------------
+Frames reaching a method carry no ground truth. An experiment hands a frame to a localizer with
+:func:`feed`, which gives every localizer ``frame.without_truth()`` (``T_world_cam=None``); only a
+localizer that declares ``privileged = True`` and has ``set_truth(T_world_cam)`` (the oracle and
+the drift injector) is told the true camera pose, through that call, just before its ``update``.
+Planners get the stripped frame too. Wheel odometry (``frame.odometry``) is a measurement, not
+ground truth, and stays on the frame.
+
 This module imports numpy and logogeo only; each backend (open3d, kiss_icp, gtsam) is imported
 lazily by the one module that wraps it.
 """
@@ -31,6 +40,7 @@ lazily by the one module that wraps it.
 from __future__ import annotations
 
 import abc
+import dataclasses
 import enum
 import math
 import time
@@ -56,6 +66,9 @@ __all__ = [
     "Localizer",
     "LocalizerConfig",
     "TrackingLocalizer",
+    "PrivilegedLocalizer",
+    "is_privileged",
+    "feed",
     "ConfigError",
     "RegistrationFailed",
     "depth_consistency",
@@ -123,6 +136,43 @@ class Localizer(Protocol):
     def update(self, frame: RGBDFrame) -> Estimate:
         """Localize one frame; never raises on bad frame data (the status says LOST)."""
         ...
+
+
+@runtime_checkable
+class PrivilegedLocalizer(Localizer, Protocol):
+    """A localizer that is meant to see the ground truth (the oracle, the drift injector).
+
+    It sets the class attribute ``privileged = True``; :func:`feed` calls :meth:`set_truth` with the
+    true ``T_world_cam`` of the frame (or None where there is none) right before :meth:`update`,
+    which then gets the GT-free frame like every other localizer. The truth holds for that one
+    update only.
+    """
+
+    privileged: ClassVar[bool]
+
+    def set_truth(self, T_world_cam: SE3 | None) -> None:
+        """The true camera pose of the frame the next :meth:`update` receives (None: unknown)."""
+        ...
+
+
+def is_privileged(localizer: Any) -> bool:
+    """Whether ``localizer`` is a :class:`PrivilegedLocalizer` (``privileged = True`` and ``set_truth``)."""
+    return getattr(localizer, "privileged", False) is True and callable(getattr(localizer, "set_truth", None))
+
+
+def feed(localizer: Any, frame: Any, truth: SE3 | None = None) -> Estimate:
+    """The one way an experiment hands a frame to a localizer (see "Ground truth is privileged").
+
+    ``truth`` is the frame's true ``T_world_cam`` (default: ``frame.T_world_cam``); only a
+    privileged localizer is told it, through ``set_truth``. Every localizer's ``update`` receives
+    the frame without ground truth.
+    """
+    if truth is None:
+        truth = getattr(frame, "T_world_cam", None)
+    if is_privileged(localizer):
+        localizer.set_truth(truth)
+    strip = getattr(frame, "without_truth", None)  # an RGBDFrame; any other frame dataclass is replaced
+    return localizer.update(strip() if strip is not None else dataclasses.replace(frame, T_world_cam=None))
 
 
 # ---------------------------------------------------------------------------------- configs

@@ -20,7 +20,8 @@ Without a mount the same walk acts on the 6-DoF camera pose (translation noise o
 rotation noise about all three).
 
 The walk is deterministic for a given ``seed``; :meth:`reset` restarts it. A frame without ground
-truth is LOST (as for the oracle).
+truth is LOST (as for the oracle). Like the oracle it is a privileged localizer: experiments tell
+it the true pose with ``set_truth`` (:func:`localizers.base.feed`), never through the frame.
 
 Registered in :mod:`localizers.base` as ``"drifted"``
 (done on import of this module).

@@ -31,7 +31,11 @@ def _straight_sequence(path: Path, n: int = 30) -> Path:
         )
         for i in range(n)
     ]
-    return write_sequence(path, frames, {"name": path.name, "mount": mount})
+    from logogeo.sim.noise import relative_increments
+
+    # the recorded wheel odometry (exact here): dead reckoning reads it, never the ground truth
+    odometry = relative_increments(np.asarray(base.to_planar().xytheta))
+    return write_sequence(path, frames, {"name": path.name, "mount": mount, "odometry": odometry})
 
 
 def test_results_table_resumes_and_replaces(tmp_path: Path) -> None:

@@ -87,15 +87,38 @@ def planar_T(x: float, y: float, yaw: float) -> np.ndarray:
     return T
 
 
+ODOMETRY_NOISE = dict(odom_trans=0.03, odom_rot=0.03)
+"""The wheel odometry the synthetic frames carry: the library's one wheel-noise model (seeded)."""
+
+
+def wheel_odometry_of(chassis: list[np.ndarray], seed: int = 0, **noise: float) -> np.ndarray:
+    """``(N, 3)`` cumulative noisy wheel-odometry poses of chassis poses (4x4), as the world writes them."""
+    from logogeo.lie.matrix import planar_of, xytheta_compose
+    from logogeo.sim import NoiseSpec
+    from logogeo.sim.noise import noisy_odometry, relative_increments
+
+    inc = relative_increments(np.stack([planar_of(T) for T in chassis]))
+    if noise or not ODOMETRY_NOISE:
+        spec = NoiseSpec(**{**dict(odom_trans=0.0, odom_rot=0.0, odom_rot_per_m=0.0), **noise})
+    else:
+        spec = NoiseSpec(**ODOMETRY_NOISE)
+    meas = noisy_odometry(inc, np.random.default_rng(seed), spec)
+    out = np.zeros((len(chassis), 3))
+    for k in range(len(meas)):
+        out[k + 1] = xytheta_compose(out[k], meas[k])
+    return out
+
+
 def make_sequence(chassis: list[np.ndarray], mount: CameraMount = MOUNT, dt: float = 0.1,
                   cam: PinholeCamera | None = None) -> list[RGBDFrame]:
     cam = cam or CAM
     frames = []
     T_base_cam = mount.T_base_cam.as_matrix()
+    odo = wheel_odometry_of(chassis)
     for i, Tb in enumerate(chassis):
         Tc = Tb @ T_base_cam
         rgb, depth = render(Tc, cam)
-        frames.append(RGBDFrame(i * dt, rgb, depth, cam, SE3.from_matrix(Tc, project=True), i))
+        frames.append(RGBDFrame(i * dt, rgb, depth, cam, SE3.from_matrix(Tc, project=True), i, odometry=odo[i]))
     return frames
 
 
@@ -192,14 +215,14 @@ def test_unknown_config_key_lists_valid_ones() -> None:
     with pytest.raises(ConfigError, match=r"unknown config key\(s\) 'voxel'.*valid keys: .*voxel_size"):
         localizers.create("kiss-icp" if HAS_KISS else "dead-reckoning", voxel=0.1)
     with pytest.raises(ConfigError, match="seed"):
-        localizers.create("dead-reckoning", sed=1)
+        localizers.create("drifted", sed=1)
 
 
 def test_config_type_and_value_errors() -> None:
     with pytest.raises(ConfigError, match="must be a number"):
-        localizers.create("dead-reckoning", trans_noise_per_m="much")
+        localizers.create("drifted", strength_pct="much")
     with pytest.raises(ConfigError, match=">= 0"):
-        localizers.create("dead-reckoning", trans_noise_per_m=-1.0)
+        localizers.create("drifted", rot_deg_per_pct=-1.0)
     if HAS_O3D:
         with pytest.raises(ConfigError, match="method must be one of"):
             localizers.create("open3d-rgbd", method="magic")
@@ -211,10 +234,10 @@ def test_config_type_and_value_errors() -> None:
 
 
 def test_config_dataclass_and_dict_are_accepted() -> None:
-    cls = localizers.config_class("dead-reckoning")
-    loc = localizers.create("dead-reckoning", cls(seed=3), trans_noise_per_m=0.5)
-    assert loc.config.seed == 3 and loc.config.trans_noise_per_m == 0.5
-    loc = localizers.create("dead-reckoning", {"seed": 4})
+    cls = localizers.config_class("drifted")
+    loc = localizers.create("drifted", cls(seed=3), strength_pct=0.5)
+    assert loc.config.seed == 3 and loc.config.strength_pct == 0.5
+    loc = localizers.create("drifted", {"seed": 4})
     assert loc.config.seed == 4
 
 
@@ -390,15 +413,17 @@ def test_no_ground_plane_goes_on_without_mount() -> None:
 
 
 # ------------------------------------------------------------------------------ dead reckoning
-def test_dead_reckoning_is_seeded_and_drifts(loop_frames: list) -> None:
-    a = run(localizers.create("dead-reckoning", seed=1), loop_frames[:60])
-    b = run(localizers.create("dead-reckoning", seed=1), loop_frames[:60])
-    c = run(localizers.create("dead-reckoning", seed=2), loop_frames[:60])
-    np.testing.assert_array_equal(a[-1].T_world_cam.as_matrix(), b[-1].T_world_cam.as_matrix())
-    assert not np.allclose(a[-1].T_world_cam.as_matrix(), c[-1].T_world_cam.as_matrix())
+def test_dead_reckoning_integrates_the_frames_wheel_odometry(loop_frames: list) -> None:
+    """The noisy odometry on the frames drifts; exact odometry reproduces the truth; GT is never read."""
+    import dataclasses
+
+    stripped = [f.without_truth() for f in loop_frames[:60]]
+    a = run(localizers.create("dead-reckoning"), stripped)
     assert ate(loop_frames[:60], a) > 1e-3
-    quiet = run(localizers.create("dead-reckoning", trans_noise_per_m=0.0, rot_noise_per_rad=0.0,
-                                  rot_noise_per_m=0.0, scale_error=0.0), loop_frames[:60])
+    chassis = [np.asarray(MOUNT.base_from_camera(f.T_world_cam).as_matrix()) for f in loop_frames[:60]]
+    exact = wheel_odometry_of(chassis, odom_trans=0.0)
+    quiet = run(localizers.create("dead-reckoning"),
+                [dataclasses.replace(f, odometry=o) for f, o in zip(stripped, exact)])
     assert ate(loop_frames[:60], quiet) < 1e-9
     # planar: the chassis stays on the ground
     assert abs(a[-1].T_world_base.translation[2]) < 1e-9
@@ -407,7 +432,7 @@ def test_dead_reckoning_is_seeded_and_drifts(loop_frames: list) -> None:
 def test_dead_reckoning_uses_recorded_odometry(arc_frames: list) -> None:
     frames = []
     for i, f in enumerate(arc_frames[:5]):
-        odo = None if i == 0 else np.array([0.1, 0.0, 0.0])
+        odo = None if i == 0 else np.array([0.1 * i, 0.0, 0.0])  # cumulative: 0.3 m from frame 1 to 4
         frames.append(FakeFrame(f.timestamp, np.asarray(f.rgb), np.asarray(f.depth), CAM, None, i))
         frames[-1].odometry = odo  # type: ignore[attr-defined]
     ests = run(localizers.create("dead-reckoning"), frames[1:], MOUNT)
@@ -415,8 +440,7 @@ def test_dead_reckoning_uses_recorded_odometry(arc_frames: list) -> None:
 
 
 # ------------------------------------------------------------------------------ pose graph
-LOOP_DR = dict(trans_noise_per_m=0.03, rot_noise_per_rad=0.03, rot_noise_per_m=0.01, scale_error=0.03,
-               yaw_drift_per_m=0.03, seed=0)
+LOOP_DR: dict[str, Any] = {}  # the front end's noise is the frames' wheel odometry (ODOMETRY_NOISE)
 
 
 @needs_pg

@@ -1,4 +1,5 @@
-"""What a dataset yields: :class:`RGBDFrame`, and the lazy :class:`RGBDSequence` of them.
+"""What a dataset yields: :class:`RGBDFrame` (defined in :mod:`logogeo.io.frame`, re-exported here), and the
+lazy :class:`RGBDSequence` of them.
 
 Conventions (``docs/conventions.md``): timestamps in seconds, depth in float32 metres with 0
 meaning invalid, the camera frame is OpenCV's (x right, y down, z forward), and
@@ -30,6 +31,8 @@ if TYPE_CHECKING:  # pragma: no cover
     from logogeo.mount import CameraMount
     from logogeo.trajectory import Trajectory
 
+from logogeo.io.frame import RGBDFrame, _readonly
+
 __all__ = ["RGBDFrame", "RGBDSequence", "FileSequence", "InMemorySequence", "SequenceError", "BAD_FRAMES"]
 
 BAD_FRAMES = ("raise", "lost")
@@ -38,124 +41,6 @@ BAD_FRAMES = ("raise", "lost")
 
 class SequenceError(ValueError):
     """A sequence folder, or a file in it, is malformed or of an unrecognised layout."""
-
-
-def _readonly(a: np.ndarray) -> np.ndarray:
-    view = a.view()
-    view.flags.writeable = False
-    return view
-
-
-@dataclass(frozen=True, eq=False, repr=False)
-class RGBDFrame:
-    """One RGB-D observation.
-
-    Attributes:
-        timestamp: acquisition time in seconds (float, finite).
-        rgb: ``(H, W, 3)`` ``uint8`` colour image in RGB order.
-        depth: ``(H, W)`` ``float32`` depth along the optical axis (z) in metres; 0 marks an
-            invalid pixel. Any floating dtype is accepted and converted to float32; integer
-            (raw) depth is rejected: convert it with :func:`logogeo.camera.depth_to_metres`.
-        camera: the :class:`~logogeo.camera.PinholeCamera` of the images (its width and height
-            must equal ``W`` and ``H``). Depth is assumed registered to the colour image.
-        T_world_cam: ground-truth pose of the camera in the world frame (an un-batched
-            :class:`~logogeo.lie.SE3`), or None where the dataset has none for this frame.
-        index: position of the frame in the sequence it was read from (a slice of a sequence
-            keeps the positions of the original).
-        read_error: None, or why the images could not be read (a sequence opened with
-            ``bad_frames="lost"``): then rgb is black and depth all 0, which a localizer reports
-            as LOST.
-
-    The image arrays are stored as read-only views: a frame is immutable like the Lie group
-    types, so frames can be shared between a localizer and a planner safely. Copy an array
-    (``frame.depth.copy()``) to modify it.
-    """
-
-    timestamp: float
-    rgb: np.ndarray
-    depth: np.ndarray
-    camera: PinholeCamera
-    T_world_cam: SE3 | None = None
-    index: int = 0
-    read_error: str | None = None
-
-    def __post_init__(self) -> None:
-        try:
-            ts = float(self.timestamp)
-        except (TypeError, ValueError):
-            raise TypeError(f"RGBDFrame.timestamp must be a number of seconds, got {self.timestamp!r}") from None
-        if not math.isfinite(ts):
-            raise ValueError(f"RGBDFrame.timestamp must be finite, got {ts}")
-        object.__setattr__(self, "timestamp", ts)
-        try:
-            object.__setattr__(self, "index", operator.index(self.index))
-        except TypeError:
-            raise TypeError(f"RGBDFrame.index must be an integer, got {self.index!r}") from None
-
-        rgb = self.rgb
-        if not isinstance(rgb, np.ndarray):
-            raise TypeError(f"RGBDFrame.rgb must be a numpy array, got {type(rgb).__name__}")
-        if rgb.ndim != 3 or rgb.shape[2] != 3:
-            raise ValueError(f"RGBDFrame.rgb must have shape (H, W, 3), got {rgb.shape}")
-        if rgb.dtype != np.uint8:
-            raise ValueError(f"RGBDFrame.rgb must have dtype uint8, got {rgb.dtype}")
-        height, width = rgb.shape[:2]
-
-        depth = self.depth
-        if not isinstance(depth, np.ndarray):
-            raise TypeError(f"RGBDFrame.depth must be a numpy array, got {type(depth).__name__}")
-        if depth.shape != (height, width):
-            raise ValueError(
-                f"RGBDFrame.depth must have shape (H, W) = {(height, width)} like rgb, got {depth.shape}"
-            )
-        if not np.issubdtype(depth.dtype, np.floating):
-            raise ValueError(
-                f"RGBDFrame.depth must be float metres (float32), got dtype {depth.dtype}; "
-                "convert raw depth with logogeo.camera.depth_to_metres(raw, scale)"
-            )
-        if depth.dtype != np.float32:
-            depth = depth.astype(np.float32)
-        if depth.size and not (np.isfinite(depth).all() and depth.min() >= 0.0):
-            raise ValueError("RGBDFrame.depth must be finite and >= 0 metres (use 0 for invalid pixels)")
-
-        cam = self.camera
-        cam_w, cam_h = getattr(cam, "width", None), getattr(cam, "height", None)
-        if cam_w is None or cam_h is None:
-            raise TypeError(f"RGBDFrame.camera must be a PinholeCamera, got {type(cam).__name__}")
-        if (int(cam_w), int(cam_h)) != (width, height):
-            raise ValueError(
-                f"RGBDFrame.camera is {int(cam_w)}x{int(cam_h)} but the images are {width}x{height} (W x H)"
-            )
-
-        pose = self.T_world_cam
-        if pose is not None:
-            from logogeo.lie import SE3
-
-            if not isinstance(pose, SE3):
-                raise TypeError(f"RGBDFrame.T_world_cam must be an SE3 or None, got {type(pose).__name__}")
-            if tuple(pose.shape) != ():
-                raise ValueError(f"RGBDFrame.T_world_cam must be a single pose, got batch shape {tuple(pose.shape)}")
-
-        object.__setattr__(self, "rgb", _readonly(rgb))
-        object.__setattr__(self, "depth", _readonly(depth))
-
-    @property
-    def width(self) -> int:
-        """Image width W in pixels."""
-        return int(self.rgb.shape[1])
-
-    @property
-    def height(self) -> int:
-        """Image height H in pixels."""
-        return int(self.rgb.shape[0])
-
-    def __repr__(self) -> str:
-        pose = "None" if self.T_world_cam is None else "SE3"
-        return (
-            f"RGBDFrame(index={self.index}, timestamp={self.timestamp:.6f}, "
-            f"rgb={self.height}x{self.width}x3 uint8, depth={self.height}x{self.width} float32, "
-            f"T_world_cam={pose})"
-        )
 
 
 def _pose_from_matrix(m: np.ndarray) -> SE3:
@@ -232,6 +117,22 @@ class RGBDSequence(ABC):
         self._indices = np.arange(n) if indices is None else np.asarray(indices, dtype=np.int64).reshape(-1)
         if self._indices.shape != (n,):
             raise ValueError(f"indices must have shape (N,) = ({n},), got {self._indices.shape}")
+        self._odometry: np.ndarray | None = None
+
+    def _set_odometry(self, odometry: np.ndarray | None) -> None:
+        """Attach the recorded wheel odometry: ``(N, 3)`` cumulative poses ``(x, y, theta)``, one per
+        frame (see :attr:`RGBDFrame.odometry`), or None. Readers call this once after opening."""
+        if odometry is not None:
+            odometry = np.asarray(odometry, dtype=np.float64)
+            if odometry.shape != (len(self), 3) or not np.isfinite(odometry).all():
+                raise ValueError(f"odometry must be finite with shape (N, 3) = ({len(self)}, 3), got {odometry.shape}")
+            odometry = _readonly(odometry)
+        self._odometry = odometry
+
+    def odometry(self, i: int) -> np.ndarray | None:
+        """The wheel-odometry pose ``(x, y, theta)`` of frame ``i`` (:attr:`RGBDFrame.odometry`), or None."""
+        i = self._normalise_index(i)
+        return None if self._odometry is None else self._odometry[i]
 
     # -- what a subclass provides ---------------------------------------------------------
     @abstractmethod
@@ -337,6 +238,7 @@ class RGBDSequence(ABC):
             T_world_cam=self.pose(i),
             index=int(self._indices[i]),
             read_error=error,
+            odometry=self.odometry(i),
         )
 
     def __iter__(self) -> Iterator[RGBDFrame]:
@@ -371,6 +273,8 @@ class _SequenceSlice(RGBDSequence):
             indices=parent._indices[positions],
             bad_frames=parent.bad_frames,
         )
+        if parent._odometry is not None:
+            self._set_odometry(parent._odometry[positions])
 
     def _read_images(self, i: int) -> tuple[np.ndarray, np.ndarray]:
         return self._parent._read_images(int(self._positions[i]))
@@ -416,6 +320,8 @@ class InMemorySequence(RGBDSequence):
             meta={"layout": "memory", **(meta or {})},
             indices=np.array([f.index for f in self._frames]),
         )
+        if all(f.odometry is not None for f in self._frames):  # wheel odometry on every frame
+            self._set_odometry(np.stack([f.odometry for f in self._frames]))
 
     def _read_images(self, i: int) -> tuple[np.ndarray, np.ndarray]:
         f = self._frames[i]

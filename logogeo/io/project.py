@@ -41,7 +41,9 @@ converted to lists and numbers); the keys ``layout``, ``format``, ``version``, `
 files and are recomputed). Reading gives back the same flat dict as ``RGBDSequence.meta``:
 ``layout="logogeo"``, ``depth_scale``, ``name``, ``scene_family``, ``seed``, ``goal``,
 ``expert_path``, ``chassis_poses`` (numpy float64 arrays, or None) and the extras' keys;
-the mount is ``RGBDSequence.mount``.
+the mount is ``RGBDSequence.mount``. Recorded wheel odometry (extras ``odometry``, ``(N-1, 3)``
+increments, as the simulator writes it) also reaches every frame read back, integrated into the
+cumulative ``RGBDFrame.odometry`` pose.
 """
 
 from __future__ import annotations
@@ -374,4 +376,26 @@ def read_project(
             f"{side_path}: chassis_poses must be {len(seq)} rows of [x, y, theta], "
             f"got shape {meta['chassis_poses'].shape}"
         )
+    seq._set_odometry(_cumulative_odometry(meta.get("odometry"), len(seq), side_path))
     return seq
+
+
+def _cumulative_odometry(increments: Any, n: int, where: Path) -> np.ndarray | None:
+    """The sidecar's recorded wheel odometry (extras ``odometry``: ``(N-1, 3)`` measured increments
+    ``(dx, dy, dtheta)`` from frame ``i`` to ``i + 1`` in frame ``i``'s chassis frame) as the
+    ``(N, 3)`` cumulative odometry poses each frame carries (:attr:`RGBDFrame.odometry`; the first
+    is ``(0, 0, 0)``), or None when the sidecar has none."""
+    if increments is None:
+        return None
+    if n <= 1:
+        return np.zeros((n, 3))
+    from logogeo.lie.matrix import xytheta_compose
+
+    inc = _array_or_none(increments, f"{where}: odometry", 2)
+    if inc is None or inc.shape != (max(n - 1, 0), 3) or not np.isfinite(inc).all():
+        raise SequenceError(f"{where}: odometry must be {n - 1} finite rows of [dx, dy, dtheta], got "
+                            f"shape {None if inc is None else inc.shape}")
+    out = np.zeros((n, 3))
+    for k in range(n - 1):
+        out[k + 1] = xytheta_compose(out[k], inc[k])
+    return out

@@ -16,6 +16,10 @@ the caller chose another backend).
   the optical axis (float32 metres), 0 where nothing is hit. Near and far planes are explicit
   (``znear``/``zfar`` metres; the scene's MJCF sets the statistic extent to 1 so that MuJoCo's
   relative planes are metres). Shadows, reflections and anti-aliasing are off by default.
+- The base's wheel odometry (:attr:`World.odometry`) is the cumulative pose of the measured planar
+  increments of every :meth:`World.step`, each corrupted by :func:`logogeo.sim.noise.noisy_odometry`
+  (the one wheel-noise model; the sequence generator writes the same readings into the sidecar). It
+  restarts at ``(0, 0, 0)`` on :meth:`World.reset`; frames carry it as ``RGBDFrame.odometry``.
 """
 
 from __future__ import annotations
@@ -29,7 +33,7 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 from logogeo.sim.config import Limits, NoiseSpec, RobotSpec  # noqa: E402
-from logogeo.sim.noise import add_depth_noise, add_rgb_noise  # noqa: E402
+from logogeo.sim.noise import add_depth_noise, add_rgb_noise, noisy_odometry  # noqa: E402
 from logogeo.sim.planning import unicycle  # noqa: E402
 from logogeo.sim.scene import Scene  # noqa: E402
 from logogeo.sim.sensor import SensorModel, SensorProfile, get_profile  # noqa: E402
@@ -84,8 +88,11 @@ class World:
         sensor: the sensor profile (:class:`logogeo.sim.sensor.SensorProfile` or a name, ``"kinect-v1"``,
             ``"clean"``) applied by :meth:`render`: shake, calibration error (the world renders with
             :attr:`render_camera` while :attr:`camera` stays nominal), motion effects, depth and RGB noise.
-            None: exact images.
+            Its ``wheel`` is the default ``odometry_noise``. None: exact images.
         seed: seed of the noise generator.
+        odometry_noise: the wheel-odometry noise of :attr:`odometry` (default: ``noise``, else
+            ``NoiseSpec()``: wheel odometry is always noisy, as in the generated sequences). Its
+            generator :attr:`odometry_rng` is seeded with ``seed`` (reseed it per episode).
         render: create the off-screen renderer (False: collision queries only).
     """
 
@@ -106,6 +113,7 @@ class World:
         noise: NoiseSpec | None = None,
         seed: int = 0,
         render: bool = True,
+        odometry_noise: NoiseSpec | None = None,
         sensor: SensorProfile | str | None = None,
     ) -> None:
         from logogeo.camera import PinholeCamera
@@ -126,6 +134,9 @@ class World:
         self.sensor = None if sensor is None else get_profile(sensor)
         self._sensor = None if self.sensor is None else SensorModel(self.sensor, camera, limits.rate)
         self.render_camera = camera if self._sensor is None else self._sensor.render_camera
+        self.odometry_noise = odometry_noise or (self.sensor.wheel if self.sensor else None) or noise or NoiseSpec()
+        self.odometry_rng = np.random.default_rng([int(seed), 1])  # a stream apart from the images'
+        self._odometry = np.zeros(3)
         self.znear, self.zfar = float(znear), float(zfar)
         fovy = 2.0 * math.degrees(math.atan((camera.height / 2.0) / self.render_camera.fy))
         self.model = compile_scene(scene, robot, fovy)
@@ -238,11 +249,26 @@ class World:
         return bool(self._contacts(self.data))
 
     def reset(self, pose: np.ndarray) -> bool:
-        """Start an episode at ``pose`` (resets the collision counter); returns whether it collides there."""
+        """Start an episode at ``pose`` (resets the collision counter and the wheel odometry); returns whether
+        it collides there."""
         self.collisions = 0
+        self._odometry = np.zeros(3)
         if self._sensor is not None:
             self._sensor.reset()
         return self.set_pose(pose)
+
+    @property
+    def odometry(self) -> np.ndarray:
+        """The base's wheel-odometry pose ``(x, y, theta)`` since :meth:`reset` (a copy; see the module docstring)."""
+        return self._odometry.copy()
+
+    def _advance_odometry(self, before: np.ndarray, after: np.ndarray) -> None:
+        from logogeo.lie.matrix import xytheta_between, xytheta_compose
+
+        true = xytheta_between(before, after)[None]
+        # one step at a time: the model's systematic errors are the same per step as over a whole path
+        measured = noisy_odometry(true, self.odometry_rng, self.odometry_noise)[0]
+        self._odometry = np.asarray(xytheta_compose(self._odometry, measured), dtype=np.float64)
 
     @property
     def pose(self) -> np.ndarray:
@@ -319,8 +345,10 @@ class World:
             q = unicycle(pose, v, w, dt * k / n)
             if self.collides(q):
                 self.collisions += 1
+                self._advance_odometry(pose, pose)  # the refused move: the base stayed put
                 return True
         self.set_pose(unicycle(pose, v, w, dt))
+        self._advance_odometry(pose, self._pose)
         return False
 
     # ------------------------------------------------------------------ rendering
