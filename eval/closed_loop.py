@@ -30,9 +30,18 @@ from typing import Any
 import numpy as np
 
 from eval.controller import PurePursuit, PurePursuitConfig
-from eval.episodes import EpisodeSpec, NavJob, episode_seed, make_episode, parse_localizer, split_scene_seed
-from eval.nav_metrics import reached, shortest_to_region, spl, stuck
-from logogeo.lie.matrix import xytheta_act
+from eval.episodes import (
+    NO_LOCALIZER,
+    EpisodeSpec,
+    NavJob,
+    episode_seed,
+    make_episode,
+    parse_localizer,
+    split_scene_seed,
+)
+from eval.nav_metrics import judge, shortest_to_region, spl, succeeded
+from logogeo.lie.matrix import xytheta_act, xytheta_act_inverse
+from logogeo.sim.geodesic import sight_grid
 
 __all__ = ["NavSettings", "EpisodeRunner"]
 
@@ -99,6 +108,8 @@ class _Trace:
     est_xy: list[np.ndarray] = field(default_factory=list)
     pe: list[float] = field(default_factory=list)
     pe_est: list[float] = field(default_factory=list)
+    goal_err: list[float] = field(default_factory=list)
+    pose_source: str = ""
     plan_ms: list[float] = field(default_factory=list)
     loc_ms: list[float] = field(default_factory=list)
     loop_ms: list[float] = field(default_factory=list)
@@ -204,27 +215,37 @@ class EpisodeRunner:
         dt = 1.0 / world.limits.rate
         goal_w = np.asarray(ep.goal, float)
         tr = _Trace(poses=[world.pose])
-        for k in range(int(round(s.max_seconds * world.limits.rate))):
+        sight = sight_grid(self._scene)
+        max_steps = int(round(s.max_seconds * world.limits.rate))
+        # an end-to-end planner that estimates its own pose fills the pose columns with it (not the oracle's)
+        own = job.localizer == NO_LOCALIZER and bool(getattr(planner, "estimates_pose", False))
+        tr.pose_source = "planner" if own else f"localizer:{job.localizer}"
+        if succeeded(tr.poses[0], goal_w, s.success_radius, sight):
+            tr.outcome = "success"
+        for k in range(max_steps if tr.outcome != "success" else 0):
             pose = tr.poses[-1]
-            if reached(pose, goal_w, s.success_radius):
-                tr.outcome = "success"
-                break
             t0 = time.perf_counter()
             rgb, depth = world.render()
             # no ground truth on the frame: feed tells it to a privileged localizer (oracle, drifted) only
             frame = RGBDFrame(timestamp=k * dt, rgb=rgb, depth=depth, camera=cam, index=k, odometry=world.odometry)
             est = feed(loc, frame, truth=world.T_world_cam)
             tr.mount = "none" if est.mount is None else "estimated" if est.mount_estimated else "given"
-            tr.lost += int(not est.ok)  # LOST, or any status that is not a confident estimate
+            tr.lost += 0 if own else int(not est.ok)  # LOST, or any status that is not a confident estimate
             tr.loc_ms.append(est.seconds * 1e3)
             plan = planner.plan(frame, est)
             tr.plan_ms.append(plan.seconds * 1e3)
             tr.statuses[plan.status] = tr.statuses.get(plan.status, 0) + 1
             end_w = xytheta_act(pose, plan.end)  # where the plan ends, placed with the true pose
             tr.pe.append(float(np.hypot(*(end_w - goal_w))))
-            tr.pe_est.append(float(np.hypot(*(plan.end - plan.goal))) if np.isfinite(plan.goal).all() else math.nan)
-            if est.planar is not None:  # the estimate is in the start chassis frame
-                tr.est_xy.append(xytheta_act(ep.start, np.asarray(est.planar.xytheta)[:2]))
+            ok_goal = bool(np.isfinite(plan.goal).all())
+            tr.pe_est.append(float(np.hypot(*(plan.end - plan.goal))) if ok_goal else math.nan)
+            true_goal = xytheta_act_inverse(pose, goal_w)  # the true goal in the true current chassis frame
+            tr.goal_err.append(float(np.hypot(*(plan.goal - true_goal))) if ok_goal else math.nan)
+            planar = planner.pose_estimate() if own else est.planar
+            tr.lost += int(own and planar is None)
+            # the estimate is in the start chassis frame; a step without one repeats nothing (NaN)
+            tr.est_xy.append(xytheta_act(ep.start, np.asarray(planar.xytheta)[:2]) if planar is not None
+                             else np.full(2, np.nan))
             v, w = self.controller.command(plan.waypoints)
             hit = world.step(v, w)
             tr.loop_ms.append((time.perf_counter() - t0) * 1e3)
@@ -232,17 +253,11 @@ class EpisodeRunner:
                 tr.frames.append({"rgb": rgb, "depth": depth, "pose": pose.copy(),
                                   "plan": xytheta_act(pose, plan.waypoints[:, :2]), "status": plan.status})
             tr.poses.append(world.pose)
-            if hit:
-                tr.contacts += 1
-                if not s.allow_contacts:
-                    tr.outcome = "collision"
-                    break
-            if stuck(tr.poses, s):
-                tr.outcome = "stuck"
+            tr.contacts += int(hit)
+            outcome = judge(tr.poses, hit, goal_w, k + 1, max_steps, s, sight)
+            if outcome is not None:
+                tr.outcome = outcome
                 break
-        else:
-            if reached(tr.poses[-1], goal_w, s.success_radius):
-                tr.outcome = "success"
         return tr
 
     def _row(self, job: NavJob, scene: Any, ep: Any, mount: Any, drift: float | None, tr: _Trace) -> dict[str, Any]:
@@ -255,9 +270,14 @@ class EpisodeRunner:
         length = float(np.linalg.norm(np.diff(P[:, :2], axis=0), axis=1).sum())
         success = tr.outcome == "success"
         shortest = shortest_to_region(scene, ep, self.settings.success_radius)
-        final_err = None
-        if tr.est_xy:
-            final_err = float(np.hypot(*(tr.est_xy[-1] - P[len(tr.est_xy) - 1, :2])))
+        final_err = drift_pct = None
+        have = [i for i, e in enumerate(tr.est_xy) if np.isfinite(e).all()]
+        if have:  # the last step with an estimate: its error and that error per metre driven so far
+            i = have[-1]
+            final_err = float(np.hypot(*(tr.est_xy[i] - P[i, :2])))
+            driven = float(np.linalg.norm(np.diff(P[:i + 1, :2], axis=0), axis=1).sum())
+            drift_pct = 100.0 * final_err / driven if driven > 0 else None
+        last = lambda v: float(v[-1]) if v and math.isfinite(v[-1]) else None  # noqa: E731  (the final step)
         return {
             **job.fields(), "status": "ok", "scene_seed": int(scene.seed),
             "layout": scene.layout,
@@ -267,13 +287,14 @@ class EpisodeRunner:
             "outcome": tr.outcome, "success": success,
             "shortest_m": shortest, "spl": spl(success, shortest, length),
             "ne_m": float(np.hypot(*(P[-1, :2] - goal_w))),
-            "pe_m": _mean(tr.pe),
-            "pe_est_m": float(np.nanmean(tr.pe_est)) if tr.pe_est and np.isfinite(tr.pe_est).any() else None,
+            "pe_m": last(tr.pe), "pe_est_m": last(tr.pe_est), "goal_err_m": last(tr.goal_err),
+            "goal_err_mean_m": float(np.nanmean(tr.goal_err)) if np.isfinite(tr.goal_err).any() else None,
             "path_length_m": length, "steps": len(tr.poses) - 1, "sim_seconds": (len(tr.poses) - 1) * dt,
             "collisions": tr.contacts, "ms_per_step": _mean(tr.plan_ms),
             "loc_ms_per_step": _mean(tr.loc_ms),
             "loop_ms_per_step": _mean(tr.loop_ms),
-            "lost_frames": tr.lost, "final_pose_error_m": final_err,
+            "lost_frames": tr.lost, "final_pose_error_m": final_err, "pose_drift_pct": drift_pct,
+            "pose_source": tr.pose_source,
             "no_path_steps": tr.statuses.get("no_path", 0),
         }
 
@@ -284,7 +305,8 @@ class EpisodeRunner:
         assert self.out is not None
         spec = job.episode
         P = np.array(tr.poses)
-        xy_est = np.array(tr.est_xy) if tr.est_xy else np.zeros((0, 2))
+        xy_est = np.array(tr.est_xy).reshape(-1, 2)
+        xy_est = xy_est[np.isfinite(xy_est).all(axis=1)]
         try:
             _save_trajectory(self.out / "trajectories" / f"{job.stem}.npz", P, xy_est, ep)
             plot_episode(scene, ep, P, xy_est, self.out / "paths" / f"{job.stem}.png", row)

@@ -29,9 +29,11 @@ rules, so a policy trained here is judged like the benchmark's planners:
   ``Limits.w_eff``, about 0.52 rad/s, since photometric odometry breaks beyond a few degrees per frame).
   Out-of-range actions are clipped. One step applies the command for one control period,
   ``1 / Limits.rate`` = 0.1 s, with the world's collision checking (a colliding move is refused).
-- **termination**, in the order of the benchmark loop (:mod:`eval.nav_metrics`, :class:`NavSettings`):
+- **termination**, by the benchmark loop's own per-step judge (:func:`eval.nav_metrics.judge`, used by
+  :class:`~eval.closed_loop.EpisodeRunner` too; :class:`NavSettings`), in its order:
   a refused move ends the episode as ``"collision"`` (unless ``allow_contacts``); else the stuck rule
-  ends it as ``"stuck"``; else entering the success disc ends it as ``"success"``; else after
+  ends it as ``"stuck"``; else the success rule (within the radius, goal in sight:
+  :func:`eval.nav_metrics.succeeded`) ends it as ``"success"``; else after
   ``max_seconds * rate`` steps it ends as ``"timeout"``. ``terminated`` is True for success and collision,
   ``truncated`` for stuck and timeout (neither is a state of the task, so value bootstrapping may continue).
   ``info["outcome"]`` is ``"running"`` until then.
@@ -69,9 +71,10 @@ from gymnasium import spaces
 
 from eval.closed_loop import EpisodeRunner, NavSettings
 from eval.episodes import DEFAULT_FAMILIES, EpisodeSpec, episode_seed, family_index, make_episode
-from eval.nav_metrics import reached, stuck
+from eval.nav_metrics import judge
 from logogeo.config import ConfigError
 from logogeo.sim.config import Limits
+from logogeo.sim.geodesic import sight_grid
 
 __all__ = ["ENV_ID", "NavEnv", "make_vector_env"]
 
@@ -175,6 +178,7 @@ class NavEnv(gymnasium.Env):
         self._steps = 0
         self._contacts = 0
         self._outcome = "running"
+        self._sight = sight_grid(scene)  # the success rule's line of sight (eval.nav_metrics.succeeded)
         self._geo: np.ndarray | None = None
         if self.reward_distance == "geodesic":
             from logogeo.sim import geodesic_from, navigation_grid
@@ -221,15 +225,8 @@ class NavEnv(gymnasium.Env):
         pose = self._poses[-1]
         if hit:
             self._contacts += 1
-        # the order of EpisodeRunner._loop: collision, stuck, then success (checked before the next step), timeout
-        if hit and not s.allow_contacts:
-            self._outcome = "collision"
-        elif stuck(self._poses, s):
-            self._outcome = "stuck"
-        elif reached(pose, self._goal_w, s.success_radius):
-            self._outcome = "success"
-        elif self._steps >= self._max_steps:
-            self._outcome = "timeout"
+        # the benchmark loop's own judge (EpisodeRunner._loop): collision, stuck, success, timeout
+        self._outcome = judge(self._poses, hit, self._goal_w, self._steps, self._max_steps, s, self._sight) or "running"
         d = self._distance(pose)
         if not math.isfinite(d):
             d = self._dist

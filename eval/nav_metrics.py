@@ -1,21 +1,53 @@
-"""The navigation benchmark's rules and metrics: success, stuck, SPL; bootstrap intervals, summaries, tables.
+"""The navigation benchmark's rules and metrics: success, stuck, SPL, NE, PE, goal error; intervals, paired
+differences, summaries, tables.
 
-Per episode: **success** when the true position is within ``success_radius`` of the goal;
-**stuck** when the robot moved less than ``stuck_distance`` over ``stuck_window`` steps while
-turning less than ``stuck_turn`` net, or moved less than ``stuck_distance`` over
-``4 * stuck_window`` steps whatever it turned (:func:`stuck`); SPL is
-``success * shortest / max(path length, shortest)``, where ``shortest`` is the grid geodesic length
-of the shortest path from the start into the success disc (:func:`shortest_to_region`: the goal's own
-geodesic would put every success at SPL 1, since episodes end on entering the disc).
+Per step (:func:`judge`, the one judge of :class:`eval.closed_loop.EpisodeRunner` and
+:class:`eval.gym_env.NavEnv`, in this order): **collision** at a refused move (unless ``allow_contacts``);
+**stuck** (:func:`stuck`) when the robot moved less than ``stuck_distance`` over ``stuck_window`` steps while
+turning less than ``stuck_turn`` net, or less than ``stuck_distance`` over ``4 * stuck_window`` steps;
+**success** (:func:`succeeded`) when the robot's true position is within ``success_radius`` of the goal *and*
+the straight segment from it to the goal crosses no occupied cell of the true, uninflated footprint grid
+(:func:`logogeo.sim.geodesic.goal_visible`: a goal behind a thin wall does not count from the wrong side;
+uninflated because the robot's own position is always collision-free and the rule asks whether the goal is
+in sight, see :mod:`logogeo.sim.geodesic`); **timeout** after ``max_seconds``.
 
-Per planner × localizer × family (:func:`summarize`): SR and SPL with percentile-bootstrap 95 %
-intervals (:func:`bootstrap_ci`), NE, PE, collisions and ms per step; :func:`table_one` renders the
-LoGoPlanner paper's Table I and :func:`metrics_table` every metric.
+Episode columns (the row of :meth:`~eval.closed_loop.EpisodeRunner.run`; paper: LoGoPlanner, Peng et al.
+2025, section V, which follows Anderson et al. 2018):
+
+- ``success`` (bool), ``outcome``: the judge's verdict (``"failed"``: the job raised; a failure).
+- ``shortest_m`` (m): the any-angle shortest collision-free path of the robot's centre from the start into
+  the success region (the points within the radius in sight of the goal), robot radius as in the world's
+  collision check (:func:`logogeo.sim.geodesic.shortest_to_region`, a lower bound within 2.5 cm).
+- ``spl`` (0-1): SPL, Anderson et al. 2018, "On Evaluation of Embodied Navigation Agents",
+  ``SPL = (1/N) sum_i S_i l_i / max(p_i, l_i)``; per episode ``S l / max(p, l)`` with ``l = shortest_m``,
+  ``p = path_length_m`` (the true path driven).
+- ``ne_m`` (m): NE, navigation error: distance from the final stop (the last true position) to the goal.
+- ``pe_m`` (m): PE, planning error: distance from the end of the *last* planned trajectory, placed in the
+  world with the true pose of that (final) step, to the goal (not a per-step mean).
+- ``pe_est_m`` (m): the same end against the goal as the planner saw it (its own frame), final step.
+- ``goal_err_m`` (m): the goal error at the final step: the planner's goal in its own current frame
+  (``Plan.goal``: logoplanner's through its own odometry, astar's and diffusion's through the localizer's
+  pose) against the true goal in the true current frame; ``goal_err_mean_m`` its mean over the steps.
+  None where the planner gave no goal.
+- ``final_pose_error_m`` (m), ``pose_drift_pct`` (% of the path length), ``lost_frames``: the pose estimate
+  at the final step against the true pose, and the steps without a confident estimate; ``pose_source`` says
+  whose estimate: ``"localizer:<name>"`` or ``"planner"`` (an end-to-end planner's own,
+  :meth:`planners.base.BasePlanner.pose_estimate`).
+
+Per planner x localizer x family (:func:`summarize`): SR with the exact Clopper-Pearson 95 % interval
+(:func:`proportion_ci`: 6/6 gives [54, 100] %); SPL, NE, PE and goal error means with
+``scipy.stats.bootstrap`` BCa 95 % intervals (:func:`bootstrap_ci`, seed 0; a degenerate sample gives the
+value itself). :func:`paired_differences` gives the differences the study asks about on the same episodes
+(paired by family, scene, pair, seed, split): each localizer against the oracle for the same planner, and
+logoplanner against diffusion with each localizer, with paired-bootstrap intervals over the episodes.
+:func:`table_one` renders the paper's Table I, :func:`metrics_table` every metric and :func:`paired_table`
+the differences.
 """
 
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
@@ -27,14 +59,44 @@ from logogeo.lie.matrix import wrap_angle
 
 if TYPE_CHECKING:
     from eval.closed_loop import NavSettings
+    from logogeo.sim.grid import OccupancyGrid
 
-__all__ = ["reached", "stuck", "shortest_to_region", "spl", "bootstrap_ci", "summarize", "COLUMNS",
-           "pct_row", "table_one", "metrics_table"]
+__all__ = ["reached", "succeeded", "judge", "stuck", "shortest_to_region", "spl", "proportion_ci", "bootstrap_ci",
+           "summarize", "paired_differences", "COLUMNS", "PAIRED_COLUMNS", "pct_row", "table_one", "metrics_table",
+           "paired_table", "report_tables"]
+
+PAIR_KEY = ("family", "scene", "pair", "seed", "split")
+"""The fields that make two rows the same episode (for the paired differences)."""
 
 
 def reached(position: np.ndarray, goal: np.ndarray, radius: float) -> bool:
-    """The success rule: the true position ``(x, y)`` is within ``radius`` metres of the goal."""
+    """The disc part of the success rule: the true position ``(x, y)`` is within ``radius`` metres of the goal."""
     return math.hypot(*(np.asarray(position)[:2] - goal)) <= radius
+
+
+def succeeded(position: np.ndarray, goal: np.ndarray, radius: float, sight: OccupancyGrid | None) -> bool:
+    """The success rule: within ``radius`` of the goal and the goal in sight in the uninflated footprint grid
+    ``sight`` (None: the disc alone, for callers without a map)."""
+    from logogeo.sim.geodesic import goal_visible
+
+    if not reached(position, goal, radius):
+        return False
+    return sight is None or bool(goal_visible(sight, np.asarray(position, float)[:2], np.asarray(goal, float)))
+
+
+def judge(poses: list[np.ndarray], hit: bool, goal: np.ndarray, steps: int, max_steps: int, s: NavSettings,
+          sight: OccupancyGrid | None) -> str | None:
+    """The end of an episode after a step, in the loop's order: ``"collision"`` (a refused move, unless
+    ``allow_contacts``), ``"stuck"``, ``"success"``, ``"timeout"`` (``steps >= max_steps``); None: go on."""
+    if hit and not s.allow_contacts:
+        return "collision"
+    if stuck(poses, s):
+        return "stuck"
+    if succeeded(poses[-1], goal, s.success_radius, sight):
+        return "success"
+    if steps >= max_steps:
+        return "timeout"
+    return None
 
 
 def stuck(poses: list[np.ndarray], s: NavSettings) -> bool:
@@ -55,67 +117,106 @@ def stuck(poses: list[np.ndarray], s: NavSettings) -> bool:
     return bool(np.hypot(*(P[:, :2] - P[0, :2]).T).max() < s.stuck_distance)
 
 
-def shortest_to_region(scene: Any, ep: Any, radius: float) -> float:
-    """Geodesic length (metres) of the shortest path from the start into the success disc round the goal."""
-    from logogeo.sim import geodesic_from, navigation_grid
+def shortest_to_region(scene: Any, ep: Any, radius: float, robot: Any = None) -> float:
+    """Length (metres) of the any-angle shortest collision-free path from the episode's start into its success
+    region (:mod:`logogeo.sim.geodesic`; cached by the scene per start, goal and radius). inf: unreachable."""
+    from logogeo.sim.geodesic import SuccessRegion, scene_free_space, sight_grid
+    from logogeo.sim.geodesic import shortest_to_region as any_angle
 
-    grid = navigation_grid(scene)
-    D = geodesic_from(grid, ep.start[:2])
-    ny, nx = grid.shape
-    xs = grid.origin[0] + (np.arange(nx) + 0.5) * grid.resolution
-    ys = grid.origin[1] + (np.arange(ny) + 0.5) * grid.resolution
-    inside = np.hypot(xs[None, :] - ep.goal[0], ys[:, None] - ep.goal[1]) <= radius
-    d = D[inside & np.isfinite(D)]
-    return float(d.min()) if len(d) else float(ep.geodesic)
+    key = (tuple(np.round(np.asarray(ep.start, float)[:2], 9)), tuple(np.round(np.asarray(ep.goal, float)[:2], 9)),
+           float(radius))
+    cache = scene.__dict__.setdefault("_shortest_to_region", {})
+    if key not in cache:
+        free = scene_free_space(scene, robot)
+        region = SuccessRegion.build(ep.goal, radius, sight_grid(scene, robot), free)
+        cache[key] = float(any_angle(free, ep.start, region))
+    return cache[key]
 
 
 def spl(success: bool, shortest: float, length: float) -> float:
-    """Success weighted by path length: ``success * shortest / max(length, shortest)``."""
-    return (shortest / max(length, shortest)) if success else 0.0
+    """SPL of one episode (Anderson et al. 2018): ``success * shortest / max(length, shortest)``."""
+    if not success or not math.isfinite(shortest):
+        return 0.0
+    return 1.0 if shortest <= 0 else shortest / max(length, shortest)
 
 
-def bootstrap_ci(values: Sequence[float], n: int = 2000, level: float = 0.95, seed: int = 0) -> tuple[float, float]:
-    """Percentile bootstrap interval of the mean of ``values`` (``(nan, nan)`` when empty)."""
+def proportion_ci(successes: int, n: int, level: float = 0.95) -> tuple[float, float]:
+    """Exact (Clopper-Pearson) interval of a binomial proportion (``(nan, nan)`` for ``n = 0``); 6/6: [0.54, 1]."""
+    from scipy.stats import binomtest
+
+    if n <= 0:
+        return (math.nan, math.nan)
+    ci = binomtest(int(successes), int(n)).proportion_ci(confidence_level=level, method="exact")
+    return float(ci.low), float(ci.high)
+
+
+def bootstrap_ci(values: Sequence[float], n: int = 2000, level: float = 0.95, seed: int = 0,
+                 paired: Sequence[float] | None = None) -> tuple[float, float]:
+    """``scipy.stats.bootstrap`` BCa interval of the mean of ``values`` (of the mean of ``values - paired``,
+    resampled in pairs, when ``paired`` is given); fixed seed. ``(nan, nan)`` when empty; a degenerate sample
+    (one value, or all equal) gives ``(value, value)`` without warnings."""
+    from scipy.stats import bootstrap
+
     v = np.asarray(values, dtype=np.float64)
+    if paired is not None:
+        v = v - np.asarray(paired, dtype=np.float64)
+    v = v[np.isfinite(v)]
     if len(v) == 0:
         return (math.nan, math.nan)
-    rng = np.random.default_rng(seed)
-    means = v[rng.integers(0, len(v), size=(n, len(v)))].mean(axis=1)
-    a = (1.0 - level) / 2.0
-    return float(np.quantile(means, a)), float(np.quantile(means, 1.0 - a))
+    m = float(v.mean())
+    if len(v) < 2 or np.ptp(v) <= 1e-12 * max(1.0, abs(m)):
+        return (m, m)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = bootstrap((v,), np.mean, n_resamples=n, confidence_level=level, method="BCa",
+                        rng=np.random.default_rng(seed))
+    lo, hi = float(res.confidence_interval.low), float(res.confidence_interval.high)
+    if not (math.isfinite(lo) and math.isfinite(hi)):  # BCa undefined (e.g. one outlier): percentile
+        q = np.random.default_rng(seed).integers(0, len(v), size=(n, len(v)))
+        means = v[q].mean(axis=1)
+        lo, hi = float(np.quantile(means, (1 - level) / 2)), float(np.quantile(means, (1 + level) / 2))
+    return lo, hi
+
+
+def _values(rs: Sequence[dict[str, Any]], key: str) -> list[float]:
+    return [float(r[key]) for r in rs if r.get(key) is not None and math.isfinite(float(r[key]))]
+
+
+MEAN_METRICS = ("spl", "ne_m", "pe_m", "goal_err_m")
+"""The per-episode metrics whose means get bootstrap intervals in the summary."""
 
 
 def summarize(episodes: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
-    """One row per planner × localizer × family from episode rows (see the module docstring).
+    """One row per planner x localizer x family from episode rows (see the module docstring).
 
     A failure row (the episode raised: ``outcome`` "failed") counts against its method: it is an
     episode without success (SR and SPL 0) and shows in ``outcomes`` and ``failed``; it has no
-    distance or timing, so NE, PE and ms per step are over the episodes that ran.
+    distance or timing, so NE, PE, goal error and ms per step are over the episodes that ran.
     """
     groups: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
     for r in episodes:
         groups.setdefault((r["planner"], r["localizer"], r["family"]), []).append(r)
     out = []
     for (p, loc, fam), rs in sorted(groups.items()):
-        sr = [float(bool(r["success"])) for r in rs]
-        spls = [float(r["spl"]) for r in rs]
+        k = sum(bool(r["success"]) for r in rs)
         steps = sum(int(r.get("steps") or 0) for r in rs)
-        nes = [r["ne_m"] for r in rs if r.get("ne_m") is not None]
         ms = sum((r.get("ms_per_step") or 0.0) * int(r.get("steps") or 0) for r in rs)
         lms = sum((r.get("loc_ms_per_step") or 0.0) * int(r.get("steps") or 0) for r in rs)
-        pes = [r["pe_m"] for r in rs if r.get("pe_m") is not None]
-        sr_lo, sr_hi = bootstrap_ci(sr)
-        spl_lo, spl_hi = bootstrap_ci(spls)
+        sr_lo, sr_hi = proportion_ci(k, len(rs))
+        row: dict[str, Any] = {"planner": p, "localizer": loc, "family": fam, "episodes": len(rs),
+                               "drift_pct": rs[0].get("drift_pct"), "sr": k / len(rs), "sr_lo": sr_lo, "sr_hi": sr_hi}
+        for m in MEAN_METRICS:
+            v = [float(r.get("spl") or 0.0) for r in rs] if m == "spl" else _values(rs, m)
+            lo, hi = bootstrap_ci(v) if v else (None, None)
+            row.update({m: float(np.mean(v)) if v else None, f"{m}_lo": lo, f"{m}_hi": hi})
         outcomes: dict[str, int] = {}
         for r in rs:
             outcomes[r["outcome"]] = outcomes.get(r["outcome"], 0) + 1
-        out.append({
-            "planner": p, "localizer": loc, "family": fam, "episodes": len(rs),
-            "drift_pct": rs[0].get("drift_pct"),
-            "sr": float(np.mean(sr)), "sr_lo": sr_lo, "sr_hi": sr_hi,
-            "spl": float(np.mean(spls)), "spl_lo": spl_lo, "spl_hi": spl_hi,
-            "ne_m": float(np.mean(nes)) if nes else None,
-            "pe_m": float(np.mean(pes)) if pes else None,
+        sources = sorted({str(r["pose_source"]) for r in rs if r.get("pose_source")})
+        row.update({
+            "pose_source": ", ".join(sources) or None,
+            "final_pose_error_m": float(np.mean(_values(rs, "final_pose_error_m"))) if _values(
+                rs, "final_pose_error_m") else None,
             "collisions": int(sum(int(r.get("collisions") or 0) for r in rs)),
             "collision_episodes": int(sum(int(r.get("collisions") or 0) > 0 for r in rs)),
             "failed": int(sum(r.get("outcome") == "failed" for r in rs)),
@@ -123,32 +224,112 @@ def summarize(episodes: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
             "loc_ms_per_step": lms / steps if steps else None,
             "outcomes": ", ".join(f"{k} {v}" for k, v in sorted(outcomes.items())),
         })
+        out.append(row)
     return out
 
 
+def _pair_key(r: dict[str, Any]) -> tuple[Any, ...]:
+    return tuple(r.get(k) for k in PAIR_KEY)
+
+
+def _paired(name: str, base: str, a: Sequence[dict[str, Any]], b: Sequence[dict[str, Any]], family: str,
+            planner: str, localizer: str) -> dict[str, Any] | None:
+    by_b = {_pair_key(r): r for r in b}
+    pairs = [(r, by_b[_pair_key(r)]) for r in a if _pair_key(r) in by_b]
+    if not pairs:
+        return None
+    sa = [float(bool(x["success"])) for x, _ in pairs]
+    sb = [float(bool(y["success"])) for _, y in pairs]
+    pa = [float(x.get("spl") or 0.0) for x, _ in pairs]
+    pb = [float(y.get("spl") or 0.0) for _, y in pairs]
+    d_sr = bootstrap_ci(sa, paired=sb)
+    d_spl = bootstrap_ci(pa, paired=pb)
+    return {"comparison": name, "baseline": base, "planner": planner, "localizer": localizer, "family": family,
+            "episodes": len(pairs), "d_sr": float(np.mean(sa) - np.mean(sb)), "d_sr_lo": d_sr[0],
+            "d_sr_hi": d_sr[1], "d_spl": float(np.mean(pa) - np.mean(pb)), "d_spl_lo": d_spl[0],
+            "d_spl_hi": d_spl[1]}
+
+
+def paired_differences(episodes: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Paired differences on the same episodes (:data:`PAIR_KEY`), per family, with 95 % intervals.
+
+    Rows: for each planner, each localizer minus the oracle (``"<loc> - oracle"``); for each localizer
+    diffusion ran with (and ``none``: logoplanner's only rows), logoplanner minus diffusion
+    (``"logoplanner - diffusion/<loc>"``). ``d_sr`` and ``d_spl`` are mean differences (SR in 0-1); their
+    intervals are the paired bootstrap over episodes (the episode pairs resampled together,
+    ``scipy.stats.bootstrap`` BCa of the mean per-episode difference, seed 0): for SR this is the bootstrap
+    of the difference of paired proportions (each episode contributes -1, 0 or +1).
+    """
+    by: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
+    for r in episodes:
+        by.setdefault((r["planner"], r["localizer"], r["family"]), []).append(r)
+    out = []
+    for (p, loc, fam), rs in sorted(by.items()):
+        if loc not in ("oracle", NO_LOCALIZER) and (p, "oracle", fam) in by:
+            row = _paired(f"{loc} - oracle", "oracle", rs, by[p, "oracle", fam], fam, p, loc)
+            if row:
+                out.append(row)
+    for (p, loc, fam), rs in sorted(by.items()):
+        if p != "diffusion":
+            continue
+        for lg in (NO_LOCALIZER, loc):
+            if ("logoplanner", lg, fam) in by:
+                row = _paired(f"logoplanner - diffusion/{loc}", f"diffusion/{loc}", by["logoplanner", lg, fam], rs,
+                              fam, "logoplanner", lg)
+                if row:
+                    out.append(row)
+                break
+    return out
+
+
+def _ci(lo: Any, hi: Any, scale: float = 100.0, fmt: str = ".0f") -> str | None:
+    if lo is None or hi is None or not (math.isfinite(lo) and math.isfinite(hi)):
+        return None
+    return f"[{scale * lo:{fmt}}, {scale * hi:{fmt}}]"
+
+
 COLUMNS: list[tuple[str, str, str]] = [
-    ("planner", "planner", ""), ("localizer", "localizer", ""), ("family", "family", ""),
-    ("episodes", "episodes", "d"), ("sr_pct", "SR (%)", ".1f"), ("sr_ci", "SR 95% CI", ""),
-    ("spl_pct", "SPL (%)", ".1f"), ("spl_ci", "SPL 95% CI", ""), ("ne_m", "NE (m)", ".2f"),
-    ("pe_m", "PE (m)", ".2f"), ("collisions", "collisions", "d"), ("ms_per_step", "ms/step", ".1f"),
-    ("loc_ms_per_step", "loc ms/step", ".1f"), ("outcomes", "outcomes", ""),
+    ("planner", "planner", ""), ("localizer", "localizer", ""), ("pose_source", "pose from", ""),
+    ("family", "family", ""), ("episodes", "episodes", "d"), ("sr_pct", "SR (%)", ".1f"),
+    ("sr_ci", "SR 95% CI (exact)", ""), ("spl_pct", "SPL (%)", ".1f"), ("spl_ci", "SPL 95% CI", ""),
+    ("ne_m", "NE (m)", ".2f"), ("ne_ci", "NE 95% CI", ""), ("pe_m", "PE (m)", ".2f"), ("pe_ci", "PE 95% CI", ""),
+    ("goal_err_m", "goal err (m)", ".2f"), ("final_pose_error_m", "pose err (m)", ".2f"),
+    ("collisions", "collisions", "d"), ("ms_per_step", "ms/step", ".1f"), ("loc_ms_per_step", "loc ms/step", ".1f"),
+    ("outcomes", "outcomes", ""),
 ]
-"""The columns of the all-metrics table (:func:`metrics_table`)."""
+"""The columns of the all-metrics table (:func:`metrics_table`); the module docstring defines each metric."""
+
+PAIRED_COLUMNS: list[tuple[str, str, str]] = [
+    ("comparison", "comparison", ""), ("planner", "planner", ""), ("family", "family", ""),
+    ("episodes", "paired episodes", "d"), ("d_sr_pct", "ΔSR (pp)", "+.1f"), ("d_sr_ci", "ΔSR 95% CI", ""),
+    ("d_spl_pct", "ΔSPL (pp)", "+.1f"), ("d_spl_ci", "ΔSPL 95% CI", ""),
+]
+"""The columns of the paired-differences table (:func:`paired_table`), percentage points."""
 
 
 def pct_row(r: dict[str, Any]) -> dict[str, Any]:
-    """A summary row with SR and SPL (and their intervals) in percent, for :data:`COLUMNS`."""
+    """A summary row with SR and SPL (and their intervals) in percent, NE and PE intervals in metres."""
     d = dict(r)
     d["sr_pct"] = 100 * r["sr"]
-    d["spl_pct"] = 100 * r["spl"]
-    d["sr_ci"] = f"[{100 * r['sr_lo']:.0f}, {100 * r['sr_hi']:.0f}]"
-    d["spl_ci"] = f"[{100 * r['spl_lo']:.0f}, {100 * r['spl_hi']:.0f}]"
+    d["spl_pct"] = None if r.get("spl") is None else 100 * r["spl"]
+    d["sr_ci"] = _ci(r.get("sr_lo"), r.get("sr_hi"))
+    d["spl_ci"] = _ci(r.get("spl_lo"), r.get("spl_hi"))
+    d["ne_ci"] = _ci(r.get("ne_m_lo"), r.get("ne_m_hi"), 1.0, ".2f")
+    d["pe_ci"] = _ci(r.get("pe_m_lo"), r.get("pe_m_hi"), 1.0, ".2f")
     return d
 
 
 def metrics_table(summary: Sequence[dict[str, Any]]) -> str:
     """Every metric of the summary rows as a markdown table (:data:`COLUMNS`)."""
     return markdown_table([pct_row(r) for r in summary], COLUMNS)
+
+
+def paired_table(diffs: Sequence[dict[str, Any]]) -> str:
+    """The paired differences (:func:`paired_differences`) as a markdown table in percentage points."""
+    rows = [{**d, "d_sr_pct": 100 * d["d_sr"], "d_spl_pct": 100 * d["d_spl"],
+             "d_sr_ci": _ci(d["d_sr_lo"], d["d_sr_hi"], fmt="+.0f"),
+             "d_spl_ci": _ci(d["d_spl_lo"], d["d_spl_hi"], fmt="+.0f")} for d in diffs]
+    return markdown_table(rows, PAIRED_COLUMNS)
 
 
 def table_one(summary: Sequence[dict[str, Any]]) -> str:
@@ -165,11 +346,21 @@ def table_one(summary: Sequence[dict[str, Any]]) -> str:
         for fam, tag in (("home", "home"), ("commercial", "comm")):
             r = fams.get(fam)
             for m in ("sr", "spl"):
-                row[f"{tag}_{m}"] = None if r is None else \
-                    f"{100 * r[m]:.1f} [{100 * r[m + '_lo']:.0f}, {100 * r[m + '_hi']:.0f}]"
+                row[f"{tag}_{m}"] = None if r is None or r.get(m) is None else \
+                    f"{100 * r[m]:.1f} {_ci(r.get(m + '_lo'), r.get(m + '_hi'))}"
         rows.append(row)
     rows.sort(key=lambda r: (r["method"], r["oracle"] != "✓", r.pop("_order")))
     cols = [("method", "Method", ""), ("oracle", "Oracle loc.", ""), ("localizer", "Localizer", ""),
             ("home_sr", "Home SR ↑ (%)", ""), ("home_spl", "Home SPL ↑ (%)", ""),
             ("comm_sr", "Commercial SR ↑ (%)", ""), ("comm_spl", "Commercial SPL ↑ (%)", "")]
     return markdown_table(rows, cols)
+
+
+def report_tables(summary: Sequence[dict[str, Any]], diffs: Sequence[dict[str, Any]],
+                  markdown: bool = False) -> list[str]:
+    """Table I, every metric and the paired differences, as lines (with section headings for ``table.md``)."""
+    h = (lambda t: [f"## {t}", ""]) if markdown else (lambda t: [])  # noqa: E731
+    return [*h("Table I (SR and SPL in %; SR: exact Clopper-Pearson 95 % interval, SPL: BCa bootstrap)"),
+            table_one(summary), "", *h("All metrics"), metrics_table(summary), "",
+            *h("Paired differences on the same episodes (percentage points; paired bootstrap 95 % intervals)"),
+            paired_table(diffs) if diffs else "(no paired episodes)", ""]

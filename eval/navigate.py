@@ -18,7 +18,7 @@ live beside it, one job each:
 - :mod:`eval.plots`: the episode paths, the GIF and the drift sweep;
 - :mod:`eval.engines`: where the jobs run (this process, a process pool, Ray) and the resume loop.
 
-Termination: **success** when the true position is within ``success_radius`` (1.0 m) of the goal;
+Termination: **success** when the true position is within ``success_radius`` (1.0 m) of the goal, in sight;
 **collision** (a failure) at the first refused move, unless ``--allow-contacts`` (contacts are
 counted and the episode goes on); **stuck** when the robot moved less than ``stuck_distance``
 (0.1 m) over ``stuck_window`` (30) steps while turning less than ``stuck_turn`` (0.5 rad) net, or
@@ -30,13 +30,11 @@ Metrics per episode (``episodes/results.json``, written atomically row by row, k
 localizer, family, scene, pair and checkpoint digests, so a rerun resumes) and per planner ×
 localizer × family (``results.json`` / ``results.csv``):
 
-- SR: success rate; SPL: ``success * shortest / max(path length, shortest)`` where ``shortest`` is
-  the grid geodesic length of the shortest path from the start into the success disc (1 m round the
-  goal); bootstrap 95 % intervals on both;
-- NE: final distance to the goal (metres);
-- PE: distance from the end of the planned trajectory to the goal, averaged over the steps; the
-  plan is placed in the world with the *true* pose (``pe_m``: what the plan would reach), and in the
-  planner's own frame (``pe_est_m``: against the goal as the planner saw it);
+- SR (exact Clopper-Pearson 95 % interval), SPL (Anderson et al. 2018, with the any-angle shortest
+  path into the success region), NE (final stop to goal), PE (end of the last plan to goal), goal
+  error, pose error and its source: :mod:`eval.nav_metrics` defines each column; SPL, NE and PE get
+  ``scipy.stats.bootstrap`` intervals; paired differences on the same episodes (each localizer
+  against the oracle, logoplanner against diffusion) are the second table and ``paired.json``;
 - collisions (contact events), ms per step (planning time; localizer and loop times beside it).
 
 Outputs under ``--out``: ``table.md`` (Table I of the LoGoPlanner paper: planner rows, oracle ✓ /
@@ -83,7 +81,7 @@ from eval.episodes import (
     read_manifest,
     split_scene_seed,
 )
-from eval.nav_metrics import bootstrap_ci, metrics_table, stuck, summarize, table_one
+from eval.nav_metrics import bootstrap_ci, paired_differences, report_tables, stuck, summarize, table_one
 from eval.options import (
     bad_parameter,
     check_config_names,
@@ -349,14 +347,16 @@ def run_navigation(
     table.rows = [{k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in r.items()}
                   for r in summary]
     table.write()
+    diffs = paired_differences(rows)  # the study's differences on the same episodes: out/paired.json
+    atomic_write(out / "paired.json", json.dumps([{k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+                                                   for k, v in d.items()} for d in diffs], indent=1) + "\n")
     sweep_png = plot_drift_sweep(summary, out / "drift_sweep.png")
     md = ["# Closed-loop navigation", "",
           f"{len(rows)} episodes; {split} split ({_SPLIT_NOTE[split]}; episodes in `manifest.json`); seed {seed}; "
-          f"success within {settings.success_radius} m, "
+          f"success within {settings.success_radius} m with the goal in sight, "
           f"timeout {settings.max_seconds:.0f} s, "
           f"collisions {'counted' if settings.allow_contacts else 'end the episode'}.",
-          "", "## Table I (SR and SPL in %, bootstrap 95 % intervals)", "", table_one(summary), "",
-          "## All metrics", "", metrics_table(summary), ""]
+          "", *report_tables(summary, diffs, markdown=True)]
     if sweep_png is not None:
         md += [f"Drift sweep: `{sweep_png.name}`", ""]
     atomic_write(out / "table.md", "\n".join(md))
@@ -473,9 +473,7 @@ def navigate_command(
     run_split = m.split if m is not None else split
     if rows and all(is_failed(r) for r in rows):
         report_failures(rows, label, "episodes")  # exits 1
-    typer.echo(table_one(summary))
-    typer.echo("")
-    typer.echo(metrics_table(summary))
+    typer.echo("\n".join(report_tables(summary, paired_differences(rows))))
     typer.echo(f"\n{len(rows)} episodes ({run_split} split); results: {out / 'results.json'}, {out / 'table.md'}, "
                f"episodes: {out / 'episodes'}, manifest: {out / 'manifest.json'}, paths: {out / 'paths'} "
                f"({time.perf_counter() - t0:.0f} s)")

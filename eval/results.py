@@ -22,14 +22,16 @@ from logogeo.config import ConfigError
 __all__ = ["RESULTS_SCHEMA", "FAILED", "ResultsFileError", "ResultsTable", "failure_row", "is_failed",
            "markdown_table"]
 
-RESULTS_SCHEMA = 2
+RESULTS_SCHEMA = 3
 """Version of the result rows, part of every resume key (the ``schema`` field of a row).
 
 Bump it whenever a figure of an unchanged job would change: a metric's definition (ATE alignment,
 RPE segments, SPL, the success or stuck rule), a default that a job does not name in its key (a
 localizer's or planner's config default, a closed-loop or reader default), or the meaning of a
 row field. Rows of an older schema are then rerun, never reported beside new ones.
-History: 1 (no ``schema`` field: keys without the dataset digest and the run options), 2.
+History: 1 (no ``schema`` field: keys without the dataset digest and the run options), 2,
+3 (navigate: success needs the goal in sight, any-angle SPL, PE and goal error at the final step, the
+planner's own pose in end-to-end rows).
 """
 
 FAILED = "failed"

@@ -199,6 +199,8 @@ class BasePlanner(abc.ABC):
     Config: ClassVar[type[PlannerConfig]] = PlannerConfig
     uses_localizer: ClassVar[bool] = True
     """False for an end-to-end planner that ignores the localizer's estimate (it runs beside none)."""
+    estimates_pose: ClassVar[bool] = False
+    """True for a planner that keeps its own pose estimate (:meth:`pose_estimate`, e.g. logoplanner's odometry)."""
 
     def __init__(self, config: PlannerConfig | dict[str, Any] | None = None, **overrides: Any) -> None:
         self.config = make_config(self.Config, config, overrides, owner=self.name)
@@ -240,6 +242,11 @@ class BasePlanner(abc.ABC):
 
     def _reset(self) -> None:  # pragma: no cover - trivial
         pass
+
+    def pose_estimate(self) -> SE2 | None:
+        """The planner's own estimate of ``T_start_base`` (planar, start chassis frame) after the last
+        :meth:`plan`, or None for a planner that keeps none (it plans with the localizer's estimate)."""
+        return None
 
     def _observe(self, frame: RGBDFrame, estimate: Estimate) -> None:
         """Take in a frame without planning (e.g. a map update while the goal is reached)."""

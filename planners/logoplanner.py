@@ -141,6 +141,7 @@ class LoGoPlanner(LearnedPlanner):
 
     name = "logoplanner"
     uses_localizer = False
+    estimates_pose = True
     variant = "logoplanner"
     Config = LoGoConfig
 
@@ -173,6 +174,10 @@ class LoGoPlanner(LearnedPlanner):
     @pose.setter
     def pose(self, value: np.ndarray) -> None:
         self._odometry.pose = np.asarray(value, dtype=np.float64).reshape(3)
+
+    def pose_estimate(self) -> SE2 | None:
+        """The chained chassis pose :attr:`pose` as an SE2 ``T_start_base`` (None before the first frame)."""
+        return SE2.from_xytheta(self.pose) if self.steps else None
 
     def plan(self, frame: Any, estimate: Any = None) -> Plan:
         """Plan from the frame alone (``estimate`` is ignored: no external localizer)."""

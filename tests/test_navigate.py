@@ -35,7 +35,7 @@ def test_parse_localizer():
 def test_bootstrap_and_summary():
     lo, hi = nav.bootstrap_ci([1.0] * 10)
     assert lo == hi == 1.0
-    lo, hi = nav.bootstrap_ci([0.0, 1.0] * 10)
+    lo, hi = nav.bootstrap_ci([0.0, 1.0] * 10)  # scipy.stats.bootstrap (BCa)
     assert 0.2 < lo < 0.5 < hi < 0.8
     assert all(math.isnan(x) for x in nav.bootstrap_ci([]))
     rows = [_row(pair=0), _row(pair=1, success=False), _row(family="commercial"), _row(localizer="kiss-icp")]
@@ -44,6 +44,7 @@ def test_bootstrap_and_summary():
     assert keys == {("astar", "oracle", "home"), ("astar", "oracle", "commercial"), ("astar", "kiss-icp", "home")}
     home = next(r for r in summ if r["family"] == "home" and r["localizer"] == "oracle")
     assert home["episodes"] == 2 and home["sr"] == 0.5 and home["spl"] == pytest.approx(0.45)
+    assert (home["sr_lo"], home["sr_hi"]) == pytest.approx((0.0126, 0.9874), abs=1e-4)  # exact, not bootstrap
     for k in ("planner", "localizer", "family", "episodes", "sr", "spl", "ne_m", "pe_m", "collisions", "ms_per_step"):
         assert k in home
     table = nav.table_one(summ)
@@ -122,7 +123,10 @@ def test_one_episode_end_to_end_and_resume(tmp_path):
         assert r["outcome"] in ("success", "timeout", "stuck", "collision")
         assert r["steps"] >= 1 and r["ms_per_step"] > 0
         assert r["geodesic_m"] >= 4.0 - 1e-6
-        assert r["geodesic_m"] - 1.0 - 0.1 <= r["shortest_m"] <= r["geodesic_m"]  # into the 1 m disc
+        # any-angle into the 1 m success region: at most the 8-connected grid path (inflated 0.30 m, not the
+        # collision check's 0.25 m), at least the straight line minus the radius
+        assert r["euclidean_m"] - 1.0 - 1e-6 <= r["shortest_m"] <= r["geodesic_m"]
+        assert r["pose_source"] == f"localizer:{r['localizer']}"
     drifted = next(r for r in rows if r["localizer"] == "drifted@5")
     assert drifted["drift_pct"] == 5.0
     out = json.loads((tmp_path / "results.json").read_text())
@@ -171,8 +175,9 @@ def test_astar_oracle_reaches_home_goals():
         runner.close()
     assert sum(r["success"] for r in rows) >= 1
     for r in rows:
-        if r["success"]:
-            assert 0.5 < r["spl"] <= 1.0 and r["ne_m"] <= 1.0
+        if r["success"]:  # SPL's shortest path is a lower bound: no robot path is shorter (2.5 cm tolerance)
+            assert 0.5 < r["spl"] < 1.0 and r["ne_m"] <= 1.0
+            assert r["path_length_m"] >= r["shortest_m"] - 0.025
 
 
 def test_end_to_end_planner_runs_once_beside_no_localizer(tmp_path):
@@ -193,6 +198,7 @@ def test_end_to_end_planner_runs_once_beside_no_localizer(tmp_path):
         ("astar", "drifted@0"), ("astar", "drifted@5"), ("logoplanner", nav.NO_LOCALIZER)]
     assert "none (end to end)" in nav.table_one(summ)
     logo = next(r for r in rows if r["planner"] == "logoplanner")
+    assert logo["pose_source"] == "planner" and logo["final_pose_error_m"] is not None  # its own odometry
     assert logo["weights"] == f"logoplanner:{planners.weights_digest('logoplanner')}"  # part of the resume key
     assert next(r for r in rows if r["planner"] == "astar")["weights"] is None
     assert nav._weights_of("diffusion", "implicit", {}).startswith("diffusion:") and "|implicit:" in \
