@@ -88,7 +88,7 @@ def parse_spec(spec: str) -> tuple[str, dict[str, Any]]:
 
 def downscale(frame: Any, factor: int, camera: Any) -> Any:
     """A frame ``factor`` times smaller: block-mean colour, depth sampled at block centres."""
-    from logogeo.io import RGBDFrame
+    import dataclasses
 
     if factor == 1:
         return frame
@@ -97,7 +97,7 @@ def downscale(frame: Any, factor: int, camera: Any) -> Any:
     rgb = frame.rgb[: H * factor, : W * factor].reshape(H, factor, W, factor, 3).mean(axis=(1, 3))
     o = factor // 2
     depth = np.ascontiguousarray(frame.depth[o::factor, o::factor][:H, :W])
-    return RGBDFrame(frame.timestamp, np.round(rgb).astype(np.uint8), depth, camera, frame.T_world_cam, frame.index)
+    return dataclasses.replace(frame, rgb=np.round(rgb).astype(np.uint8), depth=depth, camera=camera)
 
 
 def run(spec: str, seq: Any, n: int, factor: int, mount: Any, estimate_mount: bool) -> dict[str, Any]:
@@ -107,14 +107,11 @@ def run(spec: str, seq: Any, n: int, factor: int, mount: Any, estimate_mount: bo
     loc = localizers.create(name, **cfg)
     cam = seq.camera if factor == 1 else seq.camera.resized(seq.camera.width // factor, seq.camera.height // factor)
     loc.reset(cam, mount)
-    meta = getattr(seq, "meta", None) or {}
-    if hasattr(loc, "set_odometry") and meta.get("odometry") is not None and mount is not None:
-        loc.set_odometry(meta["odometry"])  # recorded (noisy) wheel odometry of the simulator
     secs, cpu, est, gt, lost = [], [], [], [], 0
     for i in range(n):
         f = downscale(seq[i], factor, cam)
         c0 = time.process_time()
-        e = loc.update(f)
+        e = localizers.feed(loc, f)  # ground truth reaches only the oracle, as in the studies
         cpu.append(time.process_time() - c0)
         secs.append(e.seconds)
         est.append(e.T_world_cam)

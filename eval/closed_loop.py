@@ -281,7 +281,7 @@ class EpisodeRunner:
         return {
             **job.fields(), "status": "ok", "scene_seed": int(scene.seed),
             "layout": scene.layout,
-            "drift_pct": drift, "mount": tr.mount if self.planner(job.planner).uses_localizer else "estimated",
+            "drift_pct": drift, "mount": tr.mount if job.localizer != NO_LOCALIZER else "estimated",
             "mount_height_m": mount.height, "mount_pitch_deg": math.degrees(mount.pitch),
             "geodesic_m": float(ep.geodesic), "euclidean_m": float(np.hypot(*(ep.start[:2] - goal_w))),
             "outcome": tr.outcome, "success": success,

@@ -254,8 +254,9 @@ def episode_record(spec: EpisodeSpec, scene: Any, ep: Any, mount: Any) -> dict[s
 def manifest_dict(*, split: str, seed: int, settings: dict[str, Any], records: Sequence[dict[str, Any]],
                   planners: Sequence[str], localizers: Sequence[str], configs: dict[str, Any]) -> dict[str, Any]:
     """The content of ``manifest.json``: the schema version (:data:`eval.results.RESULTS_SCHEMA`), the
-    split, the closed-loop settings (:class:`eval.closed_loop.NavSettings` as a dict; ``noise`` is the
-    sensor), the episodes (:func:`episode_record`) and, for information, the methods of the run."""
+    split, the closed-loop settings (:class:`eval.closed_loop.NavSettings` as a dict), the sensor profile
+    (its name and every knob's value, :class:`logogeo.sim.sensor.SensorProfile`), the episodes
+    (:func:`episode_record`) and, for information, the methods of the run."""
     from eval.results import RESULTS_SCHEMA
 
     return {"format": MANIFEST_FORMAT, "schema": RESULTS_SCHEMA, "split": check_split(split), "seed": int(seed),
@@ -263,9 +264,26 @@ def manifest_dict(*, split: str, seed: int, settings: dict[str, Any], records: S
                             "val": f"scene_seed(seed + {VAL_SEED_OFFSET}, scene) | {VAL_SCENE_SEED_BIT}"},
             "units": "metres and radians; start [x, y, theta] and goal [x, y] in the world (ground plane), "
                      "goal_start in the start chassis frame (x forward, y left); mount pitch is down",
-            "settings": settings, "sensor": {"noise": bool(settings.get("noise", False))},
+            "settings": settings, "sensor": _sensor_record(settings.get("sensor", "kinect-v1")),
             "planners": list(planners), "localizers": list(localizers), "configs": configs,
             "episodes": list(records)}
+
+
+def _sensor_record(name: str) -> dict[str, Any]:
+    """The sensor profile of a run, by name and knob by knob, so that it can be rebuilt outside the library."""
+    import dataclasses
+
+    from logogeo.sim.sensor import get_profile
+
+    return {"name": name, "profile": _plain(dataclasses.asdict(get_profile(name)))}
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return value.item() if hasattr(value, "item") else value
 
 
 @dataclass(frozen=True)

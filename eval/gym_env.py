@@ -16,7 +16,7 @@ rules, so a policy trained here is judged like the benchmark's planners:
   ``np_random`` and builds the episode of that :class:`~eval.episodes.EpisodeSpec` with
   :func:`eval.episodes.make_episode` (the benchmark's held-out scenes, seeded mount and start/goal);
   ``reset(options={"episode": EpisodeSpec(...)})`` runs a given episode. The world is the runner's
-  (:meth:`EpisodeRunner.world_for`: same camera, same optional sensor noise, seeded with
+  (:meth:`EpisodeRunner.world_for`: same camera, same sensor profile, seeded with
   :func:`eval.episodes.episode_seed`).
 - **observation** (``spaces.Dict``): ``"rgb"`` ``(H, W, 3)`` uint8; ``"depth"`` ``(H, W)`` float32 metres,
   0 = invalid; ``"intrinsics"`` ``(4,)`` float32 ``(fx, fy, cx, cy)`` in pixels; ``"goal"`` ``(2,)`` float32, the
@@ -90,9 +90,10 @@ class NavEnv(gymnasium.Env):
         run_seed: the benchmark's run seed (``--seed``) of the drawn episodes' specs.
         split: the scene split of the drawn specs, passed to :class:`EpisodeSpec` when given (None: its
             default, the benchmark's held-out test scenes).
-        settings: the closed-loop settings (success radius, timeout, stuck rule, noise, image size); the
+        settings: the closed-loop settings (success radius, timeout, stuck rule, sensor, image size); the
             benchmark's defaults.
-        width, height, max_seconds, noise: shortcuts that override those fields of ``settings``.
+        width, height, max_seconds, sensor: shortcuts that override those fields of ``settings``
+            (``sensor``: a profile name of :data:`logogeo.sim.sensor.PROFILES`, e.g. "clean").
         reward_distance: ``"geodesic"`` or ``"euclidean"`` (progress term of the reward).
         progress_scale, step_penalty, success_bonus, collision_penalty: reward shaping.
         render_mode: None or ``"rgb_array"`` (:meth:`render` returns the last RGB frame).
@@ -103,13 +104,13 @@ class NavEnv(gymnasium.Env):
     def __init__(self, families: Sequence[str] = DEFAULT_FAMILIES, scenes: int = 3, pairs: int = 2,
                  run_seed: int = 0, settings: NavSettings | None = None, *, split: str | None = None,
                  width: int | None = None, height: int | None = None, max_seconds: float | None = None,
-                 noise: bool | None = None,
+                 sensor: str | None = None,
                  reward_distance: str = "geodesic", progress_scale: float = 1.0, step_penalty: float = 0.01,
                  success_bonus: float = 10.0, collision_penalty: float = 10.0,
                  render_mode: str | None = None) -> None:
         s = settings if settings is not None else NavSettings()
         over = {k: v for k, v in (("width", width), ("height", height), ("max_seconds", max_seconds),
-                                  ("noise", noise)) if v is not None}
+                                  ("sensor", sensor)) if v is not None}
         self.settings = dataclasses.replace(s, **over) if over else s
         self.families = tuple(families)
         for f in self.families:

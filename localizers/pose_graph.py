@@ -146,7 +146,6 @@ class PoseGraphLocalizer(TrackingLocalizer):
         self._gtsam = gtsam
         c = self.config
         self._fe.reset(self.camera, self.mount)
-        self._odometry: Any = None
         params = gtsam.ISAM2Params()
         params.setRelinearizeThreshold(c.relinearize_threshold)
         params.relinearizeSkip = 1
@@ -189,12 +188,6 @@ class PoseGraphLocalizer(TrackingLocalizer):
         return X @ rigid_inverse(self._T_cam_x())
 
     # ------------------------------------------------------------------ front-end
-    def set_odometry(self, increments: Any) -> None:
-        """Hand recorded wheel odometry to a front-end that takes it (dead reckoning)."""
-        self._odometry = increments
-        if hasattr(self._fe, "set_odometry"):
-            self._fe.set_odometry(increments)
-
     def _front_end(self, frame: Any) -> np.ndarray:
         """The front-end's camera pose in its odom frame (its first camera frame)."""
         self._fed = frame
@@ -292,8 +285,6 @@ class PoseGraphLocalizer(TrackingLocalizer):
         if self._fe.mount is not self.mount:  # the mount was just estimated: restart the front-end
             self._fe.reset(self.camera, self.mount)
             self._fe.mount_estimated = self.mount_estimated  # estimated, not given: no planar rule
-            if self._odometry is not None and hasattr(self._fe, "set_odometry"):
-                self._fe.set_odometry(self._odometry)
         C = self._front_end(frame)
         self._add_keyframe(C, depth)
 

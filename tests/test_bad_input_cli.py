@@ -60,7 +60,7 @@ def test_drift_resume_with_other_max_frames_reruns(capsys, seq, tmp_path) -> Non
     code, text, _ = _cli(capsys, "drift", "-d", seq, "-l", "oracle", "-o", out, "--no-plots", "--max-frames", "5")
     assert code == 0
     assert sorted(r["frames"] for r in _rows(out)) == [5, 12]
-    assert "| straight | oracle | 5 |" in text and "| straight | oracle | 12 |" not in text
+    assert "| straight | oracle | given | 5 |" in text and "| straight | oracle | given | 12 |" not in text
 
 
 def test_drift_resume_other_dataset_with_the_same_folder_name_reruns(capsys, tmp_path) -> None:
@@ -71,7 +71,7 @@ def test_drift_resume_other_dataset_with_the_same_folder_name_reruns(capsys, tmp
     out = tmp_path / "o"
     assert _cli(capsys, "drift", "-d", a, "-l", "oracle", "-o", out, "--no-plots")[0] == 0
     code, text, _ = _cli(capsys, "drift", "-d", b, "-l", "oracle", "-o", out, "--no-plots")
-    assert code == 0 and "| straight | oracle | 8 |" in text
+    assert code == 0 and "| straight | oracle | given | 8 |" in text
     assert sorted((r["sequence_path"], r["frames"]) for r in _rows(out)) == [(str(a.resolve()), 12),
                                                                              (str(b.resolve()), 8)]
 
@@ -83,7 +83,7 @@ def test_drift_rows_of_an_older_key_scheme_are_rerun(capsys, seq, tmp_path) -> N
            "ate_rmse_m": 9.0}
     (out / "results.json").write_text(json.dumps([old]))
     code, text, _ = _cli(capsys, "drift", "-d", seq, "-l", "oracle", "-o", out, "--no-plots")
-    assert code == 0 and "9.0000" not in text and "| straight | oracle | 12 |" in text
+    assert code == 0 and "9.0000" not in text and "| straight | oracle | given | 12 |" in text
 
 
 def test_drift_bad_frames_mode_is_part_of_the_key(capsys, seq, tmp_path) -> None:

@@ -480,10 +480,12 @@ def test_pose_graph_closes_loop_and_beats_front_end(loop_frames: list) -> None:
 @needs_pg
 def test_pose_graph_rejects_wrong_loops(loop_frames: list) -> None:
     """With verification that nothing can pass, no loop factor is added and it equals the front-end."""
-    fe = run(localizers.create("dead-reckoning", estimate_mount=False, **LOOP_DR), loop_frames[:140], None)
+    fe = run(localizers.create("dead-reckoning", estimate_mount=False, **LOOP_DR), loop_frames[:140], MOUNT)
     pg = localizers.create("pose-graph", front_end="dead-reckoning", front_end_config=LOOP_DR,
                            loop_min_fitness=1.01, planar_prior=False, estimate_mount=False)
-    ests = run(pg, loop_frames[:140], None)
+    ests = run(pg, loop_frames[:140], MOUNT)
+    # the front end tracks (dead reckoning needs the mount), so loops were there to be proposed and rejected
+    assert all(e.ok for e in fe[1:]) and all(e.ok for e in ests[1:])
     assert pg.loops == []
     np.testing.assert_allclose(ests[-1].T_world_cam.as_matrix(), fe[-1].T_world_cam.as_matrix(), atol=1e-6)
 

@@ -235,7 +235,8 @@ def test_navigate_manifest_rerun_gives_identical_rows(tmp_path):
     assert res.exit_code == 0, res.output
     man = json.loads((a / "manifest.json").read_text())
     assert man["schema"] == RESULTS_SCHEMA and man["split"] == "test" and man["settings"]["max_seconds"] == 2.0
-    assert man["sensor"] == {"noise": False} and man["planners"] == ["astar"] and man["localizers"] == ["oracle"]
+    assert man["sensor"]["name"] == "kinect-v1" and man["sensor"]["profile"]
+    assert man["planners"] == ["astar"] and man["localizers"] == ["oracle"]
     (ep,) = man["episodes"]
     assert (ep["family"], ep["scene"], ep["pair"], ep["seed"]) == ("home", 0, 0, 0)
     assert ep["scene_seed"] == nav.heldout_scene_seed(0, 0)
@@ -252,7 +253,7 @@ def test_navigate_manifest_rerun_gives_identical_rows(tmp_path):
                                    "--split", "test", "--no-gif", "-o", str(b)])
     assert res.exit_code == 0, res.output
     for opts, what in ((["--scenes", "2"], "--scenes"), (["--max-seconds", "5"], "max_seconds"),
-                       (["--split", "val"], "--split"), (["--noise"], "noise")):
+                       (["--split", "val"], "--split"), (["--sensor", "clean"], "sensor")):
         res = CliRunner().invoke(app, ["navigate", "--manifest", str(a / "manifest.json"), *opts, "-o",
                                        str(tmp_path / "c")])
         assert res.exit_code == 2 and what in _plain(res.output) and "manifest" in res.output, (opts, res.output)
