@@ -118,3 +118,22 @@ def report_failures(rows: Sequence[dict[str, Any]], label: Callable[[dict[str, A
         raise typer.Exit(1)
     if failed:
         typer.echo(f"{len(failed)} of {len(rows)} {what} failed (rerun them with --retry-failed)", err=True)
+
+
+def call_command(command: Callable[..., Any], **given: Any) -> Any:
+    """Call a typer command function from Python with ``given`` arguments and every other parameter
+    at its command-line default (a typer ``Option``/``Argument`` default is its ``.default``), so a
+    command that runs another one (``demo`` runs ``drift``) never passes a stale argument list."""
+    import inspect
+
+    kwargs: dict[str, Any] = {}
+    for name, p in inspect.signature(command).parameters.items():
+        if name in given:
+            kwargs[name] = given[name]
+        elif p.default is not inspect.Parameter.empty:
+            d = p.default
+            kwargs[name] = d.default if isinstance(d, (typer.models.OptionInfo, typer.models.ArgumentInfo)) else d
+    unknown = set(given) - set(kwargs)
+    if unknown:
+        raise TypeError(f"{command.__name__} has no parameter(s) {sorted(unknown)}")
+    return command(**kwargs)

@@ -109,7 +109,6 @@ def demo(
     """The main job: the drift study on the embedded default (every classical localizer on the
     seeded home, commercial and loop sequences), with its table, files and plots."""
     from eval.drift import DEFAULT_LOCALIZERS, drift_command
+    from eval.options import call_command
 
-    drift_command(dataset=[], localizers_=",".join(DEFAULT_LOCALIZERS), out=out, engine="local",
-                  workers=1, address=None, max_frames=None, cache=None, no_plots=False,
-                  config=None, bad_frames="raise", retry_failed=False)
+    call_command(drift_command, dataset=[], localizers_=",".join(DEFAULT_LOCALIZERS), out=out)

@@ -225,3 +225,27 @@ def test_cli_lists_every_command_and_forwards_train_planner_help() -> None:
         assert name in top.output
     sub = runner.invoke(app, ["train", "planner", "--help"])
     assert sub.exit_code == 0 and "--variant" in sub.output
+
+
+def test_demo_runs_drift_with_every_option_at_its_default(monkeypatch, tmp_path) -> None:
+    """`logogeo demo` calls the drift command from Python: every parameter it does not set must reach
+    drift at its command-line default, never as a typer OptionInfo (a new drift option once broke demo)."""
+    import functools
+
+    import typer
+
+    import eval.drift
+    from eval.walkthrough import demo
+
+    real = eval.drift.drift_command
+    seen: dict = {}
+
+    def fake(**kwargs):
+        seen.update(kwargs)
+
+    functools.update_wrapper(fake, real)
+    monkeypatch.setattr(eval.drift, "drift_command", fake)
+    demo(out=tmp_path / "o")
+    assert seen["out"] == tmp_path / "o" and seen["dataset"] == []
+    assert not [k for k, v in seen.items() if isinstance(v, (typer.models.OptionInfo, typer.models.ArgumentInfo))]
+    assert seen["mount"] == "given" and seen["sensor"] == "kinect-v1"
