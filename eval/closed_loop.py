@@ -43,7 +43,7 @@ from eval.nav_metrics import judge, shortest_to_region, spl, succeeded
 from logogeo.lie.matrix import xytheta_act, xytheta_act_inverse
 from logogeo.sim.geodesic import sight_grid
 
-__all__ = ["NavSettings", "EpisodeRunner"]
+__all__ = ["NavSettings", "EpisodeRunner", "Episode", "WorldSlot"]
 
 
 @dataclass(frozen=True)
@@ -125,8 +125,148 @@ def _mean(values: list[float]) -> float | None:
     return float(np.mean(values)) if values else None
 
 
+class WorldSlot:
+    """One world at a time: the (scene, world) of a spec, reused while consecutive episodes share the scene."""
+
+    def __init__(self, settings: NavSettings) -> None:
+        self.settings = settings
+        self.key: tuple[str, int, int, str] | None = None
+        self.scene: Any = None
+        self.world: Any = None
+
+    def close(self) -> None:
+        """Free the renderer."""
+        if self.world is not None:
+            self.world.close()
+        self.world = None
+        self.key = None
+
+    def world_for(self, spec: EpisodeSpec) -> tuple[Any, Any]:
+        from logogeo.camera import PinholeCamera
+        from logogeo.sim import World, make_scene
+
+        key = (spec.family, spec.scene, spec.seed, spec.split)
+        if key != self.key:
+            self.close()
+            self.scene = make_scene(spec.family, split_scene_seed(spec.split, spec.seed, spec.scene))
+            s = self.settings
+            cam = PinholeCamera.from_fov(s.width, s.height, math.radians(58.0))
+            self.world = World(self.scene, camera=cam, sensor=s.sensor)
+            self.key = key
+        return self.scene, self.world
+
+
+class Episode:
+    """One episode in progress: its world, localizer, planner and trace, stepped by :meth:`sense` and :meth:`act`.
+
+    The one-at-a-time loop (:meth:`EpisodeRunner.run`) and the lockstep one (:class:`eval.batched.BatchedRunner`)
+    both drive episodes through these calls; only who calls ``planner.plan`` differs (the batched runner
+    plans the learned planners of all its episodes in one forward).
+    """
+
+    def __init__(self, job: NavJob, slot: WorldSlot, planner: Any, settings: NavSettings,
+                 configs: dict[str, dict[str, Any]], controller: PurePursuit) -> None:
+        import localizers
+
+        spec = job.episode
+        self.job, self.settings, self.planner, self.controller = job, settings, planner, controller
+        scene, world = slot.world_for(spec)
+        self.scene, ep, mount = make_episode(spec, scene, world)
+        self.world, self.ep, self.mount = world, ep, mount
+        world.set_mount(mount)
+        world.rng = np.random.default_rng(episode_seed(spec))
+        world.odometry_rng = np.random.default_rng([episode_seed(spec), 1])  # the wheel odometry's own stream
+        name, loc_cfg, self.drift = parse_localizer(job.localizer)
+        loc = localizers.create(name, **{**configs.get(name, {}), **loc_cfg})
+        if hasattr(loc.config, "seed"):
+            loc.config.seed = episode_seed(spec)
+        self.loc = loc
+        world.reset(ep.start)
+        given = mount if settings.mount == "given" else None  # "estimated": from the floor
+        loc.reset(world.camera, given)
+        planner.reset(world.camera, given, ep.to_start_frame(ep.goal))
+        self.t_start = time.perf_counter()
+        self.goal_w = np.asarray(ep.goal, float)
+        self.trace = tr = _Trace(poses=[world.pose])
+        self.sight = sight_grid(self.scene)
+        self.max_steps = int(round(settings.max_seconds * world.limits.rate))
+        # an end-to-end planner that estimates its own pose fills the pose columns with it (not the oracle's)
+        self.own = job.localizer == NO_LOCALIZER and bool(getattr(planner, "estimates_pose", False))
+        tr.pose_source = "planner" if self.own else f"localizer:{job.localizer}"
+        self.k = 0
+        self.done = False
+        if succeeded(tr.poses[0], self.goal_w, settings.success_radius, self.sight):
+            tr.outcome, self.done = "success", True
+        elif self.max_steps <= 0:
+            self.done = True
+        self._t0 = 0.0
+        self._images: tuple[np.ndarray, np.ndarray] | None = None
+
+    def sense(self) -> tuple[Any, Any]:
+        """Render this step's frame and localize: ``(frame, estimate)`` for the planner."""
+        from localizers.base import feed
+        from logogeo.io import RGBDFrame
+
+        world, tr = self.world, self.trace
+        self._t0 = time.perf_counter()
+        rgb, depth = world.render()
+        # no ground truth on the frame: feed tells it to a privileged localizer (oracle, drifted) only
+        frame = RGBDFrame(timestamp=self.k * (1.0 / world.limits.rate), rgb=rgb, depth=depth, camera=world.camera,
+                          index=self.k, odometry=world.odometry)
+        est = feed(self.loc, frame, truth=world.T_world_cam)
+        tr.mount = "none" if est.mount is None else "estimated" if est.mount_estimated else "given"
+        tr.lost += 0 if self.own else int(not est.ok)  # LOST, or any status that is not a confident estimate
+        tr.loc_ms.append(est.seconds * 1e3)
+        self._images = (rgb, depth)
+        return frame, est
+
+    def act(self, plan: Any, est: Any, shared_s: float = 0.0) -> bool:
+        """Record the plan, drive it (pure pursuit), step the world and judge; True when the episode ended.
+        ``shared_s``: this episode's share of a batched plan, added to the loop time."""
+        tr, world, goal_w, k = self.trace, self.world, self.goal_w, self.k
+        pose = tr.poses[-1]
+        tr.plan_ms.append(plan.seconds * 1e3)
+        tr.statuses[plan.status] = tr.statuses.get(plan.status, 0) + 1
+        end_w = xytheta_act(pose, plan.end)  # where the plan ends, placed with the true pose
+        tr.pe.append(float(np.hypot(*(end_w - goal_w))))
+        ok_goal = bool(np.isfinite(plan.goal).all())
+        tr.pe_est.append(float(np.hypot(*(plan.end - plan.goal))) if ok_goal else math.nan)
+        true_goal = xytheta_act_inverse(pose, goal_w)  # the true goal in the true current chassis frame
+        tr.goal_err.append(float(np.hypot(*(plan.goal - true_goal))) if ok_goal else math.nan)
+        planar = self.planner.pose_estimate() if self.own else est.planar
+        tr.lost += int(self.own and planar is None)
+        # the estimate is in the start chassis frame; a step without one repeats nothing (NaN)
+        tr.est_xy.append(xytheta_act(self.ep.start, np.asarray(planar.xytheta)[:2]) if planar is not None
+                         else np.full(2, np.nan))
+        v, w = self.controller.command(plan.waypoints)
+        hit = world.step(v, w)
+        tr.loop_ms.append((time.perf_counter() - self._t0 + shared_s) * 1e3)
+        if self.job.record and k % 3 == 0 and len(tr.frames) < 200:
+            rgb, depth = self._images
+            tr.frames.append({"rgb": rgb, "depth": depth, "pose": pose.copy(),
+                              "plan": xytheta_act(pose, plan.waypoints[:, :2]), "status": plan.status})
+        self._images = None
+        tr.poses.append(world.pose)
+        tr.contacts += int(hit)
+        self.k = k + 1
+        outcome = judge(tr.poses, hit, goal_w, k + 1, self.max_steps, self.settings, self.sight)
+        if outcome is not None:
+            tr.outcome, self.done = outcome, True
+        return self.done
+
+    def row(self, out: Path | None = None) -> dict[str, Any]:
+        """The episode row (and, with ``out``, its trajectory, plot and GIF)."""
+        row = _row(self.job, self.scene, self.ep, self.mount, self.drift, self.trace, self.settings,
+                   1.0 / self.world.limits.rate)
+        row["wall_s"] = time.perf_counter() - self.t_start
+        if out is not None:
+            _write(out, self.job, self.scene, self.ep, self.trace, row)
+        return row
+
+
 class EpisodeRunner:
-    """Runs episodes; holds the planners (made once, e.g. loading checkpoints once) and the current world.
+    """Runs episodes one at a time; holds the planners (made once, e.g. loading checkpoints once) and the
+    current world.
 
     Args:
         planner_names: the planners to hold (made with :func:`planners.create`).
@@ -144,31 +284,15 @@ class EpisodeRunner:
         self.planners = {n: planners.create(n, **self.configs.get(n, {})) for n in planner_names}
         self.out = Path(out) if out is not None else None
         self.controller = PurePursuit(settings.controller)
-        self._scene_key: tuple[str, int, int, str] | None = None
-        self._scene: Any = None
-        self._world: Any = None
+        self._slot = WorldSlot(settings)
 
     def close(self) -> None:
         """Free the renderer."""
-        if self._world is not None:
-            self._world.close()
-        self._world = None
-        self._scene_key = None
+        self._slot.close()
 
     def world_for(self, spec: EpisodeSpec) -> tuple[Any, Any]:
         """The (scene, world) of a spec, reused while consecutive jobs share the scene."""
-        from logogeo.camera import PinholeCamera
-        from logogeo.sim import World, make_scene
-
-        key = (spec.family, spec.scene, spec.seed, spec.split)
-        if key != self._scene_key:
-            self.close()
-            self._scene = make_scene(spec.family, split_scene_seed(spec.split, spec.seed, spec.scene))
-            s = self.settings
-            cam = PinholeCamera.from_fov(s.width, s.height, math.radians(58.0))
-            self._world = World(self._scene, camera=cam, sensor=s.sensor)
-            self._scene_key = key
-        return self._scene, self._world
+        return self._slot.world_for(spec)
 
     def planner(self, name: str) -> Any:
         """The held planner ``name`` (made on first use when not among ``planner_names``)."""
@@ -178,143 +302,74 @@ class EpisodeRunner:
             self.planners[name] = planners.create(name, **self.configs.get(name, {}))
         return self.planners[name]
 
+    def start(self, job: NavJob) -> Episode:
+        """Set up one job's episode in this runner's world with its held planner."""
+        return Episode(job, self._slot, self.planner(job.planner), self.settings, self.configs, self.controller)
+
     def run(self, job: NavJob) -> dict[str, Any]:
         """Run one job; returns its episode row (and writes its plot and, for ``record``, the GIF)."""
-        import localizers
+        e = self.start(job)
+        while not e.done:
+            frame, est = e.sense()
+            e.act(e.planner.plan(frame, est), est)
+        return e.row(self.out)
 
-        spec = job.episode
-        scene, world = self.world_for(spec)
-        scene, ep, mount = make_episode(spec, scene, world)
-        world.set_mount(mount)
-        world.rng = np.random.default_rng(episode_seed(spec))
-        world.odometry_rng = np.random.default_rng([episode_seed(spec), 1])  # the wheel odometry's own stream
-        name, loc_cfg, drift = parse_localizer(job.localizer)
-        loc = localizers.create(name, **{**self.configs.get(name, {}), **loc_cfg})
-        if hasattr(loc.config, "seed"):
-            loc.config.seed = episode_seed(spec)
-        planner = self.planner(job.planner)
-        world.reset(ep.start)
-        given = mount if self.settings.mount == "given" else None  # "estimated": from the floor
-        loc.reset(world.camera, given)
-        planner.reset(world.camera, given, ep.to_start_frame(ep.goal))
-        t_start = time.perf_counter()
-        trace = self._loop(job, world, ep, loc, planner)
-        row = self._row(job, scene, ep, mount, drift, trace)
-        row["wall_s"] = time.perf_counter() - t_start
-        if self.out is not None:
-            self._write(job, scene, ep, trace, row)
-        return row
 
-    def _loop(self, job: NavJob, world: Any, ep: Any, loc: Any, planner: Any) -> _Trace:
-        """Step the loop until success, collision, stuck or timeout."""
-        from localizers.base import feed
-        from logogeo.io import RGBDFrame
+def _row(job: NavJob, scene: Any, ep: Any, mount: Any, drift: float | None, tr: _Trace, settings: NavSettings,
+         dt: float) -> dict[str, Any]:
+    """The episode row (``wall_s`` is added by :meth:`Episode.row`). ``mount``: what the localizer used ("given",
+    "estimated" from the floor, "none"); an end-to-end planner reads no mount (its backbone predicts the
+    camera pose): "estimated"."""
+    goal_w = np.asarray(ep.goal, float)
+    P = np.array(tr.poses)
+    length = float(np.linalg.norm(np.diff(P[:, :2], axis=0), axis=1).sum())
+    success = tr.outcome == "success"
+    shortest = shortest_to_region(scene, ep, settings.success_radius)
+    final_err = drift_pct = None
+    have = [i for i, e in enumerate(tr.est_xy) if np.isfinite(e).all()]
+    if have:  # the last step with an estimate: its error and that error per metre driven so far
+        i = have[-1]
+        final_err = float(np.hypot(*(tr.est_xy[i] - P[i, :2])))
+        driven = float(np.linalg.norm(np.diff(P[:i + 1, :2], axis=0), axis=1).sum())
+        drift_pct = 100.0 * final_err / driven if driven > 0 else None
+    last = lambda v: float(v[-1]) if v and math.isfinite(v[-1]) else None  # noqa: E731  (the final step)
+    return {
+        **job.fields(), "status": "ok", "scene_seed": int(scene.seed),
+        "layout": scene.layout,
+        "drift_pct": drift, "mount": tr.mount if job.localizer != NO_LOCALIZER else "estimated",
+        "mount_height_m": mount.height, "mount_pitch_deg": math.degrees(mount.pitch),
+        "geodesic_m": float(ep.geodesic), "euclidean_m": float(np.hypot(*(ep.start[:2] - goal_w))),
+        "outcome": tr.outcome, "success": success,
+        "shortest_m": shortest, "spl": spl(success, shortest, length),
+        "ne_m": float(np.hypot(*(P[-1, :2] - goal_w))),
+        "pe_m": last(tr.pe), "pe_est_m": last(tr.pe_est), "goal_err_m": last(tr.goal_err),
+        "goal_err_mean_m": float(np.nanmean(tr.goal_err)) if np.isfinite(tr.goal_err).any() else None,
+        "path_length_m": length, "steps": len(tr.poses) - 1, "sim_seconds": (len(tr.poses) - 1) * dt,
+        "collisions": tr.contacts, "ms_per_step": _mean(tr.plan_ms),
+        "loc_ms_per_step": _mean(tr.loc_ms),
+        "loop_ms_per_step": _mean(tr.loop_ms),
+        "lost_frames": tr.lost, "final_pose_error_m": final_err, "pose_drift_pct": drift_pct,
+        "pose_source": tr.pose_source,
+        "no_path_steps": tr.statuses.get("no_path", 0),
+    }
 
-        s = self.settings
-        cam = world.camera
-        dt = 1.0 / world.limits.rate
-        goal_w = np.asarray(ep.goal, float)
-        tr = _Trace(poses=[world.pose])
-        sight = sight_grid(self._scene)
-        max_steps = int(round(s.max_seconds * world.limits.rate))
-        # an end-to-end planner that estimates its own pose fills the pose columns with it (not the oracle's)
-        own = job.localizer == NO_LOCALIZER and bool(getattr(planner, "estimates_pose", False))
-        tr.pose_source = "planner" if own else f"localizer:{job.localizer}"
-        if succeeded(tr.poses[0], goal_w, s.success_radius, sight):
-            tr.outcome = "success"
-        for k in range(max_steps if tr.outcome != "success" else 0):
-            pose = tr.poses[-1]
-            t0 = time.perf_counter()
-            rgb, depth = world.render()
-            # no ground truth on the frame: feed tells it to a privileged localizer (oracle, drifted) only
-            frame = RGBDFrame(timestamp=k * dt, rgb=rgb, depth=depth, camera=cam, index=k, odometry=world.odometry)
-            est = feed(loc, frame, truth=world.T_world_cam)
-            tr.mount = "none" if est.mount is None else "estimated" if est.mount_estimated else "given"
-            tr.lost += 0 if own else int(not est.ok)  # LOST, or any status that is not a confident estimate
-            tr.loc_ms.append(est.seconds * 1e3)
-            plan = planner.plan(frame, est)
-            tr.plan_ms.append(plan.seconds * 1e3)
-            tr.statuses[plan.status] = tr.statuses.get(plan.status, 0) + 1
-            end_w = xytheta_act(pose, plan.end)  # where the plan ends, placed with the true pose
-            tr.pe.append(float(np.hypot(*(end_w - goal_w))))
-            ok_goal = bool(np.isfinite(plan.goal).all())
-            tr.pe_est.append(float(np.hypot(*(plan.end - plan.goal))) if ok_goal else math.nan)
-            true_goal = xytheta_act_inverse(pose, goal_w)  # the true goal in the true current chassis frame
-            tr.goal_err.append(float(np.hypot(*(plan.goal - true_goal))) if ok_goal else math.nan)
-            planar = planner.pose_estimate() if own else est.planar
-            tr.lost += int(own and planar is None)
-            # the estimate is in the start chassis frame; a step without one repeats nothing (NaN)
-            tr.est_xy.append(xytheta_act(ep.start, np.asarray(planar.xytheta)[:2]) if planar is not None
-                             else np.full(2, np.nan))
-            v, w = self.controller.command(plan.waypoints)
-            hit = world.step(v, w)
-            tr.loop_ms.append((time.perf_counter() - t0) * 1e3)
-            if job.record and k % 3 == 0 and len(tr.frames) < 200:
-                tr.frames.append({"rgb": rgb, "depth": depth, "pose": pose.copy(),
-                                  "plan": xytheta_act(pose, plan.waypoints[:, :2]), "status": plan.status})
-            tr.poses.append(world.pose)
-            tr.contacts += int(hit)
-            outcome = judge(tr.poses, hit, goal_w, k + 1, max_steps, s, sight)
-            if outcome is not None:
-                tr.outcome = outcome
-                break
-        return tr
 
-    def _row(self, job: NavJob, scene: Any, ep: Any, mount: Any, drift: float | None, tr: _Trace) -> dict[str, Any]:
-        """The episode row (``wall_s`` is added by :meth:`run`). ``mount``: what the localizer used ("given",
-        "estimated" from the floor, "none"); an end-to-end planner reads no mount (its backbone predicts the
-        camera pose): "estimated"."""
-        goal_w = np.asarray(ep.goal, float)
-        dt = 1.0 / self._world.limits.rate
-        P = np.array(tr.poses)
-        length = float(np.linalg.norm(np.diff(P[:, :2], axis=0), axis=1).sum())
-        success = tr.outcome == "success"
-        shortest = shortest_to_region(scene, ep, self.settings.success_radius)
-        final_err = drift_pct = None
-        have = [i for i, e in enumerate(tr.est_xy) if np.isfinite(e).all()]
-        if have:  # the last step with an estimate: its error and that error per metre driven so far
-            i = have[-1]
-            final_err = float(np.hypot(*(tr.est_xy[i] - P[i, :2])))
-            driven = float(np.linalg.norm(np.diff(P[:i + 1, :2], axis=0), axis=1).sum())
-            drift_pct = 100.0 * final_err / driven if driven > 0 else None
-        last = lambda v: float(v[-1]) if v and math.isfinite(v[-1]) else None  # noqa: E731  (the final step)
-        return {
-            **job.fields(), "status": "ok", "scene_seed": int(scene.seed),
-            "layout": scene.layout,
-            "drift_pct": drift, "mount": tr.mount if job.localizer != NO_LOCALIZER else "estimated",
-            "mount_height_m": mount.height, "mount_pitch_deg": math.degrees(mount.pitch),
-            "geodesic_m": float(ep.geodesic), "euclidean_m": float(np.hypot(*(ep.start[:2] - goal_w))),
-            "outcome": tr.outcome, "success": success,
-            "shortest_m": shortest, "spl": spl(success, shortest, length),
-            "ne_m": float(np.hypot(*(P[-1, :2] - goal_w))),
-            "pe_m": last(tr.pe), "pe_est_m": last(tr.pe_est), "goal_err_m": last(tr.goal_err),
-            "goal_err_mean_m": float(np.nanmean(tr.goal_err)) if np.isfinite(tr.goal_err).any() else None,
-            "path_length_m": length, "steps": len(tr.poses) - 1, "sim_seconds": (len(tr.poses) - 1) * dt,
-            "collisions": tr.contacts, "ms_per_step": _mean(tr.plan_ms),
-            "loc_ms_per_step": _mean(tr.loc_ms),
-            "loop_ms_per_step": _mean(tr.loop_ms),
-            "lost_frames": tr.lost, "final_pose_error_m": final_err, "pose_drift_pct": drift_pct,
-            "pose_source": tr.pose_source,
-            "no_path_steps": tr.statuses.get("no_path", 0),
-        }
+def _write(out: Path, job: NavJob, scene: Any, ep: Any, tr: _Trace, row: dict[str, Any]) -> None:
+    """The episode's trajectory, its plot and (for a ``record`` job) the GIF; a plot never loses an episode."""
+    from eval.plots import plot_episode, write_gif
 
-    def _write(self, job: NavJob, scene: Any, ep: Any, tr: _Trace, row: dict[str, Any]) -> None:
-        """The episode's trajectory, its plot and (for a ``record`` job) the GIF; a plot never loses an episode."""
-        from eval.plots import plot_episode, write_gif
-
-        assert self.out is not None
-        spec = job.episode
-        P = np.array(tr.poses)
-        xy_est = np.array(tr.est_xy).reshape(-1, 2)
-        xy_est = xy_est[np.isfinite(xy_est).all(axis=1)]
-        try:
-            _save_trajectory(self.out / "trajectories" / f"{job.stem}.npz", P, xy_est, ep)
-            plot_episode(scene, ep, P, xy_est, self.out / "paths" / f"{job.stem}.png", row)
-            if job.record and tr.frames:
-                write_gif(scene, ep, tr.frames, self.out / "episode.gif", title=f"{job.planner} / {job.localizer} / "
-                          f"{spec.family} s{spec.scene} p{spec.pair}: {tr.outcome}")
-        except Exception as exc:
-            row["plot_error"] = f"{type(exc).__name__}: {exc}"
+    spec = job.episode
+    P = np.array(tr.poses)
+    xy_est = np.array(tr.est_xy).reshape(-1, 2)
+    xy_est = xy_est[np.isfinite(xy_est).all(axis=1)]
+    try:
+        _save_trajectory(out / "trajectories" / f"{job.stem}.npz", P, xy_est, ep)
+        plot_episode(scene, ep, P, xy_est, out / "paths" / f"{job.stem}.png", row)
+        if job.record and tr.frames:
+            write_gif(scene, ep, tr.frames, out / "episode.gif", title=f"{job.planner} / {job.localizer} / "
+                      f"{spec.family} s{spec.scene} p{spec.pair}: {tr.outcome}")
+    except Exception as exc:
+        row["plot_error"] = f"{type(exc).__name__}: {exc}"
 
 
 def _save_trajectory(path: Path, poses: np.ndarray, est_xy: np.ndarray, ep: Any) -> None:

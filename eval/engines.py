@@ -10,6 +10,12 @@ Per-worker state (a planner loaded once, a renderer): ``initializer(*initargs)``
 worker (in this process, in each spawned process, in each Ray actor) and its return value is
 passed to ``fn(state, job)``; a state with a ``close()`` method is closed when an in-process run
 ends. Without an initializer ``fn(job)`` is called, and Ray runs one task per job.
+
+Batched (``batched=True``, with an initializer): ``fn(state, jobs)`` takes a list of jobs and yields
+``(job, result, exception)`` for each (e.g. :func:`eval.batched.run_batched`, which steps many episodes in
+lockstep). In this process it gets all the jobs and its results stream as they come; a pool worker or a
+Ray actor gets shares of about ``len(jobs) / (2 workers)`` jobs (dealt round-robin, so that each share
+has the grid's mix) and its results arrive when its share is done.
 """
 
 from __future__ import annotations
@@ -69,6 +75,7 @@ def run_jobs(
     desc: str = "jobs",
     unit: str = "job",
     progress: bool = True,
+    batched: bool = False,
 ) -> list[tuple[J, BaseException]]:
     """Run every job; returns the ``(job, exception)`` of the jobs that failed.
 
@@ -89,6 +96,7 @@ def run_jobs(
             itself, after its summary, passes False).
         label: names a job in the failure report.
         desc, unit, progress: the progress bar (tqdm).
+        batched: ``fn(state, jobs)`` runs a list of jobs (see the module docstring); needs an initializer.
 
     Each failure is printed to stderr (``failed: <label>: <Type>: <message>``) after the bar
     closes (unless ``report=False``); a failed job gives no result, only ``on_failure``.
@@ -98,7 +106,20 @@ def run_jobs(
 
     check_engine(engine)
     jobs = list(jobs)
-    if engine == "ray":
+    if batched:
+        if initializer is None:
+            raise ValueError("batched=True needs an initializer (the per-worker runner)")
+        k = max(1, min(len(jobs), 2 * max(1, workers))) if (engine == "ray" or workers > 1) else 1
+        chunks = [jobs[i::k] for i in range(k)] if jobs else []
+        if engine == "ray":
+            results = _unchunk(_ray(functools.partial(_run_chunk, fn), chunks, workers, address, initializer,
+                                    initargs))
+        elif workers <= 1:
+            results = _in_process_batched(fn, jobs, initializer, initargs)
+        else:
+            results = _unchunk(_process_pool(functools.partial(_run_chunk, fn), chunks, workers, initializer,
+                                             initargs))
+    elif engine == "ray":
         results = _ray(fn, jobs, workers, address, initializer, initargs)
     elif workers <= 1:
         results = _in_process(fn, jobs, initializer, initargs)
@@ -147,6 +168,31 @@ def _in_process(fn: Callable[..., Any], jobs: list[Any], initializer: Callable[.
     finally:
         if hasattr(state, "close"):
             state.close()
+
+
+def _in_process_batched(fn: Callable[..., Any], jobs: list[Any], initializer: Callable[..., Any],
+                        initargs: tuple[Any, ...]) -> Outcome:
+    state = initializer(*initargs)
+    try:
+        yield from fn(state, jobs)
+    finally:
+        if hasattr(state, "close"):
+            state.close()
+
+
+def _run_chunk(fn: Callable[..., Any], state: Any, jobs: list[Any]) -> list[tuple[Any, Any, Any]]:
+    """A share of a batched run in a worker: ``fn(state, jobs)`` to the end (exceptions travel as values)."""
+    return list(fn(state, jobs))
+
+
+def _unchunk(results: Outcome) -> Outcome:
+    """The per-job outcomes of the per-share ones (a share that raised fails each of its jobs)."""
+    for chunk, out, exc in results:
+        if exc is not None:
+            for j in chunk:
+                yield j, None, exc
+        else:
+            yield from out
 
 
 _STATE: Any = None  # the per-process state of a pool worker

@@ -58,8 +58,9 @@ from typing import Any
 
 import typer
 
+from eval.batched import DEFAULT_BATCH, run_episodes
 from eval.closed_loop import EpisodeRunner, NavSettings
-from eval.engines import check_engine, pending, run_jobs
+from eval.engines import check_engine, pending
 from eval.episodes import (
     DEFAULT_FAMILIES,
     DEFAULT_SPLIT,
@@ -245,6 +246,7 @@ def run_navigation(
     fresh: bool = False,
     progress: bool = True,
     retry_failed: bool = False,
+    batch: int = DEFAULT_BATCH,
 ) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     """Run planners × localizers × episodes (resuming from ``out/episodes``); returns ``(episodes, summary)`` rows.
 
@@ -257,7 +259,9 @@ def run_navigation(
     episodes this code generates must be the manifest's (same scene seeds, starts, goals, mounts).
     A job that fails leaves a failure row
     (``status`` and ``outcome`` "failed", not a success, SPL 0) that counts against its method; a
-    rerun retries it only with ``retry_failed``. Raises :class:`~logogeo.config.ConfigError`, before
+    rerun retries it only with ``retry_failed``. ``batch``: episodes stepped in lockstep per worker
+    (:class:`eval.batched.BatchedRunner`; 1: one at a time, :class:`~eval.closed_loop.EpisodeRunner`).
+    Raises :class:`~logogeo.config.ConfigError`, before
     running anything, for empty or unknown names, options of an unused name or an unknown key, a
     non-positive count, a bad split, a bad engine, an ``out`` that cannot be written or holds episodes
     of other settings, a corrupt results file, a manifest that conflicts or does not match.
@@ -281,7 +285,7 @@ def run_navigation(
     seed, split = (0 if seed is None else seed), check_split(DEFAULT_SPLIT if split is None else split)
     if not planner_names or not families:
         raise ConfigError("need at least one planner and one scene family")
-    for what, n in (("--scenes", scenes), ("--pairs", pairs), ("--workers", workers)):
+    for what, n in (("--scenes", scenes), ("--pairs", pairs), ("--workers", workers), ("--batch", batch)):
         if int(n) < 1:
             raise ConfigError(f"{what} must be >= 1, got {n}")
     if int(seed) < 0:
@@ -337,10 +341,8 @@ def run_navigation(
                       "drift_pct": parse_localizer(job.localizer)[2]})
         seen["n"] += 1
 
-    run_jobs(EpisodeRunner.run, jobs, engine=engine, workers=workers, address=address,
-             initializer=EpisodeRunner, initargs=(list(planner_names), settings, configs, out),
-             on_result=on_result, on_failure=on_failure, report=False, label=lambda j: str(j.key),
-             desc="navigate", unit="ep", progress=progress)
+    run_episodes(jobs, list(planner_names), settings, configs, out, batch=batch, engine=engine, workers=workers,
+                 address=address, on_result=on_result, on_failure=on_failure, progress=progress)
     rows = [r for r in episodes.rows if episodes.key_of(r) in wanted]
     summary = [{**r, "split": split} for r in summarize(rows)]
     table = ResultsTable(out, key=SUMMARY_KEY)
@@ -383,6 +385,8 @@ def navigate_command(
     engine: str = typer.Option("local", help="local (in this process, or a process pool with --workers) or ray "
                                "(one actor per worker, planners loaded once per actor)."),
     workers: int = typer.Option(1, min=1, help="Parallel workers (processes for local, actors for ray)."),
+    batch: int = typer.Option(DEFAULT_BATCH, "--batch", min=1, help="Episodes stepped in lockstep per worker (the "
+                              "learned planners plan them in one forward); 1: one episode at a time."),
     address: str = typer.Option(None, help="Ray cluster address for --engine ray (default: a local instance)."),
     drift_sweep: str = typer.Option("", "--drift-sweep", help="Comma-separated drift strengths in % per metre "
                                     "(e.g. 0,1,2,5,10): adds the 'drifted' localizer at each and plots SR "
@@ -468,7 +472,7 @@ def navigate_command(
                                        seed=None if m else seed, split=None if m else split, settings=settings,
                                        manifest=m, configs=load_name_configs(config), engine=engine,
                                        workers=workers, address=address, gif=gif, fresh=fresh,
-                                       retry_failed=retry_failed)
+                                       retry_failed=retry_failed, batch=batch)
     label = lambda r: f"{r['planner']}/{r['localizer']}/{r['family']} s{r['scene']} p{r['pair']}"  # noqa: E731
     run_split = m.split if m is not None else split
     if rows and all(is_failed(r) for r in rows):

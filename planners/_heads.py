@@ -119,8 +119,10 @@ class Block(nn.Module):
         if self.cross and memory is not None:
             q = self.q(self.n2(x))
             k, v = self.kv(self.nm(memory)).chunk(2, dim=-1)
-            if k.shape[0] != B:  # one memory shared by all samples
+            if k.shape[0] == 1 and B != 1:  # one memory shared by all samples
                 k, v = k.expand(B, -1, -1), v.expand(B, -1, -1)
+            elif k.shape[0] != B:  # one memory per episode, shared by its B / M consecutive samples
+                k, v = k.repeat_interleave(B // k.shape[0], 0), v.repeat_interleave(B // k.shape[0], 0)
             a = F.scaled_dot_product_attention(self._split(q), self._split(k), self._split(v))
             x = x + self.o2(a.transpose(1, 2).reshape(B, T, C))
         return x + self.mlp(self.n3(x))
@@ -255,11 +257,37 @@ class PlanningHead(nn.Module):
     @torch.no_grad()
     def sample(self, context: torch.Tensor, n: int, steps: int | None = None,
                generator: torch.Generator | None = None) -> torch.Tensor:
-        """``n`` plans for one context ``(1, L, C)`` by DDIM (eta 0) with the clean sample clipped;
-        returns normalised actions ``(n, T, 3)``."""
+        """``n`` plans for one context ``(1, L, C)`` (or one plan per context of ``(n, L, C)``) by DDIM (eta 0)
+        with the clean sample clipped; returns normalised actions ``(n, T, 3)``."""
+        x = torch.randn((n, self.cfg.horizon, 3), generator=generator).to(context.device)
+        return self._ddim(x, context, steps)
+
+    @torch.no_grad()
+    def sample_batch(self, context: torch.Tensor, n: int, steps: int | None = None,
+                     generators: list[torch.Generator] | None = None) -> torch.Tensor:
+        """``n`` plans for each of ``B`` contexts ``(B, L, C)`` (a batch of episodes) in one DDIM run of
+        ``B * n`` rows; returns ``(B * n, T, 3)``, context ``b``'s plans at rows ``b * n .. (b + 1) * n``.
+
+        ``generators``: one per context. Each episode's initial noise is drawn from its own generator exactly
+        as :meth:`sample` draws it, so an episode's draws do not depend on which episodes share its batch;
+        each row then attends to its own episode's context. The batched matrix products may round
+        differently from a one-context call (another blocking of the same sums), so batched plans agree
+        with one-episode plans to float32 rounding, not necessarily bit for bit (``bench/navigate.py``
+        counts the episodes whose rows differ).
+        """
+        B, T = context.shape[0], self.cfg.horizon
+        if generators is not None and len(generators) != B:
+            raise ValueError(f"{len(generators)} generators for {B} contexts")
+        gens = generators if generators is not None else [None] * B
+        x = torch.cat([torch.randn((n, T, 3), generator=g) for g in gens]).to(context.device)
+        return self._ddim(x, context, steps)
+
+    def _ddim(self, x: torch.Tensor, context: torch.Tensor, steps: int | None) -> torch.Tensor:
+        """Deterministic DDIM from the initial noise ``x (R, T, 3)``; ``context`` has 1, R or R / n rows
+        (one per group of consecutive rows)."""
         cfg = self.cfg
         ab = self.schedule.alpha_bar.to(context.device)
-        x = torch.randn((n, cfg.horizon, 3), generator=generator).to(context.device)
+        n = x.shape[0]
         levels = self.schedule.ddim_levels(steps or cfg.sample_steps)
         for i, k in enumerate(levels):
             kk = torch.full((n,), k, dtype=torch.long, device=context.device)
@@ -276,5 +304,8 @@ class PlanningHead(nn.Module):
 
     @torch.no_grad()
     def score(self, context: torch.Tensor, a_norm: torch.Tensor) -> torch.Tensor:
-        """Critic probabilities ``(n,)`` of normalised plans ``(n, T, 3)`` for one context."""
-        return torch.sigmoid(self.critic(a_norm, context.expand(a_norm.shape[0], -1, -1)))
+        """Critic probabilities ``(n,)`` of normalised plans ``(n, T, 3)`` for one context ``(1, L, C)``, or for
+        ``B`` contexts ``(B, L, C)`` with each context's plans in consecutive rows (as :meth:`sample` gives them)."""
+        if context.shape[0] == 1:
+            context = context.expand(a_norm.shape[0], -1, -1)
+        return torch.sigmoid(self.critic(a_norm, context))

@@ -39,7 +39,7 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -67,7 +67,7 @@ __all__ = [
     "HeadConfig", "CosineSchedule", "Block", "QueryFuser", "Denoiser", "Critic", "PlanningHead",
     "actions_to_poses", "poses_to_actions", "rotated_negatives", "clearance_label", "LearnedConfig",
     "LearnedPlanner", "save_checkpoint", "load_checkpoint", "read_metadata", "FORMAT", "CHECKPOINTS",
-    "goal_token_features", "pose_token_features",
+    "goal_token_features", "pose_token_features", "Pending", "sample_pending",
 ]
 
 FORMAT = "logogeo-planner/1"
@@ -232,11 +232,17 @@ class LearnedPlanner(BasePlanner):
         raise NotImplementedError
 
     def _select(self, context: torch.Tensor, goal: np.ndarray, info: dict[str, Any]) -> Plan:
+        """Sample, score and rank the candidates of one context ``(1, L, C)`` (with this episode's generator)."""
         c: LearnedConfig = self.config  # type: ignore[assignment]
         head: PlanningHead = self.model.head  # type: ignore[attr-defined]
-        hc = head.cfg
         a = head.sample(context, c.samples, c.sample_steps or None, generator=self._gen)
-        scores = head.score(context, a).numpy().astype(np.float64)
+        return self._rank(a, head.score(context, a), goal, info)
+
+    def _rank(self, a: torch.Tensor, scores_t: torch.Tensor, goal: np.ndarray, info: dict[str, Any]) -> Plan:
+        """The plan from sampled normalised actions ``(n, T, 3)`` and their critic scores ``(n,)``."""
+        c: LearnedConfig = self.config  # type: ignore[assignment]
+        hc = self.model.head.cfg  # type: ignore[attr-defined]
+        scores = scores_t.numpy().astype(np.float64)
         acts = a.numpy().astype(np.float64) * np.asarray(hc.action_scale)
         poses = actions_to_poses(acts)  # (n, T+1, 3)
         d0 = float(np.hypot(*goal))
@@ -267,6 +273,128 @@ class LearnedPlanner(BasePlanner):
             if ctx is None:
                 return self._turn_in_place(goal, np.zeros((0, 0, 3)), np.zeros(0), {"reason": "no context"})
             return self._select(ctx, goal, info)
+
+    # ---------------------------------------------------------------- batched planning (eval.batched)
+    def plan_one(self, frame: Any, estimate: Any) -> Plan:
+        """:meth:`plan_begin`, this episode's own sampling and :meth:`plan_end`: the one-episode plan."""
+        import time
+
+        t0 = time.perf_counter()
+        p = self.plan_begin(frame, estimate)
+        if isinstance(p, Pending):
+            c: LearnedConfig = self.config  # type: ignore[assignment]
+            head: PlanningHead = self.model.head  # type: ignore[attr-defined]
+            with torch.inference_mode():
+                a = head.sample(p.context, c.samples, c.sample_steps or None, generator=self._gen)
+                p = self.plan_end(p, a, head.score(p.context, a))
+        p.seconds = time.perf_counter() - t0
+        return p
+
+    def plan_begin(self, frame: Any, estimate: Any) -> Plan | Pending:
+        """The first half of :meth:`plan` for a batch: everything up to the planning context. Returns the
+        finished Plan when no sampling is needed (no pose, goal reached, no context), else a :class:`Pending`
+        that :func:`plan_batch` samples with the other episodes' contexts and :meth:`plan_end` finishes."""
+        import time
+
+        from planners.base import goal_in_current_frame
+
+        if self.camera is None:
+            raise RuntimeError(f"{type(self).__name__}.plan() called before reset(camera, mount, goal_start)")
+        t0 = time.perf_counter()
+        self.steps += 1
+        goal = goal_in_current_frame(estimate, self.goal_start)
+        if goal is None:
+            p = Plan(np.zeros((1, 3)), status=PlanStatus.NO_POSE, info={"reason": "estimate has no planar pose"})
+        elif float(np.hypot(*goal)) <= self.config.goal_tolerance:
+            p = Plan(np.zeros((1, 3)), goal=goal, status=PlanStatus.REACHED, cost=0.0)
+            self._observe(frame, estimate)
+        else:
+            with torch.inference_mode():
+                ctx = self._context(frame, estimate, goal)
+            if ctx is not None:
+                return Pending(self, ctx, goal, {}, time.perf_counter() - t0)
+            p = self._turn_in_place(goal, np.zeros((0, 0, 3)), np.zeros(0), {"reason": "no context"})
+            p.goal = goal
+        p.seconds = time.perf_counter() - t0
+        return p
+
+    def plan_end(self, pending: Pending, actions: torch.Tensor, scores: torch.Tensor) -> Plan:
+        """The second half: rank this episode's sampled ``actions (n, T, 3)`` by their ``scores (n,)``."""
+        import time
+
+        t0 = time.perf_counter()
+        p = self._rank(actions, scores, pending.goal, pending.info)
+        p.goal = pending.goal
+        p.seconds = pending.seconds + time.perf_counter() - t0
+        return p
+
+    @staticmethod
+    def plan_batch(planners: Sequence[LearnedPlanner], frames: Sequence[Any],
+                   estimates: Sequence[Any]) -> list[Plan | BaseException]:
+        """:meth:`plan` of many episodes (each planner instance holds one episode's state) with one batched
+        sampling and critic forward per model: see :func:`sample_pending`. An episode that raises gets its
+        exception in its place (the others go on); each plan's ``seconds`` is its own work plus its share
+        of the batched forward."""
+        out: list[Plan | BaseException | Pending] = []
+        for p, f, e in zip(planners, frames, estimates):
+            try:
+                out.append(p.plan_begin(f, e))
+            except Exception as exc:
+                out.append(exc)
+        pend = [i for i, r in enumerate(out) if isinstance(r, Pending)]
+        by_model: dict[int, list[int]] = {}
+        for i in pend:
+            by_model.setdefault(id(planners[i].model.head), []).append(i)  # type: ignore[attr-defined]
+        for idx in by_model.values():
+            try:
+                done = sample_pending([out[i] for i in idx])  # type: ignore[misc]
+            except Exception as exc:
+                done = [exc] * len(idx)
+            for i, r in zip(idx, done):
+                out[i] = r
+        return out  # type: ignore[return-value]
+
+
+@dataclass
+class Pending:
+    """A planning step waiting for its samples: the planner, its context ``(1, L, C)``, the goal in the
+    current frame, the plan's info and the seconds spent so far."""
+
+    planner: LearnedPlanner
+    context: torch.Tensor
+    goal: np.ndarray
+    info: dict[str, Any]
+    seconds: float
+
+
+def sample_pending(pending: Sequence[Pending]) -> list[Plan | BaseException]:
+    """Sample and score the candidates of many episodes that share one model in one forward of
+    ``B x samples`` rows (:meth:`PlanningHead.sample_batch` with one generator per episode: each episode's noise
+    is drawn from its own generator, as in the one-episode loop, whatever the batch holds), then finish
+    each plan. The forward's time is shared equally among the episodes."""
+    import time
+
+    t0 = time.perf_counter()
+    p0 = pending[0].planner
+    c: LearnedConfig = p0.config  # type: ignore[assignment]
+    head: PlanningHead = p0.model.head  # type: ignore[attr-defined]
+    n = c.samples
+    if any(q.planner.config.samples != n or (q.planner.config.sample_steps or 0) != (c.sample_steps or 0)
+           for q in pending):
+        raise ValueError("one batched forward needs the same samples and sample_steps for every episode")
+    ctx = torch.cat([q.context for q in pending])
+    with torch.inference_mode():
+        a = head.sample_batch(ctx, n, c.sample_steps or None, generators=[q.planner._gen for q in pending])
+        s = head.score(ctx, a)
+    share = (time.perf_counter() - t0) / len(pending)
+    out: list[Plan | BaseException] = []
+    for i, q in enumerate(pending):
+        q.seconds += share
+        try:
+            out.append(q.planner.plan_end(q, a[i * n:(i + 1) * n], s[i * n:(i + 1) * n]))
+        except Exception as exc:
+            out.append(exc)
+    return out
 
 
 def _trim_at_goal(wp: np.ndarray, goal: np.ndarray, tol: float) -> np.ndarray:

@@ -34,7 +34,14 @@ import torch
 from torch import nn
 
 from logogeo.lie import SE2
-from planners._learned import HeadConfig, LearnedConfig, LearnedPlanner, PlanningHead, goal_token_features
+from planners._learned import (
+    HeadConfig,
+    LearnedConfig,
+    LearnedPlanner,
+    Pending,
+    PlanningHead,
+    goal_token_features,
+)
 from planners.base import Plan, PlanStatus
 
 __all__ = ["LoGoConfig", "LoGoPlanner", "LoGoModel", "backbone_features", "patch_points", "move_planar"]
@@ -181,6 +188,10 @@ class LoGoPlanner(LearnedPlanner):
 
     def plan(self, frame: Any, estimate: Any = None) -> Plan:
         """Plan from the frame alone (``estimate`` is ignored: no external localizer)."""
+        return self.plan_one(frame, estimate)
+
+    def plan_begin(self, frame: Any, estimate: Any = None) -> Plan | Pending:
+        """:meth:`plan` up to the planning context (see :meth:`LearnedPlanner.plan_begin`)."""
         if self.camera is None:
             raise RuntimeError("LoGoPlanner.plan() called before reset(camera, mount, goal_start)")
         t0 = time.perf_counter()
@@ -198,10 +209,15 @@ class LoGoPlanner(LearnedPlanner):
                 pf, xyz = self._geometry_memory()
                 ctx = self.model.context(feats["pose_features"], pf, xyz,
                                          torch.from_numpy(goal_token_features(goal, hc.goal_scale))[None])
-                p = self._select(ctx, goal, {"pose": self.pose.copy()})
+            return Pending(self, ctx, goal, {"pose": self.pose.copy()}, time.perf_counter() - t0)
         p.goal = goal
         p.info.setdefault("pose", self.pose.copy())
         p.seconds = time.perf_counter() - t0
+        return p
+
+    def plan_end(self, pending: Pending, actions: torch.Tensor, scores: torch.Tensor) -> Plan:
+        p = super().plan_end(pending, actions, scores)
+        p.info.setdefault("pose", self.pose.copy())
         return p
 
     def _geometry_memory(self) -> tuple[torch.Tensor, torch.Tensor]:

@@ -303,6 +303,19 @@ def inter_frame_flow(depth: np.ndarray, K: np.ndarray, T_cur_prev: np.ndarray) -
     return np.stack([up - u, vp - v], axis=-1)
 
 
+def _grid(H: int, W: int) -> tuple[np.ndarray, np.ndarray]:
+    """The pixel grid ``(v, u)`` as float64 ``(H, W)`` arrays (cached per size; read-only)."""
+    g = _GRIDS.get((H, W))
+    if g is None:
+        v, u = np.mgrid[0:H, 0:W].astype(np.float64)
+        v.flags.writeable = u.flags.writeable = False
+        g = _GRIDS[H, W] = (v, u)
+    return g
+
+
+_GRIDS: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+
+
 def warp(img: np.ndarray, flow: np.ndarray, s: np.ndarray | float, nearest: bool = False) -> np.ndarray:
     """The image at time offset ``s`` (frames; per row when an ``(H,)`` array): ``img`` sampled at ``q + s f(q)``.
 
@@ -311,19 +324,25 @@ def warp(img: np.ndarray, flow: np.ndarray, s: np.ndarray | float, nearest: bool
     """
     H, W = img.shape[:2]
     s = np.broadcast_to(np.asarray(s, dtype=np.float64).reshape(-1, 1) if np.ndim(s) else s, (H, W))
-    v, u = np.mgrid[0:H, 0:W].astype(np.float64)
+    v, u = _grid(H, W)
     us = np.clip(u + s * flow[..., 0], 0, W - 1)
     vs = np.clip(v + s * flow[..., 1], 0, H - 1)
     if nearest:
-        return img[np.rint(vs).astype(int), np.rint(us).astype(int)]
-    u0, v0 = np.floor(us).astype(int), np.floor(vs).astype(int)
+        return img.reshape(H * W, *img.shape[2:])[np.rint(vs).astype(np.intp) * W + np.rint(us).astype(np.intp)]
+    u0, v0 = np.floor(us).astype(np.intp), np.floor(vs).astype(np.intp)
     u1, v1 = np.minimum(u0 + 1, W - 1), np.minimum(v0 + 1, H - 1)
-    a, b = us - u0, vs - v0
-    f = img.astype(np.float64)
-    if f.ndim == 3:
-        a, b = a[..., None], b[..., None]
-    out = (f[v0, u0] * (1 - a) * (1 - b) + f[v0, u1] * a * (1 - b) + f[v1, u0] * (1 - a) * b + f[v1, u1] * a * b)
-    return out
+    a, b = (us - u0).ravel(), (vs - v0).ravel()
+    a1, b1 = 1 - a, 1 - b
+    r0, r1 = (v0 * W).ravel(), (v1 * W).ravel()
+    u0, u1 = u0.ravel(), u1.ravel()
+    # channel planes (C, H*W) and flat indices: one contiguous gather per corner and channel; the same
+    # products in the same order as the textbook form f00 (1-a)(1-b) + f01 a (1-b) + f10 (1-a) b + f11 a b
+    f = img.astype(np.float64).reshape(H * W, -1).T
+    out = np.take(f, r0 + u0, axis=1) * a1 * b1
+    out += np.take(f, r0 + u1, axis=1) * a * b1
+    out += np.take(f, r1 + u0, axis=1) * a1 * b
+    out += np.take(f, r1 + u1, axis=1) * a * b
+    return out.T.reshape(img.shape)
 
 
 class SensorModel:
