@@ -213,8 +213,10 @@ def summarize(episodes: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
         for r in rs:
             outcomes[r["outcome"]] = outcomes.get(r["outcome"], 0) + 1
         sources = sorted({str(r["pose_source"]) for r in rs if r.get("pose_source")})
+        mounts = sorted({str(r["mount"]) for r in rs if r.get("mount")})
         row.update({
             "pose_source": ", ".join(sources) or None,
+            "mount": ", ".join(mounts) or None,
             "final_pose_error_m": float(np.mean(_values(rs, "final_pose_error_m"))) if _values(
                 rs, "final_pose_error_m") else None,
             "collisions": int(sum(int(r.get("collisions") or 0) for r in rs)),
@@ -290,7 +292,7 @@ def _ci(lo: Any, hi: Any, scale: float = 100.0, fmt: str = ".0f") -> str | None:
 
 COLUMNS: list[tuple[str, str, str]] = [
     ("planner", "planner", ""), ("localizer", "localizer", ""), ("pose_source", "pose from", ""),
-    ("family", "family", ""), ("episodes", "episodes", "d"), ("sr_pct", "SR (%)", ".1f"),
+    ("mount", "mount", ""), ("family", "family", ""), ("episodes", "episodes", "d"), ("sr_pct", "SR (%)", ".1f"),
     ("sr_ci", "SR 95% CI (exact)", ""), ("spl_pct", "SPL (%)", ".1f"), ("spl_ci", "SPL 95% CI", ""),
     ("ne_m", "NE (m)", ".2f"), ("ne_ci", "NE 95% CI", ""), ("pe_m", "PE (m)", ".2f"), ("pe_ci", "PE 95% CI", ""),
     ("goal_err_m", "goal err (m)", ".2f"), ("final_pose_error_m", "pose err (m)", ".2f"),
@@ -340,8 +342,10 @@ def table_one(summary: Sequence[dict[str, Any]]) -> str:
     rows = []
     for (p, loc), fams in by.items():
         drift = next(iter(fams.values())).get("drift_pct")
+        mount = next(iter(fams.values())).get("mount")
         row: dict[str, Any] = {"method": p, "oracle": "✓" if loc == "oracle" else "×",
                                "localizer": "none (end to end)" if loc == NO_LOCALIZER else loc,
+                               "mount": mount or "–",
                                "_order": (-1.0 if drift is None else float(drift), loc)}
         for fam, tag in (("home", "home"), ("commercial", "comm")):
             r = fams.get(fam)
@@ -351,6 +355,7 @@ def table_one(summary: Sequence[dict[str, Any]]) -> str:
         rows.append(row)
     rows.sort(key=lambda r: (r["method"], r["oracle"] != "✓", r.pop("_order")))
     cols = [("method", "Method", ""), ("oracle", "Oracle loc.", ""), ("localizer", "Localizer", ""),
+            ("mount", "Mount", ""),
             ("home_sr", "Home SR ↑ (%)", ""), ("home_spl", "Home SPL ↑ (%)", ""),
             ("comm_sr", "Commercial SR ↑ (%)", ""), ("comm_spl", "Commercial SPL ↑ (%)", "")]
     return markdown_table(rows, cols)
