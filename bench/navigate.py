@@ -48,13 +48,26 @@ def strip(row: dict) -> dict:
     return {k: v for k, v in row.items() if k not in TIMING}
 
 
+def timings(rows: dict, jobs: list) -> list[str]:
+    """Per cell: mean ms per step of planning, localization and the whole step (render and sensor model,
+    localizer, planner, controller, world step) over the cell's episodes, weighted by steps."""
+    out = ["| cell | steps | plan ms/step | localizer ms/step | step ms (all) |", "|---|---|---|---|---|"]
+    for cell in CELLS:
+        rs = [rows[j.key] for j in jobs if (j.planner, j.localizer) == cell and "steps" in rows[j.key]]
+        n = sum(r["steps"] for r in rs) or 1
+        mean = lambda k: sum((r[k] or 0.0) * r["steps"] for r in rs) / n  # noqa: E731
+        out.append(f"| {cell[0]} / {cell[1]} | {n} | {mean('ms_per_step'):.1f} | {mean('loc_ms_per_step'):.1f} | "
+                   f"{mean('loop_ms_per_step'):.1f} |")
+    return out
+
+
 def run_serial(jobs: list, settings) -> tuple[dict, float]:
     from eval.closed_loop import EpisodeRunner
 
     runner = EpisodeRunner(sorted({j.planner for j in jobs}), settings)
     t0 = time.perf_counter()
     try:
-        rows = {j.key: strip(runner.run(j)) for j in jobs}
+        rows = {j.key: runner.run(j) for j in jobs}
     finally:
         runner.close()
     return rows, time.perf_counter() - t0
@@ -66,7 +79,7 @@ def run_batched(jobs: list, settings, batch: int, workers: int) -> tuple[dict, f
     rows: dict = {}
 
     def on_result(job, row):
-        rows[job.key] = strip(row)
+        rows[job.key] = row
 
     def on_failure(job, exc):
         rows[job.key] = {"outcome": f"failed: {type(exc).__name__}: {exc}"}
@@ -89,8 +102,10 @@ def main(argv: list[str] | None = None) -> int:
 
     settings = NavSettings(max_seconds=a.max_seconds, sensor=a.sensor)
     jobs = jobs_of(a.per_cell)
-    serial, t_serial = run_serial(jobs, settings)
-    batched, t_batched = run_batched(jobs, settings, a.batch, a.workers)
+    serial_t, t_serial = run_serial(jobs, settings)
+    batched_t, t_batched = run_batched(jobs, settings, a.batch, a.workers)
+    serial = {k: strip(r) for k, r in serial_t.items()}
+    batched = {k: strip(r) for k, r in batched_t.items()}
     n = len(jobs)
     outcome = sum(serial[j.key]["outcome"] != batched[j.key]["outcome"] for j in jobs)
     anyfield = sum(serial[j.key] != batched[j.key] for j in jobs)
@@ -109,6 +124,12 @@ def main(argv: list[str] | None = None) -> int:
             diff = sorted(k for k in set(s) | set(b) if s.get(k) != b.get(k))
             print(f"differs: {j.planner}/{j.localizer}/{j.episode.family} p{j.episode.pair}: {s['outcome']} vs "
                   f"{b.get('outcome')} ({', '.join(diff[:6])})")
+    print()
+    print("Serial, per cell:")
+    print("\n".join(timings(serial_t, jobs)))
+    print()
+    print("Batched, per cell (a batched forward's time shared among its episodes):")
+    print("\n".join(timings(batched_t, jobs)))
     print()
     print(f"speedup {t_serial / t_batched:.2f}")
     return 0

@@ -93,10 +93,12 @@ class BatchedRunner:
 
     def run_many(self, jobs: Iterable[NavJob]) -> Iterator[tuple[NavJob, Any, BaseException | None]]:
         """Run every job, ``batch`` in lockstep; yields ``(job, row, None)`` or ``(job, None, exception)`` as
-        each episode ends (a job that raises fails alone; the others go on)."""
+        each episode ends (a job that raises fails alone; the others go on). The jobs start grouped by
+        planner (in their order otherwise), so that the learned planners' forwards are as wide as they can be."""
         from planners._learned import LearnedPlanner
 
-        todo = deque(jobs)
+        # grouped by planner (stable): a batch of one learned planner's episodes shares one forward
+        todo = deque(sorted(jobs, key=lambda j: j.planner))
         active: list[Episode | None] = [None] * self.batch
 
         def fill() -> Iterator[tuple[NavJob, Any, BaseException | None]]:

@@ -199,7 +199,7 @@ class Episode:
             tr.outcome, self.done = "success", True
         elif self.max_steps <= 0:
             self.done = True
-        self._t0 = 0.0
+        self._t0 = self._sense_s = 0.0
         self._images: tuple[np.ndarray, np.ndarray] | None = None
 
     def sense(self) -> tuple[Any, Any]:
@@ -218,11 +218,14 @@ class Episode:
         tr.lost += 0 if self.own else int(not est.ok)  # LOST, or any status that is not a confident estimate
         tr.loc_ms.append(est.seconds * 1e3)
         self._images = (rgb, depth)
+        self._sense_s = time.perf_counter() - self._t0
         return frame, est
 
-    def act(self, plan: Any, est: Any, shared_s: float = 0.0) -> bool:
+    def act(self, plan: Any, est: Any) -> bool:
         """Record the plan, drive it (pure pursuit), step the world and judge; True when the episode ended.
-        ``shared_s``: this episode's share of a batched plan, added to the loop time."""
+        The step's time (``loop_ms``) is this episode's own: :meth:`sense`, ``plan.seconds`` (with its share
+        of a batched forward) and this call up to the world step."""
+        t_act = time.perf_counter()
         tr, world, goal_w, k = self.trace, self.world, self.goal_w, self.k
         pose = tr.poses[-1]
         tr.plan_ms.append(plan.seconds * 1e3)
@@ -240,7 +243,7 @@ class Episode:
                          else np.full(2, np.nan))
         v, w = self.controller.command(plan.waypoints)
         hit = world.step(v, w)
-        tr.loop_ms.append((time.perf_counter() - self._t0 + shared_s) * 1e3)
+        tr.loop_ms.append((self._sense_s + plan.seconds + time.perf_counter() - t_act) * 1e3)
         if self.job.record and k % 3 == 0 and len(tr.frames) < 200:
             rgb, depth = self._images
             tr.frames.append({"rgb": rgb, "depth": depth, "pose": pose.copy(),

@@ -14,8 +14,9 @@ ends. Without an initializer ``fn(job)`` is called, and Ray runs one task per jo
 Batched (``batched=True``, with an initializer): ``fn(state, jobs)`` takes a list of jobs and yields
 ``(job, result, exception)`` for each (e.g. :func:`eval.batched.run_batched`, which steps many episodes in
 lockstep). In this process it gets all the jobs and its results stream as they come; a pool worker or a
-Ray actor gets shares of about ``len(jobs) / (2 workers)`` jobs (dealt round-robin, so that each share
-has the grid's mix) and its results arrive when its share is done.
+Ray actor gets one share of ``len(jobs) / workers`` jobs (dealt round-robin, so that each share has the
+grid's mix; one share per worker keeps its lockstep batches as wide as they can be) and its results
+arrive when its share is done.
 """
 
 from __future__ import annotations
@@ -109,7 +110,7 @@ def run_jobs(
     if batched:
         if initializer is None:
             raise ValueError("batched=True needs an initializer (the per-worker runner)")
-        k = max(1, min(len(jobs), 2 * max(1, workers))) if (engine == "ray" or workers > 1) else 1
+        k = max(1, min(len(jobs), workers)) if (engine == "ray" or workers > 1) else 1
         chunks = [jobs[i::k] for i in range(k)] if jobs else []
         if engine == "ray":
             results = _unchunk(_ray(functools.partial(_run_chunk, fn), chunks, workers, address, initializer,

@@ -314,3 +314,18 @@ def test_navigate_val_split_rows_key_and_table(tmp_path):
     assert (tmp_path / "episodes" / "results.json").stat().st_mtime_ns == mtime  # resumed, nothing re-run
     res = CliRunner().invoke(app, [*base, "--split", "dev"])
     assert res.exit_code == 2 and "unknown split 'dev'" in _plain(res.output)
+
+
+def test_batch_option_rows_equal_one_at_a_time(tmp_path):
+    """--batch 2 (lockstep) gives the rows of --batch 1 (timings aside); --batch 0 is a ConfigError."""
+    pytest.importorskip("mujoco")
+    timing = {"wall_s", "ms_per_step", "loc_ms_per_step", "loop_ms_per_step"}
+    kw = dict(families=["home"], scenes=1, pairs=2, settings=nav.NavSettings(max_seconds=1.0, width=64, height=48),
+              gif=False, progress=False)
+    with pytest.raises(ConfigError, match="--batch"):
+        nav.run_navigation(["astar"], ["oracle"], tmp_path / "x", batch=0, **kw)
+    one, _ = nav.run_navigation(["astar"], ["oracle"], tmp_path / "a", batch=1, **kw)
+    two, _ = nav.run_navigation(["astar"], ["oracle"], tmp_path / "b", batch=2, **kw)
+    key = lambda r: (r["scene"], r["pair"])  # noqa: E731
+    strip = lambda rows: sorted(({k: v for k, v in r.items() if k not in timing} for r in rows), key=key)  # noqa: E731
+    assert strip(one) == strip(two) and len(one) == 2

@@ -337,7 +337,7 @@ def warp(img: np.ndarray, flow: np.ndarray, s: np.ndarray | float, nearest: bool
     u0, u1 = u0.ravel(), u1.ravel()
     # channel planes (C, H*W) and flat indices: one contiguous gather per corner and channel; the same
     # products in the same order as the textbook form f00 (1-a)(1-b) + f01 a (1-b) + f10 (1-a) b + f11 a b
-    f = img.astype(np.float64).reshape(H * W, -1).T
+    f = np.ascontiguousarray(img.reshape(H * W, -1).T, dtype=np.float64)
     out = np.take(f, r0 + u0, axis=1) * a1 * b1
     out += np.take(f, r0 + u1, axis=1) * a * b1
     out += np.take(f, r1 + u0, axis=1) * a1 * b
