@@ -296,19 +296,9 @@ class LearnedPlanner(BasePlanner):
         that :func:`plan_batch` samples with the other episodes' contexts and :meth:`plan_end` finishes."""
         import time
 
-        from planners.base import goal_in_current_frame
-
-        if self.camera is None:
-            raise RuntimeError(f"{type(self).__name__}.plan() called before reset(camera, mount, goal_start)")
         t0 = time.perf_counter()
-        self.steps += 1
-        goal = goal_in_current_frame(estimate, self.goal_start)
-        if goal is None:
-            p = Plan(np.zeros((1, 3)), status=PlanStatus.NO_POSE, info={"reason": "estimate has no planar pose"})
-        elif float(np.hypot(*goal)) <= self.config.goal_tolerance:
-            p = Plan(np.zeros((1, 3)), goal=goal, status=PlanStatus.REACHED, cost=0.0)
-            self._observe(frame, estimate)
-        else:
+        goal, p = self._begin_step(frame, estimate)
+        if p is None:
             with torch.inference_mode():
                 ctx = self._context(frame, estimate, goal)
             if ctx is not None:

@@ -224,21 +224,29 @@ class BasePlanner(abc.ABC):
         """Plan from one frame and its estimate (see :class:`Planner`)."""
         import time
 
-        if self.camera is None:
-            raise RuntimeError(f"{type(self).__name__}.plan() called before reset(camera, mount, goal_start)")
         t0 = time.perf_counter()
-        self.steps += 1
-        goal = goal_in_current_frame(estimate, self.goal_start)
-        if goal is None:
-            p = Plan(np.zeros((1, 3)), status=PlanStatus.NO_POSE, info={"reason": "estimate has no planar pose"})
-        elif float(np.hypot(*goal)) <= self.config.goal_tolerance:
-            p = Plan(np.zeros((1, 3)), goal=goal, status=PlanStatus.REACHED, cost=0.0)
-            self._observe(frame, estimate)
-        else:
+        goal, p = self._begin_step(frame, estimate)
+        if p is None:
             p = self._plan(frame, estimate, goal)
             p.goal = goal
         p.seconds = time.perf_counter() - t0
         return p
+
+    def _begin_step(self, frame: RGBDFrame, estimate: Estimate) -> tuple[np.ndarray | None, Plan | None]:
+        """The start every planning step shares: the reset check, the step count, the goal in the current
+        frame, and the finished Plan when there is nothing to plan (no pose: NO_POSE; within the goal
+        tolerance: REACHED, after :meth:`_observe`). Returns ``(goal, plan or None)``."""
+        if self.camera is None:
+            raise RuntimeError(f"{type(self).__name__}.plan() called before reset(camera, mount, goal_start)")
+        self.steps += 1
+        goal = goal_in_current_frame(estimate, self.goal_start)
+        if goal is None:
+            return None, Plan(np.zeros((1, 3)), status=PlanStatus.NO_POSE,
+                              info={"reason": "estimate has no planar pose"})
+        if float(np.hypot(*goal)) <= self.config.goal_tolerance:
+            self._observe(frame, estimate)
+            return goal, Plan(np.zeros((1, 3)), goal=goal, status=PlanStatus.REACHED, cost=0.0)
+        return goal, None
 
     def _reset(self) -> None:  # pragma: no cover - trivial
         pass
