@@ -367,11 +367,12 @@ def run_navigation(
 
 def navigate_command(
     ctx: typer.Context,
-    planners_: str = typer.Option("astar", "--planners", "-p", help="Comma-separated planner names "
-                                  "(see `logogeo planners`; learned ones plug in by name)."),
-    localizers_: str = typer.Option("oracle,kiss-icp", "--localizers", "-l", help="Comma-separated localizer "
-                                    "names (see `logogeo localizers`); 'drifted@S' is the oracle with S % per metre "
-                                    "of random-walk drift."),
+    planners_: str = typer.Option("astar,diffusion,logoplanner", "--planners", "-p", help="Comma-separated "
+                                  "planner names (see `logogeo planners`; learned ones plug in by name; an "
+                                  "end-to-end one runs once, without a localizer)."),
+    localizers_: str = typer.Option("oracle,open3d-rgbd,implicit", "--localizers", "-l", help="Comma-separated "
+                                    "localizer names (see `logogeo localizers`; kiss-icp and pose-graph on "
+                                    "request); 'drifted@S' is the oracle with S % per metre of random-walk drift."),
     scenes: int = typer.Option(3, min=1, help="Held-out scenes per family."),
     pairs: int = typer.Option(2, min=1, help="Start/goal pairs (episodes) per scene."),
     families: str = typer.Option("home,commercial", help="Scene families."),
