@@ -23,7 +23,7 @@ app.add_typer(train_app, name="train")
 
 
 def _register() -> None:
-    from eval import catalog, drift, generate, navigate, train, walkthrough
+    from eval import catalog, drift, generate, navigate, train, traj_cli, walkthrough
 
     app.command("walkthrough", help=walkthrough.walkthrough.__doc__)(walkthrough.walkthrough)
     app.command("demo", help=walkthrough.demo.__doc__)(walkthrough.demo)
@@ -32,6 +32,8 @@ def _register() -> None:
     app.command("navigate", help=navigate.navigate_command.__doc__)(navigate.navigate_command)
     app.command("localizers", help=catalog.localizers_command.__doc__)(catalog.localizers_command)
     app.command("planners", help=catalog.planners_command.__doc__)(catalog.planners_command)
+    app.command("ape", help=traj_cli.ape.__doc__)(traj_cli.ape)
+    app.command("rpe", help=traj_cli.rpe.__doc__)(traj_cli.rpe)
     train_app.command("localizer", help=train.train_localizer.__doc__)(train.train_localizer)
     train_app.command("planner", help=train.train_planner.__doc__)(train.train_planner)
     train_app.command("reconstruction", help=train.reconstruction.__doc__)(train.reconstruction)
