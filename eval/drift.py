@@ -17,9 +17,16 @@ Per sequence and localizer it reports (``results.json`` / ``results.csv`` rows):
 - ``final_drift_m`` / ``final_drift_pct``: the end-point error with the first poses coinciding;
 - ``ms_per_frame`` (mean update time), ``realtime_factor`` (frame period / update time),
   ``lost_frames`` (frames whose estimate is not ``ok``: LOST, or any low-confidence status);
+- ``warning``: set where a localizer trained for one platform (the implicit one: a ground robot)
+  runs on a sequence of another (``seq.meta["platform"]``, e.g. hand-held 7-Scenes);
 - ``mount``: the mount the localizer used, ``"given"`` (the sequence's true one), ``"estimated"``
   (from the first frame's floor, or a learned model's own) or ``"none"``; ``--mount estimated``
   (``mount_mode``) hands no localizer the true mount.
+
+Each localizer's options are its class defaults, then the defaults of the sequence's platform
+(``Config.platform_defaults``: on hand-held data the classical odometries drop the floor prior and
+open3d-rgbd tracks frame to frame), then ``--config``; the run prints one line per localizer
+saying which platform defaults it applied, and the effective options are the row's ``config``.
 
 Every localizer receives the frames without ground truth (:func:`localizers.base.feed`); only the
 oracle and ``drifted`` are told the true pose. Wheel odometry comes on the frames.
@@ -49,7 +56,18 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import typer
 
-from eval.drift_job import BAD_FRAMES, MOUNT_MODES, RESUME_KEY, DriftJob, open_sequence, run_job, sequence_digest
+from eval.drift_job import (
+    BAD_FRAMES,
+    MOUNT_MODES,
+    RESUME_KEY,
+    DriftJob,
+    effective_config,
+    open_sequence,
+    platform_line,
+    platform_warning,
+    run_job,
+    sequence_digest,
+)
 from eval.engines import check_engine, pending, run_jobs
 from eval.options import (
     bad_parameter,
@@ -84,7 +102,9 @@ COLUMNS: list[tuple[str, str, str]] = [
     ("realtime_factor", "× real time", ".1f"),
     ("lost_frames", "lost", "d"),
     ("status", "status", ""),
+    ("warning", "warning", ""),  # eval.drift_job.platform_warning: a localizer off the platform it was trained for
 ]
+_METRICS = [c[0] for c in COLUMNS[4:-2]]  # averaged in the summary's mean rows
 
 
 DEFAULT_LOCALIZERS = ("oracle", "dead-reckoning", "open3d-rgbd", "kiss-icp", "pose-graph", "implicit")
@@ -180,10 +200,11 @@ def run_study(
         except FileNotFoundError as exc:
             raise ConfigError(f"{loc}: {exc}: point its 'checkpoint' option at a trained model") from None
     paths = [Path(p).resolve() for p in sequences]
-    seq_digests = []
+    seq_digests, seqs = [], []
     for p in paths:  # opening reads the lists and the ground truth only, no images
         try:
-            seq_digests.append(sequence_digest(open_sequence(p, bad_frames)))
+            seqs.append(open_sequence(p, bad_frames))
+            seq_digests.append(sequence_digest(seqs[-1]))
         except ConfigError:
             raise
         except (ValueError, OSError) as exc:
@@ -191,9 +212,21 @@ def run_study(
     out = output_folder(out)
     table = ResultsTable(out, key=RESUME_KEY)
     names = _unique_names(paths)
-    all_jobs = [DriftJob(str(p), n, loc, max_frames, tuple(sorted(configs.get(loc, {}).items())), digests[loc],
-                         d, bad_frames, mount)
-                for p, n, d in zip(paths, names, seq_digests, strict=True) for loc in localizer_names]
+    all_jobs, said = [], set()
+    for p, n, d, seq in zip(paths, names, seq_digests, seqs, strict=True):
+        platform = seq.meta.get("platform")
+        for loc in localizer_names:  # the effective options (class < platform < --config) are the job's
+            given = configs.get(loc, {})
+            options, applied = effective_config(loc, platform, given)
+            warning = platform_warning(loc, platform, seq.mount if mount == "given" else None)
+            if (loc, platform) not in said:  # once per localizer and platform
+                said.add((loc, platform))
+                typer.echo(platform_line(loc, platform, n, applied, given))
+            if warning and (loc, n, "w") not in said:
+                said.add((loc, n, "w"))
+                typer.echo(f"warning: {loc} on {n}: {warning}", err=True)
+            all_jobs.append(DriftJob(str(p), n, loc, max_frames, tuple(sorted(options.items())), digests[loc],
+                                     d, bad_frames, mount, warning))
     wanted = {j.key for j in all_jobs}
 
     def on_result(job: DriftJob, row: dict[str, Any]) -> str:
@@ -201,7 +234,7 @@ def run_study(
         return f"{job.name} {job.localizer} ATE {row['ate_rmse_m']:.3f} m"
 
     def on_failure(job: DriftJob, exc: BaseException) -> None:
-        table.add(failure_row(job.fields(), exc))
+        table.add({**failure_row(job.fields(), exc), "warning": job.warning})
 
     run_jobs(functools.partial(run_job, out=str(out)), pending(all_jobs, table.done(retry_failed), key=_key),
              engine=engine, workers=workers, address=address, on_result=on_result, on_failure=on_failure,
@@ -253,7 +286,9 @@ def summarize(rows: list[dict[str, Any]]) -> str:
                              "mount": mounts.pop() if len(mounts) == 1 else "mixed" if mounts else None,
                              "frames": int(sum(r.get("frames") or 0 for r in rs)),
                              "status": f"{failed} of {len(rs)} {FAILED}" if failed else "ok"}
-        for f, _, _ in COLUMNS[4:-1]:
+        warnings = {r.get("warning") for r in rs if r.get("warning")}
+        m["warning"] = "; ".join(sorted(warnings)) or None
+        for f in _METRICS:
             vals = [r[f] for r in rs if r.get(f) is not None]
             m[f] = (int(sum(vals)) if f == "lost_frames" else float(np.mean(vals))) if vals and not failed else None
         means.append(m)

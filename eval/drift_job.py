@@ -21,7 +21,8 @@ from logogeo.config import ConfigError
 if TYPE_CHECKING:
     from logogeo.io import RGBDSequence
 
-__all__ = ["DriftJob", "RESUME_KEY", "BAD_FRAMES", "open_sequence", "sequence_digest", "run_job"]
+__all__ = ["DriftJob", "RESUME_KEY", "BAD_FRAMES", "open_sequence", "sequence_digest", "run_job", "effective_config",
+           "platform_warning", "platform_line"]
 
 RESUME_KEY = ("schema", "sequence", "sequence_path", "sequence_digest", "max_frames", "bad_frames", "localizer",
               "config", "weights", "mount_mode")
@@ -49,6 +50,7 @@ class DriftJob:
     sequence_digest: str | None = None  # :func:`sequence_digest` of the sequence when the study was planned
     bad_frames: str = "raise"
     mount_mode: str = "given"  # MOUNT_MODES
+    warning: str | None = None  # :func:`platform_warning` (not part of the key: it follows from it)
 
     def fields(self) -> dict[str, Any]:
         """The row fields that name the job: its key (:data:`RESUME_KEY`) and nothing else."""
@@ -106,6 +108,52 @@ def sequence_digest(seq: RGBDSequence) -> str:
     if sidecar is not None and sidecar.is_file():
         h.update(sidecar.read_bytes())
     return h.hexdigest()[:16]
+
+
+def effective_config(localizer: str, platform: str | None,
+                     given: dict[str, Any] | None = None) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The options a job runs ``localizer`` with on a sequence of ``platform``: class defaults <
+    platform defaults (``Config.platform_defaults``) < ``given`` (the user's ``--config``); a dict
+    option (the pose graph's ``front_end_config``) is merged key by key. Returns the effective options
+    (what the job and its resume key hold) and the platform defaults that were applied (not overridden)."""
+    import localizers
+
+    given = dict(given or {})
+    defaults = localizers.config_class(localizer).platform_defaults(platform, given)
+    effective, applied = dict(defaults), {}
+    for k, v in defaults.items():
+        if isinstance(v, dict):
+            mine = given.get(k) if isinstance(given.get(k), dict) else {}
+            applied.update({f"{k}.{kk}": vv for kk, vv in v.items() if kk not in mine})
+        elif k not in given:
+            applied[k] = v
+    for k, v in given.items():
+        effective[k] = {**effective[k], **v} if isinstance(v, dict) and isinstance(effective.get(k), dict) else v
+    return effective, applied
+
+
+def platform_line(localizer: str, platform: str | None, sequence: str, applied: dict[str, Any],
+                  given: dict[str, Any] | None = None) -> str:
+    """The line ``logogeo drift`` prints once per localizer and platform: which defaults it applied."""
+    where = f"{platform or 'unknown-platform'} {sequence}"
+    if not applied:
+        return f"{localizer} on {where}: class defaults (no platform defaults)"
+    opts = ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in applied.items())
+    mine = f"; --config sets {', '.join(sorted(given))}" if given else ""
+    return f"{localizer} on {where}: {opts} (platform defaults; --config overrides{mine})"
+
+
+def platform_warning(localizer: str, platform: str | None, mount: Any) -> str | None:
+    """A warning when ``localizer`` declares the platforms it was trained for (``platforms``, e.g. the
+    implicit one's ``("ground-robot",)``) and the sequence is not of one (a sequence of unknown platform
+    with a mount counts as a ground robot's); None otherwise."""
+    import localizers
+
+    wanted = getattr(localizers.REGISTRY.resolve(localizer), "platforms", None)
+    if not wanted or platform in wanted or (platform is None and mount is not None and "ground-robot" in wanted):
+        return None
+    what = platform or "of unknown platform, without a mount"
+    return f"trained for a {' or '.join(w.replace('-', ' ') for w in wanted)}; this sequence is {what}"
 
 
 def _config_text(config: tuple[tuple[str, Any], ...]) -> str:
@@ -237,4 +285,5 @@ def run_job(job: DriftJob, out: str | os.PathLike[str]) -> dict[str, Any]:
         "lost_frames": lost,
         "mount_estimated": mount_estimated,
         "mount": used,
+        "warning": job.warning,
     }

@@ -61,25 +61,9 @@ if TYPE_CHECKING:  # pragma: no cover
     from logogeo.mount import CameraMount
 
 __all__ = [
-    "Status",
-    "Estimate",
-    "Localizer",
-    "LocalizerConfig",
-    "TrackingLocalizer",
-    "PrivilegedLocalizer",
-    "is_privileged",
-    "feed",
-    "ConfigError",
-    "RegistrationFailed",
-    "depth_consistency",
-    "REGISTRY",
-    "register",
-    "create",
-    "available",
-    "registered",
-    "config_class",
-    "make_config",
-    "weights_digest",
+    "Status", "Estimate", "Localizer", "LocalizerConfig", "TrackingLocalizer", "PrivilegedLocalizer",
+    "is_privileged", "feed", "ConfigError", "RegistrationFailed", "depth_consistency", "REGISTRY", "register",
+    "create", "available", "registered", "config_class", "make_config", "weights_digest", "NO_FLOOR_PRIOR",
 ]
 
 
@@ -176,6 +160,10 @@ def feed(localizer: Any, frame: Any, truth: SE3 | None = None) -> Estimate:
 
 
 # ---------------------------------------------------------------------------------- configs
+NO_FLOOR_PRIOR: dict[str, Any] = {"planar": False, "estimate_mount": False, "planar_with_estimated_mount": False}
+"""The hand-held platform defaults of the classical odometries: no mount estimated from the floor, no planar rule."""
+
+
 class RegistrationFailed(RuntimeError):
     """Raised by a backend inside ``_track`` when a frame cannot be registered (becomes LOST)."""
 
@@ -203,7 +191,15 @@ class LocalizerConfig:
             first frame's ground plane. Default False: a floor in view does not make the camera a
             ground robot's (a hand-held 7-Scenes camera sees one too, and the constraint then
             ruins its trajectory: ATE 0.024 -> 0.072 m on frames 0-299).
+
+    Platform defaults: :meth:`platform_defaults` gives the options a sequence's platform
+    (``seq.meta["platform"]``, "ground-robot" or "hand-held") sets, merged as class defaults <
+    platform defaults < the user's ``--config`` (``eval.drift_job.effective_config``). Here:
+    :attr:`HAND_HELD` on hand-held data, nothing otherwise; the classical odometries set
+    ``HAND_HELD = NO_FLOOR_PRIOR`` (and their own), the others keep their class defaults.
     """
+
+    HAND_HELD: ClassVar[dict[str, Any]] = {}
 
     estimate_mount: bool = True
     min_valid_fraction: float = 0.01
@@ -217,6 +213,11 @@ class LocalizerConfig:
         if not 0.0 <= self.min_valid_fraction <= 1.0:
             raise ConfigError(f"min_valid_fraction must be in [0, 1], got {self.min_valid_fraction}")
         check_min(self, 0, "max_step_translation", "max_step_rotation", strict=True)
+
+    @classmethod
+    def platform_defaults(cls, platform: str | None, given: dict[str, Any] | None = None) -> dict[str, Any]:
+        """The options ``platform`` sets (``given``: the user's options, which win over them)."""
+        return dict(cls.HAND_HELD) if platform == "hand-held" else {}
 
 
 def depth_consistency(camera: PinholeCamera, depth_src: np.ndarray, depth_tgt: np.ndarray,

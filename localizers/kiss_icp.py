@@ -17,11 +17,11 @@ This is the only module that imports kiss_icp.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
-from localizers.base import ConfigError, LocalizerConfig, RegistrationFailed, TrackingLocalizer
+from localizers.base import NO_FLOOR_PRIOR, ConfigError, LocalizerConfig, RegistrationFailed, TrackingLocalizer
 from logogeo.config import check_min
 from logogeo.lie.matrix import rigid_inverse
 
@@ -54,7 +54,12 @@ class KissICPConfig(LocalizerConfig):
             frames measured 0.71-1.0 (lowest 0.983 on 7-Scenes 0-499, 0.71 on the embedded
             commercial_s001), the 7-Scenes jump from frame 14 to frame 400 0.25 (after frames
             0-14) and 0.48 (after frame 14 alone).
+
+    Hand-held platform defaults: no floor prior (:data:`~localizers.base.NO_FLOOR_PRIOR`); the
+    options above were measured on hand-held 7-Scenes already.
     """
+
+    HAND_HELD: ClassVar[dict[str, Any]] = NO_FLOOR_PRIOR
 
     voxel_size: float = 0.05
     max_points_per_voxel: int = 5

@@ -25,11 +25,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
-from localizers.base import ConfigError, LocalizerConfig, RegistrationFailed, TrackingLocalizer, depth_consistency
+from localizers.base import (
+    NO_FLOOR_PRIOR,
+    ConfigError,
+    LocalizerConfig,
+    RegistrationFailed,
+    TrackingLocalizer,
+    depth_consistency,
+)
 from logogeo.config import check_min
 from logogeo.lie.matrix import orthonormalize, rigid_inverse, rotation_angle
 
@@ -89,7 +96,13 @@ class Open3DRGBDConfig(LocalizerConfig):
             (TBB) sum in a different order on every call with more than one thread, so the same
             run gave a different trajectory each time (ATE 0.002405 / 0.002549 / 0.002460 m on 20
             frames); with one thread a run repeats bit for bit (see docs/results.md).
+
+    Hand-held platform defaults (:meth:`~localizers.base.LocalizerConfig.platform_defaults`):
+    frame to frame (``keyframe_translation=0, keyframe_rotation=0``) and no floor prior
+    (:data:`~localizers.base.NO_FLOOR_PRIOR`).
     """
+
+    HAND_HELD: ClassVar[dict[str, Any]] = {**NO_FLOOR_PRIOR, "keyframe_translation": 0.0, "keyframe_rotation": 0.0}
 
     method: str = "hybrid"
     depth_min: float = 0.1

@@ -35,11 +35,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
 from localizers.base import (
+    NO_FLOOR_PRIOR,
     REGISTRY,
     ConfigError,
     Estimate,
@@ -84,7 +85,12 @@ class PoseGraphConfig(LocalizerConfig):
         cloud_depth_max: depth cut of the keyframe clouds, metres. 4.0.
         relinearize_threshold: iSAM2 relinearisation threshold. 0.01.
         extra_iterations: extra iSAM2 updates after a loop closure. 2.
+
+    Hand-held platform defaults: no floor prior (:data:`~localizers.base.NO_FLOOR_PRIOR`, so no
+    planar prior either) and the front-end's own platform defaults in ``front_end_config``.
     """
+
+    HAND_HELD: ClassVar[dict[str, Any]] = NO_FLOOR_PRIOR
 
     front_end: str = "open3d-rgbd"
     front_end_config: dict[str, Any] = field(default_factory=dict)
@@ -116,6 +122,21 @@ class PoseGraphConfig(LocalizerConfig):
     max_step_translation: float = 1e9  # the front-end applies its own jump checks
     max_step_rotation: float = 1e9
     planar: bool = False  # the graph has its planar prior; the front-end has its own ``planar``
+
+    @classmethod
+    def platform_defaults(cls, platform: str | None, given: dict[str, Any] | None = None) -> dict[str, Any]:
+        """This class's platform defaults, and the front-end's (for the front end ``given`` names)
+        as ``front_end_config``."""
+        given = given or {}
+        out = super().platform_defaults(platform, given)
+        try:
+            fe = REGISTRY.config_class(given.get("front_end", cls.front_end))
+        except Exception:  # an unknown front end: the config check names it
+            return out
+        fe_defaults = fe.platform_defaults(platform, given.get("front_end_config") or {})
+        if fe_defaults:
+            out["front_end_config"] = fe_defaults
+        return out
 
     def validate(self) -> None:
         super().validate()

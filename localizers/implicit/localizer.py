@@ -113,6 +113,7 @@ class ImplicitLocalizer:
 
     name = "implicit"
     Config = ImplicitConfig
+    platforms = ("ground-robot",)  # trained on a ground robot's camera: eval.drift warns on other sequences
 
     @classmethod
     def weights_file(cls, config: dict[str, Any]) -> Path:

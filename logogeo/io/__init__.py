@@ -11,6 +11,12 @@
 - :func:`write_sequence` writes frames in the project's layout (TUM RGB-D + ``logogeo.json``)
   atomically; the sidecar schema is documented in :mod:`logogeo.io.project`.
 
+Platform: every reader says what carried the camera, in ``seq.meta["platform"]`` (one of
+:data:`PLATFORMS`): "hand-held" for 7-Scenes and the TUM RGB-D sequences, except TUM's
+``pioneer`` sequences, which are "ground-robot" like InternData and the project's own sequences
+(whose sidecar ``extras`` may say otherwise). Localizers take their defaults from it
+(``LocalizerConfig.platform_defaults``).
+
 Image files are read with OpenCV or Pillow, imported on first use (``import logogeo.io``
 imports numpy only).
 
@@ -48,7 +54,11 @@ __all__ = [
     "read_interndata",
     "detect_layout",
     "LAYOUTS",
+    "PLATFORMS",
 ]
+
+PLATFORMS = ("ground-robot", "hand-held")
+"""Values of ``RGBDSequence.meta["platform"]``: what carried the camera."""
 
 LAYOUTS = ("logogeo", "tum", "7scenes", "interndata")
 """Layout names accepted by ``read_sequence(path, layout=...)`` and found in ``RGBDSequence.meta["layout"]``."""

@@ -65,7 +65,8 @@ class RGBDSequence(ABC):
         camera: the :class:`~logogeo.camera.PinholeCamera` of every frame.
         mount: the :class:`~logogeo.mount.CameraMount` of the camera on the chassis, or None
             (hand-held data, or a mount that is not yaw-free).
-        meta: a dict of layout-specific information (always has ``"layout"``).
+        meta: a dict of layout-specific information (always has ``"layout"``; the readers also set
+            ``"platform"``: "ground-robot" or "hand-held", see :data:`logogeo.io.PLATFORMS`).
         path: the folder it was read from, or None.
         bad_frames: ``"raise"`` (a frame whose images cannot be read raises, naming the file) or
             ``"lost"`` (it is returned black with all-0 depth and ``frame.read_error`` set).

@@ -149,7 +149,7 @@ def read_interndata(
             file) or ``"lost"`` (the frame comes back black with all-0 depth, which a localizer
             reports as LOST, and ``frame.read_error`` says why).
 
-    ``meta`` holds ``layout="interndata"``, ``depth_scale``, ``frame_numbers``,
+    ``meta`` holds ``layout="interndata"``, ``platform="ground-robot"``, ``depth_scale``, ``frame_numbers``,
     ``extrinsic_convention`` (what ``camera_extrinsic`` was read as), ``T_cam_base`` (a 4x4
     list, when there is an extrinsic) and ``data_json`` (the other keys of data.json).
     """
@@ -200,6 +200,7 @@ def read_interndata(
 
     meta: dict[str, Any] = {
         "layout": "interndata",
+        "platform": "ground-robot",
         "depth_scale": float(depth_scale),
         "frame_numbers": numbers,
         "trajectory_poses": int(mats.shape[0]),

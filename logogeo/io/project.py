@@ -39,7 +39,8 @@ frame) fill the fields above; every other key goes to ``extras`` (numpy arrays a
 converted to lists and numbers); the keys ``layout``, ``format``, ``version``, ``num_frames``,
 ``camera``, ``depth_scale``, ``rgb_files`` and ``depth_files`` are ignored (they describe the
 files and are recomputed). Reading gives back the same flat dict as ``RGBDSequence.meta``:
-``layout="logogeo"``, ``depth_scale``, ``name``, ``scene_family``, ``seed``, ``goal``,
+``layout="logogeo"``, ``platform`` ("ground-robot" unless the extras say otherwise),
+``depth_scale``, ``name``, ``scene_family``, ``seed``, ``goal``,
 ``expert_path``, ``chassis_poses`` (numpy float64 arrays, or None) and the extras' keys;
 the mount is ``RGBDSequence.mount``. Recorded wheel odometry (extras ``odometry``, ``(N-1, 3)``
 increments, as the simulator writes it) also reaches every frame read back, integrated into the
@@ -340,6 +341,7 @@ def read_project(
     meta.update(
         {
             "layout": "logogeo",
+            "platform": extras.get("platform") or "ground-robot",
             "depth_scale": depth_scale,
             "name": seq_name,
             "scene_family": scene.get("family"),

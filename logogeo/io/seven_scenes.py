@@ -14,7 +14,8 @@ and optionally ``camera-intrinsics.txt`` (a 3x3 K); without it the published 7-S
 intrinsics fx = fy = 585, cx = 320, cy = 240 are used. Intrinsics for 640x480 (the file's,
 recognised by a principal point that does not fit smaller images, or the default) are rescaled
 to images of another size when the ratio is exact (320x240: by 1/2), and rejected otherwise.
-There are no timestamps: frame number n gets ``n / fps`` seconds (30 Hz). The camera is hand-held: there is no mount.
+There are no timestamps: frame number n gets ``n / fps`` seconds (30 Hz). The camera is hand-held: there is no mount
+(``meta["platform"] = "hand-held"``).
 """
 
 from __future__ import annotations
@@ -101,7 +102,8 @@ def read_seven_scenes(
             reports as LOST, and ``frame.read_error`` says why).
 
     Frames are sorted by frame number. ``meta`` holds ``layout="7scenes"``, ``depth_scale``,
-    ``frame_numbers`` and ``camera_source`` (``"file"``, ``"default"`` or ``"option"``).
+    ``frame_numbers``, ``camera_source`` (``"file"``, ``"default"`` or ``"option"``) and
+    ``platform="hand-held"``.
     """
     folder = sequence_folder(path, "7-Scenes")
     check_camera_option(camera)
@@ -152,6 +154,7 @@ def read_seven_scenes(
             "frame_numbers": numbers,
             "camera_source": source,
             "fps": float(fps),
+            "platform": "hand-held",
         },
         path=folder,
         bad_frames=bad_frames,

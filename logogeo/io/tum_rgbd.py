@@ -44,7 +44,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from logogeo.camera import PinholeCamera
     from logogeo.mount import CameraMount
 
-__all__ = ["read_tum_rgbd", "freiburg_camera", "FREIBURG_INTRINSICS", "TUM_DEPTH_SCALE"]
+__all__ = ["read_tum_rgbd", "tum_platform", "freiburg_camera", "FREIBURG_INTRINSICS", "TUM_DEPTH_SCALE"]
 
 TUM_DEPTH_SCALE = 5000.0
 """Raw depth units per metre in TUM RGB-D depth PNGs."""
@@ -174,6 +174,12 @@ def open_tum_layout(
     )
 
 
+def tum_platform(sequence_name: str) -> str:
+    """The platform of a TUM RGB-D sequence by its name: its ``pioneer`` sequences were recorded on
+    a Pioneer ground robot ("ground-robot"), all others with a hand-held Kinect ("hand-held")."""
+    return "ground-robot" if "pioneer" in sequence_name.lower() else "hand-held"
+
+
 def read_tum_rgbd(
     path: str | os.PathLike[str],
     *,
@@ -197,13 +203,14 @@ def read_tum_rgbd(
 
     ``meta`` holds ``layout="tum"``, ``depth_scale``, ``sensor`` (1, 2, 3 or None),
     ``camera_source`` (``"freiburg"``, ``"default"`` or ``"option"``), the associated file names,
-    ``unmatched_rgb`` and ``groundtruth_poses`` (lines in groundtruth.txt).
+    ``unmatched_rgb``, ``groundtruth_poses`` (lines in groundtruth.txt) and ``platform``
+    (:func:`tum_platform`: "ground-robot" for the pioneer sequences, else "hand-held").
     """
     folder = sequence_folder(path, "TUM RGB-D")
     require_files(folder, ("rgb.txt", "depth.txt"), "not a TUM RGB-D folder")
     check_camera_option(camera)
     sensor = freiburg_sensor(folder.resolve().name)
-    extra: dict[str, Any] = {"sensor": sensor}
+    extra: dict[str, Any] = {"sensor": sensor, "platform": tum_platform(folder.resolve().name)}
     if camera is None:
         from ._images import image_size
 
