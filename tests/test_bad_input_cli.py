@@ -13,27 +13,12 @@ import json
 from pathlib import Path
 
 import pytest
+from _cli import run_cli as _cli
+from _cli import usage_error as _usage_error
 from test_eval import _straight_sequence
 
-from eval.cli import main
 from localizers.base import Status
 from localizers.oracle import OracleLocalizer
-
-
-def _cli(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]:
-    with pytest.raises(SystemExit) as exc:
-        main([str(a) for a in args])
-    got = capsys.readouterr()
-    return int(exc.value.code or 0), got.out, got.err
-
-
-def _usage_error(capsys: pytest.CaptureFixture[str], *args: str, match: str) -> str:
-    code, out, err = _cli(capsys, *args)
-    text = (out + err).strip()
-    assert code == 2, text
-    assert "Traceback" not in text and len(text.splitlines()) == 1, text
-    assert match in text, text
-    return text
 
 
 def _rows(out: Path) -> list[dict]:

@@ -11,8 +11,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-
-from eval.cli import main
+from _cli import run_cli as _cli
+from _cli import usage_error as _usage_error
 
 from _shared import DATA_ROOT, needs
 
@@ -29,13 +29,6 @@ FR2 = ("fr2_desk_groundtruth.txt", "fr2_desk_ORB.txt")
 # ../shared/data/README.md (evo 1.38.1, max_diff 0.02, SE3): associated poses, ATE RMSE, RPE RMSE delta 1 m
 README_FIGURES = {FR1: (786, 0.013473, 0.022563), FR2: (2225, 0.008146, 0.013236)}
 STATS = ("max", "mean", "median", "min", "rmse", "sse", "std")
-
-
-def _cli(capsys: pytest.CaptureFixture[str], *args: object) -> tuple[int, str, str]:
-    with pytest.raises(SystemExit) as exc:
-        main([str(a) for a in args])
-    got = capsys.readouterr()
-    return int(exc.value.code or 0), got.out, got.err
 
 
 def _stats(out: str) -> dict[str, float]:
@@ -135,14 +128,6 @@ def test_plot_writes_png(capsys: pytest.CaptureFixture[str], tmp_path: Path, com
     assert code == 0, err
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
     assert f"plot: {png}" in out
-
-
-def _usage_error(capsys: pytest.CaptureFixture[str], *args: object, match: str) -> None:
-    code, out, err = _cli(capsys, *args)
-    text = (out + err).strip()
-    assert code == 2, text
-    assert "Traceback" not in text and len(text.splitlines()) == 1, text
-    assert match in text, text
 
 
 @pytest.fixture
