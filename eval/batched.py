@@ -177,12 +177,16 @@ def run_episodes(jobs: Sequence[NavJob], planner_names: list[str], settings: Nav
     from eval.closed_loop import EpisodeRunner
     from eval.engines import run_jobs
 
+    workers = max(1, min(int(workers), len(jobs)))  # no idle processes (and one job runs in this process)
     common = dict(engine=engine, workers=workers, address=address, on_result=on_result, on_failure=on_failure,
                   report=False, label=lambda j: str(j.key), desc="navigate", unit="ep", progress=progress)
-    batch = min(int(batch), -(-len(jobs) // max(1, workers)))
+    batch = min(int(batch), -(-len(jobs) // workers))
     if batch <= 1:
         return run_jobs(EpisodeRunner.run, jobs, initializer=EpisodeRunner,
                         initargs=(planner_names, settings, configs, out), **common)  # type: ignore[arg-type]
+    # grouped by planner, then handed out 2 batches at a time: a worker's lockstep batch is one planner's
+    # episodes (one wide forward), and rows are written (and resumable) as each piece ends
+    jobs = sorted(jobs, key=lambda j: j.planner)
     return run_jobs(run_batched, jobs, initializer=BatchedRunner,
                     initargs=(planner_names, settings, configs, out, batch), batched=True,
-                    **common)  # type: ignore[arg-type]
+                    chunk_size=2 * batch, **common)  # type: ignore[arg-type]

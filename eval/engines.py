@@ -47,6 +47,16 @@ def import_ray() -> Any:
     return ray
 
 
+def default_workers() -> int:
+    """The worker count a study uses unless told: the CPUs this process may run on (at least 1)."""
+    import os
+
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
+
+
 def check_engine(engine: str) -> None:
     """ConfigError for an unknown engine, or for ``ray`` where Ray is not installed."""
     if engine not in ENGINES:
@@ -77,6 +87,7 @@ def run_jobs(
     unit: str = "job",
     progress: bool = True,
     batched: bool = False,
+    chunk_size: int | None = None,
 ) -> list[tuple[J, BaseException]]:
     """Run every job; returns the ``(job, exception)`` of the jobs that failed.
 
@@ -98,6 +109,8 @@ def run_jobs(
         label: names a job in the failure report.
         desc, unit, progress: the progress bar (tqdm).
         batched: ``fn(state, jobs)`` runs a list of jobs (see the module docstring); needs an initializer.
+        chunk_size: with ``batched`` on a pool or Ray, the jobs go out in consecutive pieces of this many
+            (each worker takes the next piece when it is done); None: one piece per worker.
 
     Each failure is printed to stderr (``failed: <label>: <Type>: <message>``) after the bar
     closes (unless ``report=False``); a failed job gives no result, only ``on_failure``.
@@ -111,7 +124,10 @@ def run_jobs(
         if initializer is None:
             raise ValueError("batched=True needs an initializer (the per-worker runner)")
         k = max(1, min(len(jobs), workers)) if (engine == "ray" or workers > 1) else 1
-        chunks = [jobs[i::k] for i in range(k)] if jobs else []
+        if chunk_size:  # many short tasks: results (and resume) arrive as they finish, not at the very end
+            chunks = [jobs[i:i + chunk_size] for i in range(0, len(jobs), int(chunk_size))]
+        else:
+            chunks = [jobs[i::k] for i in range(k)] if jobs else []
         if engine == "ray":
             results = _unchunk(_ray(functools.partial(_run_chunk, fn), chunks, workers, address, initializer,
                                     initargs))

@@ -58,6 +58,8 @@ __all__ = [
     "episode_record",
     "manifest_dict",
     "NavManifest",
+    "check_against_manifest",
+    "episode_records",
     "read_manifest",
     "check_records",
 ]
@@ -356,3 +358,37 @@ def _close(a: Any, b: Any) -> bool:
                                                                  rtol=0.0, atol=1e-9))
     except (TypeError, ValueError):
         return False
+
+
+def check_against_manifest(m: NavManifest, **given: Any) -> None:
+    """ConfigError naming each value given beside a manifest that differs from the manifest's (``families``,
+    ``scenes``, ``pairs``, ``seed``, ``split``: None when not given; ``settings``: a NavSettings or None)."""
+    from eval.closed_loop import NavSettings
+
+    have = {"families": list(dict.fromkeys(e.family for e in m.episodes)),
+            "scenes": 1 + max(e.scene for e in m.episodes), "pairs": 1 + max(e.pair for e in m.episodes),
+            "seed": m.seed, "split": m.split}
+    same = lambda k, a, b: sorted(a) == sorted(b) if k == "families" else a == b  # noqa: E731
+    bad = [f"--{k} {given[k]!r} (the manifest's: {v!r})" for k, v in have.items()
+           if given[k] is not None and not same(k, given[k], v)]
+    if given["settings"] is not None:
+        mine, theirs = given["settings"].to_dict(), NavSettings.from_dict(m.settings).to_dict()
+        bad += [f"settings {k} {mine[k]!r} (the manifest's: {theirs[k]!r})" for k in mine if mine[k] != theirs[k]]
+    if bad:
+        raise ConfigError(f"the manifest {m.path} fixes the episodes and settings; these conflict with it: "
+                          f"{'; '.join(bad)}")
+
+
+def episode_records(specs: Sequence[EpisodeSpec], settings: Any) -> list[dict[str, Any]]:
+    """The manifest's episodes, drawn as the loop draws them (the runner's world rejects colliding expert paths)."""
+    from eval.closed_loop import EpisodeRunner
+
+    runner = EpisodeRunner([], settings)
+    records = []
+    try:
+        for spec in specs:
+            scene, world = runner.world_for(spec)
+            records.append(episode_record(spec, *make_episode(spec, scene, world)))
+    finally:
+        runner.close()
+    return records

@@ -60,7 +60,7 @@ import typer
 
 from eval.batched import DEFAULT_BATCH, run_episodes
 from eval.closed_loop import EpisodeRunner, NavSettings
-from eval.engines import check_engine, pending
+from eval.engines import check_engine, default_workers, pending
 from eval.episodes import (
     DEFAULT_FAMILIES,
     DEFAULT_SPLIT,
@@ -71,9 +71,10 @@ from eval.episodes import (
     EpisodeSpec,
     NavJob,
     NavManifest,
+    check_against_manifest,
     check_records,
     check_split,
-    episode_record,
+    episode_records,
     family_index,
     heldout_scene_seed,
     make_episode,
@@ -115,7 +116,13 @@ __all__ = [
     "run_navigation",
     "navigate_command",
     "table_one",
+    "DEFAULT_EPISODES",
 ]
+
+DEFAULT_EPISODES = 40
+"""``logogeo navigate --episodes``: episodes per family and cell (20 test scenes x 2 pairs). At 40 a 95 %
+Clopper-Pearson interval of an SR near 50 % is about +-16 points, of a paired difference of two methods
+on the same episodes narrower (docs/results.md)."""
 
 SUMMARY_KEY = ("planner", "localizer", "family")
 
@@ -175,35 +182,6 @@ def _check_names(planner_names: Sequence[str], localizer_labels: Sequence[str], 
 _SPLIT_NOTE = {"test": "held-out scenes: the reported figures", "val": "validation scenes: for tuning only"}
 
 
-def _check_against_manifest(m: NavManifest, **given: Any) -> None:
-    """ConfigError naming each value given beside a manifest that differs from the manifest's."""
-    have = {"families": list(dict.fromkeys(e.family for e in m.episodes)),
-            "scenes": 1 + max(e.scene for e in m.episodes), "pairs": 1 + max(e.pair for e in m.episodes),
-            "seed": m.seed, "split": m.split}
-    same = lambda k, a, b: sorted(a) == sorted(b) if k == "families" else a == b  # noqa: E731
-    bad = [f"--{k} {given[k]!r} (the manifest's: {v!r})" for k, v in have.items()
-           if given[k] is not None and not same(k, given[k], v)]
-    if given["settings"] is not None:
-        mine, theirs = given["settings"].to_dict(), NavSettings.from_dict(m.settings).to_dict()
-        bad += [f"settings {k} {mine[k]!r} (the manifest's: {theirs[k]!r})" for k in mine if mine[k] != theirs[k]]
-    if bad:
-        raise ConfigError(f"the manifest {m.path} fixes the episodes and settings; these conflict with it: "
-                          f"{'; '.join(bad)}")
-
-
-def _episode_records(specs: Sequence[EpisodeSpec], settings: NavSettings) -> list[dict[str, Any]]:
-    """The manifest's episodes, drawn as the loop draws them (the runner's world rejects colliding expert paths)."""
-    runner = EpisodeRunner([], settings)
-    records = []
-    try:
-        for spec in specs:
-            scene, world = runner.world_for(spec)
-            records.append(episode_record(spec, *make_episode(spec, scene, world)))
-    finally:
-        runner.close()
-    return records
-
-
 def _check_settings(out: Path, stamp: dict[str, Any], fresh: bool) -> None:
     from logogeo.atomic import atomic_write
 
@@ -232,6 +210,7 @@ def run_navigation(
     out: Path,
     *,
     families: Sequence[str] | None = None,
+    episodes: int | None = None,
     scenes: int | None = None,
     pairs: int | None = None,
     seed: int | None = None,
@@ -251,9 +230,11 @@ def run_navigation(
     """Run planners × localizers × episodes (resuming from ``out/episodes``); returns ``(episodes, summary)`` rows.
 
     The summary (``out/results.json``, ``out/results.csv``, ``out/table.md``) covers the episodes of
-    this grid; ``out/manifest.json`` lists them (:func:`eval.episodes.manifest_dict`). Left at None,
-    ``families``, ``scenes``, ``pairs``, ``seed``, ``split`` and ``settings`` are ``("home",
-    "commercial")``, 3, 2, 0, ``"test"`` and ``NavSettings()``, or, with ``manifest`` (a
+    this grid; ``out/manifest.json`` lists them (:func:`eval.episodes.manifest_dict`). ``episodes`` per
+    family and cell are the first ``episodes`` of (scene, pair) for scenes ``0, 1, ...`` and ``pairs`` pairs
+    per scene; ``scenes`` instead takes every pair of that many scenes (give one or the other). Left at None,
+    ``families``, ``episodes``, ``pairs``, ``seed``, ``split`` and ``settings`` are ``("home",
+    "commercial")``, :data:`DEFAULT_EPISODES` (40), 2, 0, ``"test"`` and ``NavSettings()``, or, with ``manifest`` (a
     :class:`~eval.episodes.NavManifest` or its path), the manifest's episodes, seed, split and settings;
     a value given beside a manifest must equal the manifest's (ConfigError otherwise), and the
     episodes this code generates must be the manifest's (same scene seeds, starts, goals, mounts).
@@ -275,23 +256,34 @@ def run_navigation(
 
     m = read_manifest(manifest) if isinstance(manifest, (str, Path)) else manifest
     if m is not None:
-        _check_against_manifest(m, families=families, scenes=scenes, pairs=pairs, seed=seed, split=split,
+        if episodes is not None:
+            raise ConfigError("the manifest fixes the episodes: --episodes cannot be given beside it")
+        check_against_manifest(m, families=families, scenes=scenes, pairs=pairs, seed=seed, split=split,
                                 settings=settings)
         settings, seed, split = NavSettings.from_dict(m.settings), m.seed, m.split
         families = list(dict.fromkeys(e.family for e in m.episodes))
     settings = settings if settings is not None else NavSettings()
     families = list(DEFAULT_FAMILIES if families is None else families)
-    scenes, pairs = (3 if scenes is None else scenes), (2 if pairs is None else pairs)
+    if scenes is not None and episodes is not None:
+        raise ConfigError(f"--episodes {episodes} and --scenes {scenes}: give one (episodes per family and cell, "
+                          "or every pair of that many scenes)")
+    pairs = 2 if pairs is None else pairs
+    if scenes is None:
+        episodes = DEFAULT_EPISODES if episodes is None else episodes
+        scenes = -(-int(episodes) // max(int(pairs), 1))  # the fewest scenes that hold them
+    else:
+        episodes = int(scenes) * int(pairs)
     seed, split = (0 if seed is None else seed), check_split(DEFAULT_SPLIT if split is None else split)
     if not planner_names or not families:
         raise ConfigError("need at least one planner and one scene family")
-    for what, n in (("--scenes", scenes), ("--pairs", pairs), ("--workers", workers), ("--batch", batch)):
+    for what, n in (("--episodes", episodes), ("--scenes", scenes), ("--pairs", pairs), ("--workers", workers),
+                    ("--batch", batch)):
         if int(n) < 1:
             raise ConfigError(f"{what} must be >= 1, got {n}")
     if int(seed) < 0:
         raise ConfigError(f"--seed must be >= 0, got {seed}")
-    specs = (list(m.episodes) if m is not None else [EpisodeSpec(fam, i, j, int(seed), split) for fam in families
-                                                     for i in range(scenes) for j in range(pairs)])
+    specs = (list(m.episodes) if m is not None else
+             [EpisodeSpec(fam, k // pairs, k % pairs, int(seed), split) for fam in families for k in range(episodes)])
     _check_names(planner_names, localizer_labels, families)
     check_engine(engine)
     loc_names = sorted({parse_localizer(lab)[0] for lab in localizer_labels})
@@ -314,7 +306,7 @@ def run_navigation(
             except FileNotFoundError as exc:
                 raise ConfigError(f"{p} / {loc}: {exc}: point the 'checkpoint' option at a trained model") from None
     settings_digest = _digest({"settings": settings.to_dict(), "heldout_seed_offset": HELDOUT_SEED_OFFSET})
-    records = _episode_records(specs, settings)
+    records = episode_records(specs, settings)
     if m is not None:
         check_records(m, records)
     atomic_write(out / "manifest.json", json.dumps(manifest_dict(
@@ -373,8 +365,12 @@ def navigate_command(
     localizers_: str = typer.Option("oracle,open3d-rgbd,implicit", "--localizers", "-l", help="Comma-separated "
                                     "localizer names (see `logogeo localizers`; kiss-icp and pose-graph on "
                                     "request); 'drifted@S' is the oracle with S % per metre of random-walk drift."),
-    scenes: int = typer.Option(3, min=1, help="Held-out scenes per family."),
-    pairs: int = typer.Option(2, min=1, help="Start/goal pairs (episodes) per scene."),
+    episodes: int = typer.Option(None, "--episodes", "-n", min=1, show_default=False, help="Episodes per family "
+                                 "and cell: the first N start/goal pairs of scenes 0, 1, ... (--pairs per scene). "
+                                 "[default: 40]"),
+    scenes: int = typer.Option(None, min=1, show_default=False, help="Instead of --episodes: every pair of this "
+                               "many scenes per family."),
+    pairs: int = typer.Option(2, min=1, help="Start/goal pairs per scene."),
     families: str = typer.Option("home,commercial", help="Scene families."),
     seed: int = typer.Option(0, min=0, help="Run seed (scenes, mounts, start/goal pairs, noise)."),
     split: str = typer.Option(DEFAULT_SPLIT, "--split", help="Scene split: test (held-out scenes, the reported "
@@ -385,7 +381,8 @@ def navigate_command(
     out: Path = typer.Option(Path("out/navigate"), "--out", "-o", help="Output folder (resumable)."),
     engine: str = typer.Option("local", help="local (in this process, or a process pool with --workers) or ray "
                                "(one actor per worker, planners loaded once per actor)."),
-    workers: int = typer.Option(1, min=1, help="Parallel workers (processes for local, actors for ray)."),
+    workers: int = typer.Option(None, min=1, show_default=False, help="Parallel workers (processes for local, "
+                                "actors for ray). [default: the CPUs this process may use]"),
     batch: int = typer.Option(DEFAULT_BATCH, "--batch", min=1, help="Episodes stepped in lockstep per worker (the "
                               "learned planners plan them in one forward); 1: one episode at a time."),
     address: str = typer.Option(None, help="Ray cluster address for --engine ray (default: a local instance)."),
@@ -422,8 +419,13 @@ def navigate_command(
     t0 = time.perf_counter()
     source = {k: getattr(ctx.get_parameter_source(k), "name", None) for k in ctx.params}  # typer's own click
     given = {k for k, v in source.items() if v in ("COMMANDLINE", "ENVIRONMENT")}
+    workers = default_workers() if workers is None else workers
+    if episodes is not None and scenes is not None:
+        raise typer.BadParameter("give --episodes or --scenes, not both", param_hint="--episodes")
     m = None
     if manifest is not None:
+        if episodes is not None:
+            raise typer.BadParameter("the manifest fixes the episodes: leave --episodes out", param_hint="--episodes")
         with bad_parameter():
             m = read_manifest(manifest)
         planners_ = planners_ if "planners_" in given else ",".join(m.planners) or planners_
@@ -463,13 +465,14 @@ def navigate_command(
         mine = {k: v for k, v in flags.items() if k in given}
         with bad_parameter():
             settings = dataclasses.replace(NavSettings.from_dict(m.settings), **mine) if mine else None
-            _check_against_manifest(m, families=fams if "families" in given else None,
+            check_against_manifest(m, families=fams if "families" in given else None,
                                     scenes=scenes if "scenes" in given else None,
                                     pairs=pairs if "pairs" in given else None, seed=seed if "seed" in given else None,
                                     split=split if "split" in given else None, settings=settings)
     with bad_parameter():
         rows, summary = run_navigation(names, list(dict.fromkeys(locs)), out, families=None if m else fams,
-                                       scenes=None if m else scenes, pairs=None if m else pairs,
+                                       episodes=None if m else episodes, scenes=None if m else scenes,
+                                       pairs=None if m else pairs,
                                        seed=None if m else seed, split=None if m else split, settings=settings,
                                        manifest=m, configs=load_name_configs(config), engine=engine,
                                        workers=workers, address=address, gif=gif, fresh=fresh,

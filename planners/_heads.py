@@ -110,20 +110,31 @@ class Block(nn.Module):
         B, T, C = x.shape
         return x.view(B, T, self.heads, C // self.heads).transpose(1, 2)
 
-    def forward(self, x: torch.Tensor, memory: torch.Tensor | None = None) -> torch.Tensor:
+    def memory_kv(self, memory: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The cross-attention keys and values of ``memory (M, L, C)``, split into heads ``(M, h, L, C/h)``:
+        computed once and passed to :meth:`forward` when the same memory serves many calls (the DDIM steps)."""
+        k, v = self.kv(self.nm(memory)).chunk(2, dim=-1)
+        return self._split(k), self._split(v)
+
+    def forward(self, x: torch.Tensor, memory: torch.Tensor | None = None,
+                kv: tuple[torch.Tensor, torch.Tensor] | None = None) -> torch.Tensor:
+        """``x (B, T, C)`` through self-attention, cross-attention to ``memory (M, L, C)`` (or its
+        :meth:`memory_kv`) and the MLP. ``M`` is 1 (one memory for every row), ``B`` or a divisor of ``B``
+        (one memory per group of ``B / M`` consecutive rows, e.g. one episode's samples)."""
         B, T, C = x.shape
         if self.self_attn:
             q, k, v = self.qkv(self.n1(x)).chunk(3, dim=-1)
             a = F.scaled_dot_product_attention(self._split(q), self._split(k), self._split(v))
             x = x + self.o1(a.transpose(1, 2).reshape(B, T, C))
-        if self.cross and memory is not None:
-            q = self.q(self.n2(x))
-            k, v = self.kv(self.nm(memory)).chunk(2, dim=-1)
-            if k.shape[0] == 1 and B != 1:  # one memory shared by all samples
-                k, v = k.expand(B, -1, -1), v.expand(B, -1, -1)
-            elif k.shape[0] != B:  # one memory per episode, shared by its B / M consecutive samples
-                k, v = k.repeat_interleave(B // k.shape[0], 0), v.repeat_interleave(B // k.shape[0], 0)
-            a = F.scaled_dot_product_attention(self._split(q), self._split(k), self._split(v))
+        if self.cross and (memory is not None or kv is not None):
+            k, v = kv if kv is not None else self.memory_kv(memory)  # type: ignore[arg-type]
+            M = k.shape[0]
+            if B % M:
+                raise ValueError(f"{B} rows cannot share {M} memories")
+            # the rows that share a memory attend to it as one longer query sequence (the same softmax per
+            # query; fewer, larger products than one copy of the memory per row)
+            q = self._split(self.q(self.n2(x)).reshape(M, (B // M) * T, C))
+            a = F.scaled_dot_product_attention(q, k, v)
             x = x + self.o2(a.transpose(1, 2).reshape(B, T, C))
         return x + self.mlp(self.n3(x))
 
@@ -181,10 +192,13 @@ class Denoiser(nn.Module):
         self.norm = nn.LayerNorm(C)
         self.out = nn.Linear(C, 3)
 
-    def forward(self, x: torch.Tensor, k: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, k: torch.Tensor, context: torch.Tensor | None,
+                kvs: list[tuple[torch.Tensor, torch.Tensor]] | None = None) -> torch.Tensor:
+        """The predicted noise of ``x (B, T, 3)`` at levels ``k`` (``(B,)``, or ``(1,)`` for one level for every
+        row), given ``context`` or each block's precomputed :meth:`Block.memory_kv` ``kvs``."""
         h = self.inp(x) + self.pos + self.time(_time_embedding(k, self.dim))[:, None]
-        for blk in self.blocks:
-            h = blk(h, context)
+        for i, blk in enumerate(self.blocks):
+            h = blk(h, context, kvs[i] if kvs is not None else None)
         return self.out(self.norm(h))
 
 
@@ -287,11 +301,11 @@ class PlanningHead(nn.Module):
         (one per group of consecutive rows)."""
         cfg = self.cfg
         ab = self.schedule.alpha_bar.to(context.device)
-        n = x.shape[0]
         levels = self.schedule.ddim_levels(steps or cfg.sample_steps)
+        kvs = [blk.memory_kv(context) for blk in self.denoiser.blocks]  # the same memory at every step
         for i, k in enumerate(levels):
-            kk = torch.full((n,), k, dtype=torch.long, device=context.device)
-            eps = self.denoiser(x, kk, context)
+            kk = torch.full((1,), k, dtype=torch.long, device=context.device)  # one level for every row
+            eps = self.denoiser(x, kk, None, kvs)
             a = ab[k]
             x0 = ((x - (1 - a).sqrt() * eps) / a.sqrt()).clamp(-1.0, 1.0)
             if i + 1 == len(levels):
@@ -306,6 +320,4 @@ class PlanningHead(nn.Module):
     def score(self, context: torch.Tensor, a_norm: torch.Tensor) -> torch.Tensor:
         """Critic probabilities ``(n,)`` of normalised plans ``(n, T, 3)`` for one context ``(1, L, C)``, or for
         ``B`` contexts ``(B, L, C)`` with each context's plans in consecutive rows (as :meth:`sample` gives them)."""
-        if context.shape[0] == 1:
-            context = context.expand(a_norm.shape[0], -1, -1)
-        return torch.sigmoid(self.critic(a_norm, context))
+        return torch.sigmoid(self.critic(a_norm, context))  # one context per group of consecutive rows
