@@ -23,7 +23,9 @@ app.add_typer(train_app, name="train")
 
 
 def _register() -> None:
-    from eval import catalog, drift, generate, navigate, train, traj_cli, walkthrough
+    from eval import ablate, catalog, drift, generate, navigate, train, traj_cli, walkthrough
+
+    app.add_typer(ablate.ablate_app, name="ablate")
 
     app.command("walkthrough", help=walkthrough.walkthrough.__doc__)(walkthrough.walkthrough)
     app.command("demo", help=walkthrough.demo.__doc__)(walkthrough.demo)

@@ -175,6 +175,13 @@ class LearnedConfig(PlannerConfig):
         goal_weight: tie-break among candidates: ``score + goal_weight * progress`` where progress is
             the reduction of the distance to the goal, per metre of horizon. 0.1.
         threads: torch CPU threads (0 = leave torch's setting). 1.
+        device: where the model runs: ``"auto"`` (the first CUDA device when torch sees one, else the
+            CPU), ``"cpu"``, ``"cuda"`` or ``"cuda:N"`` (:mod:`localizers.implicit.device`, the rule the
+            implicit localizer follows too). The inputs are built on the CPU and moved there; the
+            sampling noise is drawn on the CPU from the episode's seeded generator and then moved, so a
+            plan depends on the device only through float rounding; plans come back as CPU numpy
+            arrays. A CUDA device torch does not see is a ConfigError (when the planner is made)
+            naming the option and the available devices. ``"auto"``.
         seed: seed of the sampling noise (reset per episode).
         turn_step: heading step of a turn-in-place plan, radians. 0.3.
     """
@@ -187,11 +194,15 @@ class LearnedConfig(PlannerConfig):
     threads: int = 1
     seed: int = 0
     turn_step: float = 0.3
+    device: str = "auto"
 
     def validate(self) -> None:
+        from localizers.implicit.device import check_device
+
         super().validate()
         check_min(self, 1, "samples")
         check_min(self, 0, "sample_steps", "threads")
+        check_device(self.device, "learned planner")
 
 
 class LearnedPlanner(BasePlanner):
@@ -218,11 +229,15 @@ class LearnedPlanner(BasePlanner):
     def _load_model(self, build: Callable[[dict[str, Any]], nn.Module]) -> None:
         """Set ``self.meta`` to the checkpoint's metadata and ``self.model`` to ``build(metadata)`` with the
         checkpoint's weights (strict: every state-dict name must match), in eval mode."""
+        from localizers.implicit.device import resolve_device
+
+        c: LearnedConfig = self.config  # type: ignore[assignment]
+        self.device = resolve_device(c.device, self.variant)
         state, meta = self._load()
         self.meta = meta
         self.model = build(meta)
         self.model.load_state_dict(state, strict=True)
-        self.model.eval()
+        self.model.to(self.device).eval()
 
     def _reset(self) -> None:
         c: LearnedConfig = self.config  # type: ignore[assignment]
@@ -242,8 +257,8 @@ class LearnedPlanner(BasePlanner):
         """The plan from sampled normalised actions ``(n, T, 3)`` and their critic scores ``(n,)``."""
         c: LearnedConfig = self.config  # type: ignore[assignment]
         hc = self.model.head.cfg  # type: ignore[attr-defined]
-        scores = scores_t.numpy().astype(np.float64)
-        acts = a.numpy().astype(np.float64) * np.asarray(hc.action_scale)
+        scores = scores_t.cpu().numpy().astype(np.float64)
+        acts = a.cpu().numpy().astype(np.float64) * np.asarray(hc.action_scale)
         poses = actions_to_poses(acts)  # (n, T+1, 3)
         d0 = float(np.hypot(*goal))
         progress = (d0 - np.hypot(poses[:, -1, 0] - goal[0], poses[:, -1, 1] - goal[1])) / max(

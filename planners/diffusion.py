@@ -233,5 +233,6 @@ class DiffusionPlanner(LearnedPlanner):
             return None
         bev, poses = self.inputs()
         gf = goal_token_features(goal, self.model.head.cfg.goal_scale)
-        return self.model.context(torch.from_numpy(bev)[None], torch.from_numpy(poses)[None],
-                                  torch.from_numpy(gf)[None])
+        dev = self.device  # built on the CPU, run where the model is (LearnedConfig.device)
+        return self.model.context(torch.from_numpy(bev)[None].to(dev), torch.from_numpy(poses)[None].to(dev),
+                                  torch.from_numpy(gf)[None].to(dev))

@@ -18,6 +18,14 @@ under ``backbone.``; stage 1 of the training), so the planner is self-contained.
    embedding they form the planning context of the same diffusion head and critic as ``diffusion``
    (:mod:`planners._learned`): 16 DDIM samples, ranked by the critic, turn in place below ``min_score``.
 
+A **single-frame backbone** (``window = 1``, the ``logogeo ablate backbone`` row "single frame")
+sees no motion, so it has no odometry: step 3 then chains the base's wheel odometry
+(``frame.odometry``, the cumulative measured planar pose the robot's encoders report; a frame
+without it repeats the last increment). Everything else is unchanged.
+
+``LoGoConfig.device`` (from :class:`~planners._learned.LearnedConfig`) says where the backbone and
+the head run; frames are resampled on the CPU and the window, rays and goal features are moved there.
+
 torch is imported by this module; the backbone comes from :mod:`localizers.implicit` (the one place a
 planner imports a localizer).
 """
@@ -74,15 +82,16 @@ def backbone_features(backbone: nn.Module, rgb: torch.Tensor, depth: torch.Tenso
     Returns ``pose_features (B, N, C_b)``, ``point_features (B, P, C_b)`` (last frame),
     ``patch_points (B, P, 3)`` (last frame, metres, current chassis frame) and ``previous (B, 3)``:
     the previous frame's chassis pose ``(x, y, yaw)`` in the current chassis frame
-    (:func:`localizers.implicit.odometry.previous_chassis`).
+    (:func:`localizers.implicit.odometry.previous_chassis`; absent for a single-frame backbone).
     """
     from localizers.implicit.odometry import previous_chassis
 
     out = backbone(rgb, depth, rays)
     p = backbone.config.patch
-    prev = previous_chassis(out, odometry_head)  # the implicit localizer's own chain
+    prev = previous_chassis(out, odometry_head) if depth.shape[1] > 1 else None  # the localizer's own chain
     return {"pose_features": out["pose_features"], "point_features": out["point_features"][:, -1],
-            "patch_points": patch_points(out["world_points"][:, -1], depth[:, -1], p), "previous": prev}
+            "patch_points": patch_points(out["world_points"][:, -1], depth[:, -1], p),
+            **({} if prev is None else {"previous": prev})}
 
 
 class LoGoModel(nn.Module):
@@ -172,6 +181,7 @@ class LoGoPlanner(LearnedPlanner):
         # geometry memory: (point features (P, C_b), patch points (P, 3) in that frame's chassis, own pose then)
         self._memory: deque[tuple[torch.Tensor, np.ndarray, np.ndarray]] = deque(maxlen=self.model.memory[-1] + 1)
         self._rays = None
+        self._wheel: np.ndarray | None = None  # the last frame's wheel odometry (single-frame backbone)
 
     @property
     def pose(self) -> np.ndarray:
@@ -207,8 +217,8 @@ class LoGoPlanner(LearnedPlanner):
             with torch.inference_mode():
                 hc = self.model.head.cfg
                 pf, xyz = self._geometry_memory()
-                ctx = self.model.context(feats["pose_features"], pf, xyz,
-                                         torch.from_numpy(goal_token_features(goal, hc.goal_scale))[None])
+                gf = torch.from_numpy(goal_token_features(goal, hc.goal_scale))[None].to(self.device)
+                ctx = self.model.context(feats["pose_features"], pf, xyz, gf)
             return Pending(self, ctx, goal, {"pose": self.pose.copy()}, time.perf_counter() - t0)
         p.goal = goal
         p.info.setdefault("pose", self.pose.copy())
@@ -231,7 +241,7 @@ class LoGoPlanner(LearnedPlanner):
             rel = (cur @ SE2.from_xytheta(pose)).xytheta  # that chassis frame in the current one
             feats.append(f)
             pts.append(torch.from_numpy(move_planar(xyz, rel).astype(np.float32)))
-        return torch.stack(feats)[None], torch.stack(pts)[None]
+        return torch.stack(feats)[None], torch.stack(pts)[None].to(self.device)
 
     def goal_current(self) -> np.ndarray:
         """The goal in the current chassis frame through the planner's own odometry."""
@@ -246,15 +256,35 @@ class LoGoPlanner(LearnedPlanner):
             depth = np.asarray(frame.depth, dtype=np.float32)
             rgb, d = resize_rgbd(np.asarray(frame.rgb), depth, cfg.width, cfg.height)
         except Exception:
-            self._odometry.coast()
+            if cfg.window < 2:  # the wheels still measure the motion
+                self._advance_wheel(frame)
+            else:
+                self._odometry.coast()
             return None
         if self._rays is None:
-            self._rays = torch.from_numpy(ray_grid(self.camera.resized(cfg.width, cfg.height)))
+            self._rays = torch.from_numpy(ray_grid(self.camera.resized(cfg.width, cfg.height))).to(self.device)
         first = len(self._window) == 0
         r, dd = self._window.push(rgb, d)
-        f = backbone_features(bb, r, dd, self._rays, self.odometry_head)
-        if not first:
-            inc = self._odometry.increment(f["previous"][0].double().numpy())  # T_{k-1}_k
+        f = backbone_features(bb, r.to(self.device), dd.to(self.device), self._rays, self.odometry_head)
+        if cfg.window < 2:
+            self._advance_wheel(frame)
+        elif not first:
+            inc = self._odometry.increment(f["previous"][0].double().cpu().numpy())  # T_{k-1}_k
             self._odometry.advance(inc if self._odometry.plausible(inc) else self._odometry.velocity)
-        self._memory.append((f["point_features"][0], f["patch_points"][0].double().numpy(), self.pose.copy()))
+        self._memory.append((f["point_features"][0], f["patch_points"][0].double().cpu().numpy(), self.pose.copy()))
         return f
+
+    def _advance_wheel(self, frame: Any) -> None:
+        """A single-frame backbone has no odometry: chain the base's wheel odometry instead (the increment
+        ``xytheta_between(previous reading, this reading)``; a frame without a reading repeats the last
+        increment; the first reading only starts the chain)."""
+        from logogeo.lie.matrix import xytheta_between
+
+        odo = getattr(frame, "odometry", None)
+        if odo is None:
+            self._odometry.coast()
+            return
+        odo = np.asarray(odo, dtype=np.float64).reshape(3)
+        if self._wheel is not None:
+            self._odometry.advance(xytheta_between(self._wheel, odo))
+        self._wheel = odo

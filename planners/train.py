@@ -29,7 +29,8 @@ in the scene's true occupancy grid (:func:`planners._learned.clearance_label`).
 - ``geometry.npz``: the diffusion planner's inputs (bird's-eye grid, pose tokens), targets, candidates,
   labels, split;
 - ``backbone.npz`` + ``backbone.safetensors`` (logoplanner): the frozen backbone's pose features,
-  last-frame point features and patch points of every sample's window (80x60, last 4 frames), and a
+  last-frame point features and patch points of every sample's window (80x60, the backbone's window:
+  the last 4 frames, 1 for a single-frame backbone), and a
   copy of the backbone used.
 
 Training (:func:`train`)

@@ -81,6 +81,10 @@ def build_data(folder: str | os.PathLike[str], cfg: DataConfig | None = None, ba
         bcfg = bb_model.config
         bb_rays = torch.from_numpy(ray_grid(cam.resized(bcfg.width, bcfg.height)))
         bb_odo = bool(bb_meta.get("heads", {}).get("odometry", True))
+        if not 1 <= bcfg.window <= len(BACKBONE_OFFSETS):
+            raise ValueError(f"backbone window {bcfg.window}: the planner data renders windows of 1 to "
+                             f"{len(BACKBONE_OFFSETS)} frames")
+        bb_offsets = BACKBONE_OFFSETS[len(BACKBONE_OFFSETS) - bcfg.window:]  # the last `window` frames
     mem = tuple(cfg.memory)
     offsets = sorted(set(g.bev_offsets) | {m + o for m in (mem if want_bb else (0,)) for o in BACKBONE_OFFSETS})
     K = h.horizon
@@ -174,7 +178,7 @@ def build_data(folder: str | os.PathLike[str], cfg: DataConfig | None = None, ba
                 if want_bb:  # the windows ending mem[k] frames back, and where their chassis is now
                     for m in mem:
                         ims = [resize_rgbd(frames[m + o][0], frames[m + o][1], bcfg.width, bcfg.height)
-                               for o in BACKBONE_OFFSETS]
+                               for o in bb_offsets]
                         windows.append((np.stack([q[0] for q in ims]), np.stack([q[1] for q in ims])))
                     D_rel.append(relative_poses(cur, np.stack([pose_of(m) for m in mem])))
         if want_bb and windows:

@@ -257,7 +257,7 @@ def make_batch(cache: WindowCache, starts: np.ndarray, rng: np.random.Generator 
     idx = starts[:, None] + np.arange(N)[None, :]
     flip = np.zeros(B, bool)
     if rng is not None:
-        pad = rng.random(B) < 0.05
+        pad = rng.random(B) < (0.05 if N > 1 else 0.0)  # a single frame has nothing to repeat
         for b in np.nonzero(pad)[0]:
             k = int(rng.integers(1, N))
             idx[b, :k] = idx[b, k]

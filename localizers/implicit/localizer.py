@@ -59,6 +59,11 @@ class ImplicitConfig(LocalizerConfig):
     Attributes:
         checkpoint: path of a ``.safetensors`` checkpoint; empty = the one shipped in the package.
         threads: torch CPU threads (0 = leave torch's setting; 1 is fastest on a busy 2-core machine).
+        device: where the model runs: ``"auto"`` (the first CUDA device when torch sees one, else the
+            CPU), ``"cpu"``, ``"cuda"`` or ``"cuda:N"``. The frames are resampled on the CPU, the
+            window goes to the device, the estimate and ``Estimate.info`` come back as CPU numpy
+            arrays. A CUDA device torch does not see is a :class:`ConfigError` (when the localizer
+            is made) naming the option and the available devices. ``"auto"``.
         use_given_mount: use the mount given to :meth:`reset` instead of the predicted one.
         features: copy the model's features into ``Estimate.info`` (off saves a little time).
         max_step_translation, max_step_rotation: an increment beyond these is LOST (constant velocity).
@@ -84,6 +89,7 @@ class ImplicitConfig(LocalizerConfig):
 
     checkpoint: str = ""
     threads: int = 1
+    device: str = "auto"
     use_given_mount: bool = False
     features: bool = True
     planar_with_estimated_mount: bool = True
@@ -98,6 +104,9 @@ class ImplicitConfig(LocalizerConfig):
             raise ConfigError(f"depth_consistency_tolerance must be > 0, got {self.depth_consistency_tolerance}")
         if self.threads < 0:
             raise ConfigError(f"threads must be >= 0, got {self.threads}")
+        from localizers.implicit.device import check_device
+
+        check_device(self.device, "implicit")
         if not self.estimate_mount:
             raise ConfigError("implicit: estimate_mount=False cannot be honoured: the mount is always read off "
                               "the model's camera head (use_given_mount=True uses the mount given to reset)")
@@ -124,11 +133,17 @@ class ImplicitLocalizer:
         import torch
 
         from localizers.implicit.checkpoint import load_model
+        from localizers.implicit.device import resolve_device
 
         self.config: ImplicitConfig = make_config(ImplicitConfig, config, overrides, owner=self.name)  # type: ignore[assignment]
         if self.config.threads > 0:
             torch.set_num_threads(self.config.threads)
-        self.model, self.meta = load_model(self.config.checkpoint or None)
+        self.device = resolve_device(self.config.device, self.name)
+        self.model, self.meta = load_model(self.config.checkpoint or None, device=str(self.device))
+        if self.model.config.window < 2:
+            raise ConfigError(f"implicit: checkpoint {self.weights_file({'checkpoint': self.config.checkpoint})} is a "
+                              "single-frame backbone (window 1, a `logogeo ablate backbone` row): it gives no "
+                              "odometry, so it cannot localize")
         self.odometry_head = bool(self.meta.get("heads", {}).get("odometry", True))
         self.camera = None
         self.mount = None
@@ -145,7 +160,7 @@ class ImplicitLocalizer:
         self.camera = camera
         self.given_mount = mount
         self._small = camera.resized(cfg.width, cfg.height)
-        self._rays = torch.from_numpy(ray_grid(self._small))
+        self._rays = torch.from_numpy(ray_grid(self._small)).to(self.device)
         self._window = FrameWindow(cfg.window)
         self._odometry = PlanarOdometry(self.config.max_step_translation, self.config.max_step_rotation)
         self._poses: list[np.ndarray] = []  # chassis pose of every good frame in the history
@@ -180,16 +195,17 @@ class ImplicitLocalizer:
                 k0 = max(0, len(self._poses) - (self.model.config.window - 1))
                 p0 = self._poses[k0] if not first else self._odometry.pose
                 goal_in = self._odometry.goal_in(self._goal_start, p0)
+            dev = self.device
             with torch.inference_mode():
-                out = self.model(r, d, self._rays,
-                                 None if goal_in is None else torch.tensor(goal_in[None], dtype=torch.float32))
+                out = self.model(r.to(dev), d.to(dev), self._rays,
+                                 None if goal_in is None else torch.tensor(goal_in[None], dtype=torch.float32).to(dev))
             if not self._outputs_checked:
                 self._check_outputs(out)
-            T_L_cam = out["T_L_cam"][0].double().numpy()
+            T_L_cam = out["T_L_cam"][0].double().cpu().numpy()
             if first:
                 inc = np.zeros(3)
             else:
-                previous = previous_chassis(out, self.odometry_head)[0].double().numpy()
+                previous = previous_chassis(out, self.odometry_head)[0].double().cpu().numpy()
                 inc = self._odometry.increment(previous)
                 if not self._odometry.plausible(inc):
                     raise ValueError(f"implausible increment {inc}")
@@ -198,11 +214,11 @@ class ImplicitLocalizer:
             self._odometry.advance(inc)
             self._update_mount(T_L_cam[-1])
             if goal_in is not None:
-                info["goal_current"] = out["goal"][0].double().numpy()
+                info["goal_current"] = out["goal"][0].double().cpu().numpy()
             if self.config.features:
-                info["pose_features"] = out["pose_features"][0].numpy()
-                info["point_features"] = out["point_features"][0].numpy()
-                info["goal_features"] = out["goal_features"][0].numpy()
+                info["pose_features"] = out["pose_features"][0].cpu().numpy()
+                info["point_features"] = out["point_features"][0].cpu().numpy()
+                info["goal_features"] = out["goal_features"][0].cpu().numpy()
             info["T_L_cam"] = T_L_cam
             info["increment"] = inc
             if self._lost:

@@ -64,6 +64,15 @@ class ModelConfig:
         mlp_ratio: hidden width of the block MLPs, in multiples of ``dim``.
         depth_scale: metres that map to 1 in the depth input channels.
         goal_scale: metres that map to 1 in the goal input and output.
+        depth_input: feed the metric depth (the depth channels of the patch embedding and the depth
+            terms of the motion cues). False (the ``logogeo ablate backbone`` row "RGB only"): the
+            depth channels are zeroed, so the backbone sees RGB alone; depth still supervises the
+            point heads in training. True (every checkpoint written before the field existed).
+
+    ``window = 1`` is a single-frame backbone (the ``logogeo ablate backbone`` row "single
+    frame"): it has no previous frame, so it gives no chassis odometry (see
+    :func:`localizers.implicit.odometry.previous_chassis`); its camera pose (the mount), points and
+    features are those of the one frame.
     """
 
     window: int = 4
@@ -76,13 +85,14 @@ class ModelConfig:
     mlp_ratio: float = 2.0
     depth_scale: float = 3.0
     goal_scale: float = 5.0
+    depth_input: bool = True
 
     def __post_init__(self) -> None:
         if self.width % self.patch or self.height % self.patch:
             raise ValueError(f"patch {self.patch} must divide the input size {self.width}x{self.height}")
         if self.dim % self.heads or (self.dim // self.heads) % 4:
             raise ValueError("dim / heads must be a multiple of 4 (2-D rotary embeddings)")
-        check_min(self, 2, "window")  # a ConfigError, i.e. a ValueError
+        check_min(self, 1, "window")  # a ConfigError, i.e. a ValueError
 
     @property
     def grid(self) -> tuple[int, int]:
@@ -289,6 +299,8 @@ class ImplicitGeometryModel(nn.Module):
         if rays.dim() == 3:
             rays = rays.unsqueeze(0)
         rays = rays[:, None].expand(B, N, *rays.shape[1:])
+        if not cfg.depth_input:  # RGB only: no metric depth prior (the depth embedding sees zeros)
+            depth = torch.zeros_like(depth)
         d = depth / cfg.depth_scale
         dch = torch.stack([d, d * rays[..., 0], d * rays[..., 1], (depth > 0).to(depth.dtype)], dim=-1)
         r = (rgb - self.rgb_mean) / self.rgb_std

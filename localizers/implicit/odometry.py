@@ -60,7 +60,12 @@ class FrameWindow:
 def previous_chassis(out: dict[str, Any], odometry_head: bool = True) -> Any:
     """The previous frame's chassis pose ``(B, 3)`` (x, y, yaw) in the current chassis frame, from the
     model's outputs (torch): the chassis head, or (``odometry_head=False``) the planar part of
-    ``T_L_cam[-2] @ inverse(T_L_cam[-1])`` from the camera head, in float64."""
+    ``T_L_cam[-2] @ inverse(T_L_cam[-1])`` from the camera head, in float64.
+
+    A single-frame backbone (window 1) has no previous frame: ValueError (``logoplanner`` takes
+    the wheel odometry of the frames instead, :class:`planners.logoplanner.LoGoPlanner`)."""
+    if out["T_L_cam"].shape[1] < 2:
+        raise ValueError("a single-frame backbone (window 1) gives no chassis odometry")
     if odometry_head:
         return out["chassis"][:, -2]
     T = out["T_L_cam"].double()

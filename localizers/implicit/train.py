@@ -64,7 +64,7 @@ def losses(model: Any, out: dict[str, torch.Tensor], b: dict[str, torch.Tensor],
     L["camera"] = F.smooth_l1_loss(out["cam_t_norm"], tn, beta=0.5) + \
         (out["T_L_cam"][..., :3, :3] - b["T_L_cam"][..., :3, :3]).pow(2).sum((-1, -2)).mean() * 2.0
     total = L["camera"]
-    if cfg.odometry:
+    if cfg.odometry and N > 1:  # a single-frame window (N = 1) has no previous frame: no odometry
         cn = (b["chassis"] - m.chassis_mean) / m.chassis_std
         w = torch.ones(N - 1, device=cn.device)
         w[-1] = 2.0
@@ -121,12 +121,13 @@ def evaluate(model: Any, cache: WindowCache, starts: np.ndarray, cfg: TrainConfi
         b = _to_torch(nb, device)
         out = _forward(m, b)
         acc["loss"].append(np.array([float(losses(m, out, b, cfg)["total"])]))
-        ch = out["chassis"] if cfg.odometry else chassis_from_camera(out["T_L_cam"])
-        e = (ch - b["chassis"]).cpu().numpy()
-        acc["inc_t"].append(np.linalg.norm(e[:, -2, :2], axis=-1))
-        acc["inc_r"].append(np.abs(np.degrees(e[:, -2, 2])))
-        acc["inc_norm"].append(np.linalg.norm(nb["chassis"][:, -2, :2], axis=-1))
-        acc["win_t"].append(np.linalg.norm(e[:, :-1, :2], axis=-1).mean(1))
+        if m.config.window > 1:  # a single-frame backbone has no increment to measure
+            ch = out["chassis"] if cfg.odometry else chassis_from_camera(out["T_L_cam"])
+            e = (ch - b["chassis"]).cpu().numpy()
+            acc["inc_t"].append(np.linalg.norm(e[:, -2, :2], axis=-1))
+            acc["inc_r"].append(np.abs(np.degrees(e[:, -2, 2])))
+            acc["inc_norm"].append(np.linalg.norm(nb["chassis"][:, -2, :2], axis=-1))
+            acc["win_t"].append(np.linalg.norm(e[:, :-1, :2], axis=-1).mean(1))
         Tl = out["T_L_cam"][:, -1].cpu().numpy()
         acc["mh"].append(np.abs(Tl[:, 2, 3] - nb["mount"][:, 0]))
         pitch = np.arcsin(np.clip(-Tl[:, 2, 2], -1, 1))  # z_c = (cos p, 0, -sin p)
@@ -135,7 +136,7 @@ def evaluate(model: Any, cache: WindowCache, starts: np.ndarray, cfg: TrainConfi
         err = np.linalg.norm(out["world_points"].cpu().numpy() - nb["world_points"], axis=-1)
         acc["wp"].append(err[v])
         acc["goal"].append(np.linalg.norm(out["goal"].cpu().numpy() - nb["goal"], axis=-1))
-    cat = {k: np.concatenate(v) for k, v in acc.items()}
+    cat = {k: np.concatenate(v) if v else np.full(1, np.nan) for k, v in acc.items()}
     m.train(was)
     return {
         "val_loss": float(cat["loss"].mean()),
@@ -178,7 +179,7 @@ def window_weights(cache: WindowCache, starts: np.ndarray, turn_weight: float) -
     Turns on the spot are a few percent of the frames of expert paths but where a learned odometry
     creeps forward; drawing them more often is cheaper than rendering more of them.
     """
-    if turn_weight == 1.0:
+    if turn_weight == 1.0 or cache.window < 2:  # a single frame has no last step
         return None
     N = cache.window
     inc = xytheta_between(cache.pose[starts + N - 2], cache.pose[starts + N - 1])
@@ -240,7 +241,7 @@ def train(cfg: TrainConfig, out: str | os.PathLike[str], data_dir: str | os.Path
         extra = {"train_config": cfg.to_dict(), "step": st.step, "total_steps": st.total, "world_size": env.world,
                  "train_seconds": round(st.train_seconds, 1), "data_seconds": round(data_seconds, 1),
                  "data_frames": int(cache.meta["frames"]), "validation": st.vals[-1] if st.vals else {},
-                 "heads": {"points": cfg.points, "goal": cfg.goal, "odometry": cfg.odometry},
+                 "heads": {"points": cfg.points, "goal": cfg.goal, "odometry": cfg.odometry and mcfg.window > 1},
                  "camera": cache.meta["camera"]}
         save_weights(model, out / "model.safetensors", extra)
 
