@@ -28,22 +28,15 @@ import torch
 __all__ = ["resolve_device", "ddp_backend", "Env", "setup", "barrier", "teardown", "WarmupCosine", "warmup_cosine",
            "Budget", "LoopState", "fit", "plot_curves", "autocast"]
 
-DEVICES = ("auto", "cpu", "cuda")
-
-
 def resolve_device(name: str = "auto") -> torch.device:
-    """``auto``: CUDA when available (and ``LOGOGEO_CPU`` is not ``1``), else the CPU; ``cuda`` is
-    device ``LOCAL_RANK`` (torchrun) and raises ``ValueError`` when CUDA is not available."""
-    if name not in DEVICES:
-        raise ValueError(f"device must be one of {', '.join(DEVICES)}, got {name!r}")
-    if name == "auto":
-        name = "cuda" if torch.cuda.is_available() and os.environ.get("LOGOGEO_CPU", "") != "1" else "cpu"
+    """The training device (:func:`logogeo.device.resolve_device`: ``auto``, ``cpu``, ``cuda`` or ``cuda:N``);
+    a bare ``cuda`` is device ``LOCAL_RANK`` (one GPU per torchrun process). A CUDA device torch does not see
+    is a :class:`~logogeo.config.ConfigError` (a ValueError)."""
+    from logogeo.device import resolve_device as resolve
+
     if name == "cuda":
-        if not torch.cuda.is_available():
-            raise ValueError("device 'cuda' asked for, but torch sees no CUDA device "
-                             "(torch.cuda.is_available() is False); use --device cpu or auto")
-        return torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
-    return torch.device("cpu")
+        name = f"cuda:{int(os.environ.get('LOCAL_RANK', '0'))}"
+    return resolve(name, "training")
 
 
 def ddp_backend(device: torch.device | str) -> str:

@@ -176,7 +176,7 @@ class LearnedConfig(PlannerConfig):
             the reduction of the distance to the goal, per metre of horizon. 0.1.
         threads: torch CPU threads (0 = leave torch's setting). 1.
         device: where the model runs: ``"auto"`` (the first CUDA device when torch sees one, else the
-            CPU), ``"cpu"``, ``"cuda"`` or ``"cuda:N"`` (:mod:`localizers.implicit.device`, the rule the
+            CPU), ``"cpu"``, ``"cuda"`` or ``"cuda:N"`` (:mod:`logogeo.device`, the rule the
             implicit localizer follows too). The inputs are built on the CPU and moved there; the
             sampling noise is drawn on the CPU from the episode's seeded generator and then moved, so a
             plan depends on the device only through float rounding; plans come back as CPU numpy
@@ -197,7 +197,7 @@ class LearnedConfig(PlannerConfig):
     device: str = "auto"
 
     def validate(self) -> None:
-        from localizers.implicit.device import check_device
+        from logogeo.device import check_device
 
         super().validate()
         check_min(self, 1, "samples")
@@ -229,7 +229,7 @@ class LearnedPlanner(BasePlanner):
     def _load_model(self, build: Callable[[dict[str, Any]], nn.Module]) -> None:
         """Set ``self.meta`` to the checkpoint's metadata and ``self.model`` to ``build(metadata)`` with the
         checkpoint's weights (strict: every state-dict name must match), in eval mode."""
-        from localizers.implicit.device import resolve_device
+        from logogeo.device import resolve_device
 
         c: LearnedConfig = self.config  # type: ignore[assignment]
         self.device = resolve_device(c.device, self.variant)

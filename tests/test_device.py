@@ -19,8 +19,8 @@ torch.set_num_threads(1)
 
 import localizers  # noqa: E402
 import planners  # noqa: E402
-from localizers.implicit.device import check_device, resolve_device  # noqa: E402
 from logogeo.config import ConfigError  # noqa: E402
+from logogeo.device import check_device, resolve_device  # noqa: E402
 
 CUDA = torch.cuda.is_available()
 needs_cuda = pytest.mark.skipif(not CUDA, reason="no CUDA device: the GPU comparison runs where torch sees one")

@@ -67,7 +67,7 @@ def test_scheduler_follows_a_total_fixed_after_the_first_steps() -> None:
 def test_device_resolution_and_backend() -> None:
     assert training.resolve_device("cpu").type == "cpu"
     assert training.ddp_backend(torch.device("cpu")) == "gloo" and training.ddp_backend("cuda:0") == "nccl"
-    with pytest.raises(ValueError, match="device must be one of"):
+    with pytest.raises(ValueError, match="device must be auto"):
         training.resolve_device("tpu")
     if not torch.cuda.is_available():
         assert training.resolve_device("auto").type == "cpu"

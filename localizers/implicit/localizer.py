@@ -104,7 +104,7 @@ class ImplicitConfig(LocalizerConfig):
             raise ConfigError(f"depth_consistency_tolerance must be > 0, got {self.depth_consistency_tolerance}")
         if self.threads < 0:
             raise ConfigError(f"threads must be >= 0, got {self.threads}")
-        from localizers.implicit.device import check_device
+        from logogeo.device import check_device
 
         check_device(self.device, "implicit")
         if not self.estimate_mount:
@@ -133,7 +133,7 @@ class ImplicitLocalizer:
         import torch
 
         from localizers.implicit.checkpoint import load_model
-        from localizers.implicit.device import resolve_device
+        from logogeo.device import resolve_device
 
         self.config: ImplicitConfig = make_config(ImplicitConfig, config, overrides, owner=self.name)  # type: ignore[assignment]
         if self.config.threads > 0:

@@ -1,10 +1,9 @@
 """The inference device of the learned models: ``device = "auto" | "cpu" | "cuda" | "cuda:N"``.
 
-One rule for the implicit localizer (:class:`~localizers.implicit.ImplicitConfig`) and the learned
-planners (:class:`planners._learned.LearnedConfig`, which reads it from here with the backbone):
+One rule for the implicit localizer (:class:`~localizers.implicit.ImplicitConfig`), the learned
+planners (:class:`planners._learned.LearnedConfig`) and training (:func:`logogeo.training.resolve_device`):
 
-- ``"auto"``: the first CUDA device when torch sees one (and ``LOGOGEO_CPU`` is not ``1``, as for
-  training: :func:`logogeo.training.resolve_device`), else the CPU;
+- ``"auto"``: the first CUDA device when torch sees one and ``LOGOGEO_CPU`` is not ``1``, else the CPU;
 - ``"cpu"``, ``"cuda"`` (device 0) or ``"cuda:N"``: that device; asking for a CUDA device that torch
   does not see is a :class:`~logogeo.config.ConfigError` naming the option and what is available.
 
@@ -13,7 +12,7 @@ sampling noise is drawn on the CPU with the episode's generator and then moved, 
 depend on the device beyond float rounding.
 
 :func:`check_device` is the syntax check (no torch, for a config's ``validate``);
-:func:`resolve_device` imports torch.
+:func:`resolve_device` imports torch (``import logogeo`` does not).
 """
 
 from __future__ import annotations
