@@ -147,6 +147,18 @@ def test_model_outputs_and_shapes() -> None:
     np.testing.assert_allclose(inverse_world_point_transform(world_point_transform(z)).numpy(), z.numpy(), atol=1e-5)
 
 
+def test_points_false_leaves_out_the_point_maps_only() -> None:
+    """The localizer's forward without the point maps gives every other output bit for bit."""
+    torch.manual_seed(0)
+    m = ImplicitGeometryModel(TINY).eval()
+    rgb, depth, rays = _inputs(TINY)
+    with torch.inference_mode():
+        full, lean = m(rgb, depth, rays, torch.ones(2, 2)), m(rgb, depth, rays, torch.ones(2, 2), points=False)
+    assert set(full) - set(lean) == {"local_points", "world_points", "world_points_raw"}
+    for k in lean:
+        assert torch.equal(full[k], lean[k]), k
+
+
 def test_every_frame_sees_the_reference() -> None:
     """Full attention in the window: the first frame's pose depends on the last (reference) frame."""
     torch.manual_seed(0)

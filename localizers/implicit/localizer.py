@@ -198,7 +198,8 @@ class ImplicitLocalizer:
             dev = self.device
             with torch.inference_mode():
                 out = self.model(r.to(dev), d.to(dev), self._rays,
-                                 None if goal_in is None else torch.tensor(goal_in[None], dtype=torch.float32).to(dev))
+                                 None if goal_in is None else torch.tensor(goal_in[None], dtype=torch.float32).to(dev),
+                                 points=False)  # poses and features only: the point maps are not read here
             if not self._outputs_checked:
                 self._check_outputs(out)
             T_L_cam = out["T_L_cam"][0].double().cpu().numpy()

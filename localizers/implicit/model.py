@@ -313,7 +313,10 @@ class ImplicitGeometryModel(nn.Module):
 
     # -- forward ------------------------------------------------------------------------
     def forward(self, rgb: torch.Tensor, depth: torch.Tensor, rays: torch.Tensor,
-                goal: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+                goal: torch.Tensor | None = None, points: bool = True) -> dict[str, torch.Tensor]:
+        """The heads' outputs (see the module docstring) for a window ``(B, N, H, W, ...)``. ``points=False``
+        leaves out the per-pixel point maps (``local_points``, ``world_points``, ``world_points_raw``): a
+        localizer that reads poses only skips their cost; every other output is the same."""
         cfg = self.config
         B, N = depth.shape[:2]
         if N != cfg.window:
@@ -353,9 +356,10 @@ class ImplicitGeometryModel(nn.Module):
             y = y.view(B, N, rows, cols, p, p, 3).permute(0, 1, 2, 4, 3, 5, 6)
             return y.reshape(B, N, rows * p, cols * p, 3)
 
-        out["local_points"] = unpatch(self.local_head(point_f))
-        out["world_points_raw"] = unpatch(self.world_head(point_f))
-        out["world_points"] = world_point_transform(out["world_points_raw"])
+        if points:
+            out["local_points"] = unpatch(self.local_head(point_f))
+            out["world_points_raw"] = unpatch(self.world_head(point_f))
+            out["world_points"] = world_point_transform(out["world_points_raw"])
 
         g = torch.zeros(B, 2, dtype=x.dtype, device=x.device) if goal is None else goal / cfg.goal_scale
         gin = torch.cat([pose_f[:, 0], pose_f[:, -1], self.goal_embed(g)], dim=-1)
