@@ -164,6 +164,7 @@ def run_study(
     bad_frames: str = "raise",
     retry_failed: bool = False,
     mount: str = "given",
+    start_frame: int = 0,
 ) -> list[dict[str, Any]]:
     """Run localizers × sequences, resuming from ``out/results.json``; returns the rows of these jobs.
 
@@ -188,6 +189,8 @@ def run_study(
         )
     if max_frames is not None and max_frames < 1:
         raise ConfigError(f"--max-frames must be a positive number of frames, got {max_frames}")
+    if start_frame < 0:
+        raise ConfigError(f"--start-frame must be >= 0, got {start_frame}")
     if workers < 1:
         raise ConfigError(f"--workers must be >= 1, got {workers}")
     check_engine(engine)
@@ -214,6 +217,8 @@ def run_study(
     names = _unique_names(paths)
     all_jobs, said = [], set()
     for p, n, d, seq in zip(paths, names, seq_digests, seqs, strict=True):
+        if start_frame >= len(seq):
+            raise ConfigError(f"{n}: --start-frame {start_frame} is past its last frame ({len(seq)} frames)")
         platform = seq.meta.get("platform")
         for loc in localizer_names:  # the effective options (class < platform < --config) are the job's
             given = configs.get(loc, {})
@@ -226,7 +231,7 @@ def run_study(
                 said.add((loc, n, "w"))
                 typer.echo(f"warning: {loc} on {n}: {warning}", err=True)
             all_jobs.append(DriftJob(str(p), n, loc, max_frames, tuple(sorted(options.items())), digests[loc],
-                                     d, bad_frames, mount, warning))
+                                     d, bad_frames, mount, int(start_frame), warning))
     wanted = {j.key for j in all_jobs}
 
     def on_result(job: DriftJob, row: dict[str, Any]) -> str:
@@ -308,7 +313,11 @@ def drift_command(
                                 "which gives the cleanest per-frame timings)."),
     address: str = typer.Option(None, help="Ray cluster address for --engine ray (default: a "
                                 "local Ray instance)."),
-    max_frames: int = typer.Option(None, min=1, help="Use only the first N frames of each sequence (N >= 1)."),
+    max_frames: int = typer.Option(None, min=1, help="Use only N frames of each sequence (N >= 1), from "
+                                   "--start-frame."),
+    start_frame: int = typer.Option(0, "--start-frame", min=0, help="Start at this frame of each sequence (e.g. "
+                                    "--start-frame 250 --max-frames 250: frames 250-499, a stretch held out "
+                                    "from tuning on 0-249)."),
     cache: Path = typer.Option(None, help="Cache folder for the embedded default sequences "
                                "(default: $LOGOGEO_CACHE or ~/.cache/logogeo)."),
     sensor: str = typer.Option("kinect-v1", "--sensor", help="Sensor profile of the embedded default "
@@ -352,7 +361,7 @@ def drift_command(
     with bad_parameter():
         rows = run_study(sequences, names, out, engine=engine, workers=workers, address=address,
                          max_frames=max_frames, plots=not no_plots, configs=configs, bad_frames=bad_frames,
-                         retry_failed=retry_failed, mount=mount)
+                         retry_failed=retry_failed, mount=mount, start_frame=start_frame)
     label = lambda r: f"{r['sequence']} × {r['localizer']}"  # noqa: E731
     if rows and all(is_failed(r) for r in rows):
         report_failures(rows, label, "runs")  # exits 1

@@ -24,8 +24,8 @@ if TYPE_CHECKING:
 __all__ = ["DriftJob", "RESUME_KEY", "BAD_FRAMES", "open_sequence", "sequence_digest", "run_job", "effective_config",
            "platform_warning", "platform_line"]
 
-RESUME_KEY = ("schema", "sequence", "sequence_path", "sequence_digest", "max_frames", "bad_frames", "localizer",
-              "config", "weights", "mount_mode")
+RESUME_KEY = ("schema", "sequence", "sequence_path", "sequence_digest", "first_frame", "max_frames", "bad_frames",
+              "localizer", "config", "weights", "mount_mode")
 """The fields that identify a drift job in ``results.json``: everything that changes its figures."""
 
 BAD_FRAMES = ("raise", "lost")
@@ -50,12 +50,13 @@ class DriftJob:
     sequence_digest: str | None = None  # :func:`sequence_digest` of the sequence when the study was planned
     bad_frames: str = "raise"
     mount_mode: str = "given"  # MOUNT_MODES
+    first_frame: int = 0  # the job runs on frames first_frame .. first_frame + max_frames - 1
     warning: str | None = None  # :func:`platform_warning` (not part of the key: it follows from it)
 
     def fields(self) -> dict[str, Any]:
         """The row fields that name the job: its key (:data:`RESUME_KEY`) and nothing else."""
         return {"schema": RESULTS_SCHEMA, "sequence": self.name, "sequence_path": str(self.sequence),
-                "sequence_digest": self.sequence_digest, "max_frames": self.max_frames,
+                "sequence_digest": self.sequence_digest, "first_frame": self.first_frame, "max_frames": self.max_frames,
                 "bad_frames": self.bad_frames, "localizer": self.localizer, "config": _config_text(self.config),
                 "weights": self.weights, "mount_mode": self.mount_mode}
 
@@ -191,7 +192,12 @@ def run_job(job: DriftJob, out: str | os.PathLike[str]) -> dict[str, Any]:
     if job.mount_mode not in MOUNT_MODES:
         raise ConfigError(f"--mount must be one of {', '.join(MOUNT_MODES)}, got {job.mount_mode!r}")
     seq: RGBDSequence = open_sequence(job.sequence, job.bad_frames)
-    frames = seq if job.max_frames is None else seq[: job.max_frames]
+    if job.first_frame < 0:
+        raise ConfigError(f"first_frame must be >= 0, got {job.first_frame}")
+    if job.first_frame >= len(seq):
+        raise ConfigError(f"{job.name}: --start-frame {job.first_frame} is past its last frame ({len(seq)} frames)")
+    end = None if job.max_frames is None else job.first_frame + job.max_frames
+    frames = seq if (job.first_frame, end) == (0, None) else seq[job.first_frame:end]
     if len(frames) == 0:
         raise ValueError(f"{job.name}: the sequence has no frames")
     loc = localizers.create(job.localizer, **dict(job.config))
@@ -257,7 +263,9 @@ def run_job(job: DriftJob, out: str | os.PathLike[str]) -> dict[str, Any]:
         stem += "-" + hashlib.sha1(_config_text(job.config).encode()).hexdigest()[:8]
     if job.weights:  # so do runs of other checkpoints
         stem += f"-w{job.weights[:8]}"
-    if job.max_frames is not None:  # and of other lengths
+    if job.first_frame:  # and of other stretches
+        stem += f"-s{job.first_frame}"
+    if job.max_frames is not None:
         stem += f"-n{job.max_frames}"
     if job.bad_frames != "raise":
         stem += f"-{job.bad_frames}"
