@@ -86,6 +86,11 @@ class Open3DRGBDConfig(LocalizerConfig):
             0.7 % instead of 5.5 %); on hand-held 7-Scenes at 30 Hz frame to frame is better
             (``keyframe_translation=0, keyframe_rotation=0``: ATE 0.022 m on frames 0-299).
         keyframe_min_fitness: see above. 0.0.
+        keyframe_refine: with keyframes, first register the frame to the previous frame (from the
+            constant-velocity guess) and start the keyframe registration at that result instead of
+            at the guess: two registrations per frame. False. On 7-Scenes (0.05 m / 0.05 rad
+            keyframes) 0.0054 m instead of 0.0086 m frame to frame on frames 0-59 but 0.028 m
+            instead of 0.0186 m on 0-249 (docs/handheld.md): not a hand-held default.
         downsample: register images shrunk by this integer factor (block-mean colour, depth
             sampled at block centres, intrinsics from ``camera.resized``): about n^2 times
             cheaper. 0 = automatic, ``max(1, width // 320)``: 2 at 640x480 (as accurate on
@@ -119,6 +124,7 @@ class Open3DRGBDConfig(LocalizerConfig):
     downsample: int = 0
     device: str = "CPU:0"
     threads: int = 1
+    keyframe_refine: bool = False
 
     def validate(self) -> None:
         super().validate()
@@ -181,6 +187,7 @@ class Open3DRGBDLocalizer(TrackingLocalizer):
             )
         self._ref: Any = None  # the reference RGB-D image (previous frame or keyframe)
         self._T_odom_ref = np.eye(4)
+        self._prev: Any = None  # previous frame's image and pose (keyframe_refine)
         self._pending: Any = None  # (image, becomes the reference) of the frame being tracked
         self._last: dict[str, Any] = {}
 
@@ -240,10 +247,15 @@ class Open3DRGBDLocalizer(TrackingLocalizer):
     def _start(self, frame: Any, depth: np.ndarray | None) -> None:
         self._ref = self._image(frame, depth)
         self._T_odom_ref = np.eye(4)
+        self._prev = (self._ref, np.eye(4))
 
     def _track(self, frame: Any, depth: np.ndarray | None, guess: np.ndarray) -> np.ndarray:
         cfg = self.config
         cur = self._image(frame, depth)
+        if cfg.keyframe_refine and self._prev is not None and self._prev[0] is not self._ref:
+            T_prev_cur, fit0, _ = self.register(cur, self._prev[0], rigid_inverse(self._prev[1]) @ guess)
+            if np.isfinite(T_prev_cur).all() and fit0 >= cfg.min_fitness:
+                guess = self._prev[1] @ orthonormalize(T_prev_cur)
         T_ref_cur, fitness, rmse = self.register(cur, self._ref, rigid_inverse(self._T_odom_ref) @ guess)
         self._last = {"fitness": fitness, "inlier_rmse": rmse}
         if not np.isfinite(T_ref_cur).all() or not fitness >= cfg.min_fitness:
@@ -270,6 +282,7 @@ class Open3DRGBDLocalizer(TrackingLocalizer):
     def _accept(self, frame: Any, T_odom_cam: np.ndarray) -> None:
         cur, new_ref = self._pending
         self._pending = None
+        self._prev = (cur, T_odom_cam)
         if new_ref:  # never a frame the skeleton rejected (a jump): it would become the reference
             self._ref, self._T_odom_ref = cur, T_odom_cam
 

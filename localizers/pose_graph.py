@@ -14,7 +14,11 @@ Pipeline per frame (reads top to bottom, like KISS-ICP):
    point-to-plane ICP between the keyframes' depth clouds, started at the estimated relative
    pose; it is rejected when the fitness is below ``loop_min_fitness``, the inlier RMSE above
    ``loop_max_rmse`` or the ICP moved further than ``loop_max_correction_*`` from the estimate.
-   Accepted loops become Huber-robust ``BetweenFactorPose3`` factors.
+   Accepted loops become Huber-robust ``BetweenFactorPose3`` factors. With ``loop_appearance``
+   keyframes whose ORB features match (:mod:`localizers.loop_closure`) are candidates too,
+   started at their 3D-3D RANSAC pose; with ``keyframe_edges`` each keyframe is also registered
+   to a few earlier keyframes (not only the previous one). Both are off by default: on hand-held
+   7-Scenes neither helps (docs/handheld.md).
 4. **Planar prior** (with a mount, given or estimated, and ``planar_prior=True``): the camera
    of a ground robot keeps its height and pitch over flat ground, so the chassis pose has
    ``z = roll = pitch = 0``. The graph's variables are then the chassis poses
@@ -83,6 +87,20 @@ class PoseGraphConfig(LocalizerConfig):
         planar_sigma_z, planar_sigma_roll_pitch: its tight sigmas, metres / radians. 0.01, 0.01.
         cloud_stride: pixel stride of the keyframe clouds. 0 = automatic (width // 80). 0.
         cloud_depth_max: depth cut of the keyframe clouds, metres. 4.0.
+        keyframe_edges: besides the edge to the previous keyframe, register each new keyframe to
+            this many earlier ones (k-2, k-3, ...) with the front end's own RGB-D registration
+            (``open3d-rgbd``; ICP on the depth clouds for another front end), started at the
+            front-end estimate, and add the result as a factor when its fitness is at least
+            ``keyframe_edge_min_fitness`` and it moved less than ``loop_max_correction_*``. 0.
+        keyframe_edge_sigma_translation, keyframe_edge_sigma_rotation: std of those edges. 0.01, 0.01.
+        keyframe_edge_min_fitness: see ``keyframe_edges``. 0.5.
+        loop_appearance: also take loop candidates by appearance (:mod:`localizers.loop_closure`:
+            ORB matches, at least ``loop_min_matches``, the ``loop_max_candidates`` best), whatever
+            the estimated poses say; the relative pose comes from 3D-3D RANSAC on the matched
+            points (at least ``loop_min_inliers`` within ``loop_ransac_threshold`` metres), then the
+            same ICP check as a proximity candidate (without the ``loop_max_correction_*`` gate,
+            which measures the estimate's drift). False.
+        loop_orb_features, loop_min_matches, loop_min_inliers, loop_ransac_threshold: 500, 40, 25, 0.03.
         relinearize_threshold: iSAM2 relinearisation threshold. 0.01.
         extra_iterations: extra iSAM2 updates after a loop closure. 2.
 
@@ -117,6 +135,15 @@ class PoseGraphConfig(LocalizerConfig):
     planar_sigma_roll_pitch: float = 0.01
     cloud_stride: int = 0
     cloud_depth_max: float = 4.0
+    keyframe_edges: int = 0
+    keyframe_edge_sigma_translation: float = 0.01
+    keyframe_edge_sigma_rotation: float = 0.01
+    keyframe_edge_min_fitness: float = 0.5
+    loop_appearance: bool = False
+    loop_orb_features: int = 500
+    loop_min_matches: int = 40
+    loop_min_inliers: int = 25
+    loop_ransac_threshold: float = 0.03
     relinearize_threshold: float = 0.01
     extra_iterations: int = 2
     max_step_translation: float = 1e9  # the front-end applies its own jump checks
@@ -181,6 +208,13 @@ class PoseGraphLocalizer(TrackingLocalizer):
             sig(c.loop_sigma_rotation, c.loop_sigma_translation),
         )
         self._prior_noise = sig(1e-6, 1e-6)
+        self._kfe_noise = sig(c.keyframe_edge_sigma_rotation, c.keyframe_edge_sigma_translation)
+        self._fe_img: list[Any] = []  # front-end images of the last keyframes (keyframe_edges)
+        self._places: Any = None
+        if c.loop_appearance:
+            from localizers.loop_closure import OrbPlaces
+
+            self._places = OrbPlaces(self.camera, c.loop_orb_features, depth_max=c.cloud_depth_max)
         rp, z = c.planar_sigma_roll_pitch, c.planar_sigma_z
         self._planar_noise = gtsam.noiseModel.Diagonal.Sigmas(np.array([rp, rp, 1e3, 1e3, 1e3, z]))
         self._stride = c.cloud_stride or max(1, self.camera.width // 80)
@@ -188,6 +222,7 @@ class PoseGraphLocalizer(TrackingLocalizer):
         self._kf_X: list[np.ndarray] = []  # current optimised X of each keyframe
         self._kf_cloud: list[Any] = []
         self._loops: list[tuple[int, int]] = []
+        self._n_kf_edges = 0
         self._frames: list[tuple[int, np.ndarray]] = []  # (keyframe, T_kfcam_cam) per frame
         self._fed: Any = None
         self._last_info: dict[str, Any] = {}
@@ -252,6 +287,9 @@ class PoseGraphLocalizer(TrackingLocalizer):
         self._kf_C.append(C)
         self._kf_X.append(X)
         self._kf_cloud.append(self._cloud(depth) if depth is not None else None)
+        if self._places is not None:
+            self._places.add(getattr(self._fed, "rgb", None), depth)
+        self._keyframe_edges(k, depth, graph)
         n_loops = self._close_loops(k, graph)
         self._isam.update(graph, values)
         for _ in range(self.config.extra_iterations if n_loops else 0):
@@ -259,6 +297,37 @@ class PoseGraphLocalizer(TrackingLocalizer):
         est = self._isam.calculateEstimate()
         self._kf_X = [est.atPose3(i).matrix() for i in range(k + 1)]
         self._last_info["loops_added"] = n_loops
+
+    def _keyframe_edges(self, k: int, depth: np.ndarray | None, graph: Any) -> None:
+        """Factors from keyframe ``k`` to ``k-2 ... k-1-keyframe_edges`` (see the config)."""
+        from localizers.open3d_rgbd import icp
+
+        c = self.config
+        if c.keyframe_edges <= 0:
+            return
+        reg = getattr(self._fe, "register", None) if hasattr(self._fe, "_image") else None
+        img = self._fe._image(self._fed, depth) if reg is not None and depth is not None else None
+        self._fe_img.append(img)
+        del self._fe_img[: -(c.keyframe_edges + 2)]
+        T_x = self._T_cam_x()
+        n_kf = len(self._fe_img)
+        for back in range(2, min(c.keyframe_edges + 1, k) + 1):  # nothing for k < 2
+            j = k - back
+            init = rigid_inverse(self._kf_C[j]) @ self._kf_C[k]
+            if img is not None and n_kf - 1 - back >= 0 and self._fe_img[n_kf - 1 - back] is not None:
+                T, fit, _ = reg(img, self._fe_img[n_kf - 1 - back], init)
+            elif self._kf_cloud[k] is not None and self._kf_cloud[j] is not None:
+                T, fit, _ = icp(self._kf_cloud[k], self._kf_cloud[j], init, c.loop_icp_distances[-1])
+            else:
+                continue
+            corr = rigid_inverse(init) @ T
+            if not (np.isfinite(T).all() and fit >= c.keyframe_edge_min_fitness
+                    and np.linalg.norm(corr[:3, 3]) <= c.loop_max_correction_translation
+                    and rotation_angle(corr) <= c.loop_max_correction_rotation):
+                continue
+            Z = orthonormalize(rigid_inverse(T_x) @ orthonormalize(T) @ T_x)
+            graph.add(self._gtsam.BetweenFactorPose3(j, k, self._gtsam.Pose3(Z), self._kfe_noise))
+            self._n_kf_edges += 1
 
     def _close_loops(self, k: int, graph: Any) -> int:
         from localizers.open3d_rgbd import cloud_size, icp
@@ -279,20 +348,19 @@ class PoseGraphLocalizer(TrackingLocalizer):
             if d <= c.loop_distance and a <= c.loop_angle:
                 cands.append((d + 0.3 * a, j, rel))
         cands.sort(key=lambda t: t[0])
+        tries = [(j, rel, False) for _, j, rel in cands[: c.loop_max_candidates]]
+        tries += self._appearance_candidates(k, {j for j, _, _ in tries})
         added = 0
         T_x = self._T_cam_x()
-        for _, j, rel in cands[: c.loop_max_candidates]:
+        for j, rel, by_appearance in tries:
             T = rel
             fit = rmse = math.nan
             for dist in c.loop_icp_distances:
                 T, fit, rmse = icp(self._kf_cloud[k], self._kf_cloud[j], T, dist)
             corr = rigid_inverse(rel) @ T
-            ok = (
-                fit >= c.loop_min_fitness
-                and rmse <= c.loop_max_rmse
-                and np.linalg.norm(corr[:3, 3]) <= c.loop_max_correction_translation
-                and rotation_angle(corr) <= c.loop_max_correction_rotation
-            )
+            ok = fit >= c.loop_min_fitness and rmse <= c.loop_max_rmse and (by_appearance or (
+                np.linalg.norm(corr[:3, 3]) <= c.loop_max_correction_translation
+                and rotation_angle(corr) <= c.loop_max_correction_rotation))
             if not ok:
                 continue
             Z = orthonormalize(rigid_inverse(T_x) @ T @ T_x)
@@ -300,6 +368,22 @@ class PoseGraphLocalizer(TrackingLocalizer):
             self._loops.append((j, k))
             added += 1
         return added
+
+    def _appearance_candidates(self, k: int, skip: set[int]) -> list[tuple[int, np.ndarray, bool]]:
+        """ORB loop candidates of keyframe ``k`` with their RANSAC ``T_j_k`` (``loop_appearance``)."""
+        c = self.config
+        if self._places is None:
+            return []
+        out = []
+        for j, m in self._places.candidates(k, c.loop_min_gap, c.loop_min_matches, c.loop_max_candidates + len(skip)):
+            if j in skip or self._kf_cloud[j] is None:
+                continue
+            T, n_in = self._places.relative_pose(k, j, m, c.loop_ransac_threshold)
+            if n_in >= c.loop_min_inliers:
+                out.append((j, T, True))
+            if len(out) >= c.loop_max_candidates:
+                break
+        return out
 
     # ------------------------------------------------------------------ tracking hooks
     def _start(self, frame: Any, depth: np.ndarray | None) -> None:
@@ -332,7 +416,8 @@ class PoseGraphLocalizer(TrackingLocalizer):
         return est
 
     def _info(self) -> dict[str, Any]:
-        return {**self._last_info, "keyframes": len(self._kf_X), "loops": len(self._loops)}
+        return {**self._last_info, "keyframes": len(self._kf_X), "loops": len(self._loops),
+                "keyframe_edges": self._n_kf_edges}
 
     # ------------------------------------------------------------------ results
     @property
