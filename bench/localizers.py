@@ -8,6 +8,13 @@ Usage (from the repository root)::
     .venv/bin/python bench/localizers.py --only "open3d-rgbd:method=hybrid" "kiss-icp:voxel_size=0.06"
     .venv/bin/python bench/localizers.py --sequence PATH        # any sequence read_sequence opens
     .venv/bin/python bench/localizers.py --sim                  # also an embedded (logogeo.sim) sequence
+    .venv/bin/python bench/localizers.py --ranges 0:250,250:500,0:500 --sizes 640x480 --only open3d-rgbd pose-graph
+
+On 7-Scenes each localizer runs with the sequence's platform defaults merged under its spec
+(``Config.platform_defaults`` for ``seq.meta["platform"]``, hand-held: as ``logogeo drift`` does
+without ``--config``), so a bare ``open3d-rgbd`` is the hand-held default; ``--class-defaults``
+turns that off. ``--ranges a:b,...`` runs each localizer afresh on each frame range (frame ``a``
+is its first frame) and reports the ATE of each range; the cost columns are those of the first range.
 
 A localizer is given as ``name[:key=value,...]``; for the pose graph ``fe.key=value`` goes into
 ``front_end_config``. Columns: median milliseconds per frame (``Estimate.seconds``, reading the
@@ -42,6 +49,7 @@ import localizers  # noqa: E402
 
 DEFAULT_SPECS = [
     "oracle",
+    "open3d-rgbd",  # the platform default (on 7-Scenes: hand-held, frame to frame)
     "dead-reckoning",
     "open3d-rgbd:method=intensity",
     "open3d-rgbd:method=hybrid",
@@ -100,15 +108,25 @@ def downscale(frame: Any, factor: int, camera: Any) -> Any:
     return dataclasses.replace(frame, rgb=np.round(rgb).astype(np.uint8), depth=depth, camera=camera)
 
 
-def run(spec: str, seq: Any, n: int, factor: int, mount: Any, estimate_mount: bool) -> dict[str, Any]:
+def with_platform(name: str, cfg: dict[str, Any], platform: str | None) -> dict[str, Any]:
+    """``cfg`` over the platform defaults of ``name`` (a dict option is merged key by key)."""
+    out = localizers.config_class(name).platform_defaults(platform, cfg)
+    for k, v in cfg.items():
+        out[k] = {**out[k], **v} if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def run(spec: str, seq: Any, n: int, factor: int, mount: Any, estimate_mount: bool,
+        platform: str | None = None, start: int = 0) -> dict[str, Any]:
     name, cfg = parse_spec(spec)
+    cfg = with_platform(name, cfg, platform)
     if not estimate_mount and name != "implicit":  # the implicit one reads its mount off its camera head
         cfg.setdefault("estimate_mount", False)
     loc = localizers.create(name, **cfg)
     cam = seq.camera if factor == 1 else seq.camera.resized(seq.camera.width // factor, seq.camera.height // factor)
     loc.reset(cam, mount)
     secs, cpu, est, gt, lost = [], [], [], [], 0
-    for i in range(n):
+    for i in range(start, start + n):
         f = downscale(seq[i], factor, cam)
         c0 = time.process_time()
         e = localizers.feed(loc, f)  # ground truth reaches only the oracle, as in the studies
@@ -164,6 +182,29 @@ def sim_sequence(tmp: Path) -> tuple[Any, str]:
     return read_sequence(dirs[0]), dirs[0].name
 
 
+def range_table(title: str, specs: list[str], runs: dict[str, list[dict[str, Any]]],
+                ranges: list[tuple[int, int]], hz: float) -> str:
+    """One row per spec: cost of its first range, then the ATE of each range (run afresh)."""
+    cols = " | ".join(f"ATE {a}-{b - 1} (m)" for a, b in ranges)
+    head = f"| localizer | median ms/frame | median CPU ms | real-time x at {hz:g} Hz (CPU) | LOST | {cols} |"
+    lines = [f"### {title}", "", head,
+             "|---|---:|---:|---:|---:|" + "---:|" * len(ranges)]
+    for spec in specs:
+        rs = runs[spec]
+        if any("error" in r for r in rs):
+            lines.append(f"| `{spec}` | failed: {next(r['error'] for r in rs if 'error' in r)} |")
+            continue
+        key = "smoothed" if "smoothed" in rs[0] else "est"
+        a = " | ".join(f"{ate(r['gt'], r[key], r['n']):.4f}" for r in rs)
+        r0 = rs[0]
+        rt = 1000.0 / hz / max(r0["cpu_ms"], 1e-6)
+        lines.append(f"| `{spec}` | {r0['ms']:.1f} | {r0['cpu_ms']:.1f} | {rt:.1f} | "
+                     f"{sum(r['lost'] for r in rs)}/{sum(r['n'] for r in rs)} | {a} |")
+    lines.append("")
+    lines.append("(ATE of the pose graph: its final smoothed trajectory, as `logogeo drift` reports it.)")
+    return "\n".join(lines)
+
+
 def table(title: str, rows: list[dict[str, Any]], with_ate: bool, hz: float, with_drift: bool = False) -> str:
     head = f"| localizer | median ms/frame | mean ms | median CPU ms | real-time x at {hz:g} Hz | LOST |"
     sep = "|---|---:|---:|---:|---:|---:|"
@@ -199,6 +240,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--sequence", help="benchmark this sequence instead of 7-Scenes")
     p.add_argument("--sim", action="store_true", help="also an embedded logogeo.sim sequence (generated)")
     p.add_argument("--hz", type=float, default=10.0, help="rate for the real-time factor")
+    p.add_argument("--ranges", help="7-Scenes frame ranges a:b,... each run afresh (ATE per range)")
+    p.add_argument("--class-defaults", action="store_true", help="ignore the sequence's platform defaults")
     args = p.parse_args(argv)
     specs = args.only or DEFAULT_SPECS
     print(f"available localizers: {', '.join(localizers.available())}\n")
@@ -219,12 +262,22 @@ def main(argv: list[str] | None = None) -> int:
             from logogeo.io import read_sequence
 
             seq = read_sequence(root)
+            platform = None if args.class_defaults else seq.meta.get("platform")
             n = min(args.frames, len(seq))
             for size in args.sizes.split(","):
                 w, h = map(int, size.lower().split("x"))
                 factor = seq.camera.width // w
-                rows = [_safe(run, s, seq, n, factor, None, False) for s in specs]
-                print(table(f"7-Scenes {w}x{h}, frames 0-{n - 1}, no mount", rows, args.ate, args.hz))
+                if args.ranges:
+                    ranges = [tuple(int(x) for x in r.split(":")) for r in args.ranges.split(",")]
+                    runs = {s: [_safe(run, s, seq, b - a, factor, None, False, platform, a) for a, b in ranges]
+                            for s in specs}
+                    print(range_table(f"7-Scenes {w}x{h}, {platform or 'class'} defaults, runs on frames "
+                                      + ", ".join(f"{a}-{b - 1}" for a, b in ranges), specs, runs, ranges, args.hz))
+                    print()
+                    continue
+                rows = [_safe(run, s, seq, n, factor, None, False, platform) for s in specs]
+                print(table(f"7-Scenes {w}x{h}, frames 0-{n - 1}, no mount, {platform or 'class'} defaults",
+                            rows, args.ate, args.hz))
                 print()
     if args.sim:
         try:
