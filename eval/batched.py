@@ -184,9 +184,10 @@ def run_episodes(jobs: Sequence[NavJob], planner_names: list[str], settings: Nav
     if batch <= 1:
         return run_jobs(EpisodeRunner.run, jobs, initializer=EpisodeRunner,
                         initargs=(planner_names, settings, configs, out), **common)  # type: ignore[arg-type]
-    # grouped by planner, then handed out 2 batches at a time: a worker's lockstep batch is one planner's
-    # episodes (one wide forward), and rows are written (and resumable) as each piece ends
+    # grouped by planner, then handed out one batch at a time: a worker's lockstep batch is one planner's
+    # episodes (one wide forward), rows are written (and resumable) as each piece ends, and the run's tail
+    # (one worker finishing the last piece alone) is one batch
     jobs = sorted(jobs, key=lambda j: j.planner)
     return run_jobs(run_batched, jobs, initializer=BatchedRunner,
                     initargs=(planner_names, settings, configs, out, batch), batched=True,
-                    chunk_size=2 * batch, **common)  # type: ignore[arg-type]
+                    chunk_size=batch, **common)  # type: ignore[arg-type]
