@@ -14,7 +14,10 @@ Both see the same jobs in the same order and the same settings (``--max-seconds`
 timeout to keep the run short). The rows are compared with the timing columns left out: the table gives
 episodes per second of each and how many episodes differ (outcome, any field). The last line is
 ``speedup X.XX``: batched episodes per second over serial episodes per second, on this machine and its
-load at the time, measured side by side in one run.
+load at the time, measured side by side in one run. Before it, the Amdahl bound of the batched loop: the
+share of the serial per-step work that batching can share (the learned planners' sampling and critic;
+rendering, the sensor model, the localizers, astar, the controller and the physics stay per episode)
+and the speedup if that share cost nothing.
 """
 
 from __future__ import annotations
@@ -130,6 +133,17 @@ def main(argv: list[str] | None = None) -> int:
     print()
     print("Batched, per cell (a batched forward's time shared among its episodes):")
     print("\n".join(timings(batched_t, jobs)))
+    # what batching can buy at most: the learned planners' planning is the only work the lockstep batch shares
+    # (render, sensor model, localizer, astar, controller and physics stay per episode); their planning
+    # context is per episode too, so this bound is generous
+    loop = sum(serial_t[j.key]["loop_ms_per_step"] * serial_t[j.key]["steps"] for j in jobs) / 1e3
+    learned = sum(serial_t[j.key]["ms_per_step"] * serial_t[j.key]["steps"] for j in jobs
+                  if j.planner in ("diffusion", "logoplanner")) / 1e3
+    print()
+    print(f"Per-step work of the serial run: {loop:.1f} s, of which the learned planners' planning {learned:.1f} s "
+          f"({100 * learned / loop:.0f} %). Bound on one worker if batching made that free: "
+          f"{loop / max(loop - learned, 1e-9):.2f}x; with {a.workers} worker(s): "
+          f"{a.workers * loop / max(loop - learned, 1e-9):.2f}x (Amdahl).")
     print()
     print(f"speedup {t_serial / t_batched:.2f}")
     return 0

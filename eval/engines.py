@@ -109,8 +109,10 @@ def run_jobs(
         label: names a job in the failure report.
         desc, unit, progress: the progress bar (tqdm).
         batched: ``fn(state, jobs)`` runs a list of jobs (see the module docstring); needs an initializer.
-        chunk_size: with ``batched`` on a pool or Ray, the jobs go out in consecutive pieces of this many
-            (each worker takes the next piece when it is done); None: one piece per worker.
+        chunk_size: with ``batched`` on a pool or Ray, the jobs go out in consecutive pieces of at most this
+            many (each worker takes the next piece when it is done), shrinking towards the end (guided
+            self-scheduling: a piece is at most the remaining jobs / (2 x workers)) so that the workers finish
+            together; None: one piece per worker.
 
     Each failure is printed to stderr (``failed: <label>: <Type>: <message>``) after the bar
     closes (unless ``report=False``); a failed job gives no result, only ``on_failure``.
@@ -125,7 +127,7 @@ def run_jobs(
             raise ValueError("batched=True needs an initializer (the per-worker runner)")
         k = max(1, min(len(jobs), workers)) if (engine == "ray" or workers > 1) else 1
         if chunk_size:  # many short tasks: results (and resume) arrive as they finish, not at the very end
-            chunks = [jobs[i:i + chunk_size] for i in range(0, len(jobs), int(chunk_size))]
+            chunks = _pieces(jobs, int(chunk_size), k)
         else:
             chunks = [jobs[i::k] for i in range(k)] if jobs else []
         if engine == "ray":
@@ -195,6 +197,16 @@ def _in_process_batched(fn: Callable[..., Any], jobs: list[Any], initializer: Ca
     finally:
         if hasattr(state, "close"):
             state.close()
+
+
+def _pieces(jobs: list[Any], size: int, workers: int) -> list[list[Any]]:
+    """Consecutive pieces of ``jobs``: ``size`` each, then ``ceil(remaining / (2 workers))`` near the end."""
+    out, i = [], 0
+    while i < len(jobs):
+        n = max(1, min(size, -(-(len(jobs) - i) // (2 * max(1, workers)))))
+        out.append(jobs[i:i + n])
+        i += n
+    return out
 
 
 def _run_chunk(fn: Callable[..., Any], state: Any, jobs: list[Any]) -> list[tuple[Any, Any, Any]]:

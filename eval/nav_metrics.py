@@ -153,14 +153,15 @@ def proportion_ci(successes: int, n: int, level: float = 0.95) -> tuple[float, f
 def bootstrap_ci(values: Sequence[float], n: int = 2000, level: float = 0.95, seed: int = 0,
                  paired: Sequence[float] | None = None) -> tuple[float, float]:
     """``scipy.stats.bootstrap`` BCa interval of the mean of ``values`` (of the mean of ``values - paired``,
-    resampled in pairs, when ``paired`` is given); fixed seed. ``(nan, nan)`` when empty; a degenerate sample
-    (one value, or all equal) gives ``(value, value)`` without warnings."""
+    resampled in pairs, when ``paired`` is given); fixed seed, and the same interval whatever order the values
+    (or pairs) come in, so a rerun whose episodes finish in another order prints the same table. ``(nan, nan)``
+    when empty; a degenerate sample (one value, or all equal) gives ``(value, value)`` without warnings."""
     from scipy.stats import bootstrap
 
     v = np.asarray(values, dtype=np.float64)
     if paired is not None:
         v = v - np.asarray(paired, dtype=np.float64)
-    v = v[np.isfinite(v)]
+    v = np.sort(v[np.isfinite(v)])  # the mean does not see the order; the resamples then do not either
     if len(v) == 0:
         return (math.nan, math.nan)
     m = float(v.mean())

@@ -67,6 +67,25 @@ def test_run_jobs_process_pool_matches_in_process() -> None:
     assert one == two == {1: 4, 2: 5, 5: 8} and not failures
 
 
+def _pieces(state: _Adder, jobs: list[int]):  # a batched engine function: one piece of jobs per call
+    import os
+
+    for j in jobs:
+        yield j, (j + state.offset, len(jobs), os.getpid()), None
+
+
+def test_batched_pieces_of_chunk_size_arrive_piece_by_piece() -> None:
+    """``chunk_size`` hands the jobs out in consecutive pieces of that many (a worker takes the next when done)."""
+    got: dict[int, tuple[int, int, int]] = {}
+    failures = run_jobs(_pieces, list(range(20)), workers=2, initializer=_Adder, initargs=(100,), batched=True,
+                        chunk_size=4, on_result=lambda j, r: got.update({j: r}), progress=False)
+    assert not failures and sorted(got) == list(range(20))
+    assert all(got[j][0] == j + 100 for j in got)
+    # pieces of 4 while 4 x workers jobs remain, then remaining / (2 x workers): the workers finish together
+    sizes = [4] * 8 + [3] * 6 + [2] * 2 + [1] * 4
+    assert [got[j][1] for j in range(20)] == sizes
+
+
 def test_pending_and_engine_errors() -> None:
     assert pending([1, 2, 3], {("k", 2)}, key=lambda j: ("k", j)) == [1, 3]
     with pytest.raises(ConfigError, match="'local' or 'ray'"):

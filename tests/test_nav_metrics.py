@@ -158,6 +158,16 @@ def test_bootstrap_is_seeded_and_degenerate_samples_give_the_value_without_warni
         assert nm.bootstrap_ci([1.0, 1.0], paired=[1.0, 1.0]) == (0.0, 0.0)
 
 
+def test_bootstrap_does_not_depend_on_the_order_of_the_episodes():
+    """A rerun whose episodes finish in another order prints the same intervals (unpaired and paired)."""
+    rng = np.random.default_rng(3)
+    a, b = rng.normal(0.6, 0.3, 40), rng.normal(0.5, 0.3, 40)
+    perm = rng.permutation(40)
+    assert nm.bootstrap_ci(a) == nm.bootstrap_ci(a[perm])
+    assert nm.bootstrap_ci(a, paired=b) == nm.bootstrap_ci(a[perm], paired=b[perm])
+    assert nm.bootstrap_ci(a, paired=b) != nm.bootstrap_ci(a, paired=b[perm])  # the pairing still matters
+
+
 def _ep(planner, localizer, pair, success, spl=None, family="home"):
     return {"planner": planner, "localizer": localizer, "family": family, "scene": 0, "pair": pair, "seed": 0,
             "split": "test", "success": success, "spl": (0.8 if success else 0.0) if spl is None else spl,
