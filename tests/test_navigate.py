@@ -145,6 +145,26 @@ def test_one_episode_end_to_end_and_resume(tmp_path):
                            settings=nav.NavSettings(max_seconds=5.0), progress=False)
 
 
+def test_episodes_takes_the_first_n_pairs_of_scenes_in_order(tmp_path):
+    """``episodes=N``: the first N (scene, pair) of scenes 0, 1, ... with ``pairs`` per scene, per family."""
+    settings = nav.NavSettings(max_seconds=0.2)
+    rows, _ = nav.run_navigation(["astar"], ["oracle"], tmp_path, families=["home"], episodes=3, pairs=2,
+                                 settings=settings, gif=False, progress=False)
+    assert sorted((r["scene"], r["pair"]) for r in rows) == [(0, 0), (0, 1), (1, 0)]
+    listed = json.loads((tmp_path / "manifest.json").read_text())["episodes"]
+    assert sorted((e["scene"], e["pair"]) for e in listed) == [(0, 0), (0, 1), (1, 0)]
+    with pytest.raises(ConfigError, match="give one"):
+        nav.run_navigation(["astar"], ["oracle"], tmp_path / "b", families=["home"], episodes=3, scenes=2,
+                           settings=settings, progress=False)
+    with pytest.raises(ConfigError, match="--episodes must be >= 1"):
+        nav.run_navigation(["astar"], ["oracle"], tmp_path / "c", families=["home"], episodes=0,
+                           settings=settings, progress=False)
+    with pytest.raises(ConfigError, match="manifest fixes the episodes"):
+        nav.run_navigation(["astar"], ["oracle"], tmp_path / "d", episodes=3, manifest=tmp_path / "manifest.json",
+                           progress=False)
+    assert nav.DEFAULT_EPISODES == 40
+
+
 def test_navigate_command_is_a_typer_command(tmp_path):
     import typer
     from typer.testing import CliRunner
