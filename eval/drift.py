@@ -51,7 +51,7 @@ import os
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import typer
@@ -81,11 +81,9 @@ from eval.options import (
 from eval.results import FAILED, ResultsTable, failure_row, is_failed, markdown_table
 from logogeo.config import ConfigError
 
-if TYPE_CHECKING:
-    pass
-
 __all__ = ["DriftJob", "run_job", "run_study", "default_sequences", "drift_command", "COLUMNS", "RESUME_KEY",
-           "BAD_FRAMES", "sequence_digest"]
+           "BAD_FRAMES", "sequence_digest", "default_localizers", "check_odometry", "DEFAULT_LOCALIZERS",
+           "HAND_HELD_LOCALIZERS"]
 
 COLUMNS: list[tuple[str, str, str]] = [
     ("sequence", "sequence", ""),
@@ -108,6 +106,52 @@ _METRICS = [c[0] for c in COLUMNS[4:-2]]  # averaged in the summary's mean rows
 
 
 DEFAULT_LOCALIZERS = ("oracle", "dead-reckoning", "open3d-rgbd", "kiss-icp", "pose-graph", "implicit")
+"""The localizers of a run without ``--localizers`` on ground-robot data (the embedded default)."""
+
+HAND_HELD_LOCALIZERS = ("oracle", "open3d-model", "open3d-rgbd", "kiss-icp", "pose-graph", "implicit")
+"""Without ``--localizers`` on hand-held data (every sequence's platform "hand-held", e.g. 7-Scenes):
+frame-to-model tracking (open3d-model) joins, the way 7-Scenes' own ground truth was made and the
+most accurate classical localizer on every stretch of 7-Scenes measured (docs/handheld.md), at about
+120 ms per frame at 640x480 on one CPU core; dead reckoning leaves (no wheels, no odometry)."""
+
+
+def default_localizers(seqs: Sequence[Any]) -> tuple[list[str], list[str]]:
+    """The localizers of a run without ``--localizers`` on these sequences, and one line per choice
+    saying why: the hand-held set where every sequence is hand-held, the ground-robot set otherwise,
+    less any localizer that needs wheel odometry where a sequence has none."""
+    import localizers
+
+    platforms = {s.meta.get("platform") for s in seqs}
+    hand_held = bool(seqs) and platforms == {"hand-held"}
+    names = list(HAND_HELD_LOCALIZERS if hand_held else DEFAULT_LOCALIZERS)
+    reason = ("every sequence is hand-held: frame-to-model tracking (open3d-model) joins" if hand_held
+              else "the sequences are not all hand-held")
+    why = [f"localizers: the {'hand-held' if hand_held else 'ground-robot'} default set ({reason}; -l chooses others)"]
+    no_odo = [s for s in seqs if s.odometry(0) is None] if seqs else []
+    for n in list(names):
+        if getattr(localizers.REGISTRY.resolve(n), "needs_odometry", False) and no_odo:
+            names.remove(n)
+            why.append(f"localizers: {n} left out: it integrates wheel odometry, and {_seq_label(no_odo[0])} has none")
+    return names, why
+
+
+def _seq_label(seq: Any) -> str:
+    return Path(seq.path).name if getattr(seq, "path", None) is not None else "a sequence"
+
+
+def check_odometry(localizer_names: Sequence[str], seqs: Sequence[Any]) -> None:
+    """ConfigError where a named localizer integrates wheel odometry and a sequence has none (a setup
+    error: every frame would be LOST and read as tracking loss)."""
+    import localizers
+
+    for n in localizer_names:
+        if not getattr(localizers.REGISTRY.resolve(n), "needs_odometry", False):
+            continue
+        for s in seqs:
+            if s.odometry(0) is None:
+                platform = s.meta.get("platform") or "unknown platform"
+                raise ConfigError(f"{n} integrates wheel odometry, and {_seq_label(s)} ({platform}) has none: "
+                                  f"leave {n} out of --localizers")
 
 
 #: The embedded default: (group, family, scenes, loop). Seeds are fixed, so every machine renders
@@ -152,7 +196,7 @@ def default_sequences(cache: Path | None = None, progress: bool = True, sensor: 
 
 def run_study(
     sequences: Sequence[Path],
-    localizer_names: Sequence[str],
+    localizer_names: Sequence[str] | None,
     out: Path,
     engine: str = "local",
     workers: int = 1,
@@ -177,10 +221,24 @@ def run_study(
     import localizers
 
     configs = dict(configs or {})
-    if not localizer_names:
+    if localizer_names is not None and not localizer_names:
         raise ConfigError("no localizer to run: name at least one (see `logogeo localizers`)")
     if not sequences:
         raise ConfigError("no sequence to run on")
+    paths = [Path(p).resolve() for p in sequences]
+    seq_digests, seqs = [], []
+    for p in paths:  # opening reads the lists and the ground truth only, no images
+        try:
+            seqs.append(open_sequence(p, bad_frames))
+            seq_digests.append(sequence_digest(seqs[-1]))
+        except ConfigError:
+            raise
+        except (ValueError, OSError) as exc:
+            raise ConfigError(f"cannot read the sequence {p}: {exc}") from None
+    if localizer_names is None:
+        localizer_names, why = default_localizers(seqs)
+        for line in why:
+            typer.echo(line)
     unknown = sorted(set(localizer_names) - set(localizers.available()))
     if unknown:
         raise ConfigError(
@@ -202,19 +260,10 @@ def run_study(
             digests[loc] = localizers.weights_digest(loc, configs.get(loc, {}))
         except FileNotFoundError as exc:
             raise ConfigError(f"{loc}: {exc}: point its 'checkpoint' option at a trained model") from None
-    paths = [Path(p).resolve() for p in sequences]
-    seq_digests, seqs = [], []
-    for p in paths:  # opening reads the lists and the ground truth only, no images
-        try:
-            seqs.append(open_sequence(p, bad_frames))
-            seq_digests.append(sequence_digest(seqs[-1]))
-        except ConfigError:
-            raise
-        except (ValueError, OSError) as exc:
-            raise ConfigError(f"cannot read the sequence {p}: {exc}") from None
-    out = output_folder(out)
-    table = ResultsTable(out, key=RESUME_KEY)
+    check_odometry(localizer_names, seqs)
     names = _unique_names(paths)
+    out = output_folder(out, *_output_entries(names, plots))  # a file named plots/ etc.: before any job runs
+    table = ResultsTable(out, key=RESUME_KEY)
     all_jobs, said = [], set()
     for p, n, d, seq in zip(paths, names, seq_digests, seqs, strict=True):
         if start_frame >= len(seq):
@@ -256,6 +305,17 @@ def run_study(
 def _key(job: DriftJob) -> tuple[Any, ...]:
     """The resume key (:data:`RESUME_KEY`) of a job."""
     return job.key
+
+
+def _output_entries(names: Sequence[str], plots: bool) -> tuple[list[str], list[str]]:
+    """The folders and files a study writes in ``--out`` (for :func:`eval.options.output_folder`'s check):
+    ``trajectories/<sequence>/``, ``plots/<sequence>.png`` (with plots), ``results.json``, ``results.csv``."""
+    folders = ["trajectories", *(f"trajectories/{n}" for n in names)]
+    files = ["results.json", "results.csv"]
+    if plots:
+        folders.append("plots")
+        files.extend(f"plots/{n}.png" for n in names)
+    return folders, files
 
 
 def _unique_names(paths: Sequence[Path]) -> list[str]:
@@ -305,8 +365,10 @@ def drift_command(
         None, "--dataset", "-d", help="Sequence folder(s): TUM RGB-D, 7-Scenes or logogeo. "
         "Default: the embedded default sequences (generated into the cache on first use)."),
     localizers_: str = typer.Option(
-        ",".join(DEFAULT_LOCALIZERS), "--localizers", "-l",
-        help="Comma-separated localizer names (see `logogeo localizers`)."),
+        None, "--localizers", "-l",
+        help="Comma-separated localizer names (see `logogeo localizers`). Default: "
+        f"{','.join(DEFAULT_LOCALIZERS)} on ground-robot data; on hand-held data (7-Scenes) "
+        f"{','.join(HAND_HELD_LOCALIZERS)}; the run prints which set it took and why."),
     out: Path = typer.Option(Path("out/drift"), "--out", "-o", help="Output folder (resumable)."),
     engine: str = typer.Option("local", help="local (a process pool) or ray (one task per run)."),
     workers: int = typer.Option(1, min=1, help="Processes for --engine local (1 = in this process, "
@@ -346,7 +408,7 @@ def drift_command(
     if mount not in MOUNT_MODES:
         raise typer.BadParameter(f"must be one of {', '.join(MOUNT_MODES)}, got {mount!r}", param_hint="--mount")
     with bad_parameter():
-        names = require_names(localizers_, "--localizers", "localizer")
+        names = None if localizers_ is None else require_names(localizers_, "--localizers", "localizer")
         configs = load_name_configs(config)
     for p in dataset or []:
         if not Path(p).exists():

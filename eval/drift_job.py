@@ -278,7 +278,7 @@ def run_job(job: DriftJob, out: str | os.PathLike[str]) -> dict[str, Any]:
         "path_length_m": length,
         "ate_rmse_m": ate.rmse,
         "ate_alignment": ate_align,
-        "ate_online_m": _safe(metrics.ate, gt, online, align=ate_align, associate=False).rmse
+        "ate_online_m": getattr(_safe(metrics.ate, gt, online, align=ate_align, associate=False), "rmse", None)
         if smoothed else ate.rmse,
         "smoothed": smoothed,
         "trajectory_file": f"{stem}.txt",

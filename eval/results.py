@@ -12,6 +12,8 @@ import csv
 import io
 import json
 import math
+import os
+import weakref
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
@@ -19,10 +21,10 @@ from typing import Any
 from logogeo.atomic import atomic_write
 from logogeo.config import ConfigError
 
-__all__ = ["RESULTS_SCHEMA", "FAILED", "ResultsFileError", "ResultsTable", "failure_row", "is_failed",
-           "markdown_table"]
+__all__ = ["RESULTS_SCHEMA", "FAILED", "ResultsFileError", "OutputInUse", "ResultsTable", "failure_row", "is_failed",
+           "markdown_table", "lock_folder", "FolderLock"]
 
-RESULTS_SCHEMA = 3
+RESULTS_SCHEMA = 4
 """Version of the result rows, part of every resume key (the ``schema`` field of a row).
 
 Bump it whenever a figure of an unchanged job would change: a metric's definition (ATE alignment,
@@ -31,11 +33,75 @@ localizer's or planner's config default, a closed-loop or reader default), or th
 row field. Rows of an older schema are then rerun, never reported beside new ones.
 History: 1 (no ``schema`` field: keys without the dataset digest and the run options), 2,
 3 (navigate: success needs the goal in sight, any-angle SPL, PE and goal error at the final step, the
-planner's own pose in end-to-end rows).
+planner's own pose in end-to-end rows), 4 (open3d-rgbd builds its image pyramid in numpy, so it
+repeats bit for bit; the hand-held defaults chosen on every stretch of 7-Scenes).
 """
 
 FAILED = "failed"
 """The ``status`` of a failure row: the job raised (or was lost on most frames); metrics are empty."""
+
+
+class OutputInUse(ConfigError):
+    """Another process is writing to the same output folder (:func:`lock_folder`)."""
+
+
+_HELD: dict[str, list[int]] = {}  # folder -> [fd, number of holders in this process]
+
+
+def _release(folder: str) -> None:
+    held = _HELD.get(folder)
+    if held is None:
+        return
+    held[1] -= 1
+    if held[1] <= 0:
+        del _HELD[folder]
+        os.close(held[0])  # closing the descriptor releases the lock
+
+
+class FolderLock:
+    """The handle :func:`lock_folder` returns: the lock is held while the handle lives."""
+
+    def __init__(self, folder: str) -> None:
+        self.folder = folder
+
+
+def lock_folder(folder: Path) -> FolderLock:
+    """Hold an exclusive lock on ``folder`` (``folder/.lock``, ``fcntl.flock``; the folder is created)
+    while the returned handle lives.
+
+    Two runs writing rows into one output folder would each rewrite ``results.json`` from their own
+    copy, so one run's rows would vanish, and with the same job in both a row's figures could belong
+    to one run and its trajectory file to the other. The second run therefore stops at once with
+    :class:`OutputInUse` (a usage error naming the folder and the other run's pid). Holders in one
+    process share the lock; the operating system drops it when the process ends, so a crashed run
+    never leaves a stale lock. Where ``fcntl`` is missing (Windows) nothing is locked.
+    """
+    Path(folder).mkdir(parents=True, exist_ok=True)
+    key = str(Path(folder).resolve())
+    handle = FolderLock(key)
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX
+        return handle
+    if key in _HELD:
+        _HELD[key][1] += 1
+    else:
+        path = Path(key) / ".lock"
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            try:
+                other = os.read(fd, 32).decode("ascii", "replace").strip() or "unknown"
+            finally:
+                os.close(fd)
+            raise OutputInUse(f"{folder} is in use by another run (pid {other}): wait for it to finish, "
+                              "or give this run another --out") from None
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode("ascii"))
+        _HELD[key] = [fd, 1]
+    weakref.finalize(handle, _release, key)
+    return handle
 
 
 class ResultsFileError(ConfigError):
@@ -65,7 +131,8 @@ class ResultsTable:
     """Rows of one experiment in ``out/results.json`` and ``out/results.csv``.
 
     Args:
-        out: the output folder.
+        out: the output folder (which must exist). The table holds its lock (:func:`lock_folder`)
+            while it lives: a second run into the same folder raises :class:`OutputInUse`.
         key: the fields that identify a job (e.g. ``("sequence", "localizer")``).
     """
 
@@ -75,6 +142,7 @@ class ResultsTable:
         self.json_path = self.out / "results.json"
         self.csv_path = self.out / "results.csv"
         self.rows: list[dict[str, Any]] = []
+        self._lock = lock_folder(self.out)  # before reading: no other run rewrites the rows under us
         if self.json_path.exists():
             self.rows = self._load()
 

@@ -277,6 +277,7 @@ class TrackingLocalizer(abc.ABC):
     name: ClassVar[str] = "?"
     Config: ClassVar[type[LocalizerConfig]] = LocalizerConfig
     needs_depth: ClassVar[bool] = True
+    needs_odometry: ClassVar[bool] = False  # integrates the frames' wheel odometry (data without it: a setup error)
 
     def __init__(self, config: LocalizerConfig | dict[str, Any] | None = None, **overrides: Any) -> None:
         self.config = make_config(self.Config, config, overrides, owner=self.name)

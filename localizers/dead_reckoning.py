@@ -59,6 +59,7 @@ class DeadReckoningLocalizer(TrackingLocalizer):
     name = "dead-reckoning"
     Config = DeadReckoningConfig
     needs_depth = False
+    needs_odometry = True
 
     def _reset(self) -> None:
         self._first: np.ndarray | None = None  # odometry pose of the first good frame

@@ -24,6 +24,7 @@ shares); :func:`make_cloud` and :func:`icp` serve the pose graph's loop-closure 
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -37,13 +38,17 @@ from localizers.base import (
     TrackingLocalizer,
     depth_consistency,
 )
+from localizers.rgbd_pyramid import build_pyramid
 from localizers.stream_sync import StreamSync
 from logogeo.config import check_min
 from logogeo.lie.matrix import orthonormalize, rigid_inverse, rotation_angle
 
-__all__ = ["Open3DRGBDConfig", "Open3DRGBDLocalizer", "METHODS", "make_cloud", "icp", "sample_depth", "open3d_setup"]
+__all__ = ["Open3DRGBDConfig", "Open3DRGBDLocalizer", "METHODS", "make_cloud", "icp", "sample_depth", "open3d_setup",
+           "check_device"]
 
 METHODS = ("intensity", "hybrid", "point-to-plane", "legacy-color", "legacy-hybrid")
+
+_LEVEL_FIELDS = ("depth", "intensity", "vertex", "depth_dx", "depth_dy", "intensity_dx", "intensity_dy", "normal")
 
 _o3d: Any = None
 
@@ -148,6 +153,23 @@ class Open3DRGBDConfig(LocalizerConfig):
         if not 0.0 <= self.min_fitness <= 1.0:
             raise ConfigError(f"min_fitness must be in [0, 1], got {self.min_fitness}")
         check_min(self, 0, "threads")
+        if not re.fullmatch(r"(CPU|CUDA|SYCL):\d+", str(self.device).upper()):
+            raise ConfigError(f"device must be Open3D's 'CPU:0' or 'CUDA:<n>', got {self.device!r}")
+
+
+def check_device(o3d: Any, device: str) -> Any:
+    """The Open3D device ``device``, or a ConfigError where this machine or this Open3D build has none
+    (a setup error, raised by ``reset``: otherwise every frame would fail and read as tracking loss)."""
+    kind, _, index = str(device).upper().partition(":")
+    if kind == "CUDA":
+        n = o3d.core.cuda.device_count() if o3d.core.cuda.is_available() else 0
+        if int(index) >= n:
+            raise ConfigError(f"device {device!r}: this Open3D build sees {n} CUDA device(s) on this machine; "
+                              "use device 'CPU:0'")
+    elif kind == "SYCL":
+        if not getattr(o3d.core, "sycl", None) or not o3d.core.sycl.is_available():
+            raise ConfigError(f"device {device!r}: this Open3D build has no SYCL device; use device 'CPU:0'")
+    return o3d.core.Device(str(device).upper())
 
 
 class Open3DRGBDLocalizer(TrackingLocalizer):
@@ -179,17 +201,8 @@ class Open3DRGBDLocalizer(TrackingLocalizer):
             )
         else:
             odo = o3d.t.pipelines.odometry
-            self._device = o3d.core.Device(cfg.device)
-            self._K = o3d.core.Tensor(K, o3d.core.float64)
+            self._device = check_device(o3d, cfg.device)
             self._criteria = [odo.OdometryConvergenceCriteria(int(i)) for i in cfg.iterations]
-            self._method = {
-                "intensity": odo.Method.Intensity,
-                "hybrid": odo.Method.Hybrid,
-                "point-to-plane": odo.Method.PointToPlane,
-            }[cfg.method]
-            self._params = odo.OdometryLossParams(
-                cfg.depth_outlier_trunc, cfg.depth_huber_delta, cfg.intensity_huber_delta
-            )
         self._ref: Any = None  # the reference RGB-D image (previous frame or keyframe)
         self._T_odom_ref = np.eye(4)
         self._prev: Any = None  # previous frame's image and pose (keyframe_refine)
@@ -222,12 +235,17 @@ class Open3DRGBDLocalizer(TrackingLocalizer):
             )
             return img, (rgb, d)
         color = np.ascontiguousarray(rgb, dtype=np.float32) * np.float32(1.0 / 255.0)
-        if d is depth:
-            d = d.copy()  # o3d.t.geometry.Image shares memory with its array: own it
-        img = o3d.t.geometry.RGBDImage(o3d.t.geometry.Image(color), o3d.t.geometry.Image(d))
-        if self.config.device.upper() != "CPU:0":
-            img = img.to(self._device)
-        return img, (color, d)  # the image shares these buffers: keep them alive with it
+        pyramid = build_pyramid(color, d, self._cam.K, len(cfg.iterations), cfg.depth_max, cfg.depth_outlier_trunc,
+                                normals=cfg.method == "point-to-plane")
+        core = o3d.core
+        levels = []
+        for lv in pyramid:  # Open3D tensors that share the numpy buffers (kept alive in the pyramid)
+            t = {f: core.Tensor.from_numpy(getattr(lv, f)) for f in _LEVEL_FIELDS if getattr(lv, f) is not None}
+            if cfg.device.upper() != "CPU:0":
+                t = {k: v.to(self._device) for k, v in t.items()}
+            t["K"] = core.Tensor(lv.K, core.float64)
+            levels.append(t)
+        return levels, (color, d, pyramid)
 
     def register(self, source: Any, target: Any, init_target_source: np.ndarray) -> tuple[np.ndarray, float, float]:
         """Register RGB-D image ``source`` to ``target`` (each as :meth:`_image` returns it, the image
@@ -246,11 +264,42 @@ class Open3DRGBDLocalizer(TrackingLocalizer):
             fitness = (depth_consistency(self._cam, source[1][1], target[1][1], T, self.config.depth_diff_max)
                        if ok and np.isfinite(T).all() else 0.0)
             return T, fitness, math.nan
-        res = o3d.t.pipelines.odometry.rgbd_odometry_multi_scale(
-            source[0], target[0], self._K, o3d.core.Tensor(init), 1.0, self.config.depth_max,
-            self._criteria, self._method, self._params,
-        )
-        return res.transformation.cpu().numpy().astype(np.float64), float(res.fitness), float(res.inlier_rmse)
+        return self._multi_scale(source[0], target[0], init)
+
+    def _multi_scale(self, source: list[dict[str, Any]], target: list[dict[str, Any]],
+                     init: np.ndarray) -> tuple[np.ndarray, float, float]:
+        """Open3D's coarse-to-fine loop (``RGBDOdometryMultiScale``: its level order, its update
+        ``T <- delta @ T`` and its early exit on relative fitness and rmse change) over the
+        pyramids of :mod:`localizers.rgbd_pyramid`, one ``compute_odometry_result_*`` call per
+        iteration (Open3D's kernel, which repeats bit for bit)."""
+        o3d = _open3d()
+        odo = o3d.t.pipelines.odometry
+        cfg = self.config
+        T = o3d.core.Tensor(init)
+        fitness, rmse = 1.0, 0.0  # Open3D's starting values (so the first iteration never exits)
+        for s, t, crit in zip(source, target, self._criteria, strict=True):
+            for _ in range(crit.max_iteration):
+                if cfg.method == "hybrid":
+                    r = odo.compute_odometry_result_hybrid(
+                        s["depth"], t["depth"], s["intensity"], t["intensity"], t["depth_dx"], t["depth_dy"],
+                        t["intensity_dx"], t["intensity_dy"], s["vertex"], s["K"], T, cfg.depth_outlier_trunc,
+                        cfg.depth_huber_delta, cfg.intensity_huber_delta)
+                elif cfg.method == "intensity":
+                    r = odo.compute_odometry_result_intensity(
+                        s["depth"], t["depth"], s["intensity"], t["intensity"], t["intensity_dx"],
+                        t["intensity_dy"], s["vertex"], s["K"], T, cfg.depth_outlier_trunc, cfg.intensity_huber_delta)
+                else:  # point-to-plane
+                    r = odo.compute_odometry_result_point_to_plane(
+                        s["vertex"], t["vertex"], t["normal"], s["K"], T, cfg.depth_outlier_trunc,
+                        cfg.depth_huber_delta)
+                T = r.transformation.matmul(T)
+                f, e = float(r.fitness), float(r.inlier_rmse)
+                rel_f = abs(fitness - f) / fitness if fitness else math.inf
+                rel_e = abs(rmse - e) / rmse if rmse else math.inf
+                if rel_f < crit.relative_fitness and rel_e < crit.relative_rmse:
+                    break
+                fitness, rmse = f, e
+        return T.cpu().numpy().astype(np.float64), fitness, rmse
 
     def _start(self, frame: Any, depth: np.ndarray | None) -> None:
         if self._sync is not None:

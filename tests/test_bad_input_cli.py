@@ -17,6 +17,8 @@ from _cli import run_cli as _cli
 from _cli import usage_error as _usage_error
 from test_eval import _straight_sequence
 
+import numpy as np
+
 from localizers.base import Status
 from localizers.oracle import OracleLocalizer
 
@@ -241,3 +243,75 @@ def test_drift_bad_frames_lost_is_a_new_job(capsys, seq, tmp_path) -> None:
         pytest.skip("the readers have no skip mode yet")
     assert code == 0, text + err
     assert sorted(r["bad_frames"] for r in _rows(out)) == ["lost", "raise"]
+
+
+# ------------------------------------------------------------------ issue 21's probe: one --out, setup errors
+def test_two_runs_into_one_out_never_lose_or_mix_rows(capsys, seq, tmp_path) -> None:
+    """A second ``logogeo drift`` into an ``--out`` that a running run holds is refused at once (exit 2,
+    naming the other run's pid) and writes nothing; two concurrent runs (the probe's case) end with
+    one row per run that exited 0, each with its own trajectory file."""
+    import subprocess
+    import sys
+
+    from tests._shared import ROOT
+
+    out = tmp_path / "shared_out"
+    out.mkdir()
+    holder = subprocess.Popen(  # a run in progress: it holds the folder's lock
+        [sys.executable, "-c", "import time; from eval.results import ResultsTable; "
+         f"t = ResultsTable({str(out)!r}, key=('a',)); print('held', flush=True); time.sleep(120)"],
+        cwd=ROOT, stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout is not None and holder.stdout.readline().strip() == "held"
+        text = _usage_error(capsys, "drift", "-d", seq, "-l", "oracle", "-o", out, "--no-plots",
+                            match="in use by another run")
+        assert f"pid {holder.pid}" in text
+    finally:
+        holder.kill()
+        holder.wait()
+    assert not (out / "results.json").exists()  # nothing written under the other run's feet
+    procs = [subprocess.Popen([sys.executable, "-m", "eval.cli", "drift", "-d", str(seq), "-l", name, "-o", str(out),
+                               "--no-plots"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for name in ("oracle", "drifted")]
+    results = [p.communicate(timeout=300) for p in procs]
+    codes = [p.returncode for p in procs]
+    assert 0 in codes and set(codes) <= {0, 2}, (codes, results)
+    for c, (o, e) in zip(codes, results, strict=True):
+        assert c == 0 or "in use by another run" in e, e
+    rows = _rows(out)
+    assert len(rows) == codes.count(0)  # every run that exited 0 has its row: none lost
+    for r in rows:
+        assert (out / "trajectories" / r["sequence"] / r["trajectory_file"]).is_file()
+
+
+def test_dead_reckoning_on_data_without_wheel_odometry_is_a_usage_error(capsys, tmp_path) -> None:
+    """Not "lost on 20 of 20 frames": the data has no wheel odometry, and the message says so."""
+    from PIL import Image
+
+    from logogeo.io import read_sequence
+
+    seq = tmp_path / "seven"  # a 7-Scenes-layout folder: hand-held, no wheels, no odometry
+    seq.mkdir()
+    (seq / "camera-intrinsics.txt").write_text("30 0 16\n0 30 12\n0 0 1\n")
+    for i in range(4):
+        Image.fromarray(np.full((24, 32, 3), 40 * i, np.uint8)).save(seq / f"frame-{i:06d}.color.jpg")
+        Image.fromarray(np.full((24, 32), 1500, np.uint16)).save(seq / f"frame-{i:06d}.depth.png")
+        (seq / f"frame-{i:06d}.pose.txt").write_text("1 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 0 1\n")
+    assert read_sequence(seq).odometry(0) is None
+    _usage_error(capsys, "drift", "-d", seq, "-l", "dead-reckoning", "-o", tmp_path / "o", "--no-plots",
+                 match="integrates wheel odometry")
+
+
+def test_a_cuda_device_on_a_machine_without_one_is_a_named_setup_error(capsys, seq, tmp_path) -> None:
+    """Not "lost on every frame": the run fails (exit 1) naming the device, and keeps a failure row."""
+    pytest.importorskip("open3d")
+    import open3d as o3d
+
+    if o3d.core.cuda.is_available():
+        pytest.skip("this machine has a CUDA device")
+    code, out, err = _cli(capsys, "drift", "-d", seq, "-l", "open3d-rgbd", "-o", tmp_path / "o", "--no-plots",
+                          "--config", json.dumps({"open3d-rgbd": {"device": "CUDA:0"}}))
+    assert code == 1 and "CUDA device" in out + err and "lost" not in (out + err).lower(), out + err
+    assert _rows(tmp_path / "o")[0]["status"] == "failed"
+    _usage_error(capsys, "drift", "-d", seq, "-l", "open3d-rgbd", "-o", tmp_path / "p", "--no-plots",
+                 "--config", json.dumps({"open3d-rgbd": {"device": "GPU"}}), match="device")

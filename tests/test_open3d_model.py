@@ -48,4 +48,4 @@ def test_tracks_a_short_real_clip_like_the_rgbd_odometry() -> None:
 
     ate, cfg = _ate("open3d-model", {})
     assert cfg["planar"] is False
-    assert ate < 0.012, ate  # measured 0.0091 m on frames 0-59 (open3d-rgbd 0.0086 m)
+    assert ate < 0.012, ate  # 0.00906 m on frames 0-59, spread 0.00001 m over 5 runs (bench/spread.py)
