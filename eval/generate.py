@@ -67,9 +67,14 @@ def generate(
     if noise:
         typer.echo("warning: --noise is deprecated and has no effect: the default --sensor kinect-v1 models the "
                    "sensor noise", err=True)
+    # the sensor profile checks itself (every field's type and range): a rejected config is a usage error
+    # before --out is created or touched
+    with bad_parameter("--sensor"):
+        base = get_profile(sensor)
+    with bad_parameter("--sensor-config"):
+        profile = get_profile(base, _json_or_file(sensor_config))
     with bad_parameter():
         output_folder(out)
-        profile = get_profile(sensor, _json_or_file(sensor_config))
     try:
         with bad_parameter():  # the library's checks of the other options
             paths = sim_generate(out, family=family, scenes=scenes, episodes=episodes, seed=seed, width=width,
@@ -84,8 +89,13 @@ def generate(
 
 
 def _json_or_file(text: str | None) -> str | None:
-    """``text`` itself, or the contents of the file it names."""
+    """``text`` itself, or the contents of the file it names (ConfigError when that file cannot be read)."""
+    from logogeo.config import ConfigError
+
     if text is None:
         return None
     p = Path(text)
-    return p.read_text() if not text.lstrip().startswith("{") and p.is_file() else text
+    try:
+        return p.read_text(encoding="utf-8") if not text.lstrip().startswith("{") and p.is_file() else text
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"file {p} cannot be read: {exc}") from None

@@ -18,7 +18,7 @@ import typer
 from logogeo.config import ConfigError
 
 __all__ = ["split_names", "require_names", "load_name_configs", "check_configs", "output_folder", "bad_parameter",
-           "check_config_names", "report_failures"]
+           "check_config_names", "report_failures", "check_output_entries"]
 
 
 def split_names(text: str | None) -> list[str]:
@@ -38,9 +38,32 @@ def require_names(text: str | None, option: str, what: str) -> list[str]:
 
 
 
-def output_folder(path: Path) -> Path:
-    """Create the output folder ``path`` (and its parents); ConfigError when it cannot be created or written."""
+def check_output_entries(path: Path, folders: Sequence[str] = (), files: Sequence[str] = ()) -> None:
+    """ConfigError when an entry a command will write inside the output folder ``path`` is in the way.
+
+    ``folders`` (relative paths such as ``"plots"``) must be folders or absent: a file, or a link to
+    nothing, there would fail the command's ``mkdir`` after it had run its jobs; ``files`` (such as
+    ``"results.json"``) must not be folders. The message names the path; nothing is created or changed.
+    """
     path = Path(path)
+    for rel in folders:
+        p = path / rel
+        if (p.exists() or p.is_symlink()) and not p.is_dir():
+            raise ConfigError(f"{p} exists and is not a folder (this command writes a folder there): "
+                              "move it away or choose another --out")
+    for rel in files:
+        p = path / rel
+        if p.is_dir():
+            raise ConfigError(f"{p} is a folder (this command writes a file there): "
+                              "move it away or choose another --out")
+
+
+def output_folder(path: Path, folders: Sequence[str] = (), files: Sequence[str] = ()) -> Path:
+    """Create the output folder ``path`` (and its parents); ConfigError when it cannot be created or written,
+    or when one of the ``folders`` or ``files`` the command writes in it is in the way
+    (:func:`check_output_entries`, checked before anything is created)."""
+    path = Path(path)
+    check_output_entries(path, folders, files)
     try:
         path.mkdir(parents=True, exist_ok=True)
     except FileExistsError:
@@ -93,13 +116,14 @@ def load_name_configs(text: str | None) -> dict[str, dict[str, Any]]:
 
 
 @contextmanager
-def bad_parameter() -> Iterator[None]:
+def bad_parameter(param_hint: str | None = None) -> Iterator[None]:
     """Inside a typer command: a :class:`~logogeo.config.ConfigError` from the library becomes
-    ``typer.BadParameter`` (a usage error, exit code 2, without a traceback)."""
+    ``typer.BadParameter`` (a usage error, exit code 2, without a traceback), naming the option
+    ``param_hint`` when given."""
     try:
         yield
     except ConfigError as exc:
-        raise typer.BadParameter(str(exc)) from None
+        raise typer.BadParameter(str(exc), param_hint=param_hint) from None
 
 
 def report_failures(rows: Sequence[dict[str, Any]], label: Callable[[dict[str, Any]], str], what: str) -> None:

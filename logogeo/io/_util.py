@@ -234,6 +234,7 @@ def camera_from_intrinsics(
     from logogeo.camera import PinholeCamera
 
     own: tuple[int, int] | None = None
+    K: np.ndarray | None = None
     if isinstance(value, dict):
         try:
             fx, fy, cx, cy = (float(value[k]) for k in ("fx", "fy", "cx", "cy"))
@@ -253,6 +254,8 @@ def camera_from_intrinsics(
             raise SequenceError(f"{where}: intrinsics must be a 3x3 matrix or a mapping with fx, fy, cx, cy") from None
         if K.shape != (3, 3):
             raise SequenceError(f"{where}: intrinsic matrix must be 3x3, got shape {K.shape}")
+        if not np.isfinite(K).all():
+            raise SequenceError(f"{where}: invalid intrinsics: the matrix has non-finite entries {K.tolist()}")
         fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
     if own is None:
         if width is None or height is None:
@@ -260,8 +263,9 @@ def camera_from_intrinsics(
         own = (int(width), int(height))
         if native is not None and own != native and not _principal_point_fits(float(cx), float(cy), *own):
             own = native
-    try:
-        cam = PinholeCamera(float(fx), float(fy), float(cx), float(cy), *own)
+    try:  # a matrix through PinholeCamera.from_K, the one check of its form (no skew, last row 0 0 1)
+        cam = (PinholeCamera(float(fx), float(fy), float(cx), float(cy), *own) if K is None
+               else PinholeCamera.from_K(K, *own))
     except (TypeError, ValueError) as exc:
         raise SequenceError(f"{where}: invalid intrinsics: {exc}") from None
     if width is None or height is None:

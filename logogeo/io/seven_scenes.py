@@ -10,7 +10,9 @@ frame number ``XXXXXX`` (six digits, not necessarily starting at 0 or contiguous
 - ``frame-XXXXXX.pose.txt``: a 4x4 camera-to-world matrix ``T_world_cam`` (KinectFusion).
   Non-finite entries mean no pose for that frame.
 
-and optionally ``camera-intrinsics.txt`` (a 3x3 K); without it the published 7-Scenes
+and optionally ``camera-intrinsics.txt`` (a 3x3 K ``[[fx, 0, cx], [0, fy, cy], [0, 0, 1]]``, checked by
+:meth:`logogeo.camera.PinholeCamera.from_K`: a skew or another last row is a SequenceError naming the
+file); without it the published 7-Scenes
 intrinsics fx = fy = 585, cx = 320, cy = 240 are used. Intrinsics for 640x480 (the file's,
 recognised by a principal point that does not fit smaller images, or the default) are rescaled
 to images of another size when the ratio is exact (320x240: by 1/2), and rejected otherwise.

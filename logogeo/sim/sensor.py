@@ -32,11 +32,13 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
 import numpy as np
 
+from logogeo.config import ConfigError
 from logogeo.sim.config import WheelSpec
 
 __all__ = ["SensorProfile", "SensorModel", "PROFILES", "DEFAULT_SENSOR", "get_profile", "disparity_step",
@@ -98,6 +100,10 @@ class SensorProfile:
             the paper's legged-robot case is larger).
         wheel: the base's wheel odometry (:class:`logogeo.sim.config.WheelSpec`: UMBmark's Ed and Eb, scale,
             random slip per metre and per radian).
+
+    Validation: on construction each field is checked against its rule (:data:`PROFILE_RULES`, :data:`WHEEL_RULES`;
+    numbers real, not str/bool/NaN; ints become floats) and ``depth_min < depth_max``: a ConfigError names the
+    field, the value and the rule.
     """
 
     name: str = "custom"
@@ -127,6 +133,13 @@ class SensorProfile:
     shake_hz: float = 0.0
     wheel: WheelSpec = field(default_factory=WheelSpec)
 
+    def __post_init__(self) -> None:
+        for f in fields(self):  # ConfigError naming the field, the value and the rule
+            object.__setattr__(self, f.name, _check_field("", f.name, getattr(self, f.name)))
+        if not self.depth_min < self.depth_max:
+            raise ConfigError(f"SensorProfile.depth_max = {self.depth_max!r}: must be > depth_min "
+                              f"({self.depth_min!r}): the valid depth range 0 <= depth_min < depth_max is empty")
+
     def to_dict(self) -> dict[str, Any]:
         """JSON-friendly form (infinite ranges as None)."""
         d = asdict(self)
@@ -138,8 +151,6 @@ class SensorProfile:
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> SensorProfile:
         """The inverse of :meth:`to_dict` (ConfigError for an unknown field)."""
-        from logogeo.config import ConfigError
-
         names = {f.name for f in fields(cls)}
         bad = sorted(set(d) - names)
         if bad:
@@ -161,6 +172,43 @@ class SensorProfile:
         return replace(self, name="", wheel=WheelSpec()) == replace(PROFILES["clean"], name="")
 
 
+_TESTS: dict[str, Any] = {">= 0": lambda v: v >= 0, "> 0": lambda v: v > 0, "> -1": lambda v: v > -1,
+                         "in [0, 1]": lambda v: 0 <= v <= 1, "in [0, 90]": lambda v: 0 <= v <= 90,
+                         "in [0, 90)": lambda v: 0 <= v < 90}
+PROFILE_RULES: dict[str, str] = {
+    "name": "str", "depth_min": ">= 0", "depth_max": "> 0", "disparity_step_px": ">= 0", "native_focal_px": "> 0",
+    "baseline_m": "> 0", "axial_noise": "bool", "lateral_noise_px": ">= 0", "projector_shadow": "bool",
+    "edge_threshold": "> 0", "edge_dropout": "in [0, 1]", "flying_pixels": "in [0, 1]", "random_dropout": "in [0, 1]",
+    "dark_threshold": "in [0, 1]", "dark_dropout": "in [0, 1]", "grazing_deg": "in [0, 90]",
+    "grazing_dropout": "in [0, 1]", "rgb_sigma": ">= 0", "exposure_s": ">= 0", "readout_s": ">= 0",
+    "rgb_depth_offset_s": ">= 0", "focal_error": "> -1", "depth_scale_error": "> -1", "shake_deg": "in [0, 90)",
+    "shake_hz": ">= 0", "wheel": "WheelSpec"}
+"""Each :class:`SensorProfile` field's rule: a type, or the range of a finite real number (``depth_max`` may be inf).
+Probabilities and the luminance ``dark_threshold`` in [0, 1]; divisors and the relative ``edge_threshold`` > 0;
+relative errors > -1 (true focal length and depth stay positive); ``rgb_depth_offset_s`` >= 0 (depth first)."""
+WHEEL_RULES: dict[str, str] = {"track_width": "> 0", "diameter_ratio_error": "> -1", "track_width_error": "> -1",
+                               "scale_error": "> -1", "slip_per_m": ">= 0", "slip_per_rad": ">= 0"}
+"""The rule of each field of a profile's :class:`~logogeo.sim.config.WheelSpec` (Ed, Eb, Es > 0)."""
+
+
+def _check_field(prefix: str, name: str, value: Any) -> Any:
+    """``value`` of field ``prefix + name`` checked against its rule; ConfigError naming field, value and rule."""
+    rule, inf_ok = (WHEEL_RULES if prefix else PROFILE_RULES)[name], name == "depth_max"
+    if rule == "WheelSpec" and isinstance(value, WheelSpec):
+        return replace(value, **{n: _check_field("wheel.", n, getattr(value, n)) for n in WHEEL_RULES})
+    is_bool = isinstance(value, (bool, np.bool_))
+    if rule in ("str", "bool", "WheelSpec"):
+        if isinstance(value, str) if rule == "str" else (rule == "bool" and is_bool):
+            return bool(value) if is_bool else value
+        raise ConfigError(f"SensorProfile.{prefix}{name} = {value!r}: must be a {rule}")
+    num = not is_bool and isinstance(value, (int, float, np.integer, np.floating))
+    v = float(value) if num and not abs(value) > sys.float_info.max else math.inf if num and value > 0 else math.nan
+    if (math.isfinite(v) or (inf_ok and v == math.inf)) and _TESTS[rule](v):
+        return v
+    raise ConfigError(f"SensorProfile.{prefix}{name} = {value!r}: must be a {'' if inf_ok else 'finite '}real number "
+                      f"{rule}")
+
+
 PROFILES: dict[str, SensorProfile] = {
     "clean": SensorProfile(name="clean"),
     "kinect-v1": SensorProfile(
@@ -180,8 +228,6 @@ def get_profile(sensor: str | SensorProfile | None = DEFAULT_SENSOR, overrides: 
     ``overrides`` may also hold ``"base": NAME`` to start from another named profile; a ``wheel`` entry
     replaces fields of the base's :class:`WheelSpec`. ConfigError for an unknown name or field.
     """
-    from logogeo.config import ConfigError
-
     if isinstance(overrides, str):
         try:
             overrides = json.loads(overrides)
@@ -192,6 +238,8 @@ def get_profile(sensor: str | SensorProfile | None = DEFAULT_SENSOR, overrides: 
     overrides = dict(overrides or {})
     if "base" in overrides:
         sensor = overrides.pop("base")
+        if not isinstance(sensor, str):
+            raise ConfigError(f"sensor option base = {sensor!r}: must be a profile name, one of {', '.join(PROFILES)}")
     if sensor is None:
         sensor = DEFAULT_SENSOR
     if isinstance(sensor, str):
@@ -205,6 +253,8 @@ def get_profile(sensor: str | SensorProfile | None = DEFAULT_SENSOR, overrides: 
     d = prof.to_dict()
     wheel = overrides.pop("wheel", None)
     if wheel is not None:
+        if not isinstance(wheel, dict):
+            raise ConfigError(f"sensor option wheel = {wheel!r}: must be an object of {', '.join(WHEEL_RULES)}")
         d["wheel"] = {**d["wheel"], **wheel}
     d.update(overrides)
     if d["name"] == prof.name:
