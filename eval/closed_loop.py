@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -46,6 +47,14 @@ from logogeo.sim.geodesic import sight_grid
 __all__ = ["NavSettings", "EpisodeRunner", "Episode", "WorldSlot"]
 
 
+_SETTING_OPTIONS = {"max_seconds": "--max-seconds", "stuck_turn": "--stuck-turn", "allow_contacts": "--allow-contacts",
+                    "sensor": "--sensor", "mount": "--mount"}
+"""The ``logogeo navigate`` option of a :class:`NavSettings` field, named in its validation error."""
+
+_POSITIVE_GAINS = frozenset({"lookahead", "v_max", "w_max", "slow_gain"})
+"""The pure-pursuit gains that must be > 0 (the others may be 0)."""
+
+
 @dataclass(frozen=True)
 class NavSettings:
     """Everything about the closed loop that is not a planner, a localizer or an episode.
@@ -66,6 +75,8 @@ class NavSettings:
             floor, ``reset(camera, None)``). The row's ``mount`` column says what each method used.
         width, height: image size (fovy 58 degrees). 160, 120.
         controller: pure-pursuit gains.
+
+    Every field is checked on construction (:meth:`validate`: ConfigError, a ValueError, naming the field).
     """
 
     success_radius: float = 1.0
@@ -80,13 +91,71 @@ class NavSettings:
     height: int = 120
     controller: PurePursuitConfig = field(default_factory=PurePursuitConfig)
 
+    def __post_init__(self) -> None:
+        self.validate()
+
+    def validate(self) -> NavSettings:
+        """``self`` when every field is in range, else :class:`~logogeo.config.ConfigError` naming the field
+        (and its ``logogeo navigate`` option), the rule and the value.
+
+        The one check of the closed-loop settings, run on every construction (``NavSettings(...)``,
+        ``dataclasses.replace``, :meth:`from_dict`), so the command-line options, a ``--manifest``'s settings
+        and the library's callers (``NavEnv``, ``EpisodeRunner``) are checked alike: ``success_radius`` and
+        ``stuck_distance`` finite and > 0 / >= 0 metres, ``max_seconds`` finite and at least one control
+        period (``1 / Limits.rate`` s), ``stuck_window`` an int >= 1, ``stuck_turn`` finite and >= 0,
+        ``allow_contacts`` a bool, ``sensor`` a profile of :data:`logogeo.sim.sensor.PROFILES`, ``mount``
+        given or estimated, ``width`` and ``height`` ints >= 1 pixel, and every pure-pursuit gain finite
+        (``lookahead``, ``v_max``, ``w_max``, ``slow_gain`` > 0; the rest >= 0).
+        """
+        from logogeo.config import ConfigError
+        from logogeo.sim.config import Limits
+        from logogeo.sim.sensor import PROFILES
+
+        def bad(name: str, rule: str, value: Any) -> ConfigError:
+            opt = _SETTING_OPTIONS.get(name)
+            return ConfigError(f"closed-loop setting {name}{f' ({opt})' if opt else ''} must be {rule}, "
+                               f"got {value!r}")
+
+        def real(name: str, value: Any, low: float, strict: bool, unit: str = "") -> None:
+            ok = isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_)) and \
+                math.isfinite(value) and (value > low if strict else value >= low)
+            if not ok:
+                raise bad(name, f"a finite number {'>' if strict else '>='} {low:g}{f' ({unit})' if unit else ''}",
+                          value)
+
+        def count(name: str, value: Any, unit: str) -> None:
+            if not (isinstance(value, numbers.Integral) and not isinstance(value, (bool, np.bool_)) and value >= 1):
+                raise bad(name, f"an integer >= 1 ({unit})", value)
+
+        real("success_radius", self.success_radius, 0.0, True, "metres")
+        period = 1.0 / Limits().rate
+        real("max_seconds", self.max_seconds, period, False, f"seconds: one control period at {Limits().rate:g} Hz")
+        count("stuck_window", self.stuck_window, "steps")
+        real("stuck_distance", self.stuck_distance, 0.0, False, "metres")
+        real("stuck_turn", self.stuck_turn, 0.0, False, "radians")
+        if not isinstance(self.allow_contacts, (bool, np.bool_)):
+            raise bad("allow_contacts", "true or false", self.allow_contacts)
+        if not isinstance(self.sensor, str) or self.sensor not in PROFILES:
+            raise bad("sensor", f"one of {', '.join(PROFILES)}", self.sensor)
+        if self.mount not in ("given", "estimated"):
+            raise bad("mount", "given or estimated", self.mount)
+        count("width", self.width, "pixels")
+        count("height", self.height, "pixels")
+        c = self.controller
+        if not isinstance(c, PurePursuitConfig):
+            raise bad("controller", "a PurePursuitConfig", c)
+        for f in dataclasses.fields(c):
+            real(f"controller.{f.name}", getattr(c, f.name), 0.0, f.name in _POSITIVE_GAINS)
+        return self
+
     def to_dict(self) -> dict[str, Any]:
         """JSON-friendly form."""
         return dataclasses.asdict(self)
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> NavSettings:
-        """The inverse of :meth:`to_dict` (ConfigError for an unknown or missing field, e.g. from a manifest)."""
+        """The inverse of :meth:`to_dict` (ConfigError for an unknown or missing field, e.g. from a manifest, or
+        a value :meth:`validate` rejects)."""
         from logogeo.config import ConfigError
 
         names = {f.name for f in dataclasses.fields(cls)}

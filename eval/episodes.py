@@ -28,13 +28,16 @@ from __future__ import annotations
 
 import json
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from logogeo.config import ConfigError
+
+if TYPE_CHECKING:
+    from eval.closed_loop import NavSettings
 
 __all__ = [
     "HELDOUT_SEED_OFFSET",
@@ -62,6 +65,9 @@ __all__ = [
     "episode_records",
     "read_manifest",
     "check_records",
+    "check_manifest",
+    "manifest_settings",
+    "DERIVED_FIELDS",
 ]
 
 HELDOUT_SEED_OFFSET = 1 << 20
@@ -301,11 +307,21 @@ class NavManifest:
     planners: tuple[str, ...]
     localizers: tuple[str, ...]
     configs: dict[str, Any]
+    derived: dict[str, Any] = field(default_factory=dict)
+    """The manifest's fields that this code derives rather than reads (:data:`DERIVED_FIELDS`: the sensor
+    profile, the scene-seed formulas, the units), as written; :func:`check_manifest` compares them."""
+
+
+DERIVED_FIELDS = ("sensor", "scene_seeds", "units")
+"""The top-level fields of ``manifest.json`` that a rerun derives from its settings and this code (never reads):
+a manifest whose value differs from the rerun's is a usage error (:func:`check_manifest`)."""
 
 
 def read_manifest(path: str | Path) -> NavManifest:
     """Read ``manifest.json``; :class:`~logogeo.config.ConfigError` when it cannot be read, is not a
-    navigate manifest, or was written under another schema than this code's (naming both versions)."""
+    navigate manifest, was written under another schema than this code's (naming both versions), or its
+    settings are not valid closed-loop settings (:meth:`eval.closed_loop.NavSettings.validate`, the check
+    of the command-line options, naming the field)."""
     from eval.results import RESULTS_SCHEMA
 
     path = Path(path)
@@ -330,32 +346,99 @@ def read_manifest(path: str | Path) -> NavManifest:
             raise ConfigError("no episodes")
         if any(s.split != split for s in specs):
             raise ConfigError(f"episodes of another split than {split!r}")
-        return NavManifest(path, split, int(m["seed"]), dict(m["settings"]), specs, records,
-                           tuple(m.get("planners", ())), tuple(m.get("localizers", ())), dict(m.get("configs", {})))
+        settings = m["settings"]
+        manifest = NavManifest(path, split, int(m["seed"]), dict(settings), specs, records,
+                               tuple(m.get("planners", ())), tuple(m.get("localizers", ())),
+                               dict(m.get("configs", {})), {k: m[k] for k in DERIVED_FIELDS if k in m})
     except (KeyError, TypeError, ValueError) as exc:
         raise ConfigError(f"the manifest {path} is malformed ({type(exc).__name__}: {exc})") from None
+    manifest_settings(manifest)  # ConfigError for settings the command-line options could not give
+    return manifest
+
+
+_WHY = ("the manifest was edited, or the scene, episode or sensor code changed since it was written; rerun it "
+        "with the logogeo version that wrote it, or start a new run without --manifest")
 
 
 def check_records(manifest: NavManifest, records: Sequence[dict[str, Any]]) -> None:
     """ConfigError when the episodes this code generates for the manifest's specs (``records``, in order)
-    are not the manifest's: the scene or episode generator changed since it was written."""
+    are not the manifest's, in any field the manifest records (:func:`episode_record`: scene seed, layout,
+    start, goal, goal in the start frame, mount, geodesic length, ...; a field missing on either side counts
+    as a difference): the manifest was edited, or the scene or episode generator changed since it was written.
+    Floats compare within 1e-9 + 1e-9 * |value|; strings, ints and bools exactly. The message
+    names the episode and the field."""
     for want, got in zip(manifest.records, records, strict=True):
-        for k in ("scene_seed", "start", "goal", "mount"):
-            a, b = want.get(k), got[k]
-            if isinstance(b, dict):
-                same = isinstance(a, dict) and all(_close(a.get(f), v) for f, v in b.items())
-            else:
-                same = _close(a, b)
-            if not same:
-                raise ConfigError(f"{manifest.path}: episode {got['family']} s{got['scene']} p{got['pair']}: "
-                                  f"{k} {a} in the manifest, {b} from this code (the scene or episode generator "
-                                  "changed); rerun it with the logogeo version that wrote it")
+        where = f"episode {got['family']} s{got['scene']} p{got['pair']}"
+        diff = _difference(want, got)
+        if diff is not None:
+            raise ConfigError(f"the manifest {manifest.path}: {where}: {diff} ({_WHY})")
+
+
+def check_manifest(manifest: NavManifest, records: list[dict[str, Any]], settings: dict[str, Any]
+                   ) -> list[dict[str, Any]]:
+    """``records`` (this code's episodes for the manifest's specs, :func:`episode_records`), or ConfigError when
+    the manifest a rerun with them and ``settings`` (:meth:`NavSettings.to_dict`) writes (:func:`manifest_dict`)
+    differs from the one it reruns in a field the rerun derives: every field of every episode record
+    (:func:`check_records`) and the top-level :data:`DERIVED_FIELDS` (the sensor profile, knob by knob, the
+    scene-seed formulas, the units). The message names the first such field (and the episode)."""
+    written = json.loads(json.dumps(manifest_dict(split=manifest.split, seed=manifest.seed, settings=settings,
+                                                  records=records, planners=(), localizers=(), configs={})))
+    check_records(manifest, written["episodes"])
+    for k in DERIVED_FIELDS:
+        diff = _difference({k: manifest.derived[k]} if k in manifest.derived else {}, {k: written[k]})
+        if diff is not None:
+            note = (f"; its settings say sensor {written['sensor']['name']!r}" if k == "sensor" else "")
+            raise ConfigError(f"the manifest {manifest.path}: {diff}{note} ({_WHY})")
+    return records
+
+
+def manifest_settings(manifest: NavManifest) -> NavSettings:
+    """The manifest's closed-loop settings as a :class:`eval.closed_loop.NavSettings`, checked by its
+    :meth:`~eval.closed_loop.NavSettings.validate` like the command-line options (ConfigError naming the
+    manifest and the field)."""
+    from eval.closed_loop import NavSettings
+
+    try:
+        return NavSettings.from_dict(manifest.settings)
+    except ConfigError as exc:
+        raise ConfigError(f"the manifest {manifest.path}: {exc}") from None
+
+
+def _difference(want: Any, got: Any, name: str = "") -> str | None:
+    """The first field where the manifest's ``want`` differs from this code's ``got`` (None: the same), as
+    ``"field a in the manifest, b from this code"`` with the field's dotted path."""
+    if isinstance(got, dict) and isinstance(want, dict):
+        for k in [*got, *(k for k in want if k not in got)]:
+            path = f"{name}.{k}" if name else str(k)
+            if k not in want:
+                return f"{path} missing in the manifest ({got[k]!r} from this code)"
+            if k not in got:
+                return f"{path} {want[k]!r} in the manifest, which this code does not record"
+            diff = _difference(want[k], got[k], path)
+            if diff is not None:
+                return diff
+        return None
+    return None if _same(want, got) else f"{name} {want!r} in the manifest, {got!r} from this code"
+
+
+def _same(a: Any, b: Any) -> bool:
+    """``a`` (read from JSON) equals ``b`` (this code's): strings, bools, None and ints exactly, floats and
+    lists of numbers within the tolerance of :func:`check_records`, dicts field by field."""
+    if isinstance(b, dict) or isinstance(a, dict):
+        return isinstance(a, dict) and isinstance(b, dict) and _difference(a, b) is None
+    if b is None or isinstance(b, (str, bool)) or isinstance(a, (str, bool)) or a is None:
+        return type(a) is type(b) and a == b
+    if isinstance(b, (list, tuple)) and any(isinstance(v, (str, bool, dict, list, tuple)) or v is None for v in b):
+        return isinstance(a, (list, tuple)) and len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
+    if isinstance(b, int):  # a seed or a count: exactly
+        return isinstance(a, (int, float)) and a == b
+    return _close(a, b)
 
 
 def _close(a: Any, b: Any) -> bool:
     try:
         return bool(np.shape(a) == np.shape(b) and np.allclose(np.asarray(a, float), np.asarray(b, float),
-                                                                 rtol=0.0, atol=1e-9))
+                                                                 rtol=1e-9, atol=1e-9))
     except (TypeError, ValueError):
         return False
 
@@ -363,8 +446,6 @@ def _close(a: Any, b: Any) -> bool:
 def check_against_manifest(m: NavManifest, **given: Any) -> None:
     """ConfigError naming each value given beside a manifest that differs from the manifest's (``families``,
     ``scenes``, ``pairs``, ``seed``, ``split``: None when not given; ``settings``: a NavSettings or None)."""
-    from eval.closed_loop import NavSettings
-
     have = {"families": list(dict.fromkeys(e.family for e in m.episodes)),
             "scenes": 1 + max(e.scene for e in m.episodes), "pairs": 1 + max(e.pair for e in m.episodes),
             "seed": m.seed, "split": m.split}
@@ -372,7 +453,7 @@ def check_against_manifest(m: NavManifest, **given: Any) -> None:
     bad = [f"--{k} {given[k]!r} (the manifest's: {v!r})" for k, v in have.items()
            if given[k] is not None and not same(k, given[k], v)]
     if given["settings"] is not None:
-        mine, theirs = given["settings"].to_dict(), NavSettings.from_dict(m.settings).to_dict()
+        mine, theirs = given["settings"].to_dict(), manifest_settings(m).to_dict()
         bad += [f"settings {k} {mine[k]!r} (the manifest's: {theirs[k]!r})" for k in mine if mine[k] != theirs[k]]
     if bad:
         raise ConfigError(f"the manifest {m.path} fixes the episodes and settings; these conflict with it: "

@@ -27,7 +27,10 @@ rules, so a policy trained here is judged like the benchmark's planners:
   reversing) and turning rate in rad/s in ``[-w_max, w_max]``, the limits :meth:`logogeo.sim.World.step`
   enforces (:class:`logogeo.sim.config.Limits`; the benchmark's controller keeps ``|w|`` within
   ``Limits.w_eff``, about 0.52 rad/s, since photometric odometry breaks beyond a few degrees per frame).
-  Out-of-range actions are clipped. One step applies the command for one control period,
+  Out-of-range finite actions are clipped to the box. An action that is not a ``(2,)`` array of real numbers
+  (int or float; a list or tuple of two is fine), or holds a NaN or an infinity, is refused with a ValueError
+  naming the component, the value and the expected shape, before the env's state changes (the episode goes
+  on from where it was). One step applies the command for one control period,
   ``1 / Limits.rate`` = 0.1 s, with the world's collision checking (a colliding move is refused).
 - **termination**, by the benchmark loop's own per-step judge (:func:`eval.nav_metrics.judge`, used by
   :class:`~eval.closed_loop.EpisodeRunner` too; :class:`NavSettings`), in its order:
@@ -79,6 +82,9 @@ from logogeo.sim.geodesic import sight_grid
 __all__ = ["ENV_ID", "NavEnv", "make_vector_env"]
 
 ENV_ID = "logogeo/Nav-v0"
+
+_ACTION_NAMES = ("v, forward speed in m/s", "w, turning rate in rad/s")
+"""The components of an action, as :meth:`NavEnv.step`'s errors name them."""
 
 
 class NavEnv(gymnasium.Env):
@@ -213,12 +219,16 @@ class NavEnv(gymnasium.Env):
                 "contacts": self._contacts}
 
     def step(self, action: np.ndarray) -> tuple[dict, float, bool, bool, dict]:
-        """Apply ``(v, w)`` for one control period; the rules of the benchmark loop decide the end."""
+        """Apply ``(v, w)`` for one control period; the rules of the benchmark loop decide the end.
+
+        Out-of-range finite values are clipped to :attr:`action_space`; ValueError, before anything changes,
+        for an action that is not of shape ``(2,)``, not real numbers (dtype kind other than int or float), or
+        holds a NaN or an infinity (naming the component, its value and the expected shape)."""
         if self._world is None:
             raise RuntimeError("NavEnv.step before reset")
         if self._outcome != "running":
             raise RuntimeError(f"NavEnv.step after the episode ended ({self._outcome}); call reset")
-        a = np.clip(np.asarray(action, dtype=np.float64).reshape(2), self.action_space.low, self.action_space.high)
+        a = np.clip(self._check_action(action), self.action_space.low, self.action_space.high)
         s = self.settings
         hit = self._world.step(float(a[0]), float(a[1]))
         self._steps += 1
@@ -240,6 +250,28 @@ class NavEnv(gymnasium.Env):
         terminated = self._outcome in ("success", "collision")
         truncated = self._outcome in ("stuck", "timeout")
         return self._observe(), float(reward), terminated, truncated, self._info()
+
+    def _check_action(self, action: Any) -> np.ndarray:
+        """``action`` as a float64 ``(2,)`` array, or ValueError (nothing has changed yet) when it is not one of
+        real numbers, or a component is NaN or infinite (naming the component and its value)."""
+        shape = self.action_space.shape
+        try:
+            a = np.asarray(action)
+        except (TypeError, ValueError) as exc:  # ragged nesting and the like
+            raise ValueError(f"NavEnv.step: the action must be an array of shape {shape} (v, w), got "
+                             f"{action!r} ({exc})") from None
+        if a.shape != shape:
+            raise ValueError(f"NavEnv.step: the action must have shape {shape} (v, w): forward speed in m/s, "
+                             f"turning rate in rad/s; got shape {a.shape}: {action!r}")
+        if a.dtype.kind not in "iuf":
+            raise ValueError(f"NavEnv.step: the action must be real numbers (an int or float array of shape "
+                             f"{shape}), got dtype {a.dtype} (kind {a.dtype.kind!r}): {action!r}")
+        a = a.astype(np.float64)
+        for i, name in enumerate(_ACTION_NAMES):
+            if not math.isfinite(a[i]):
+                raise ValueError(f"NavEnv.step: action component {i} ({name}) is {a[i]}, must be finite "
+                                 f"(action {action!r}, shape {shape}); the env's state is unchanged")
+        return a
 
     def render(self) -> np.ndarray | None:
         """The last RGB frame for ``render_mode="rgb_array"`` (None otherwise)."""

@@ -72,13 +72,14 @@ from eval.episodes import (
     NavJob,
     NavManifest,
     check_against_manifest,
-    check_records,
+    check_manifest,
     check_split,
     episode_records,
     family_index,
     heldout_scene_seed,
     make_episode,
     manifest_dict,
+    manifest_settings,
     parse_localizer,
     read_manifest,
     split_scene_seed,
@@ -94,7 +95,7 @@ from eval.options import (
     require_names,
     split_names,
 )
-from eval.results import FAILED, ResultsTable, failure_row, is_failed
+from eval.results import FAILED, ResultsTable, failure_row, is_failed, lock_folder
 from logogeo.config import ConfigError
 
 __all__ = [
@@ -236,8 +237,9 @@ def run_navigation(
     ``families``, ``episodes``, ``pairs``, ``seed``, ``split`` and ``settings`` are ``("home",
     "commercial")``, :data:`DEFAULT_EPISODES` (40), 2, 0, ``"test"`` and ``NavSettings()``, or, with ``manifest`` (a
     :class:`~eval.episodes.NavManifest` or its path), the manifest's episodes, seed, split and settings;
-    a value given beside a manifest must equal the manifest's (ConfigError otherwise), and the
-    episodes this code generates must be the manifest's (same scene seeds, starts, goals, mounts).
+    a value given beside a manifest must equal the manifest's (ConfigError otherwise), its settings pass
+    :meth:`NavSettings.validate`, and what this code generates must be the manifest's in every field it
+    records (:func:`eval.episodes.check_manifest`: each episode's layout, start, ..., the sensor profile).
     A job that fails leaves a failure row
     (``status`` and ``outcome`` "failed", not a success, SPL 0) that counts against its method; a
     rerun retries it only with ``retry_failed``. ``batch``: episodes stepped in lockstep per worker
@@ -260,7 +262,7 @@ def run_navigation(
             raise ConfigError("the manifest fixes the episodes: --episodes cannot be given beside it")
         check_against_manifest(m, families=families, scenes=scenes, pairs=pairs, seed=seed, split=split,
                                 settings=settings)
-        settings, seed, split = NavSettings.from_dict(m.settings), m.seed, m.split
+        settings, seed, split = manifest_settings(m), m.seed, m.split  # validated as the CLI options are
         families = list(dict.fromkeys(e.family for e in m.episodes))
     settings = settings if settings is not None else NavSettings()
     families = list(DEFAULT_FAMILIES if families is None else families)
@@ -290,7 +292,12 @@ def run_navigation(
     check_config_names(configs, [*planner_names, *loc_names])
     check_configs(planners, configs, planner_names)
     check_configs(localizers, configs, loc_names)
-    out = output_folder(Path(out))
+    # a manifest must record what this code generates, in every field: checked before anything is written
+    records = None if m is None else check_manifest(m, episode_records(specs, settings), settings.to_dict())
+    out = output_folder(Path(out), ("episodes", "trajectories", "paths"), (  # what a run writes, checked up front
+        "settings.json", "manifest.json", "results.json", "results.csv", "paired.json", "table.md", "drift_sweep.png",
+        "episodes/results.json", "episodes/results.csv", *(("episode.gif",) if gif else ())))
+    lock = lock_folder(out)  # held to the end of the run: a second run into this --out stops here  # noqa: F841
     stamp = {"seed": int(seed), "settings": settings.to_dict(), "configs": configs,
              "heldout_seed_offset": HELDOUT_SEED_OFFSET}
     _check_settings(out, json.loads(json.dumps(stamp)), fresh)
@@ -306,9 +313,7 @@ def run_navigation(
             except FileNotFoundError as exc:
                 raise ConfigError(f"{p} / {loc}: {exc}: point the 'checkpoint' option at a trained model") from None
     settings_digest = _digest({"settings": settings.to_dict(), "heldout_seed_offset": HELDOUT_SEED_OFFSET})
-    records = episode_records(specs, settings)
-    if m is not None:
-        check_records(m, records)
+    records = episode_records(specs, settings) if records is None else records
     atomic_write(out / "manifest.json", json.dumps(manifest_dict(
         split=split, seed=int(seed), settings=settings.to_dict(), records=records, planners=list(planner_names),
         localizers=list(localizer_labels), configs=configs), indent=1) + "\n")
@@ -398,10 +403,10 @@ def navigate_command(
                               "mount) or estimated (they get none: classical localizers estimate it from the "
                               "first frame's floor); the rows' mount column says what each method used."),
     noise: bool = typer.Option(False, "--noise", hidden=True, help="Deprecated alias of --sensor kinect-v1."),
-    max_seconds: float = typer.Option(120.0, min=0.1, help="Timeout per episode, simulated seconds."),
-    stuck_turn: float = typer.Option(0.5, min=0.0, help="A robot that moved < 0.1 m over 30 steps is not stuck "
+    max_seconds: float = typer.Option(120.0, help="Timeout per episode, simulated seconds (>= 0.1: one step)."),
+    stuck_turn: float = typer.Option(0.5, help="A robot that moved < 0.1 m over 30 steps is not stuck "
                                      "while it turned more than this (radians) on the spot, for up to 120 steps; "
-                                     "0: plain rule."),
+                                     "0: plain rule (>= 0)."),
     config: str = typer.Option(None, "--config", help="JSON (or a JSON file) of per-name options, e.g. "
                                "'{\"astar\": {\"history\": 30}, \"kiss-icp\": {\"voxel_size\": 0.05}}' "
                                "(`logogeo planners` and `logogeo localizers` list the keys)."),
@@ -451,16 +456,12 @@ def navigate_command(
     if noise:
         typer.echo("warning: --noise is deprecated: it means --sensor kinect-v1 (the default)", err=True)
         sensor, given = "kinect-v1", given | {"sensor"}
-    from logogeo.sim.sensor import PROFILES
-
-    if sensor not in PROFILES:
-        raise typer.BadParameter(f"must be one of {', '.join(PROFILES)}, got {sensor!r}", param_hint="--sensor")
-    if mount not in ("given", "estimated"):
-        raise typer.BadParameter(f"must be given or estimated, got {mount!r}", param_hint="--mount")
+    # --sensor, --mount, --max-seconds, --stuck-turn: checked by NavSettings.validate, as a manifest's settings
     flags = {"allow_contacts": allow_contacts, "sensor": sensor, "max_seconds": max_seconds,
              "stuck_turn": stuck_turn, "mount": mount}
     if m is None:
-        settings: NavSettings | None = NavSettings(**flags)
+        with bad_parameter():
+            settings: NavSettings | None = NavSettings(**flags)
     else:  # only what the command line names is compared with the manifest; the rest comes from it
         mine = {k: v for k, v in flags.items() if k in given}
         with bad_parameter():
