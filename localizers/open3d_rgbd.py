@@ -44,7 +44,7 @@ from logogeo.config import check_min
 from logogeo.lie.matrix import orthonormalize, rigid_inverse, rotation_angle
 
 __all__ = ["Open3DRGBDConfig", "Open3DRGBDLocalizer", "METHODS", "make_cloud", "icp", "sample_depth", "open3d_setup",
-           "check_device"]
+           "check_device", "block_mean"]
 
 METHODS = ("intensity", "hybrid", "point-to-plane", "legacy-color", "legacy-hybrid")
 
@@ -222,8 +222,7 @@ class Open3DRGBDLocalizer(TrackingLocalizer):
         if n > 1:
             H, W = self._cam.height, self._cam.width
             d = sample_depth(d, n, H, W)
-            rgb = rgb[: H * n, : W * n].reshape(H, n, W, n, 3).mean(axis=(1, 3), dtype=np.float32)
-            rgb = np.round(rgb).astype(np.uint8)
+            rgb = np.round(block_mean(rgb, n, H, W)).astype(np.uint8)
         if cfg.depth_min > 0:
             d = np.where(d >= cfg.depth_min, d, np.float32(0.0))
         d = np.ascontiguousarray(d, dtype=np.float32)
@@ -235,7 +234,15 @@ class Open3DRGBDLocalizer(TrackingLocalizer):
             )
             return img, (rgb, d)
         color = np.ascontiguousarray(rgb, dtype=np.float32) * np.float32(1.0 / 255.0)
-        pyramid = build_pyramid(color, d, self._cam.K, len(cfg.iterations), cfg.depth_max, cfg.depth_outlier_trunc,
+        return self.pyramid_image(color, d)
+
+    def pyramid_image(self, color: np.ndarray, depth: np.ndarray) -> tuple[list[dict[str, Any]], tuple[Any, ...]]:
+        """The registration image of float32 colour in [0, 1] and depth in metres at the registration
+        size: its pyramid (:func:`~localizers.rgbd_pyramid.build_pyramid`) as Open3D tensors per
+        level, with the numpy buffers they share."""
+        o3d = _open3d()
+        cfg = self.config
+        pyramid = build_pyramid(color, depth, self._cam.K, len(cfg.iterations), cfg.depth_max, cfg.depth_outlier_trunc,
                                 normals=cfg.method == "point-to-plane")
         core = o3d.core
         levels = []
@@ -245,7 +252,7 @@ class Open3DRGBDLocalizer(TrackingLocalizer):
                 t = {k: v.to(self._device) for k, v in t.items()}
             t["K"] = core.Tensor(lv.K, core.float64)
             levels.append(t)
-        return levels, (color, d, pyramid)
+        return levels, (color, depth, pyramid)
 
     def register(self, source: Any, target: Any, init_target_source: np.ndarray) -> tuple[np.ndarray, float, float]:
         """Register RGB-D image ``source`` to ``target`` (each as :meth:`_image` returns it, the image
@@ -379,6 +386,18 @@ def open3d_setup(camera: Any, threads: int, downsample: int) -> tuple[Any, int, 
         o3d.utility.set_max_threads(threads)
     n = downsample or max(1, camera.width // 320)
     return o3d, n, camera if n == 1 else camera.resized(camera.width // n, camera.height // n)
+
+
+def block_mean(image: np.ndarray, n: int, height: int, width: int) -> np.ndarray:
+    """The float32 mean of each ``n`` x ``n`` block of an H x W x C image, cropped to ``height`` x
+    ``width`` blocks: the blocks' pixels added one shifted slice at a time in a fixed order (a
+    numpy reduction over the block axes was 10x slower and its summation order is numpy's choice)."""
+    img = np.asarray(image)[: height * n, : width * n]
+    acc = np.zeros((height, width) + img.shape[2:], np.float32)
+    for dy in range(n):
+        for dx in range(n):
+            acc = acc + img[dy::n, dx::n].astype(np.float32)
+    return acc / np.float32(n * n)
 
 
 def sample_depth(depth: np.ndarray, n: int, height: int, width: int) -> np.ndarray:
