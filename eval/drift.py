@@ -225,6 +225,19 @@ def run_study(
         raise ConfigError("no localizer to run: name at least one (see `logogeo localizers`)")
     if not sequences:
         raise ConfigError("no sequence to run on")
+    unknown = sorted(set(localizer_names or ()) - set(localizers.available()))
+    if unknown:
+        raise ConfigError(
+            f"unknown localizer(s) {unknown}; available: {', '.join(localizers.available())} "
+            "(see `logogeo localizers`)"
+        )
+    if max_frames is not None and max_frames < 1:
+        raise ConfigError(f"--max-frames must be a positive number of frames, got {max_frames}")
+    if start_frame < 0:
+        raise ConfigError(f"--start-frame must be >= 0, got {start_frame}")
+    if workers < 1:
+        raise ConfigError(f"--workers must be >= 1, got {workers}")
+    check_engine(engine)
     paths = [Path(p).resolve() for p in sequences]
     seq_digests, seqs = [], []
     for p in paths:  # opening reads the lists and the ground truth only, no images
@@ -239,19 +252,6 @@ def run_study(
         localizer_names, why = default_localizers(seqs)
         for line in why:
             typer.echo(line)
-    unknown = sorted(set(localizer_names) - set(localizers.available()))
-    if unknown:
-        raise ConfigError(
-            f"unknown localizer(s) {unknown}; available: {', '.join(localizers.available())} "
-            "(see `logogeo localizers`)"
-        )
-    if max_frames is not None and max_frames < 1:
-        raise ConfigError(f"--max-frames must be a positive number of frames, got {max_frames}")
-    if start_frame < 0:
-        raise ConfigError(f"--start-frame must be >= 0, got {start_frame}")
-    if workers < 1:
-        raise ConfigError(f"--workers must be >= 1, got {workers}")
-    check_engine(engine)
     check_config_names(configs, localizer_names)
     check_configs(localizers, configs, localizer_names)
     digests: dict[str, str | None] = {}

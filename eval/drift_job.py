@@ -139,9 +139,12 @@ def platform_line(localizer: str, platform: str | None, sequence: str, applied: 
     where = f"{platform or 'unknown-platform'} {sequence}"
     if not applied:
         return f"{localizer} on {where}: class defaults (no platform defaults)"
+    import localizers
+
     opts = ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in applied.items())
     mine = f"; --config sets {', '.join(sorted(given))}" if given else ""
-    return f"{localizer} on {where}: {opts} (platform defaults; --config overrides{mine})"
+    why = getattr(localizers.config_class(localizer), "HAND_HELD_WHY", "") if platform == "hand-held" else ""
+    return f"{localizer} on {where}: {opts} (platform defaults{': ' + why if why else ''}; --config overrides{mine})"
 
 
 def platform_warning(localizer: str, platform: str | None, mount: Any) -> str | None:

@@ -200,6 +200,8 @@ class LocalizerConfig:
     """
 
     HAND_HELD: ClassVar[dict[str, Any]] = {}
+    HAND_HELD_WHY: ClassVar[str] = "a hand-held camera has no mount: no floor prior, no planar motion"
+    """Why :attr:`HAND_HELD` holds what it holds: ``logogeo drift`` prints it with the options."""
 
     estimate_mount: bool = True
     min_valid_fraction: float = 0.01

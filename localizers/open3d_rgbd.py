@@ -121,6 +121,9 @@ class Open3DRGBDConfig(LocalizerConfig):
     """
 
     HAND_HELD: ClassVar[dict[str, Any]] = {**NO_FLOOR_PRIOR, "keyframe_translation": 0.0, "keyframe_rotation": 0.0}
+    HAND_HELD_WHY: ClassVar[str] = ("no mount on a hand-held camera; frame to frame: the lowest worst-case ATE over "
+                                    "every stretch of 7-Scenes measured (docs/handheld.md); keyframes are one "
+                                    "option away and repeat more stably")
 
     method: str = "hybrid"
     depth_min: float = 0.1

@@ -10,6 +10,7 @@ from typing import Any
 
 import pytest
 
+from localizers.open3d_rgbd import Open3DRGBDConfig
 from logogeo.io import PLATFORMS, read_sequence
 from tests.test_eval import _straight_sequence
 
@@ -72,8 +73,8 @@ def test_merge_order_through_the_drift_job(tmp_path: Path, monkeypatch: pytest.M
                      plots=False, configs=given)
     out = capsys.readouterr().out
     assert ("open3d-rgbd on hand-held rgbd_dataset_freiburg1_xyz: planar=False, estimate_mount=False, "
-            "planar_with_estimated_mount=False, keyframe_rotation=0 (platform defaults; --config overrides; "
-            "--config sets keyframe_translation)") in out
+            "planar_with_estimated_mount=False, keyframe_rotation=0 (platform defaults: "
+            f"{Open3DRGBDConfig.HAND_HELD_WHY}; --config overrides; --config sets keyframe_translation)") in out
     assert out.count("open3d-rgbd on hand-held") == 1 and out.count("pose-graph on hand-held") == 1
     cfg = dict(made)
     o3d = cfg["open3d-rgbd"]
@@ -113,3 +114,17 @@ def test_implicit_warns_on_hand_held(tmp_path: Path, capsys: pytest.CaptureFixtu
     err = capsys.readouterr().err
     assert f"warning: implicit on rgbd_dataset_freiburg1_room: {msg}" in err and "pioneer" not in err
     assert msg in summarize(rows)
+
+
+def test_drift_without_localizers_on_hand_held_data_takes_the_hand_held_set_and_says_why(capsys, tmp_path) -> None:
+    """No -l on hand-held data: frame-to-model tracking joins, dead reckoning (no wheels) leaves, and
+    the run prints both choices and each localizer's platform defaults with the reason."""
+    from eval.drift import HAND_HELD_LOCALIZERS, default_localizers
+    from logogeo.io import read_sequence
+
+    seq = read_sequence(_tum(tmp_path, "rgbd_dataset_freiburg1_xyz"))
+    names, why = default_localizers([seq])
+    assert names == list(HAND_HELD_LOCALIZERS) and "open3d-model" in names and "dead-reckoning" not in names
+    assert "hand-held" in why[0] and "open3d-model" in why[0]
+    names, why = default_localizers([])  # nothing known about the data: the ground-robot set
+    assert "dead-reckoning" in names and "open3d-model" not in names
