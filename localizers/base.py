@@ -51,7 +51,7 @@ import numpy as np
 
 from logogeo.config import ConfigError, check_min, make_config
 from logogeo.lie import SE3
-from logogeo.lie.matrix import flatten, orthonormalize, rigid_inverse, rotation_angle
+from logogeo.lie.matrix import flatten, orthonormalize, rigid_inverse, rotation_angle, transform_points
 from logogeo.registry import Registry
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -238,7 +238,7 @@ def depth_consistency(camera: PinholeCamera, depth_src: np.ndarray, depth_tgt: n
     if pts.shape[0] == 0:
         return 0.0
     T = np.asarray(T_tgt_src, dtype=np.float64)
-    q = pts @ T[:3, :3].T + T[:3, 3]
+    q = transform_points(T, pts)
     uv, ok = camera.project(q, within_image=True)
     col = np.rint(np.where(ok, uv[:, 0], 0)).astype(np.intp).clip(0, camera.width - 1)
     row = np.rint(np.where(ok, uv[:, 1], 0)).astype(np.intp).clip(0, camera.height - 1)

@@ -23,7 +23,7 @@ import numpy as np
 
 from localizers.base import NO_FLOOR_PRIOR, ConfigError, LocalizerConfig, RegistrationFailed, TrackingLocalizer
 from logogeo.config import check_min
-from logogeo.lie.matrix import rigid_inverse
+from logogeo.lie.matrix import rigid_inverse, transform_points
 
 __all__ = ["KissICPConfig", "KissICPLocalizer"]
 
@@ -162,7 +162,7 @@ class KissICPLocalizer(TrackingLocalizer):
         local-map point within ``distance`` metres."""
         from scipy.spatial import cKDTree
 
-        src = np.asarray(source, dtype=np.float64) @ T_odom_cam[:3, :3].T + T_odom_cam[:3, 3]
+        src = transform_points(T_odom_cam, np.asarray(source, dtype=np.float64))
         # built once per frame (the map changes every frame): the fast-build options halve its cost
         tree = cKDTree(self._kiss.local_map.point_cloud(), balanced_tree=False, compact_nodes=False)
         d, _ = tree.query(src, k=1, distance_upper_bound=distance)

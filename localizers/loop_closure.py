@@ -18,6 +18,8 @@ from typing import Any
 
 import numpy as np
 
+from logogeo.lie.matrix import transform_points
+
 __all__ = ["OrbPlaces", "Place", "kabsch", "ransac_rigid", "match_descriptors"]
 
 
@@ -60,13 +62,13 @@ def ransac_rigid(src: np.ndarray, dst: np.ndarray, threshold: float, iterations:
         if np.linalg.norm(np.cross(b - a, c - a)) < 1e-4:  # nearly collinear
             continue
         T = kabsch(src[idx], dst[idx])
-        inl = np.linalg.norm(src @ T[:3, :3].T + T[:3, 3] - dst, axis=1) < threshold
+        inl = np.linalg.norm(transform_points(T, src) - dst, axis=1) < threshold
         if inl.sum() > best.sum():
             best = inl
     if best.sum() < 3:
         return np.eye(4), best
     T = kabsch(src[best], dst[best])
-    inl = np.linalg.norm(src @ T[:3, :3].T + T[:3, 3] - dst, axis=1) < threshold
+    inl = np.linalg.norm(transform_points(T, src) - dst, axis=1) < threshold
     if inl.sum() >= 3:
         T = kabsch(src[inl], dst[inl])
     return T, inl

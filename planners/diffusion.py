@@ -33,7 +33,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from logogeo.lie.matrix import xytheta_act, xytheta_between
+from logogeo.lie.matrix import transform_points, xytheta_act, xytheta_between
 from planners._learned import (
     HeadConfig,
     LearnedConfig,
@@ -99,7 +99,7 @@ def frame_points(depth: np.ndarray, rays: np.ndarray, T_base_cam: np.ndarray, g:
     d = np.asarray(depth, dtype=np.float32)[::s, ::s]
     r = np.asarray(rays)[::s, ::s]
     ok = np.isfinite(d) & (d > 0) & (d < g.max_range)
-    p = (r[ok] * d[ok][:, None]) @ T_base_cam[:3, :3].T + T_base_cam[:3, 3]
+    p = transform_points(T_base_cam, r[ok] * d[ok][:, None])
     z = p[:, 2]
     obst = p[(z > g.z_min) & (z < g.z_max), :2]
     floor = p[np.abs(z) <= g.floor, :2]

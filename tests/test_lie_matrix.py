@@ -148,3 +148,17 @@ def test_torch_gradients_flow_through_planar_helpers() -> None:
     out.sum().backward()
     assert torch.isfinite(a.grad).all()
     np.testing.assert_allclose(out.detach().numpy(), b.numpy(), atol=1e-12)
+
+
+def test_transform_points_is_se3_acting_on_points() -> None:
+    import numpy as np
+
+    from logogeo.lie import SE3
+    from logogeo.lie.matrix import transform_points
+
+    rng = np.random.default_rng(0)
+    T = SE3.sample_uniform(rng) if hasattr(SE3, "sample_uniform") else SE3.exp(rng.normal(size=6))
+    pts = rng.normal(size=(7, 3))
+    M = np.asarray(T.as_matrix())
+    np.testing.assert_allclose(transform_points(M, pts), np.asarray(T @ pts), atol=1e-12)
+    assert transform_points(M, pts).tobytes() == (pts @ M[:3, :3].T + M[:3, 3]).tobytes()  # figures do not move

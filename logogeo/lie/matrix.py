@@ -25,6 +25,7 @@ from logogeo._array import Array, namespace
 __all__ = [
     "wrap_angle",
     "rigid_inverse",
+    "transform_points",
     "rotation_angle",
     "orthonormalize",
     "planar_matrix",
@@ -56,6 +57,16 @@ def rigid_inverse(M: Array) -> Array:
     out[..., :d, d] = -(Rt @ M[..., :d, d:])[..., 0]
     out[..., d, d] = 1.0
     return out
+
+
+def transform_points(T: Array, points: Array) -> Array:
+    """Points ``(..., N, d)`` moved by the rigid transform ``T`` ``(d+1, d+1)``: ``p R^T + t``.
+
+    The raw-array form of ``SE3 @ points`` (``T_a_b`` maps b-coordinates into a) for per-frame loops
+    over many points; the arithmetic is exactly ``points @ T[:d, :d].T + T[:d, d]``.
+    """
+    d = T.shape[-1] - 1
+    return points @ _transpose(T[..., :d, :d]) + T[..., :d, d]
 
 
 def _transpose(R: Array) -> Array:
