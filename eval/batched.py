@@ -11,7 +11,8 @@ generator). One lockstep step, for every episode still running:
    planning context, then one DDIM sampling and one critic forward over ``B_model x samples`` rows per
    model (diffusion, logoplanner), each episode's noise from its own generator; the other planners
    (astar) plan one by one;
-3. :meth:`Episode.act <eval.closed_loop.Episode.act>`: pure pursuit, ``world.step``, judge.
+3. :meth:`Episode.act <eval.closed_loop.Episode.act>`: pure pursuit, ``world.step``, the stop and the judge
+   (:mod:`eval.stop_rule`: each episode counts its own standstill).
 
 An episode that ends leaves its slot, and the next job joins there at the next step, so the batch stays
 full while jobs remain. Rows are those of :class:`~eval.closed_loop.EpisodeRunner` (the same
@@ -111,7 +112,7 @@ class BatchedRunner:
                     except Exception as exc:
                         yield job, None, exc
                         continue
-                    if e.done:  # e.g. the start is already a success
+                    if e.done:  # e.g. the start is already a success (oracle-stop), or a zero step limit
                         yield from self._finish(e)
                     else:
                         active[i] = e

@@ -8,11 +8,15 @@ One step (``limits.rate`` = 10 Hz) of :meth:`EpisodeRunner.run`:
 2. ``estimate = localizer.update(frame)`` (through ``feed``);
 3. ``plan = planner.plan(frame, estimate)`` (the goal was given once, in the start chassis frame;
    the planner moves it into the current frame with the *estimated* pose);
-4. pure pursuit (:mod:`eval.controller`) turns the plan's first waypoints into ``(v, w)``;
-5. ``world.step(v, w)`` moves the robot with collision checking (a colliding move is refused).
+4. pure pursuit (:mod:`eval.controller`) turns the plan's first waypoints into ``(v, w)`` (``(0, 0)`` when the
+   plan is ``REACHED``: the planner's stop);
+5. ``world.step(v, w)`` moves the robot with collision checking (a colliding move is refused);
+6. the stop (:class:`eval.stop_rule.StopRule`: REACHED, or a standstill of the commands) and the judge.
 
-Termination: success, collision (unless ``allow_contacts``), stuck or timeout, by the rules of
-:mod:`eval.nav_metrics`. The episode row holds the outcome and the metrics (SPL, NE, PE, timings);
+Termination: under the default success rule ``"stop"`` the episode runs until the robot stops (a success
+within the radius with the goal in sight, else ``"stopped"``), a collision (unless ``allow_contacts``), stuck or
+the timeout; ``"oracle-stop"`` ends it as a success on entering the region (:mod:`eval.stop_rule`,
+:mod:`eval.nav_metrics`). The episode row holds the outcome, the stop and the metrics (SPL, NE, PE, timings);
 with an output folder the runner also writes the episode's trajectory (``trajectories/*.npz``), its
 path over the map (``paths/*.png``) and, for a ``record`` job, ``episode.gif``.
 """
@@ -40,15 +44,17 @@ from eval.episodes import (
     parse_localizer,
     split_scene_seed,
 )
-from eval.nav_metrics import judge, shortest_to_region, spl, succeeded
+from eval.nav_metrics import judge, shortest_to_region, spl, start_outcome
+from eval.stop_rule import SUCCESS_RULES, StopRule, plan_horizon, stop_fields
 from logogeo.lie.matrix import xytheta_act, xytheta_act_inverse
 from logogeo.sim.geodesic import sight_grid
+from planners.base import PlanStatus
 
 __all__ = ["NavSettings", "EpisodeRunner", "Episode", "WorldSlot"]
 
 
 _SETTING_OPTIONS = {"max_seconds": "--max-seconds", "stuck_turn": "--stuck-turn", "allow_contacts": "--allow-contacts",
-                    "sensor": "--sensor", "mount": "--mount"}
+                    "sensor": "--sensor", "mount": "--mount", "success_rule": "--success"}
 """The ``logogeo navigate`` option of a :class:`NavSettings` field, named in its validation error."""
 
 _POSITIVE_GAINS = frozenset({"lookahead", "v_max", "w_max", "slow_gain"})
@@ -60,7 +66,13 @@ class NavSettings:
     """Everything about the closed loop that is not a planner, a localizer or an episode.
 
     Attributes:
-        success_radius: success when the true position is this close to the goal, metres. 1.0.
+        success_radius: success when the robot stops with its true position this close to the goal, metres. 1.0.
+        success_rule: ``"stop"`` (a success needs the robot's stop within the radius, goal in sight; NE at the
+            stop) or ``"oracle-stop"`` (the old rule: success on entering the region), :mod:`eval.stop_rule`.
+            ``"stop"``.
+        standstill_v, standstill_w, standstill_steps: the robot stops (besides its planner's REACHED) when the
+            commanded ``|v| < standstill_v`` m/s and ``|w| < standstill_w`` rad/s held for ``standstill_steps``
+            consecutive steps. 0.02, 0.05, 10.
         max_seconds: timeout, seconds of simulated time. 120.
         stuck_window, stuck_distance, stuck_turn: stuck when the robot moved less than
             ``stuck_distance`` metres over ``stuck_window`` steps and turned less than ``stuck_turn``
@@ -80,6 +92,10 @@ class NavSettings:
     """
 
     success_radius: float = 1.0
+    success_rule: str = "stop"
+    standstill_v: float = 0.02
+    standstill_w: float = 0.05
+    standstill_steps: int = 10
     max_seconds: float = 120.0
     stuck_window: int = 30
     stuck_distance: float = 0.1
@@ -101,11 +117,13 @@ class NavSettings:
         The one check of the closed-loop settings, run on every construction (``NavSettings(...)``,
         ``dataclasses.replace``, :meth:`from_dict`), so the command-line options, a ``--manifest``'s settings
         and the library's callers (``NavEnv``, ``EpisodeRunner``) are checked alike: ``success_radius`` and
-        ``stuck_distance`` finite and > 0 / >= 0 metres, ``max_seconds`` finite and at least one control
-        period (``1 / Limits.rate`` s), ``stuck_window`` an int >= 1, ``stuck_turn`` finite and >= 0,
-        ``allow_contacts`` a bool, ``sensor`` a profile of :data:`logogeo.sim.sensor.PROFILES`, ``mount``
-        given or estimated, ``width`` and ``height`` ints >= 1 pixel, and every pure-pursuit gain finite
-        (``lookahead``, ``v_max``, ``w_max``, ``slow_gain`` > 0; the rest >= 0).
+        ``stuck_distance`` finite and > 0 / >= 0 metres, ``success_rule`` stop or oracle-stop,
+        ``standstill_v`` and ``standstill_w`` finite and > 0, ``standstill_steps`` an int >= 1, ``max_seconds``
+        finite and at least one control period (``1 / Limits.rate`` s), ``stuck_window`` an int >= 1,
+        ``stuck_turn`` finite and >= 0, ``allow_contacts`` a bool, ``sensor`` a profile of
+        :data:`logogeo.sim.sensor.PROFILES`, ``mount`` given or estimated, ``width`` and ``height`` ints >= 1
+        pixel, and every pure-pursuit gain finite (``lookahead``, ``v_max``, ``w_max``, ``slow_gain`` > 0; the
+        rest >= 0).
         """
         from logogeo.config import ConfigError
         from logogeo.sim.config import Limits
@@ -128,6 +146,11 @@ class NavSettings:
                 raise bad(name, f"an integer >= 1 ({unit})", value)
 
         real("success_radius", self.success_radius, 0.0, True, "metres")
+        if not isinstance(self.success_rule, str) or self.success_rule not in SUCCESS_RULES:
+            raise bad("success_rule", " or ".join(SUCCESS_RULES), self.success_rule)
+        real("standstill_v", self.standstill_v, 0.0, True, "m/s")
+        real("standstill_w", self.standstill_w, 0.0, True, "rad/s")
+        count("standstill_steps", self.standstill_steps, "steps")
         period = 1.0 / Limits().rate
         real("max_seconds", self.max_seconds, period, False, f"seconds: one control period at {Limits().rate:g} Hz")
         count("stuck_window", self.stuck_window, "steps")
@@ -188,6 +211,8 @@ class _Trace:
     mount: str = "none"  # the mount the localizer used at the last step: "given", "estimated" or "none"
     contacts: int = 0
     outcome: str = "timeout"
+    horizon: list[float] = field(default_factory=list)  # each plan's horizon (eval.stop_rule.plan_horizon), m
+    stop: str | None = None  # the stop (StopRule.update) of the step that ended the episode
 
 
 def _mean(values: list[float]) -> float | None:
@@ -264,8 +289,10 @@ class Episode:
         tr.pose_source = "planner" if self.own else f"localizer:{job.localizer}"
         self.k = 0
         self.done = False
-        if succeeded(tr.poses[0], self.goal_w, settings.success_radius, self.sight):
-            tr.outcome, self.done = "success", True
+        self.stop_rule = StopRule(settings)
+        first = start_outcome(tr.poses[0], self.goal_w, settings, self.sight)  # oracle-stop only: starts in region
+        if first is not None:
+            tr.outcome, self.done = first, True
         elif self.max_steps <= 0:
             self.done = True
         self._t0 = self._sense_s = 0.0
@@ -291,7 +318,8 @@ class Episode:
         return frame, est
 
     def act(self, plan: Any, est: Any) -> bool:
-        """Record the plan, drive it (pure pursuit), step the world and judge; True when the episode ended.
+        """Record the plan, drive it (pure pursuit; a ``REACHED`` plan: ``(0, 0)``, the planner's stop), step the
+        world, take the stop (:class:`~eval.stop_rule.StopRule`) and judge; True when the episode ended.
         The step's time (``loop_ms``) is this episode's own: :meth:`sense`, ``plan.seconds`` (with its share
         of a batched forward) and this call up to the world step."""
         t_act = time.perf_counter()
@@ -301,6 +329,7 @@ class Episode:
         tr.statuses[plan.status] = tr.statuses.get(plan.status, 0) + 1
         end_w = xytheta_act(pose, plan.end)  # where the plan ends, placed with the true pose
         tr.pe.append(float(np.hypot(*(end_w - goal_w))))
+        tr.horizon.append(plan_horizon(plan.waypoints))
         ok_goal = bool(np.isfinite(plan.goal).all())
         tr.pe_est.append(float(np.hypot(*(plan.end - plan.goal))) if ok_goal else math.nan)
         true_goal = xytheta_act_inverse(pose, goal_w)  # the true goal in the true current chassis frame
@@ -310,7 +339,8 @@ class Episode:
         # the estimate is in the start chassis frame; a step without one repeats nothing (NaN)
         tr.est_xy.append(xytheta_act(self.ep.start, np.asarray(planar.xytheta)[:2]) if planar is not None
                          else np.full(2, np.nan))
-        v, w = self.controller.command(plan.waypoints)
+        declared = plan.status == PlanStatus.REACHED
+        v, w = (0.0, 0.0) if declared else self.controller.command(plan.waypoints)
         hit = world.step(v, w)
         tr.loop_ms.append((self._sense_s + plan.seconds + time.perf_counter() - t_act) * 1e3)
         if self.job.record and k % 3 == 0 and len(tr.frames) < 200:
@@ -321,9 +351,10 @@ class Episode:
         tr.poses.append(world.pose)
         tr.contacts += int(hit)
         self.k = k + 1
-        outcome = judge(tr.poses, hit, goal_w, k + 1, self.max_steps, self.settings, self.sight)
+        stop = self.stop_rule.update(v, w, declared)
+        outcome = judge(tr.poses, hit, goal_w, k + 1, self.max_steps, self.settings, self.sight, stop)
         if outcome is not None:
-            tr.outcome, self.done = outcome, True
+            tr.outcome, tr.stop, self.done = outcome, stop, True
         return self.done
 
     def row(self, out: Path | None = None) -> dict[str, Any]:
@@ -396,6 +427,7 @@ def _row(job: NavJob, scene: Any, ep: Any, mount: Any, drift: float | None, tr: 
     P = np.array(tr.poses)
     length = float(np.linalg.norm(np.diff(P[:, :2], axis=0), axis=1).sum())
     success = tr.outcome == "success"
+    stopped = stop_fields(tr.outcome, tr.stop, P[-1], len(P) - 1, goal_w, settings)  # the episode ends at the stop
     shortest = shortest_to_region(scene, ep, settings.success_radius)
     final_err = drift_pct = None
     have = [i for i, e in enumerate(tr.est_xy) if np.isfinite(e).all()]
@@ -411,10 +443,11 @@ def _row(job: NavJob, scene: Any, ep: Any, mount: Any, drift: float | None, tr: 
         "drift_pct": drift, "mount": tr.mount if job.localizer != NO_LOCALIZER else "estimated",
         "mount_height_m": mount.height, "mount_pitch_deg": math.degrees(mount.pitch),
         "geodesic_m": float(ep.geodesic), "euclidean_m": float(np.hypot(*(ep.start[:2] - goal_w))),
-        "outcome": tr.outcome, "success": success,
+        "outcome": tr.outcome, "success": success, "success_rule": settings.success_rule, **stopped,
         "shortest_m": shortest, "spl": spl(success, shortest, length),
-        "ne_m": float(np.hypot(*(P[-1, :2] - goal_w))),
-        "pe_m": last(tr.pe), "pe_est_m": last(tr.pe_est), "goal_err_m": last(tr.goal_err),
+        "ne_m": float(np.hypot(*(P[-1, :2] - goal_w))),  # at the stop (the final pose), or the end without one
+        "pe_m": last(tr.pe), "plan_horizon_m": last(tr.horizon), "pe_est_m": last(tr.pe_est),
+        "goal_err_m": last(tr.goal_err),
         "goal_err_mean_m": float(np.nanmean(tr.goal_err)) if np.isfinite(tr.goal_err).any() else None,
         "path_length_m": length, "steps": len(tr.poses) - 1, "sim_seconds": (len(tr.poses) - 1) * dt,
         "collisions": tr.contacts, "ms_per_step": _mean(tr.plan_ms),

@@ -11,6 +11,9 @@ Two splits with disjoint scene seeds (:data:`SPLITS`; :func:`split_scene_seed`):
   learned methods' data builders) and the evaluation sequences (a second hashed run seed alone would
   not: over run seeds 0-99 and scenes 0-999 four of its seeds fall among the test seeds).
 
+``train`` (:data:`TRAIN_SPLIT`, not a benchmark split), :class:`eval.gym_env.NavEnv`'s default, is the planners'
+training namespace ``scene_seed(seed + planners.train_config.TRAIN_SEED, i)`` (seed 0: 70707, build_data's scenes).
+
 Pair ``j`` draws its camera mount (:func:`logogeo.sim.sample_mount`) and its start/goal
 (:func:`logogeo.sim.sample_episode`, 4-10 m geodesic) from
 ``default_rng(SeedSequence([seed, family_index, i, j]))`` on the test split (``[..., j, 2]`` on val).
@@ -44,6 +47,8 @@ __all__ = [
     "VAL_SEED_OFFSET",
     "VAL_SCENE_SEED_BIT",
     "SPLITS",
+    "TRAIN_SPLIT",
+    "ALL_SPLITS",
     "DEFAULT_SPLIT",
     "MANIFEST_FORMAT",
     "DEFAULT_FAMILIES",
@@ -82,9 +87,13 @@ VAL_SCENE_SEED_BIT = 1 << 31
 SPLITS = ("val", "test")
 """``val``: tuning and model selection; ``test``: the reported figures (today's held-out scenes)."""
 
+TRAIN_SPLIT = "train"
+ALL_SPLITS = (TRAIN_SPLIT, *SPLITS)
+"""Every split an :class:`EpisodeSpec` may name; ``train`` is the env's, not the benchmark's (``--split``)."""
+
 DEFAULT_SPLIT = "test"
 
-_SPLIT_STREAM = {"test": (), "val": (2,)}
+_SPLIT_STREAM = {"test": (), "val": (2,), TRAIN_SPLIT: (3,)}
 """Extra entropy of a split's mount/pair and noise draws (none on test: its episodes stay as they were)."""
 
 MANIFEST_FORMAT = "logogeo-navigate-manifest"
@@ -113,7 +122,7 @@ class EpisodeSpec:
     split: str = DEFAULT_SPLIT
 
     def __post_init__(self) -> None:
-        check_split(self.split)
+        check_split(self.split, ALL_SPLITS)
 
     @property
     def label(self) -> str:
@@ -191,10 +200,11 @@ def family_index(family: str) -> int:
     return FAMILIES.index(family)
 
 
-def check_split(split: str) -> str:
-    """``split`` if it is one of :data:`SPLITS`, else :class:`~logogeo.config.ConfigError`."""
-    if split not in SPLITS:
-        raise ConfigError(f"unknown split {split!r}; expected one of {', '.join(SPLITS)}")
+def check_split(split: str, splits: Sequence[str] = SPLITS) -> str:
+    """``split`` if it is one of ``splits`` (the benchmark's :data:`SPLITS`), else
+    :class:`~logogeo.config.ConfigError`."""
+    if split not in splits:
+        raise ConfigError(f"unknown split {split!r}; expected one of {', '.join(splits)}")
     return split
 
 
@@ -206,11 +216,16 @@ def heldout_scene_seed(seed: int, scene: int) -> int:
 
 
 def split_scene_seed(split: str, seed: int, scene: int) -> int:
-    """The scene seed of scene ``scene`` of ``split`` for run seed ``seed`` (test: :func:`heldout_scene_seed`)."""
+    """The scene seed of scene ``scene`` of ``split`` for run seed ``seed`` (test: :func:`heldout_scene_seed`;
+    train: the planners' training scenes, see the module docstring)."""
     from logogeo.sim import scene_seed
 
-    if check_split(split) == "test":
+    if check_split(split, ALL_SPLITS) == "test":
         return heldout_scene_seed(seed, scene)
+    if split == TRAIN_SPLIT:
+        from planners.train_config import TRAIN_SEED
+
+        return scene_seed(int(seed) + TRAIN_SEED, int(scene))
     return scene_seed(int(seed) + VAL_SEED_OFFSET, int(scene)) | VAL_SCENE_SEED_BIT
 
 

@@ -5,41 +5,51 @@
     import gymnasium
     import eval.gym_env  # noqa: F401  (registers the id)
 
-    env = gymnasium.make("logogeo/Nav-v0", width=64, height=48)
+    env = gymnasium.make("logogeo/Nav-v0", width=64, height=48)    # the training scenes (split="train")
     obs, info = env.reset(seed=0)
-    obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+    obs, reward, terminated, truncated, info = env.step([0.3, 0.1, 0.0])   # (v, w, stop)
 
 :class:`NavEnv` steps the *same* world as :class:`eval.closed_loop.EpisodeRunner` and judges it by the same
 rules, so a policy trained here is judged like the benchmark's planners:
 
 - **episodes**: ``reset(seed=s)`` draws a family, a scene index and a pair index from the env's
   ``np_random`` and builds the episode of that :class:`~eval.episodes.EpisodeSpec` with
-  :func:`eval.episodes.make_episode` (the benchmark's held-out scenes, seeded mount and start/goal);
-  ``reset(options={"episode": EpisodeSpec(...)})`` runs a given episode. The world is the runner's
-  (:meth:`EpisodeRunner.world_for`: same camera, same sensor profile, seeded with
-  :func:`eval.episodes.episode_seed`).
+  :func:`eval.episodes.make_episode` (seeded mount and start/goal) on the env's ``split``: ``"train"`` by
+  default, the learned planners' training scenes (``scene_seed(run_seed + planners.train_config.TRAIN_SEED,
+  i)``, :data:`eval.episodes.TRAIN_SPLIT`), ``"val"`` or ``"test"`` (the benchmark's, for evaluation);
+  ``reset(options={"episode": EpisodeSpec(...)})`` runs a given episode (a dict without ``"split"`` takes the
+  env's). The world is the runner's (:meth:`EpisodeRunner.world_for`: same camera, same sensor profile; images
+  and wheel odometry seeded with :func:`eval.episodes.episode_seed` as the benchmark loop seeds them).
 - **observation** (``spaces.Dict``): ``"rgb"`` ``(H, W, 3)`` uint8; ``"depth"`` ``(H, W)`` float32 metres,
   0 = invalid; ``"intrinsics"`` ``(4,)`` float32 ``(fx, fy, cx, cy)`` in pixels; ``"goal"`` ``(2,)`` float32, the
   goal in the *start* chassis frame (x forward, y left), given once and constant over the episode, as the
-  planners get it. There is **no ground-truth pose** in the observation nor in ``info``: a policy must
-  localize itself (from the images, or by dead reckoning of its own commands).
-- **action** (``spaces.Box`` ``(2,)`` float32): ``(v, w)``, forward speed in m/s in ``[0, v_max]`` (no
-  reversing) and turning rate in rad/s in ``[-w_max, w_max]``, the limits :meth:`logogeo.sim.World.step`
+  planners get it; ``"odometry"`` ``(3,)`` float64, the base's wheel odometry ``(x, y, theta)`` since the
+  episode's start (metres, radians; noisy and, with the default ``kinect-v1`` profile, uncalibrated), what the
+  benchmark's frames carry as :attr:`logogeo.io.RGBDFrame.odometry` (:attr:`logogeo.sim.World.odometry`).
+  There is **no ground-truth pose** in the observation nor in ``info``: a policy must localize itself (from
+  the images, the wheel odometry, or by dead reckoning of its own commands).
+- **action** (``spaces.Box`` ``(3,)`` float32): ``(v, w, stop)``, forward speed in m/s in ``[0, v_max]`` (no
+  reversing), turning rate in rad/s in ``[-w_max, w_max]``, the limits :meth:`logogeo.sim.World.step`
   enforces (:class:`logogeo.sim.config.Limits`; the benchmark's controller keeps ``|w|`` within
-  ``Limits.w_eff``, about 0.52 rad/s, since photometric odometry breaks beyond a few degrees per frame).
-  Out-of-range finite actions are clipped to the box. An action that is not a ``(2,)`` array of real numbers
-  (int or float; a list or tuple of two is fine), or holds a NaN or an infinity, is refused with a ValueError
-  naming the component, the value and the expected shape, before the env's state changes (the episode goes
-  on from where it was). One step applies the command for one control period,
-  ``1 / Limits.rate`` = 0.1 s, with the world's collision checking (a colliding move is refused).
-- **termination**, by the benchmark loop's own per-step judge (:func:`eval.nav_metrics.judge`, used by
-  :class:`~eval.closed_loop.EpisodeRunner` too; :class:`NavSettings`), in its order:
-  a refused move ends the episode as ``"collision"`` (unless ``allow_contacts``); else the stuck rule
-  ends it as ``"stuck"``; else the success rule (within the radius, goal in sight:
-  :func:`eval.nav_metrics.succeeded`) ends it as ``"success"``; else after
-  ``max_seconds * rate`` steps it ends as ``"timeout"``. ``terminated`` is True for success and collision,
-  ``truncated`` for stuck and timeout (neither is a state of the task, so value bootstrapping may continue).
-  ``info["outcome"]`` is ``"running"`` until then.
+  ``Limits.w_eff``, about 0.52 rad/s, since photometric odometry breaks beyond a few degrees per frame), and
+  ``stop`` in ``[0, 1]``: ``stop >= 0.5`` is the agent's stop (the planners' ``REACHED``): the robot stands
+  (``(v, w)`` are ignored, ``(0, 0)`` is applied for the step) and, under the default success rule, the episode
+  ends there (:mod:`eval.stop_rule`). Out-of-range finite actions are clipped to the box. An action that is not
+  a ``(3,)`` array of real numbers (int or float; a list or tuple of three is fine), or holds a NaN or an
+  infinity, is refused with a ValueError naming the component, the value and the expected shape, before the
+  env's state changes (the episode goes on from where it was). One step applies the command for one control
+  period, ``1 / Limits.rate`` = 0.1 s, with the world's collision checking (a colliding move is refused).
+- **termination**, by the benchmark loop's own per-step stop and judge (:class:`eval.stop_rule.StopRule`,
+  :func:`eval.nav_metrics.judge`, used by :class:`~eval.closed_loop.EpisodeRunner` too; :class:`NavSettings`),
+  in its order: a refused move ends the episode as ``"collision"`` (unless ``allow_contacts``); else a **stop**
+  (the stop action, or ``standstill_steps`` steps of ``|v| < standstill_v`` and ``|w| < standstill_w``) ends
+  it as ``"success"`` when the robot is within the radius with the goal in sight
+  (:func:`eval.nav_metrics.succeeded`), else as ``"stopped"``; else the stuck rule ends it as ``"stuck"``;
+  else after ``max_seconds * rate`` steps it ends as ``"timeout"``. Success needs the stop: driving through
+  the region is not a success. (``success_rule="oracle-stop"``: the old rule, success on entering the region;
+  the stop action then only stands the robot for a step.) ``terminated`` is True for success, stopped and
+  collision, ``truncated`` for stuck and timeout (neither is a state of the task, so value bootstrapping may
+  continue). ``info["outcome"]`` is ``"running"`` until then.
 - **reward** (for RL convenience only; the benchmark's metrics -- SR, SPL, NE -- never read it), per step::
 
       progress_scale * (d_prev - d_now) - step_penalty
@@ -51,8 +61,9 @@ rules, so a policy trained here is judged like the benchmark's planners:
   finite distance) or the straight-line distance (``"euclidean"``). The true pose is used for the reward
   only; it does not leave the env.
 
-``info`` holds ``"outcome"``, ``"episode"`` (the spec's fields: family, scene, pair, seed), ``"steps"`` and
-``"contacts"``; no pose.
+``info`` holds ``"outcome"``, ``"episode"`` (the spec's fields: family, scene, pair, seed, split), ``"steps"``,
+``"contacts"`` and ``"stop_reason"`` (the benchmark row's: None, or at the stop that ended the episode
+``"reached"`` for the stop action, ``"standstill"``, or ``"oracle"`` for an oracle-stop success); no pose.
 
 :func:`make_vector_env` builds ``n`` of them as a ``gymnasium.vector.SyncVectorEnv`` (or
 ``AsyncVectorEnv``, one process each).
@@ -73,8 +84,18 @@ import numpy as np
 from gymnasium import spaces
 
 from eval.closed_loop import EpisodeRunner, NavSettings
-from eval.episodes import DEFAULT_FAMILIES, EpisodeSpec, episode_seed, family_index, make_episode
+from eval.episodes import (
+    ALL_SPLITS,
+    DEFAULT_FAMILIES,
+    TRAIN_SPLIT,
+    EpisodeSpec,
+    check_split,
+    episode_seed,
+    family_index,
+    make_episode,
+)
 from eval.nav_metrics import judge
+from eval.stop_rule import StopRule, stop_fields
 from logogeo.config import ConfigError
 from logogeo.sim.config import Limits
 from logogeo.sim.geodesic import sight_grid
@@ -83,7 +104,7 @@ __all__ = ["ENV_ID", "NavEnv", "make_vector_env"]
 
 ENV_ID = "logogeo/Nav-v0"
 
-_ACTION_NAMES = ("v, forward speed in m/s", "w, turning rate in rad/s")
+_ACTION_NAMES = ("v, forward speed in m/s", "w, turning rate in rad/s", "stop, >= 0.5 to stop here")
 """The components of an action, as :meth:`NavEnv.step`'s errors name them."""
 
 
@@ -94,8 +115,9 @@ class NavEnv(gymnasium.Env):
         families: the scene families to draw from (default the benchmark's, home and commercial).
         scenes, pairs: draw the scene index from ``range(scenes)`` and the pair from ``range(pairs)``.
         run_seed: the benchmark's run seed (``--seed``) of the drawn episodes' specs.
-        split: the scene split of the drawn specs, passed to :class:`EpisodeSpec` when given (None: its
-            default, the benchmark's held-out test scenes).
+        split: the scene split of the drawn specs (:data:`eval.episodes.ALL_SPLITS`): ``"train"`` (the
+            default: the learned planners' training scenes), ``"val"`` or ``"test"`` (the benchmark's held-out
+            scenes).
         settings: the closed-loop settings (success radius, timeout, stuck rule, sensor, image size); the
             benchmark's defaults.
         width, height, max_seconds, sensor: shortcuts that override those fields of ``settings``
@@ -108,7 +130,7 @@ class NavEnv(gymnasium.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": int(Limits().rate)}
 
     def __init__(self, families: Sequence[str] = DEFAULT_FAMILIES, scenes: int = 3, pairs: int = 2,
-                 run_seed: int = 0, settings: NavSettings | None = None, *, split: str | None = None,
+                 run_seed: int = 0, settings: NavSettings | None = None, *, split: str = TRAIN_SPLIT,
                  width: int | None = None, height: int | None = None, max_seconds: float | None = None,
                  sensor: str | None = None,
                  reward_distance: str = "geodesic", progress_scale: float = 1.0, step_penalty: float = 0.01,
@@ -129,7 +151,7 @@ class NavEnv(gymnasium.Env):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ConfigError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.scenes, self.pairs, self.run_seed = int(scenes), int(pairs), int(run_seed)
-        self._split = {} if split is None else {"split": split}
+        self.split = check_split(split, ALL_SPLITS)
         self.reward_distance = reward_distance
         self.progress_scale, self.step_penalty = float(progress_scale), float(step_penalty)
         self.success_bonus, self.collision_penalty = float(success_bonus), float(collision_penalty)
@@ -148,9 +170,11 @@ class NavEnv(gymnasium.Env):
             "depth": spaces.Box(0.0, np.inf, (h, w), np.float32),
             "intrinsics": spaces.Box(0.0, np.inf, (4,), np.float32),
             "goal": spaces.Box(-np.inf, np.inf, (2,), np.float32),
+            "odometry": spaces.Box(-np.inf, np.inf, (3,), np.float64),
         })
-        self.action_space = spaces.Box(np.array([0.0, -self.limits.w_max], np.float32),
-                                       np.array([self.limits.v_max, self.limits.w_max], np.float32), dtype=np.float32)
+        self.action_space = spaces.Box(np.array([0.0, -self.limits.w_max, 0.0], np.float32),
+                                       np.array([self.limits.v_max, self.limits.w_max, 1.0], np.float32),
+                                       dtype=np.float32)
         self._world: Any = None
         self._ep: Any = None
         self._spec: EpisodeSpec | None = None
@@ -161,14 +185,14 @@ class NavEnv(gymnasium.Env):
     def _draw_spec(self) -> EpisodeSpec:
         r = self.np_random
         return EpisodeSpec(self.families[int(r.integers(len(self.families)))], int(r.integers(self.scenes)),
-                           int(r.integers(self.pairs)), self.run_seed, **self._split)
+                           int(r.integers(self.pairs)), self.run_seed, self.split)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[dict, dict]:
         """Start an episode: ``options={"episode": EpisodeSpec | dict}`` runs that one, else one is drawn."""
         super().reset(seed=seed)
         given = (options or {}).get("episode")
         if given is not None:
-            spec = given if isinstance(given, EpisodeSpec) else EpisodeSpec(**given)
+            spec = given if isinstance(given, EpisodeSpec) else EpisodeSpec(**{"split": self.split, **given})
             family_index(spec.family)
         else:
             spec = self._draw_spec()
@@ -177,6 +201,7 @@ class NavEnv(gymnasium.Env):
         # the episode set-up of EpisodeRunner.run
         world.set_mount(mount)
         world.rng = np.random.default_rng(episode_seed(spec))
+        world.odometry_rng = np.random.default_rng([episode_seed(spec), 1])  # as the benchmark loop (Episode)
         world.reset(ep.start)
         self._world, self._ep, self._spec = world, ep, spec
         self._goal_w = np.asarray(ep.goal, float)
@@ -185,6 +210,8 @@ class NavEnv(gymnasium.Env):
         self._steps = 0
         self._contacts = 0
         self._outcome = "running"
+        self._stop_rule = StopRule(self.settings)
+        self._stop: str | None = None
         self._sight = sight_grid(scene)  # the success rule's line of sight (eval.nav_metrics.succeeded)
         self._geo: np.ndarray | None = None
         if self.reward_distance == "geodesic":
@@ -211,18 +238,19 @@ class NavEnv(gymnasium.Env):
         rgb, depth = self._world.render()
         self._rgb = rgb
         return {"rgb": rgb, "depth": depth.astype(np.float32, copy=False), "intrinsics": self._intrinsics.copy(),
-                "goal": self._goal_start.copy()}
+                "goal": self._goal_start.copy(), "odometry": np.asarray(self._world.odometry, np.float64)}
 
     def _info(self) -> dict[str, Any]:
         assert self._spec is not None
         return {"outcome": self._outcome, "episode": dataclasses.asdict(self._spec), "steps": self._steps,
-                "contacts": self._contacts}
+                "contacts": self._contacts, "stop_reason": self._stop}
 
     def step(self, action: np.ndarray) -> tuple[dict, float, bool, bool, dict]:
-        """Apply ``(v, w)`` for one control period; the rules of the benchmark loop decide the end.
+        """Apply ``(v, w)`` for one control period, or stand for it at a stop (``stop >= 0.5``); the rules of the
+        benchmark loop (its stop and judge) decide the end.
 
         Out-of-range finite values are clipped to :attr:`action_space`; ValueError, before anything changes,
-        for an action that is not of shape ``(2,)``, not real numbers (dtype kind other than int or float), or
+        for an action that is not of shape ``(3,)``, not real numbers (dtype kind other than int or float), or
         holds a NaN or an infinity (naming the component, its value and the expected shape)."""
         if self._world is None:
             raise RuntimeError("NavEnv.step before reset")
@@ -230,14 +258,20 @@ class NavEnv(gymnasium.Env):
             raise RuntimeError(f"NavEnv.step after the episode ended ({self._outcome}); call reset")
         a = np.clip(self._check_action(action), self.action_space.low, self.action_space.high)
         s = self.settings
-        hit = self._world.step(float(a[0]), float(a[1]))
+        declared = bool(a[2] >= 0.5)
+        v, w = (0.0, 0.0) if declared else (float(a[0]), float(a[1]))  # the stop: the robot stands (REACHED)
+        hit = self._world.step(v, w)
         self._steps += 1
         self._poses.append(self._world.pose)
         pose = self._poses[-1]
         if hit:
             self._contacts += 1
-        # the benchmark loop's own judge (EpisodeRunner._loop): collision, stuck, success, timeout
-        self._outcome = judge(self._poses, hit, self._goal_w, self._steps, self._max_steps, s, self._sight) or "running"
+        # the benchmark loop's own stop and judge (Episode.act): collision, the stop (success / stopped), stuck, timeout
+        stop = self._stop_rule.update(v, w, declared)
+        self._outcome = judge(self._poses, hit, self._goal_w, self._steps, self._max_steps, s, self._sight,
+                              stop) or "running"
+        if self._outcome != "running":  # the benchmark row's stop_reason
+            self._stop = stop_fields(self._outcome, stop, pose, self._steps, self._goal_w, s)["stop_reason"]
         d = self._distance(pose)
         if not math.isfinite(d):
             d = self._dist
@@ -247,22 +281,22 @@ class NavEnv(gymnasium.Env):
             reward += self.success_bonus
         if hit:
             reward -= self.collision_penalty
-        terminated = self._outcome in ("success", "collision")
+        terminated = self._outcome in ("success", "stopped", "collision")
         truncated = self._outcome in ("stuck", "timeout")
         return self._observe(), float(reward), terminated, truncated, self._info()
 
     def _check_action(self, action: Any) -> np.ndarray:
-        """``action`` as a float64 ``(2,)`` array, or ValueError (nothing has changed yet) when it is not one of
-        real numbers, or a component is NaN or infinite (naming the component and its value)."""
+        """``action`` as a float64 ``(3,)`` array ``(v, w, stop)``, or ValueError (nothing has changed yet) when it is
+        not one of real numbers, or a component is NaN or infinite (naming the component and its value)."""
         shape = self.action_space.shape
         try:
             a = np.asarray(action)
         except (TypeError, ValueError) as exc:  # ragged nesting and the like
-            raise ValueError(f"NavEnv.step: the action must be an array of shape {shape} (v, w), got "
+            raise ValueError(f"NavEnv.step: the action must be an array of shape {shape} (v, w, stop), got "
                              f"{action!r} ({exc})") from None
         if a.shape != shape:
-            raise ValueError(f"NavEnv.step: the action must have shape {shape} (v, w): forward speed in m/s, "
-                             f"turning rate in rad/s; got shape {a.shape}: {action!r}")
+            raise ValueError(f"NavEnv.step: the action must have shape {shape} (v, w, stop): forward speed in m/s, "
+                             f"turning rate in rad/s, stop (>= 0.5: stop here); got shape {a.shape}: {action!r}")
         if a.dtype.kind not in "iuf":
             raise ValueError(f"NavEnv.step: the action must be real numbers (an int or float array of shape "
                              f"{shape}), got dtype {a.dtype} (kind {a.dtype.kind!r}): {action!r}")

@@ -1,29 +1,54 @@
-"""The navigation benchmark's rules and metrics: success, stuck, SPL, NE, PE, goal error; intervals, paired
+"""The navigation benchmark's rules and metrics: success, stop, stuck, SPL, NE, PE, goal error; intervals, paired
 differences, summaries, tables.
 
+**The stop** (:mod:`eval.stop_rule`): the planner's REACHED (the env's stop action) or a standstill of
+``standstill_steps`` steps.
+
 Per step (:func:`judge`, the one judge of :class:`eval.closed_loop.EpisodeRunner` and
-:class:`eval.gym_env.NavEnv`, in this order): **collision** at a refused move (unless ``allow_contacts``);
-**stuck** (:func:`stuck`) when the robot moved less than ``stuck_distance`` over ``stuck_window`` steps while
-turning less than ``stuck_turn`` net, or less than ``stuck_distance`` over ``4 * stuck_window`` steps;
-**success** (:func:`succeeded`) when the robot's true position is within ``success_radius`` of the goal *and*
-the straight segment from it to the goal crosses no occupied cell of the true, uninflated footprint grid
-(:func:`logogeo.sim.geodesic.goal_visible`: a goal behind a thin wall does not count from the wrong side;
-uninflated because the robot's own position is always collision-free and the rule asks whether the goal is
-in sight, see :mod:`logogeo.sim.geodesic`); **timeout** after ``max_seconds``.
+:class:`eval.gym_env.NavEnv`), under the success rule ``NavSettings.success_rule``
+(:data:`eval.stop_rule.SUCCESS_RULES`):
+
+- ``"stop"`` (the default; Anderson et al. 2018: a success is a *stop* within the radius): **collision** at a
+  refused move (unless ``allow_contacts``); **the stop**: ``"success"`` when at the stop the robot's true
+  position is within ``success_radius`` of the goal *and* the goal is in sight (:func:`succeeded`), else
+  ``"stopped"`` (a failure: it stopped elsewhere); **stuck** (:func:`stuck`) when the robot moved less than
+  ``stuck_distance`` over ``stuck_window`` steps while turning less than ``stuck_turn`` net, or less than
+  ``stuck_distance`` over ``4 * stuck_window`` steps; **timeout** after ``max_seconds``. An episode that starts
+  inside the region must still stop there.
+- ``"oracle-stop"`` (the rule before the stop, kept for comparison): collision; stuck; **success** at the first
+  step the true position is in the region with the goal in sight (the benchmark stops the robot there, also at
+  the start); timeout. The planner's own stop ends nothing.
+
+In sight: the straight segment from the position to the goal crosses no occupied cell of the true, uninflated
+footprint grid (:func:`logogeo.sim.geodesic.goal_visible`: a goal behind a thin wall does not count from the
+wrong side; uninflated because the robot's own position is always collision-free and the rule asks whether the
+goal is in sight, see :mod:`logogeo.sim.geodesic`).
 
 Episode columns (the row of :meth:`~eval.closed_loop.EpisodeRunner.run`; paper: LoGoPlanner, Peng et al.
 2025, section V, which follows Anderson et al. 2018):
 
-- ``success`` (bool), ``outcome``: the judge's verdict (``"failed"``: the job raised; a failure).
+- ``success`` (bool), ``outcome``: the judge's verdict (``"success"``, ``"stopped"``, ``"collision"``, ``"stuck"``,
+  ``"timeout"``; ``"failed"``: the job raised; all but ``"success"`` are failures); ``success_rule``: the rule
+  that judged it.
+- ``stopped`` (bool), ``stop_reason`` (``"reached"``, ``"standstill"``; ``"oracle"`` for the oracle-stop rule's
+  success; None: no stop), ``stop_x``, ``stop_y`` (the true position of the stop in the world, m) and
+  ``stop_step`` (the steps driven up to it): the episode ends at the stop, so the stop is its final pose.
+- ``success_05`` (bool): a success whose stop is also within ``SR_05_RADIUS`` (0.5 m) of the goal (SR at
+  0.5 m, judged at the same stop; never more than the success at the radius).
 - ``shortest_m`` (m): the any-angle shortest collision-free path of the robot's centre from the start into
   the success region (the points within the radius in sight of the goal), robot radius as in the world's
   collision check (:func:`logogeo.sim.geodesic.shortest_to_region`, a lower bound within 2.5 cm).
 - ``spl`` (0-1): SPL, Anderson et al. 2018, "On Evaluation of Embodied Navigation Agents",
   ``SPL = (1/N) sum_i S_i l_i / max(p_i, l_i)``; per episode ``S l / max(p, l)`` with ``l = shortest_m``,
   ``p = path_length_m`` (the true path driven).
-- ``ne_m`` (m): NE, navigation error: distance from the final stop (the last true position) to the goal.
+- ``ne_m`` (m): NE, navigation error: distance from the robot's final stopping position (the stop; without a
+  stop, the last true position: collision, stuck, timeout) to the goal.
 - ``pe_m`` (m): PE, planning error: distance from the end of the *last* planned trajectory, placed in the
   world with the true pose of that (final) step, to the goal (not a per-step mean).
+- ``plan_horizon_m`` (m): the horizon of that last plan (:func:`eval.stop_rule.plan_horizon`: the metres of
+  path it covers from the robot through its waypoints), beside PE because PE is not comparable across
+  horizons: the learned planners plan 8 tokens x 0.4 s (at most 1.6 m), astar plans to the goal; a stop's plan
+  (REACHED) has horizon 0 and PE the goal distance at the stop.
 - ``pe_est_m`` (m): the same end against the goal as the planner saw it (its own frame), final step.
 - ``goal_err_m`` (m): the goal error at the final step: the planner's goal in its own current frame
   (``Plan.goal``: logoplanner's through its own odometry, astar's and diffusion's through the localizer's
@@ -34,14 +59,15 @@ Episode columns (the row of :meth:`~eval.closed_loop.EpisodeRunner.run`; paper: 
   whose estimate: ``"localizer:<name>"`` or ``"planner"`` (an end-to-end planner's own,
   :meth:`planners.base.BasePlanner.pose_estimate`).
 
-Per planner x localizer x family (:func:`summarize`): SR with the exact Clopper-Pearson 95 % interval
-(:func:`proportion_ci`: 6/6 gives [54, 100] %); SPL, NE, PE and goal error means with
+Per planner x localizer x family (:func:`summarize`): SR (``sr``) and SR at 0.5 m (``sr_05``), each with the
+exact Clopper-Pearson 95 % interval (:func:`proportion_ci`: 6/6 gives [54, 100] %); SPL, NE, PE, the plan
+horizon and goal error means with
 ``scipy.stats.bootstrap`` BCa 95 % intervals (:func:`bootstrap_ci`, seed 0; a degenerate sample gives the
 value itself). :func:`paired_differences` gives the differences the study asks about on the same episodes
 (paired by family, scene, pair, seed, split): each localizer against the oracle for the same planner, and
 logoplanner against diffusion with each localizer, with paired-bootstrap intervals over the episodes.
 :func:`table_one` renders the paper's Table I, :func:`metrics_table` every metric and :func:`paired_table`
-the differences.
+the differences; every table says which success rule judged its rows (:func:`rule_caption`).
 """
 
 from __future__ import annotations
@@ -55,15 +81,16 @@ import numpy as np
 
 from eval.episodes import NO_LOCALIZER
 from eval.results import markdown_table
+from eval.stop_rule import rule_caption
 from logogeo.lie.matrix import wrap_angle
 
 if TYPE_CHECKING:
     from eval.closed_loop import NavSettings
     from logogeo.sim.grid import OccupancyGrid
 
-__all__ = ["reached", "succeeded", "judge", "stuck", "shortest_to_region", "spl", "proportion_ci", "bootstrap_ci",
-           "summarize", "paired_differences", "COLUMNS", "PAIRED_COLUMNS", "pct_row", "table_one", "metrics_table",
-           "paired_table", "report_tables"]
+__all__ = ["start_outcome", "reached", "succeeded", "judge", "stuck", "shortest_to_region", "spl",
+           "proportion_ci", "bootstrap_ci", "summarize", "paired_differences", "COLUMNS", "PAIRED_COLUMNS", "pct_row",
+           "table_one", "metrics_table", "paired_table", "report_tables"]
 
 PAIR_KEY = ("family", "scene", "pair", "seed", "split")
 """The fields that make two rows the same episode (for the paired differences)."""
@@ -84,16 +111,33 @@ def succeeded(position: np.ndarray, goal: np.ndarray, radius: float, sight: Occu
     return sight is None or bool(goal_visible(sight, np.asarray(position, float)[:2], np.asarray(goal, float)))
 
 
+def start_outcome(pose: np.ndarray, goal: np.ndarray, s: NavSettings, sight: OccupancyGrid | None) -> str | None:
+    """The outcome of an episode before its first step: ``"success"`` under the oracle-stop rule when it starts
+    in the region; None otherwise (under the stop rule the robot must stop there, however it starts)."""
+    if s.success_rule == "oracle-stop" and succeeded(pose, goal, s.success_radius, sight):
+        return "success"
+    return None
+
+
 def judge(poses: list[np.ndarray], hit: bool, goal: np.ndarray, steps: int, max_steps: int, s: NavSettings,
-          sight: OccupancyGrid | None) -> str | None:
-    """The end of an episode after a step, in the loop's order: ``"collision"`` (a refused move, unless
-    ``allow_contacts``), ``"stuck"``, ``"success"``, ``"timeout"`` (``steps >= max_steps``); None: go on."""
+          sight: OccupancyGrid | None, stop: str | None = None) -> str | None:
+    """The end of an episode after a step (``stop``: this step's :meth:`eval.stop_rule.StopRule.update`), in the
+    loop's order of the success rule (module docstring): under ``"stop"``: ``"collision"`` (a refused move, unless
+    ``allow_contacts``), at a stop ``"success"`` (in the radius, goal in sight) or ``"stopped"``, ``"stuck"``,
+    ``"timeout"`` (``steps >= max_steps``); under ``"oracle-stop"``: collision, stuck, ``"success"`` (in the
+    region, whether stopped or not), timeout. None: go on."""
     if hit and not s.allow_contacts:
         return "collision"
-    if stuck(poses, s):
-        return "stuck"
-    if succeeded(poses[-1], goal, s.success_radius, sight):
-        return "success"
+    if s.success_rule == "stop":
+        if stop is not None:
+            return "success" if succeeded(poses[-1], goal, s.success_radius, sight) else "stopped"
+        if stuck(poses, s):
+            return "stuck"
+    else:
+        if stuck(poses, s):
+            return "stuck"
+        if succeeded(poses[-1], goal, s.success_radius, sight):
+            return "success"
     if steps >= max_steps:
         return "timeout"
     return None
@@ -183,7 +227,7 @@ def _values(rs: Sequence[dict[str, Any]], key: str) -> list[float]:
     return [float(r[key]) for r in rs if r.get(key) is not None and math.isfinite(float(r[key]))]
 
 
-MEAN_METRICS = ("spl", "ne_m", "pe_m", "goal_err_m")
+MEAN_METRICS = ("spl", "ne_m", "pe_m", "plan_horizon_m", "goal_err_m")
 """The per-episode metrics whose means get bootstrap intervals in the summary."""
 
 
@@ -200,12 +244,18 @@ def summarize(episodes: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     out = []
     for (p, loc, fam), rs in sorted(groups.items()):
         k = sum(bool(r["success"]) for r in rs)
+        k05 = sum(bool(r.get("success_05")) for r in rs)  # a failure row (raised) has none: not a success
         steps = sum(int(r.get("steps") or 0) for r in rs)
         ms = sum((r.get("ms_per_step") or 0.0) * int(r.get("steps") or 0) for r in rs)
         lms = sum((r.get("loc_ms_per_step") or 0.0) * int(r.get("steps") or 0) for r in rs)
         sr_lo, sr_hi = proportion_ci(k, len(rs))
+        s05_lo, s05_hi = proportion_ci(k05, len(rs))
+        rules = sorted({str(r["success_rule"]) for r in rs if r.get("success_rule")})
         row: dict[str, Any] = {"planner": p, "localizer": loc, "family": fam, "episodes": len(rs),
-                               "drift_pct": rs[0].get("drift_pct"), "sr": k / len(rs), "sr_lo": sr_lo, "sr_hi": sr_hi}
+                               "drift_pct": rs[0].get("drift_pct"), "success_rule": ", ".join(rules) or None,
+                               "sr": k / len(rs), "sr_lo": sr_lo, "sr_hi": sr_hi,
+                               "sr_05": k05 / len(rs), "sr_05_lo": s05_lo, "sr_05_hi": s05_hi,
+                               "stopped": int(sum(bool(r.get("stopped")) for r in rs))}
         for m in MEAN_METRICS:
             v = [float(r.get("spl") or 0.0) for r in rs] if m == "spl" else _values(rs, m)
             lo, hi = bootstrap_ci(v) if v else (None, None)
@@ -294,8 +344,10 @@ def _ci(lo: Any, hi: Any, scale: float = 100.0, fmt: str = ".0f") -> str | None:
 COLUMNS: list[tuple[str, str, str]] = [
     ("planner", "planner", ""), ("localizer", "localizer", ""), ("pose_source", "pose from", ""),
     ("mount", "mount", ""), ("family", "family", ""), ("episodes", "episodes", "d"), ("sr_pct", "SR (%)", ".1f"),
-    ("sr_ci", "SR 95% CI (exact)", ""), ("spl_pct", "SPL (%)", ".1f"), ("spl_ci", "SPL 95% CI", ""),
+    ("sr_ci", "SR 95% CI (exact)", ""), ("sr_05_pct", "SR@0.5m (%)", ".1f"), ("sr_05_ci", "SR@0.5m 95% CI", ""),
+    ("spl_pct", "SPL (%)", ".1f"), ("spl_ci", "SPL 95% CI", ""),
     ("ne_m", "NE (m)", ".2f"), ("ne_ci", "NE 95% CI", ""), ("pe_m", "PE (m)", ".2f"), ("pe_ci", "PE 95% CI", ""),
+    ("plan_horizon_m", "plan horizon (m)", ".2f"), ("stopped", "stopped", "d"),
     ("goal_err_m", "goal err (m)", ".2f"), ("final_pose_error_m", "pose err (m)", ".2f"),
     ("collisions", "collisions", "d"), ("ms_per_step", "ms/step", ".1f"), ("loc_ms_per_step", "loc ms/step", ".1f"),
     ("outcomes", "outcomes", ""),
@@ -311,9 +363,11 @@ PAIRED_COLUMNS: list[tuple[str, str, str]] = [
 
 
 def pct_row(r: dict[str, Any]) -> dict[str, Any]:
-    """A summary row with SR and SPL (and their intervals) in percent, NE and PE intervals in metres."""
+    """A summary row with SR, SR at 0.5 m and SPL (and their intervals) in percent, NE and PE intervals in metres."""
     d = dict(r)
     d["sr_pct"] = 100 * r["sr"]
+    d["sr_05_pct"] = None if r.get("sr_05") is None else 100 * r["sr_05"]
+    d["sr_05_ci"] = _ci(r.get("sr_05_lo"), r.get("sr_05_hi"))
     d["spl_pct"] = None if r.get("spl") is None else 100 * r["spl"]
     d["sr_ci"] = _ci(r.get("sr_lo"), r.get("sr_hi"))
     d["spl_ci"] = _ci(r.get("spl_lo"), r.get("spl_hi"))
@@ -364,9 +418,12 @@ def table_one(summary: Sequence[dict[str, Any]]) -> str:
 
 def report_tables(summary: Sequence[dict[str, Any]], diffs: Sequence[dict[str, Any]],
                   markdown: bool = False) -> list[str]:
-    """Table I, every metric and the paired differences, as lines (with section headings for ``table.md``)."""
-    h = (lambda t: [f"## {t}", ""]) if markdown else (lambda t: [])  # noqa: E731
-    return [*h("Table I (SR and SPL in %; SR: exact Clopper-Pearson 95 % interval, SPL: BCa bootstrap)"),
-            table_one(summary), "", *h("All metrics"), metrics_table(summary), "",
-            *h("Paired differences on the same episodes (percentage points; paired bootstrap 95 % intervals)"),
+    """Table I, every metric and the paired differences, as lines, each table under a title that names the success
+    rule of its rows (:func:`rule_caption`; a ``##`` section heading for ``table.md``)."""
+    rule = rule_caption(summary)
+    h = (lambda t: [f"## {t}", ""]) if markdown else (lambda t: [t])  # noqa: E731
+    return [*h(f"Table I ({rule}; SR and SPL in %; SR: exact Clopper-Pearson 95 % interval, SPL: BCa bootstrap)"),
+            table_one(summary), "", *h(f"All metrics ({rule})"), metrics_table(summary), "",
+            *h(f"Paired differences on the same episodes ({rule}; percentage points; paired bootstrap 95 % "
+               "intervals)"),
             paired_table(diffs) if diffs else "(no paired episodes)", ""]

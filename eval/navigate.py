@@ -18,23 +18,24 @@ live beside it, one job each:
 - :mod:`eval.plots`: the episode paths, the GIF and the drift sweep;
 - :mod:`eval.engines`: where the jobs run (this process, a process pool, Ray) and the resume loop.
 
-Termination: **success** when the true position is within ``success_radius`` (1.0 m) of the goal, in sight;
-**collision** (a failure) at the first refused move, unless ``--allow-contacts`` (contacts are
-counted and the episode goes on); **stuck** when the robot moved less than ``stuck_distance``
-(0.1 m) over ``stuck_window`` (30) steps while turning less than ``stuck_turn`` (0.5 rad) net, or
-moved less than ``stuck_distance`` over ``4 * stuck_window`` steps whatever it turned (turning on the
-spot towards a new heading is not being stuck, spinning for 12 s is; ``stuck_turn=0`` gives the plain
-rule); **timeout** after ``max_seconds`` (120 s).
+Termination (:mod:`eval.stop_rule`, :mod:`eval.nav_metrics`): ``--success stop`` (the default) runs an
+episode until the robot **stops** (its planner's REACHED, or 10 steps of standstill): a **success** when it
+stops within ``success_radius`` (1.0 m) of the goal with the goal in sight, else ``stopped``;
+``--success oracle-stop`` (the old rule, for comparison) ends it as a success on entering that region.
+Either way: **collision** (a failure) at the first refused move, unless ``--allow-contacts``; **stuck** when
+the robot moved less than 0.1 m over 30 steps while turning less than ``stuck_turn`` (0.5 rad) net, or
+over 120 steps whatever it turned; **timeout** after ``max_seconds`` (120 s). Every table names the rule.
 
 Metrics per episode (``episodes/results.json``, written atomically row by row, keyed by planner,
 localizer, family, scene, pair and checkpoint digests, so a rerun resumes) and per planner ×
 localizer × family (``results.json`` / ``results.csv``):
 
-- SR (exact Clopper-Pearson 95 % interval), SPL (Anderson et al. 2018, with the any-angle shortest
-  path into the success region), NE (final stop to goal), PE (end of the last plan to goal), goal
-  error, pose error and its source: :mod:`eval.nav_metrics` defines each column; SPL, NE and PE get
-  ``scipy.stats.bootstrap`` intervals; paired differences on the same episodes (each localizer
-  against the oracle, logoplanner against diffusion) are the second table and ``paired.json``;
+- SR at 1 m and at 0.5 m (at the same stop; exact Clopper-Pearson 95 % intervals), SPL (Anderson et al.
+  2018, with the any-angle shortest path into the success region), NE (final stop to goal), PE (end of the
+  last plan to goal, beside that plan's horizon), goal error, pose error and its source:
+  :mod:`eval.nav_metrics` defines each column; SPL, NE and PE get ``scipy.stats.bootstrap`` intervals;
+  paired differences on the same episodes (each localizer against the oracle, logoplanner against
+  diffusion) are the second table and ``paired.json``;
 - collisions (contact events), ms per step (planning time; localizer and loop times beside it).
 
 Outputs under ``--out``: ``table.md`` (Table I of the LoGoPlanner paper: planner rows, oracle ✓ /
@@ -96,6 +97,7 @@ from eval.options import (
     split_names,
 )
 from eval.results import FAILED, ResultsTable, failure_row, is_failed, lock_folder
+from eval.stop_rule import settings_caption
 from logogeo.config import ConfigError
 
 __all__ = [
@@ -352,7 +354,7 @@ def run_navigation(
     sweep_png = plot_drift_sweep(summary, out / "drift_sweep.png")
     md = ["# Closed-loop navigation", "",
           f"{len(rows)} episodes; {split} split ({_SPLIT_NOTE[split]}; episodes in `manifest.json`); seed {seed}; "
-          f"success within {settings.success_radius} m with the goal in sight, "
+          f"{settings_caption(settings)}; "
           f"timeout {settings.max_seconds:.0f} s, "
           f"collisions {'counted' if settings.allow_contacts else 'end the episode'}.",
           "", *report_tables(summary, diffs, markdown=True)]
@@ -394,6 +396,9 @@ def navigate_command(
     drift_sweep: str = typer.Option("", "--drift-sweep", help="Comma-separated drift strengths in % per metre "
                                     "(e.g. 0,1,2,5,10): adds the 'drifted' localizer at each and plots SR "
                                     "against drift."),
+    success_rule: str = typer.Option("stop", "--success", help="Success rule: stop (the robot must stop, by its "
+                                "planner's REACHED or a standstill, within the radius with the goal in sight) or "
+                                "oracle-stop (the old rule: success on entering the region; for comparison)."),
     allow_contacts: bool = typer.Option(False, "--allow-contacts", help="Count collisions and go on "
                                         "(default: a collision ends the episode as a failure)."),
     sensor: str = typer.Option("kinect-v1", "--sensor", help="Sensor and base profile: kinect-v1 (Kinect v1 "
@@ -456,9 +461,9 @@ def navigate_command(
     if noise:
         typer.echo("warning: --noise is deprecated: it means --sensor kinect-v1 (the default)", err=True)
         sensor, given = "kinect-v1", given | {"sensor"}
-    # --sensor, --mount, --max-seconds, --stuck-turn: checked by NavSettings.validate, as a manifest's settings
+    # --sensor, --mount, --max-seconds, --stuck-turn, --success: checked by NavSettings.validate (as a manifest's)
     flags = {"allow_contacts": allow_contacts, "sensor": sensor, "max_seconds": max_seconds,
-             "stuck_turn": stuck_turn, "mount": mount}
+             "stuck_turn": stuck_turn, "mount": mount, "success_rule": success_rule}
     if m is None:
         with bad_parameter():
             settings: NavSettings | None = NavSettings(**flags)

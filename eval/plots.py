@@ -137,6 +137,8 @@ def plot_episode(scene: Any, ep: Any, poses: np.ndarray, est_xy: np.ndarray, pat
     ax.plot(*ep.start[:2], "o", color="tab:green", ms=7, zorder=4)
     ax.plot(*ep.goal[:2], "*", color="tab:red", ms=12, zorder=4)
     ax.add_patch(plt.Circle(tuple(ep.goal[:2]), 1.0, fill=False, ls=":", color="tab:red"))
+    if row.get("stop_x") is not None:  # where the robot stopped (the success rule judges there)
+        ax.plot(row["stop_x"], row["stop_y"], "X", color="black", ms=8, zorder=5, label=f"stop ({row['stop_reason']})")
     ax.legend(loc="upper right", fontsize=6)
     ax.set_title(f"{row['planner']} / {row['localizer']} / {row['family']} s{row['scene']} p{row['pair']}: "
                  f"{row['outcome']}, SPL {row['spl']:.2f}, NE {row['ne_m']:.2f} m", fontsize=8)
@@ -235,7 +237,9 @@ def plot_drift_sweep(rows: list[dict[str, Any]], path: Path) -> Path | None:
     ax.set_ylim(-5, 105)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
-    ax.set_title("Success against localization drift", fontsize=9)
+    rules = sorted({str(r["success_rule"]) for r in rows if r.get("success_rule")})
+    ax.set_title("Success against localization drift" + (f" (success rule: {', '.join(rules)})" if rules else ""),
+                 fontsize=9)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path)

@@ -43,12 +43,12 @@ def _refused_then_unchanged(env: Any, action: Any, match: str) -> str:
     env.reset(seed=0)
     with pytest.raises(ValueError, match=match) as exc:
         env.step(action)
-    obs, reward, term, trunc, info = env.step(np.zeros(2, np.float32))
+    obs, reward, term, trunc, info = env.step(np.zeros(3, np.float32))
     assert info["steps"] == 1 and info["outcome"] == "running" and not (term or trunc) and np.isfinite(reward)
     fresh = NavEnv(width=32, height=24, max_seconds=2.0, sensor="clean")
     try:
         fresh.reset(seed=0)
-        want, *_ = fresh.step(np.zeros(2, np.float32))
+        want, *_ = fresh.step(np.zeros(3, np.float32))
     finally:
         fresh.close()
     np.testing.assert_array_equal(obs["depth"], want["depth"])
@@ -57,40 +57,42 @@ def _refused_then_unchanged(env: Any, action: Any, match: str) -> str:
 
 
 def test_gym_nan_turn_rate_is_refused_naming_the_component(env) -> None:
-    text = _refused_then_unchanged(env, np.array([0.1, np.nan]), match="component 1")
-    assert "turning rate" in text and "nan" in text and "(2,)" in text
+    text = _refused_then_unchanged(env, np.array([0.1, np.nan, 0.0]), match="component 1")
+    assert "turning rate" in text and "nan" in text and "(3,)" in text
 
 
 def test_gym_nan_speed_is_refused_naming_the_component(env) -> None:
-    text = _refused_then_unchanged(env, np.array([np.nan, 0.1], np.float32), match="component 0")
+    text = _refused_then_unchanged(env, np.array([np.nan, 0.1, 0.0], np.float32), match="component 0")
     assert "forward speed" in text and "nan" in text
 
 
 def test_gym_infinite_speed_is_refused(env) -> None:
-    text = _refused_then_unchanged(env, [np.inf, 0.0], match="component 0")
+    text = _refused_then_unchanged(env, [np.inf, 0.0, 0.0], match="component 0")
     assert "inf" in text
+    text = _refused_then_unchanged(env, [0.1, 0.0, np.nan], match="component 2")
+    assert "stop" in text
 
 
 def test_gym_wrong_shape_is_refused_naming_the_expected_shape(env) -> None:
-    text = _refused_then_unchanged(env, np.zeros(3), match=r"shape \(2,\)")
-    assert "(3,)" in text
-    _refused_then_unchanged(env, np.zeros((1, 2)), match=r"got shape \(1, 2\)")
+    text = _refused_then_unchanged(env, np.zeros(2), match=r"shape \(3,\)")
+    assert "(2,)" in text and "stop" in text  # the (v, w) of before: the stop component is missing
+    _refused_then_unchanged(env, np.zeros((1, 3)), match=r"got shape \(1, 3\)")
 
 
 def test_gym_wrong_dtype_kind_is_refused(env) -> None:
-    _refused_then_unchanged(env, np.array([True, False]), match="dtype bool")
-    _refused_then_unchanged(env, [0.1, None], match="dtype object")
+    _refused_then_unchanged(env, np.array([True, False, False]), match="dtype bool")
+    _refused_then_unchanged(env, [0.1, None, 0.0], match="dtype object")
 
 
 def test_gym_out_of_range_finite_action_is_clipped_as_documented(env) -> None:
     """Not refused: clipped to the action space (the documented behaviour), so it moves like the limit."""
     from eval.gym_env import NavEnv
 
-    obs, *_, info = env.step(np.array([5.0, -9.0]))
+    obs, *_, info = env.step(np.array([5.0, -9.0, -3.0]))  # stop clipped to 0: drives on
     fresh = NavEnv(width=32, height=24, max_seconds=2.0, sensor="clean")
     try:
         fresh.reset(seed=0)
-        want, *_ = fresh.step(np.array([fresh.action_space.high[0], fresh.action_space.low[1]]))
+        want, *_ = fresh.step(np.array([fresh.action_space.high[0], fresh.action_space.low[1], 0.0]))
     finally:
         fresh.close()
     assert info["steps"] == 1

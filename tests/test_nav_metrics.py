@@ -48,13 +48,25 @@ def test_goal_behind_a_thin_wall_is_not_reached_from_the_wrong_side():
     assert nm.succeeded([0.9, 0.3, 0.0], goal, 1.0, grid)
     assert not nm.succeeded([1.5, 0.0, 0.0], goal, 1.0, grid)  # in sight, too far
     assert nm.succeeded([-0.1, 0.9, 0.0], goal, 1.0, grid)  # over the wall's end: in sight
-    # the one judge, in the loop's order: collision, stuck, success, timeout
+    # the one judge, in the loop's order (stop rule): collision, the stop (success / stopped), stuck, timeout
     still = [np.array([0.9, 0.3, 0.0])] * (s.stuck_window + 1)
-    assert nm.judge(still, True, goal, 5, 100, s, grid) == "collision"
+    assert nm.judge(still, True, goal, 5, 100, s, grid, "reached") == "collision"
     assert nm.judge(still, False, goal, 5, 100, s, grid) == "stuck"
-    assert nm.judge(still[-2:], False, goal, 100, 100, s, grid) == "success"
-    assert nm.judge([np.array([-0.4, 0.0, 0.0])] * 2, False, goal, 100, 100, s, grid) == "timeout"
-    assert nm.judge([np.array([-0.4, 0.0, 0.0])] * 2, False, goal, 5, 100, s, grid) is None
+    assert nm.judge(still, False, goal, 5, 100, s, grid, "standstill") == "success"  # the stop comes first
+    assert nm.judge(still[-2:], False, goal, 5, 100, s, grid) is None  # in the region, not stopped: go on
+    assert nm.judge(still[-2:], False, goal, 100, 100, s, grid) == "timeout"
+    assert nm.judge(still[-2:], False, goal, 100, 100, s, grid, "reached") == "success"
+    behind = [np.array([-0.4, 0.0, 0.0])] * 2
+    assert nm.judge(behind, False, goal, 5, 100, s, grid, "reached") == "stopped"  # in the disc, out of sight
+    assert nm.judge(behind, False, goal, 100, 100, s, grid) == "timeout"
+    assert nm.judge(behind, False, goal, 5, 100, s, grid) is None
+    # the old rule: collision, stuck, success on entering the region (a stop ends nothing), timeout
+    o = NavSettings(success_rule="oracle-stop")
+    assert nm.judge(still, True, goal, 5, 100, o, grid) == "collision"
+    assert nm.judge(still, False, goal, 5, 100, o, grid, "standstill") == "stuck"
+    assert nm.judge(still[-2:], False, goal, 100, 100, o, grid) == "success"
+    assert nm.judge(behind, False, goal, 5, 100, o, grid, "reached") is None
+    assert nm.judge(behind, False, goal, 100, 100, o, grid) == "timeout"
 
 
 # ---------------------------------------------------------------------------------------------- shortest path
@@ -184,6 +196,7 @@ def test_summary_intervals_and_columns():
     assert r["pose_source"] == "localizer:oracle"
     text = nm.metrics_table([r])
     assert "[54, 100]" in text and "pose from" in text
+    assert "SR@0.5m (%)" in text and "plan horizon (m)" in text
 
 
 def test_paired_differences_pair_the_same_episodes():

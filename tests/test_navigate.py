@@ -120,7 +120,11 @@ def test_one_episode_end_to_end_and_resume(tmp_path):
                                     pairs=1, settings=settings, progress=False)
     assert len(rows) == 2 and len(summ) == 2
     for r in rows:
-        assert r["outcome"] in ("success", "timeout", "stuck", "collision")
+        assert r["outcome"] in ("success", "timeout", "stuck", "collision", "stopped")
+        assert r["success_rule"] == "stop" and r["success"] == (r["outcome"] == "success")
+        assert not r["success"] or (r["stopped"] and r["stop_reason"] in ("reached", "standstill"))
+        for k in ("stopped", "stop_reason", "stop_x", "stop_y", "stop_step", "success_05", "plan_horizon_m"):
+            assert k in r
         assert r["steps"] >= 1 and r["ms_per_step"] > 0
         assert r["geodesic_m"] >= 4.0 - 1e-6
         # any-angle into the 1 m success region: at most the 8-connected grid path (inflated 0.30 m, not the
@@ -135,6 +139,10 @@ def test_one_episode_end_to_end_and_resume(tmp_path):
     assert (tmp_path / "episode.gif").exists()
     assert len(list((tmp_path / "paths").glob("*.png"))) == 2
     assert (tmp_path / "drift_sweep.png").exists()
+    table = (tmp_path / "table.md").read_text()
+    assert table.count("success rule `stop`") >= 4 and "oracle-stop" not in table  # the caption and each table
+    assert "SR@0.5m" in table and "plan horizon" in table
+    assert {"sr_05", "sr_05_lo", "sr_05_hi", "plan_horizon_m", "success_rule"} <= set(out[0])
     mtime = (tmp_path / "episodes" / "results.json").stat().st_mtime_ns
     rows2, _ = nav.run_navigation(["astar"], ["oracle", "drifted@5"], tmp_path, families=["home"], scenes=1,
                                   pairs=1, settings=settings, progress=False)
@@ -143,6 +151,38 @@ def test_one_episode_end_to_end_and_resume(tmp_path):
     with pytest.raises(ConfigError, match="other settings"):
         nav.run_navigation(["astar"], ["oracle"], tmp_path, families=["home"], scenes=1, pairs=1,
                            settings=nav.NavSettings(max_seconds=5.0), progress=False)
+
+
+def test_success_rule_option_tables_and_key(tmp_path):
+    """--success oracle-stop (the old rule) is a settings field: in the rows, every table, the settings stamp and
+    the resume key, so rows of the two rules never mix in one --out; a bad rule is a usage error."""
+    from typer.testing import CliRunner
+
+    from eval.cli import app
+
+    base = ["navigate", "-p", "astar", "-l", "oracle", "--families", "home", "--scenes", "1", "--pairs", "1",
+            "--max-seconds", "0.5", "--no-gif"]
+    res = CliRunner().invoke(app, [*base, "--success", "oracle-stop", "-o", str(tmp_path / "a")])
+    assert res.exit_code == 0, res.output
+    assert res.output.count("success rule `oracle-stop`") == 3 and "success rule `stop`" not in res.output  # printed
+    table = (tmp_path / "a" / "table.md").read_text()
+    assert "success rule `oracle-stop`" in table.split("##")[0] and table.count("success rule `oracle-stop`") == 4
+    [row] = json.loads((tmp_path / "a" / "episodes" / "results.json").read_text())
+    assert row["success_rule"] == "oracle-stop"
+    assert json.loads((tmp_path / "a" / "settings.json").read_text())["settings"]["success_rule"] == "oracle-stop"
+    res = CliRunner().invoke(app, [*base, "-o", str(tmp_path / "a")])  # the default rule into the same folder
+    assert res.exit_code == 2 and "success_rule" in _plain(res.output), res.output
+    res = CliRunner().invoke(app, [*base, "--success", "first-touch", "-o", str(tmp_path / "b")])
+    assert res.exit_code == 2 and "--success" in _plain(res.output) and "oracle-stop" in _plain(res.output)
+    res = CliRunner().invoke(app, ["navigate", "--manifest", str(tmp_path / "a" / "manifest.json"), "--success", "stop",
+                                   "-o", str(tmp_path / "c")])
+    assert res.exit_code == 2 and "success_rule" in _plain(res.output)  # the manifest fixes the rule
+    from eval.episodes import EpisodeSpec, NavJob
+
+    keys = {NavJob("astar", "oracle", EpisodeSpec("home", 0, 0), settings=nav._digest(
+        {"settings": nav.NavSettings(success_rule=r).to_dict(), "heldout_seed_offset": nav.HELDOUT_SEED_OFFSET})).key
+        for r in ("stop", "oracle-stop")}
+    assert len(keys) == 2
 
 
 def test_episodes_takes_the_first_n_pairs_of_scenes_in_order(tmp_path):
@@ -175,7 +215,7 @@ def test_navigate_command_is_a_typer_command(tmp_path):
     res = CliRunner().invoke(app, ["navigate", "--help"])
     assert res.exit_code == 0
     for opt in ("--planners", "--localizers", "--scenes", "--pairs", "--seed", "--out", "--engine", "--drift-sweep",
-                "--allow-contacts"):
+                "--allow-contacts", "--success"):
         assert opt in res.output
     res = CliRunner().invoke(app, ["navigate", "--planners", "astar", "--localizers", "oracle", "--families", "home",
                                    "--scenes", "1", "--pairs", "1", "--max-seconds", "1", "--no-gif",

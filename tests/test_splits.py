@@ -129,6 +129,6 @@ def test_val_split_draws_other_scenes_and_episodes():
 
 def test_unknown_split_is_a_config_error():
     with pytest.raises(ConfigError, match="split"):
-        E.EpisodeSpec("home", 0, 0, 0, "train")
+        E.EpisodeSpec("home", 0, 0, 0, "nope")
     with pytest.raises(ConfigError, match="val, test"):
         E.split_scene_seed("dev", 0, 0)
