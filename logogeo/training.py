@@ -2,20 +2,31 @@
 
 :func:`fit` runs the model-independent part: seeded batches (``default_rng([seed, step, rank])``),
 AdamW steps with gradient clipping under bf16 autocast on CUDA, a warm-up + cosine learning rate
-(:func:`warmup_cosine`, torch's ``LambdaLR``), a time budget (``minutes``) or a fixed ``steps``
-(a fixed ``steps`` is never cut short by the budget), validation into ``metrics.jsonl``, loss
-curves (``curves.png``), a ``last.pt`` resume state (read with ``torch.load(weights_only=True)``)
-and data parallelism under ``torchrun`` (:func:`setup`: gloo for CPU tensors, nccl for CUDA ones).
-The model-specific parts are callables: batch sampling, the loss, validation, checkpoint export.
+(:func:`warmup_cosine`, torch's ``LambdaLR``) that spans all the run's steps, validation into
+``metrics.jsonl``, loss curves (``curves.png``), a ``last.pt`` resume state (read with
+``torch.load(weights_only=True)``) and data parallelism under ``torchrun`` (:func:`setup`: gloo
+for CPU tensors, nccl for CUDA ones). The model-specific parts are callables: batch sampling, the
+loss, validation, checkpoint export.
+
+A run is measured in steps (:class:`Budget`): ``steps`` is the run; ``minutes`` never cuts it short,
+it only estimates (the wall time of the given steps, or, without ``steps``, the step count that
+fits, fixed before the first step and recorded). ``last.pt`` holds everything a copy of ``--out``
+needs to go on elsewhere: model, optimizer, scheduler, step, the recorded step count, the seed (the
+batch order is a function of seed and step), torch's RNG state, the run's config signature and the
+data digest; a resume checks the last three (:class:`~logogeo.config.ConfigError` otherwise).
+``stop_at`` ends a process early on purpose (last.pt written) so that one run can span sessions or
+machines.
 
 This module imports torch; ``import logogeo`` does not import it.
 """
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 import os
+import subprocess
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -26,7 +37,20 @@ import numpy as np
 import torch
 
 __all__ = ["resolve_device", "ddp_backend", "Env", "setup", "barrier", "teardown", "WarmupCosine", "warmup_cosine",
-           "Budget", "LoopState", "fit", "plot_curves", "autocast"]
+           "Budget", "LoopState", "fit", "plot_curves", "autocast", "git_commit", "estimate_text"]
+
+
+def git_commit(path: str | os.PathLike[str] | None = None) -> str:
+    """``git rev-parse HEAD`` of the checkout holding ``path`` (default: this package), ``"unknown"`` outside
+    a git checkout or without git."""
+    where = Path(path) if path is not None else Path(__file__).resolve().parent
+    try:
+        r = subprocess.run(["git", "rev-parse", "HEAD"], cwd=where if where.is_dir() else where.parent,
+                           capture_output=True, text=True, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    out = r.stdout.strip()
+    return out if r.returncode == 0 and out else "unknown"
 
 def resolve_device(name: str = "auto") -> torch.device:
     """The training device (:func:`logogeo.device.resolve_device`: ``auto``, ``cpu``, ``cuda`` or ``cuda:N``);
@@ -125,11 +149,16 @@ def _sync_lr(sched: torch.optim.lr_scheduler.LambdaLR, step: int) -> None:
 # ------------------------------------------------------------------------------------ the loop
 @dataclass(frozen=True)
 class Budget:
-    """How long to train: ``steps`` > 0 is exact; otherwise the step count is fixed from the median
-    speed of steps ``probe[1]..probe[0]`` to fill ``minutes`` (with a ``margin``), and the run stops
-    when the budget is spent."""
+    """How long to train, in steps: ``steps`` > 0 is the run, exactly (its schedule spans all of them).
 
-    minutes: float
+    ``minutes`` never stops a run. With ``steps`` it only estimates: after ``probe[0]`` steps the loop
+    prints the median speed of steps ``probe[1]..probe[0]``, the wall time of the run and the step count
+    that would fit in ``minutes``. Without ``steps`` (0) the step count is estimated before the first step,
+    from ``probe[0]`` timed dry steps on a copy of the model and optimizer (batches of their own stream; the
+    first ``probe[1]`` discarded) to fill ``minutes`` with a ``margin``; the run is then that many steps,
+    fixed at the start, recorded in ``last.pt`` and :attr:`LoopState.total` (a resume keeps it)."""
+
+    minutes: float = 0.0
     steps: int = 0
     probe: tuple[int, int] = (12, 2)
     margin: float = 1.06
@@ -146,6 +175,96 @@ class LoopState:
     train_seconds: float = 0.0
     rank: int = 0
     world: int = 1
+    seconds_per_step: float = 0.0
+    estimated: bool = False
+    commits: list[str] = field(default_factory=list)
+
+    def summary(self) -> dict[str, Any]:
+        """What checkpoint metadata records of the run's length: step, total, whether the total was estimated
+        from ``minutes``, the measured seconds per step and the commits the run went through."""
+        return {"step": self.step, "total_steps": self.total, "steps_from_minutes": self.estimated,
+                "seconds_per_step": round(self.seconds_per_step, 5), "commits": list(self.commits)}
+
+
+def estimate_text(per_step: float, total: int, step: int = 0, minutes: float = 0.0) -> str:
+    """One line: the speed, the wall time of ``total`` steps (and of those left after ``step``), and the step
+    count that fits in ``minutes`` (when > 0)."""
+    def hm(sec: float) -> str:
+        return f"{sec / 3600:.2f} h" if sec >= 5400 else f"{sec / 60:.1f} min" if sec >= 90 else f"{sec:.0f} s"
+
+    text = f"{per_step:.4f} s/step: {total} steps take about {hm(per_step * total)}"
+    if step:
+        text += f" ({hm(per_step * max(0, total - step))} for the {max(0, total - step)} left)"
+    if minutes > 0:
+        text += f"; {minutes:g} min would fit about {int(minutes * 60 / per_step)} steps"
+    return text
+
+
+def _flat(d: Any, prefix: str = "") -> dict[str, Any]:
+    if isinstance(d, dict):
+        out: dict[str, Any] = {}
+        for k, v in d.items():
+            out.update(_flat(v, f"{prefix}{k}."))
+        return out
+    return {prefix[:-1]: d}
+
+
+def _check_resume(saved: dict[str, Any], last_pt: Path, seed: int, signature: dict[str, Any] | None,
+                  data_digest: str | None) -> None:
+    """ConfigError unless ``last.pt`` is a state of this run: same seed, data digest and config signature."""
+    from logogeo.config import ConfigError
+
+    where = f"{last_pt} (resume state of --out {last_pt.parent})"
+    if "seed" in saved and int(saved["seed"]) != int(seed):
+        raise ConfigError(f"{where} was trained with seed {int(saved['seed'])}, this run has seed {seed}: "
+                          "choose another --out (or --no-resume to start over)")
+    if data_digest is not None and saved.get("data_digest") != data_digest:
+        have = saved.get("data_digest")
+        raise ConfigError(f"{where} was trained on other data (digest {have or 'not recorded'}, this data "
+                          f"{data_digest}): point --data at the run's cache (copy it along with --out), or choose "
+                          "another --out (or --no-resume to start over)")
+    if signature is not None:
+        have_sig = json.loads(saved["signature"]) if saved.get("signature") else None
+        want = json.loads(json.dumps(signature, sort_keys=True, default=str))
+        if have_sig != want:
+            if have_sig is None:
+                raise ConfigError(f"{where} records no config (written by an older version): choose another --out "
+                                  "(or --no-resume to start over)")
+            a, b = _flat(have_sig), _flat(want)
+            diff = sorted(k for k in set(a) | set(b) if a.get(k, "<absent>") != b.get(k, "<absent>"))
+            shown = ", ".join(f"{k}: {a.get(k, '<absent>')!r} -> {b.get(k, '<absent>')!r}" for k in diff[:8])
+            raise ConfigError(f"{where} is a run of another config ({shown}{', ...' if len(diff) > 8 else ''}): "
+                              "resume with the run's options, or choose another --out (or --no-resume)")
+
+
+def _dry_speed(env: Env, model: torch.nn.Module, module: torch.nn.Module | None, optimizer: torch.optim.Optimizer,
+               params: Sequence[torch.nn.Parameter], sample: Callable[[np.random.Generator], Any],
+               loss: Callable[..., Any], seed: int, probe: tuple[int, int], clip: float) -> float:
+    """Median seconds per step of ``probe[0]`` steps on copies of the model and optimizer (the first
+    ``probe[1]`` discarded); the model, the optimizer, torch's RNG and the training batches are untouched."""
+    memo: dict[int, Any] = {}
+    m_copy = copy.deepcopy(model, memo)
+    target = m_copy if module is None or module is model else copy.deepcopy(module, memo)
+    p_copy = [memo[id(p)] for p in params]
+    opt = copy.deepcopy(optimizer, memo)  # its groups and state now hold the copies' parameters
+    times: list[float] = []
+    devices = [env.device] if env.device.type == "cuda" else []
+    with torch.random.fork_rng(devices=devices):
+        for k in range(max(probe[0], probe[1] + 1)):
+            ts = time.perf_counter()
+            rng = np.random.default_rng([seed, 2**32 - 1 - k, env.rank])  # a stream no training step draws
+            batch = sample(rng)
+            with autocast(env.device):
+                total, _ = loss(target, batch, rng)
+            opt.zero_grad(set_to_none=True)
+            total.backward()
+            torch.nn.utils.clip_grad_norm_(p_copy, clip)
+            opt.step()
+            if env.device.type == "cuda":
+                torch.cuda.synchronize(env.device)
+            times.append(time.perf_counter() - ts)
+    del m_copy, target, opt, p_copy, memo
+    return float(np.median(times[probe[1]:]))
 
 
 def _broadcast_int(x: int, env: Env) -> int:
@@ -172,7 +291,9 @@ def fit(*, env: Env, model: torch.nn.Module, optimizer: torch.optim.Optimizer,
         plot: Callable[[LoopState, Path], None], module: torch.nn.Module | None = None,
         params: Sequence[torch.nn.Parameter] | None = None, clip: float = 1.0, eval_every: int = 200,
         checkpoint_every_s: float = 60.0, resume: bool = True, progress: bool = True, desc: str = "train",
-        postfix: Sequence[str] = (), find_unused_parameters: bool = False) -> LoopState:
+        postfix: Sequence[str] = (), find_unused_parameters: bool = False,
+        signature: dict[str, Any] | None = None, data_digest: str | None = None, stop_at: int = 0,
+        echo: Callable[[str], Any] | None = None) -> LoopState:
     """Train ``model`` (or resume it from ``out/last.pt``) and return the loop's state.
 
     Per step: ``batch = sample(rng)``, ``total, logs = loss(ddp_module, batch, rng)`` with
@@ -180,22 +301,65 @@ def fit(*, env: Env, model: torch.nn.Module, optimizer: torch.optim.Optimizer,
     ``loss`` calls. On rank 0: ``validate()`` every ``eval_every`` steps and at the end (a line of
     ``metrics.jsonl``, then ``plot(state, out / "curves.png")``); ``last.pt`` and ``export(state)``
     every ``checkpoint_every_s`` seconds and at the end.
+
+    The run's length is :class:`Budget`'s (``minutes`` never cuts it short). ``signature`` (the run's
+    config, JSON-able; what may not change across a resume) and ``data_digest`` are kept in ``last.pt``
+    and checked on resume, as is ``seed`` (ConfigError naming what differs). A ``budget.steps`` other than
+    the recorded count changes the run's length from the resumed step on (the schedule re-spans; said on
+    ``echo``). ``stop_at`` > 0 ends this process at that step with ``last.pt`` written (no final
+    validation): a rerun with the same ``--out`` goes on, bit for bit as if never stopped. ``echo``
+    (default: print on rank 0) gets the speed and wall-time estimate.
     """
+    from logogeo.config import ConfigError
+
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     st = LoopState(total=int(budget.steps), rank=env.rank, world=env.world)
     params = list(params) if params is not None else list(model.parameters())
     fn = scheduler.lr_lambdas[0]
     last_pt = out / "last.pt"
+    say = echo if echo is not None else print
+    resumed = False
     if resume and last_pt.exists():
-        saved = torch.load(last_pt, map_location=env.device, weights_only=True)
+        saved = torch.load(last_pt, map_location="cpu", weights_only=True)
+        _check_resume(saved, last_pt, seed, signature, data_digest)
         model.load_state_dict(saved["model"])
         optimizer.load_state_dict(saved["optimizer"])
+        if "scheduler" in saved:
+            scheduler.load_state_dict(saved["scheduler"])
         st.step, st.total = int(saved["step"]), int(saved["total_steps"])
         st.history, st.vals = list(saved["history"]), list(saved["vals"])
         st.train_seconds = float(saved.get("train_seconds", 0.0))
-        if budget.steps:  # an explicit step count wins (extends a finished run)
+        st.seconds_per_step = float(saved.get("seconds_per_step", 0.0))
+        st.estimated = bool(saved.get("estimated", False))
+        st.commits = list(saved.get("commits", []))
+        if "torch_rng" in saved:
+            torch.set_rng_state(saved["torch_rng"])
+        cuda_rng = saved.get("cuda_rng")
+        if env.device.type == "cuda" and cuda_rng and len(cuda_rng) == torch.cuda.device_count():
+            torch.cuda.set_rng_state_all(cuda_rng)
+        if budget.steps and int(budget.steps) != st.total:  # an explicit step count wins (extends a finished run)
+            if env.rank == 0:
+                say(f"{desc}: --steps {budget.steps} replaces the run's {st.total} steps from step {st.step} on "
+                    "(the learning-rate schedule re-spans)")
             st.total = int(budget.steps)
+            st.estimated = False
+        resumed = True
+    commit = git_commit()
+    if not st.commits or st.commits[-1] != commit:
+        st.commits.append(commit)
+    if not st.total:  # only --minutes: fix the step count now, from the speed of dry steps
+        if not budget.minutes > 0:
+            raise ConfigError("give the run's length: --steps N (or --minutes M to run the steps estimated to fit)")
+        per = _dry_speed(env, model, module, optimizer, params, sample, loss, seed, budget.probe, clip)
+        st.total = max(1, int(budget.minutes * 60.0 / (per * budget.margin)))
+        if env.world > 1:  # every rank must agree on the schedule
+            st.total = _broadcast_int(st.total, env)
+        st.seconds_per_step, st.estimated = per, True
+        if env.rank == 0:
+            say(f"{desc}: --minutes {budget.minutes:g} -> the run is {st.total} steps (fixed now, recorded in "
+                f"last.pt; measured {per:.4f} s/step on {budget.probe[0] - budget.probe[1]} dry steps, margin "
+                f"{budget.margin:g})")
     fn.total = st.total
     _sync_lr(scheduler, st.step)
     ddp: Any = module if module is not None else model
@@ -204,20 +368,31 @@ def fit(*, env: Env, model: torch.nn.Module, optimizer: torch.optim.Optimizer,
 
         ids = [env.device.index] if env.device.type == "cuda" else None
         ddp = DistributedDataParallel(ddp, device_ids=ids, find_unused_parameters=find_unused_parameters)
+    stop = st.total if not stop_at else min(st.total, int(stop_at))
     bar = None
     if progress and env.rank == 0:
         from tqdm.auto import tqdm
 
-        bar = tqdm(total=st.total or None, initial=st.step, desc=desc, unit="step", dynamic_ncols=True)
+        bar = tqdm(total=st.total, initial=st.step, desc=desc, unit="step", dynamic_ncols=True)
+    if bar is not None:
+        say = echo if echo is not None else bar.write
+    if resumed and env.rank == 0 and st.step < stop:
+        say(f"{desc}: resumed {last_pt} at step {st.step} of {st.total}")
     before = st.train_seconds
     t0 = t_ckpt = time.perf_counter()
     saved_at = -1
+    sig_text = json.dumps(signature, sort_keys=True, default=str) if signature is not None else ""
 
     def save() -> None:
         nonlocal saved_at
-        state = {"model": model.state_dict(), "optimizer": optimizer.state_dict(), "step": st.step,
-                 "total_steps": st.total, "history": st.history, "vals": st.vals,
-                 "train_seconds": st.train_seconds}
+        state = {"model": model.state_dict(), "optimizer": optimizer.state_dict(),
+                 "scheduler": scheduler.state_dict(), "step": st.step, "total_steps": st.total,
+                 "history": st.history, "vals": st.vals, "train_seconds": st.train_seconds, "seed": int(seed),
+                 "signature": sig_text, "data_digest": data_digest or "", "commits": list(st.commits),
+                 "seconds_per_step": float(st.seconds_per_step), "estimated": bool(st.estimated),
+                 "torch_rng": torch.get_rng_state()}
+        if env.device.type == "cuda":
+            state["cuda_rng"] = torch.cuda.get_rng_state_all()
         tmp = last_pt.with_name("last.pt.tmp")
         torch.save(state, tmp)
         os.replace(tmp, last_pt)
@@ -226,8 +401,7 @@ def fit(*, env: Env, model: torch.nn.Module, optimizer: torch.optim.Optimizer,
         saved_at = st.step
 
     timed: list[float] = []
-    budget_s = budget.minutes * 60.0
-    while not (st.total and st.step >= st.total):
+    while st.step < stop:
         ts = time.perf_counter()
         rng = np.random.default_rng([seed, st.step, env.rank])
         batch = sample(rng)
@@ -244,24 +418,17 @@ def fit(*, env: Env, model: torch.nn.Module, optimizer: torch.optim.Optimizer,
         now = time.perf_counter()
         st.train_seconds = before + (now - t0)
         timed.append(now - ts)
-        if not st.total and len(timed) == budget.probe[0]:  # fix the step count from the first steps' speed
-            per = float(np.median(timed[budget.probe[1]:]))
-            st.total = st.step + max(1, int((budget_s - st.train_seconds) / (per * budget.margin)))
-            if env.world > 1:  # every rank must agree on the schedule
-                st.total = _broadcast_int(st.total, env)
-            if bar is not None:
-                bar.total = st.total
-                bar.refresh()
-        fn.total = st.total
+        if len(timed) == budget.probe[0]:  # the estimate: never a stop
+            st.seconds_per_step = float(np.median(timed[budget.probe[1]:]))
+            if env.rank == 0:
+                say(f"{desc}: " + estimate_text(st.seconds_per_step, st.total, st.step,
+                                                0.0 if st.estimated else budget.minutes))
         scheduler.step()
         if bar is not None:
             bar.update(1)
             bar.set_postfix({k: f"{rec[k]:.3f}" for k in postfix if k in rec}, refresh=False)
-        done = bool(st.total) and st.step >= st.total
-        over = not budget.steps and st.train_seconds > budget_s  # a fixed step count is not cut short
-        if env.world > 1:  # stop together
-            over = _any(over, env)
-        if env.rank == 0 and (st.step % eval_every == 0 or done or over):
+        done = st.step >= st.total
+        if env.rank == 0 and (st.step % eval_every == 0 or done):
             v = {"step": st.step, "seconds": round(st.train_seconds, 1), **validate()}
             st.vals.append(v)
             with open(out / "metrics.jsonl", "a") as f:
@@ -269,15 +436,15 @@ def fit(*, env: Env, model: torch.nn.Module, optimizer: torch.optim.Optimizer,
             plot(st, out / "curves.png")
             if bar is not None:
                 bar.write(" ".join(f"{k}={x:.4g}" if isinstance(x, float) else f"{k}={x}" for k, x in v.items()))
-        if env.rank == 0 and (time.perf_counter() - t_ckpt > checkpoint_every_s or done or over):
+        if env.rank == 0 and (time.perf_counter() - t_ckpt > checkpoint_every_s or done or st.step >= stop):
             save()
             t_ckpt = time.perf_counter()
-        if over:
-            break
     if bar is not None:
         bar.close()
     if env.rank == 0 and saved_at != st.step:
         save()
+    if env.rank == 0 and st.step < st.total:
+        say(f"{desc}: stopped at step {st.step} of {st.total} (--stop-at); rerun with the same --out to go on")
     return st
 
 

@@ -15,7 +15,9 @@ Scenes ``make_scene(family, scene_seed(seed, i))`` with run seed ``70707`` (trai
 (validation), families alternating; both are far below the navigation benchmark's held-out seeds
 (``>= 2**20``). Per scene ``episodes`` expert episodes (``logogeo.sim.sample_episode``: 4-10 m
 geodesic, spline-smoothed, time-parameterised at 10 Hz), each with its own random camera mount
-(``logogeo.sim.sample_mount``), 160x120 RGB-D rendered by ``logogeo.sim.World`` (no sensor noise).
+(``logogeo.sim.sample_mount``), 160x120 RGB-D rendered by ``logogeo.sim.World`` through the scene's
+sensor profile (drawn per scene around ``--sensor``, default ``kinect-v1``, by ``--sensor-spread``;
+recorded in the data's ``meta.json``), the frames of an episode in time order.
 Every ``sample_every``-th frame is a sample: the window of frames ``(0, 1, 2, 3, 6, 9)`` back;
 the goal in the current chassis frame; the next ``T`` action tokens of the expert (``stride``
 frames each; zero motion after the episode's end). With probability ``perturb`` the sample is taken
@@ -43,10 +45,13 @@ as in the paper: stage 1 is the geometry backbone (the implicit localizer's trai
 is stage 1; ``--no-odometry``, ``--no-goal``, ``--no-points`` or ``--stage1-minutes`` retrain it
 with those auxiliary tasks switched off), stage 2 trains the query encoders, the diffusion head and
 the critic with the backbone frozen (its features are computed once).
-Outputs in ``--out``: ``model.safetensors`` (weights + JSON metadata), ``last.pt`` (resume state,
-``torch.load(weights_only=True)``), ``metrics.jsonl``, ``curves.png``. A rerun with the same ``--out``
-resumes. Batches are drawn from ``default_rng([seed, step, rank])``; the model is initialised from
-``seed``.
+Outputs in ``--out``: ``model.safetensors`` (weights + JSON metadata, with the git commit, the data's
+sensor rule and the data digest), ``last.pt`` (resume state, ``torch.load(weights_only=True)``),
+``metrics.jsonl``, ``curves.png``. A rerun with the same ``--out`` resumes (on another machine too: the
+data digest and the config are checked). A run is ``--steps`` steps (its schedule spans them all);
+``--minutes`` only estimates (with ``--steps 0``: the step count that fits, fixed at the start);
+``--stop-at N`` ends the process at step N with ``last.pt`` written. Batches are drawn from
+``default_rng([seed, step, rank])``; the model is initialised from ``seed``.
 """
 
 from __future__ import annotations
@@ -64,8 +69,8 @@ import torch
 from logogeo import training
 from logogeo.dataclass_fields import parse_args
 from planners._learned import CHECKPOINTS, save_checkpoint
-from planners.train_config import TRAIN_SEED, VARIANTS, DataConfig, RunOptions, TrainConfig
-from planners.train_data import build_data
+from planners.train_config import TRAIN_SEED, VARIANTS, DataConfig, RunOptions, TrainConfig, resume_signature
+from planners.train_data import build_data, data_digest
 from planners.train_dataset import PlannerData, draw_batch
 from planners.train_model import TrainStep, checkpoint_metadata, make_model, plot, validate
 
@@ -74,8 +79,9 @@ __all__ = ["DataConfig", "TrainConfig", "RunOptions", "build_data", "train", "ru
 
 def train(cfg: TrainConfig, out: str | os.PathLike[str], data_dir: str | os.PathLike[str] | None = None,
           backbone: str | os.PathLike[str] | None = None, backbone_heads: dict[str, bool] | None = None,
-          progress: bool = True, resume: bool = True) -> dict[str, Any]:
-    """Train one variant (stage 2 for ``logoplanner``); returns the summary (also in the checkpoint)."""
+          progress: bool = True, resume: bool = True, stop_at: int = 0) -> dict[str, Any]:
+    """Train one variant (stage 2 for ``logoplanner``); returns the summary (also in the checkpoint).
+    ``stop_at`` > 0 stops at that step with ``last.pt`` written (see :func:`logogeo.training.fit`)."""
     cfg.validate()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -94,6 +100,8 @@ def train(cfg: TrainConfig, out: str | os.PathLike[str], data_dir: str | os.Path
     files = build_data(data_dir, cfg.data, bb_src, progress=False)
     data_seconds = time.perf_counter() - t_data
     data = PlannerData(files, cfg.variant, env.device)
+    digest = data_digest(files)
+    commit = training.git_commit()
     torch.manual_seed(cfg.seed)
     model = make_model(cfg.variant, cfg.data.head, cfg.data.geometry, files.get("backbone_weights"), cfg.data.memory)
     model.to(env.device)
@@ -112,11 +120,13 @@ def train(cfg: TrainConfig, out: str | os.PathLike[str], data_dir: str | os.Path
         return {"variant": cfg.variant, "step": st.step, "total_steps": st.total, "train_seconds": st.train_seconds,
                 "data_seconds": data_seconds, "world_size": env.world, "data_dir": str(data_dir),
                 "samples": int(len(data.train_idx)), "val_samples": int(len(data.val_idx)),
-                "validation": st.vals[-1] if st.vals else {}, "device": str(env.device)}
+                "validation": st.vals[-1] if st.vals else {}, "device": str(env.device), "data_digest": digest,
+                "commit": commit, "seconds_per_step": st.seconds_per_step, "steps_from_minutes": st.estimated}
 
     def export(st: training.LoopState) -> None:
-        save_checkpoint(model, out / "model.safetensors",
-                        checkpoint_metadata(cfg, model, files, summary(st), backbone_heads))
+        meta = checkpoint_metadata(cfg, model, files, summary(st), backbone_heads)
+        meta.update({"commit": commit, "sensor": cfg.data.sensor_rule(), "data_digest": digest, "run": st.summary()})
+        save_checkpoint(model, out / "model.safetensors", meta)
 
     model.train()
     if cfg.variant == "logoplanner":
@@ -127,37 +137,43 @@ def train(cfg: TrainConfig, out: str | os.PathLike[str], data_dir: str | os.Path
                       loss=loss, validate=lambda: validate(step_mod, data, cfg.seed), export=export, plot=plot,
                       module=step_mod, params=params, clip=1.0, eval_every=cfg.eval_every,
                       checkpoint_every_s=cfg.checkpoint_every_s, resume=resume, progress=progress,
-                      desc=f"train {cfg.variant}", postfix=("diffusion", "critic"))
+                      desc=f"train {cfg.variant}", postfix=("diffusion", "critic"),
+                      signature=resume_signature(cfg), data_digest=digest, stop_at=stop_at)
     training.teardown(env)
     return summary(st)
 
 
 def run(cfg: TrainConfig, opts: RunOptions | None = None,
         echo: Callable[[str], Any] = print) -> dict[str, Any]:
-    """:func:`train` with the run options: logoplanner's stage 1 first when asked (``stage1_minutes``
-    or an ablation switch, without ``backbone``), then ``opts.ship`` copies the result into
-    ``planners/checkpoints``. Returns the summary (with ``out``)."""
+    """:func:`train` with the run options: logoplanner's stage 1 first when asked (``stage1_steps``,
+    ``stage1_minutes`` or an ablation switch, without ``backbone``), then ``opts.ship`` copies the
+    (finished) result into ``planners/checkpoints``. ``opts.stop_at`` applies to this variant's own run
+    (stage 2 for logoplanner). Returns the summary (with ``out``)."""
     cfg.validate()
     opts = opts or RunOptions()
-    if cfg.variant == "diffusion" and (opts.ablate or opts.stage1_minutes or opts.backbone):
-        raise ValueError("--no-odometry/--no-goal/--no-points/--stage1-minutes/--backbone apply to "
+    if cfg.variant == "diffusion" and (opts.stage1 or opts.backbone):
+        raise ValueError("--no-odometry/--no-goal/--no-points/--stage1-steps/--stage1-minutes/--backbone apply to "
                          "--variant logoplanner (the diffusion planner has no backbone)")
     out = opts.out_for(cfg.variant)
     heads = {"odometry": opts.odometry, "goal": opts.goal, "points": opts.points}
     bb, data = opts.backbone, opts.data_dir
-    if cfg.variant == "logoplanner" and (opts.stage1_minutes > 0 or opts.ablate) and bb is None:
+    if cfg.variant == "logoplanner" and opts.stage1 and bb is None:
         from localizers.implicit.train import TrainConfig as BackboneConfig
         from localizers.implicit.train import train as train_backbone
 
         s1 = BackboneConfig(seed=cfg.seed, threads=cfg.threads, device=cfg.device, **heads)
-        s1 = replace(s1, minutes=opts.stage1_minutes) if opts.stage1_minutes > 0 else s1
-        echo(f"stage 1: geometry backbone, {s1.minutes:g} min, heads {heads}")
-        train_backbone(s1, out / "stage1", None, progress=not opts.quiet)
+        if opts.stage1_steps > 0:
+            s1 = replace(s1, steps=opts.stage1_steps)
+        elif opts.stage1_minutes > 0:
+            s1 = replace(s1, steps=0, minutes=opts.stage1_minutes)
+        length = f"{s1.steps} steps" if s1.steps else f"the steps estimated to fit in {s1.minutes:g} min"
+        echo(f"stage 1: geometry backbone, {length}, heads {heads}")
+        train_backbone(s1, out / "stage1", None, progress=not opts.quiet, resume=opts.resume)
         bb = out / "stage1" / "model.safetensors"
         data = data or out / "data"
-    res = train(cfg, out, data, bb, heads, progress=not opts.quiet, resume=opts.resume)
+    res = train(cfg, out, data, bb, heads, progress=not opts.quiet, resume=opts.resume, stop_at=opts.stop_at)
     res["out"] = str(out)
-    if opts.ship and int(os.environ.get("RANK", "0")) == 0:
+    if opts.ship and int(os.environ.get("RANK", "0")) == 0 and res["step"] >= res["total_steps"]:
         CHECKPOINTS.mkdir(parents=True, exist_ok=True)
         dst = CHECKPOINTS / f"{cfg.variant}.safetensors"
         shutil.copyfile(out / "model.safetensors", dst)

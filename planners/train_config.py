@@ -19,7 +19,13 @@ if TYPE_CHECKING:  # the head and geometry configs live with their (torch) model
     from planners._learned import HeadConfig
     from planners.diffusion import GeometryConfig
 
-__all__ = ["DataConfig", "TrainConfig", "RunOptions", "TRAIN_SEED", "VARIANTS", "BACKBONE_OFFSETS", "LOGO_MEMORY"]
+__all__ = ["DataConfig", "TrainConfig", "RunOptions", "TRAIN_SEED", "VARIANTS", "BACKBONE_OFFSETS", "LOGO_MEMORY",
+           "DATA_FORMAT", "RESUME_FREE", "resume_signature"]
+
+DATA_FORMAT = 2
+"""Version of the planner data's content rule, part of :meth:`DataConfig.key` and of ``meta.json`` (1: exact
+images; 2: every scene through a sensor profile drawn around ``DataConfig.sensor``, frames rendered in time
+order so the motion effects apply)."""
 
 TRAIN_SEED = 70_707
 """Run seed of the planners' training scenes (validation: 70708); held-out benchmark scenes use >= 2**20."""
@@ -48,7 +54,12 @@ def _geometry() -> GeometryConfig:
 
 @dataclass(frozen=True)
 class DataConfig:
-    """What the data cache holds (see :mod:`planners.train`)."""
+    """What the data cache holds (see :mod:`planners.train`).
+
+    ``sensor`` / ``sensor_spread``: every scene is rendered through its own profile drawn around the base
+    profile (:func:`logogeo.sim.sensor_random.randomized_profile`, the implicit localizer's rule); the inputs (the
+    bird's-eye grid, the backbone's windows) are those images, the targets (expert actions, clearance labels)
+    come from the true poses and the true occupancy."""
 
     scenes: int = _opt(80, "Training scenes (families alternate).")
     val_scenes: int = _opt(6, "Validation scenes.")
@@ -59,13 +70,33 @@ class DataConfig:
     width: int = 160
     height: int = 120
     fovy_deg: float = 58.0
+    sensor: str = _opt("kinect-v1", "Base sensor profile of the training data; each scene draws its own profile "
+                                    "around it.")
+    sensor_spread: float = _opt(0.5, "Per-scene sensor draw: each noise, hole, timing, calibration and shake "
+                                     "parameter of the base profile times a factor in [1 - spread, 1 + spread] "
+                                     "(0: the base profile on every scene).")
     seed: int = TRAIN_SEED
     head: HeadConfig = field(default_factory=_head)
     geometry: GeometryConfig = field(default_factory=_geometry)
     memory: tuple[int, ...] = LOGO_MEMORY
 
+    def __post_init__(self) -> None:
+        from logogeo.sim.sensor import PROFILES
+        from logogeo.sim.sensor_random import randomized_ranges
+
+        if self.sensor not in PROFILES:
+            from logogeo.config import ConfigError
+
+            raise ConfigError(f"--sensor {self.sensor!r}: expected one of {', '.join(PROFILES)}")
+        randomized_ranges(self.sensor, self.sensor_spread)  # ConfigError for a spread outside [0, 1]
+
     def key(self) -> str:
-        return hashlib.sha1(json.dumps(asdict(self), sort_keys=True).encode()).hexdigest()[:10]
+        return hashlib.sha1(json.dumps({"format": DATA_FORMAT, **asdict(self)}, sort_keys=True).encode()
+                            ).hexdigest()[:10]
+
+    def sensor_rule(self) -> dict[str, Any]:
+        """The sensor rule of the data, as recorded in checkpoints: base profile and spread."""
+        return {"base": self.sensor, "spread": self.sensor_spread, "per": "scene"}
 
 
 @dataclass(frozen=True)
@@ -73,9 +104,12 @@ class TrainConfig:
     """Optimisation settings (stage 2 for ``logoplanner``)."""
 
     variant: str = _opt("diffusion", "diffusion (explicit localizer) or logoplanner (end to end).")
-    minutes: float = _opt(12.0, "Training time budget (stage 2 for logoplanner), minutes; the step count is fixed "
-                                "from the speed of the first steps (a fixed --steps ignores it).")
-    steps: int = _opt(0, "Fixed number of steps (0: as many as fit in --minutes).")
+    minutes: float = _opt(0.0, "An estimate, never a stop (stage 2 for logoplanner): with --steps, print the step "
+                               "count that fits in this many minutes beside the run's estimated wall time; with "
+                               "--steps 0, the run is the step count estimated to fit (fixed before the first "
+                               "step and recorded).")
+    steps: int = _opt(8000, "The run's length in steps; the learning-rate schedule spans all of them (0: estimate "
+                            "from --minutes).")
     seed: int = _opt(0, "Seed of the initialisation and of the batch order.")
     batch: int = _opt(64, "Global batch size (split across torchrun processes).")
     lr: float = _opt(1e-3, "Peak learning rate (AdamW, linear warm-up then cosine).")
@@ -94,6 +128,15 @@ class TrainConfig:
             raise ValueError(f"variant must be one of {', '.join(VARIANTS)}, got {self.variant!r}")
 
 
+RESUME_FREE = ("minutes", "steps", "device", "threads", "checkpoint_every_s", "eval_every")
+"""The :class:`TrainConfig` fields a resumed run may change; every other one must match ``last.pt``'s."""
+
+
+def resume_signature(cfg: TrainConfig) -> dict[str, Any]:
+    """The part of ``cfg`` that must match across a resume (everything but :data:`RESUME_FREE`)."""
+    return {k: v for k, v in asdict(cfg).items() if k not in RESUME_FREE}
+
+
 @dataclass(frozen=True)
 class RunOptions:
     """Where a run writes and reads, and logoplanner's stage 1 (not stored in the checkpoint)."""
@@ -105,15 +148,26 @@ class RunOptions:
                 "<out>/data).", "flag": "data"})
     backbone: Path | None = _opt(None, "logoplanner: stage-1 backbone checkpoint (default: the shipped "
                                        "localizers/implicit/default.safetensors).")
-    stage1_minutes: float = _opt(0.0, "logoplanner: retrain the geometry backbone (stage 1) for this long (0: use "
-                                      "--backbone or the shipped checkpoint, unless an ablation switch is given; "
-                                      "then the implicit localizer's default budget).")
+    stage1_steps: int = _opt(0, "logoplanner: retrain the geometry backbone (stage 1) for this many steps (0: use "
+                                "--backbone or the shipped checkpoint, unless --stage1-minutes or an ablation switch "
+                                "is given; then the implicit localizer's default --steps).")
+    stage1_minutes: float = _opt(0.0, "logoplanner: retrain the geometry backbone (stage 1) for the step count "
+                                      "estimated to fit in this many minutes (fixed at its start, never cut short; "
+                                      "--stage1-steps wins).")
     odometry: bool = _opt(True, "logoplanner: stage 1 with the odometry task (--no-odometry: ablation).")
     goal: bool = _opt(True, "logoplanner: stage 1 with the goal task (--no-goal: ablation).")
     points: bool = _opt(True, "logoplanner: stage 1 with the point-cloud tasks (--no-points: ablation).")
-    resume: bool = _opt(True, "Resume from <out>/last.pt when present.")
+    resume: bool = _opt(True, "Resume from <out>/last.pt when present (a copied --out resumes on another machine; "
+                              "the data digest and the config must match).")
+    stop_at: int = _opt(0, "Stop this process at step N with last.pt written (0: run to --steps); a rerun with the "
+                           "same --out goes on where it stopped.")
     quiet: bool = _opt(False, "No progress bars.")
     ship: bool = _opt(False, "Copy the result to planners/checkpoints/<variant>.safetensors.")
+
+    @property
+    def stage1(self) -> bool:
+        """Whether logoplanner's stage 1 is retrained."""
+        return self.ablate or self.stage1_steps > 0 or self.stage1_minutes > 0
 
     @property
     def ablate(self) -> bool:

@@ -1,7 +1,11 @@
 """The planners' training data: expert samples rendered in the embedded world, cached once (:func:`build_data`).
 
 See :mod:`planners.train` for what a sample holds; :class:`planners.train_config.DataConfig` for
-the options.
+the options. Every scene is rendered through its own sensor profile, drawn around
+``DataConfig.sensor`` (:func:`scene_profile`; recorded in ``meta.json``), with its frames in time
+order (an episode's frames one after the other; an off-path window's frames each after the frame
+before it), so the rolling shutter, the RGB-depth offset and the motion blur see the camera's motion.
+:func:`data_digest` fingerprints a data folder for the checkpoints and the resume check.
 """
 
 from __future__ import annotations
@@ -28,9 +32,54 @@ from planners._learned import (
     rotated_negatives,
 )
 from planners.diffusion import bev_grid, frame_points, relative_poses
-from planners.train_config import BACKBONE_OFFSETS, DataConfig
+from planners.train_config import BACKBONE_OFFSETS, DATA_FORMAT, DataConfig
 
-__all__ = ["build_data", "file_hash"]
+__all__ = ["build_data", "file_hash", "scene_profile", "data_digest"]
+
+
+def scene_profile(cfg: DataConfig, split: int, index: int) -> Any:
+    """The sensor profile of scene ``index`` of ``split`` (0 train, 1 validation): a draw around ``cfg.sensor``
+    from its own stream ``(run seed, index, 7)``, apart from the scene's episode draws."""
+    from logogeo.sim.sensor_random import randomized_profile
+
+    rng = np.random.default_rng(np.random.SeedSequence([cfg.seed + split, index, 7]))
+    return randomized_profile(cfg.sensor, rng, cfg.sensor_spread)
+
+
+def _npz_arrays(path: Path) -> list[tuple[str, tuple[int, ...], str]]:
+    """``(name, shape, dtype)`` of each array of an ``.npz`` (headers only, nothing loaded)."""
+    import zipfile
+
+    out = []
+    with zipfile.ZipFile(path) as z:
+        for name in sorted(z.namelist()):
+            with z.open(name) as f:
+                version = np.lib.format.read_magic(f)
+                read = np.lib.format.read_array_header_1_0 if version == (1, 0) else \
+                    np.lib.format.read_array_header_2_0
+                shape, _, dtype = read(f)
+            out.append((name, tuple(shape), np.dtype(dtype).str))
+    return out
+
+
+def data_digest(files: dict[str, Path]) -> str:
+    """A cheap fingerprint of planner data: SHA-1 of ``meta.json`` (and ``backbone.json``) without the timing,
+    the name, shape and dtype of every cached array, and the split/scene arrays' bytes."""
+    h = hashlib.sha1()
+    folder = Path(files["geometry"]).parent
+    for side in ("meta.json", "backbone.json"):
+        if (folder / side).exists() and (side == "meta.json" or "backbone" in files):
+            m = json.loads((folder / side).read_text())
+            m.pop("seconds", None)
+            m.pop("backbone", None)  # the path it was copied from; its hash stays
+            h.update(json.dumps(m, sort_keys=True).encode())
+    for key in ("geometry", "backbone"):
+        if key in files and Path(files[key]).exists():
+            h.update(repr(_npz_arrays(Path(files[key]))).encode())
+    with np.load(files["geometry"]) as z:
+        for k in ("split", "scene"):
+            h.update(np.ascontiguousarray(z[k]).tobytes())
+    return h.hexdigest()[:16]
 
 
 def file_hash(path: Path) -> str:
@@ -61,9 +110,11 @@ def build_data(folder: str | os.PathLike[str], cfg: DataConfig | None = None, ba
         files["backbone"] = bb_file
         files["backbone_weights"] = folder / "backbone.safetensors"
     if not want_geo and (folder / "meta.json").exists():
-        have = json.loads((folder / "meta.json").read_text()).get("config")
-        if have != json.loads(json.dumps(asdict(cfg))):
-            raise FileExistsError(f"{folder} holds planner data of another data config; choose another --data folder")
+        have_meta = json.loads((folder / "meta.json").read_text())
+        if have_meta.get("config") != json.loads(json.dumps(asdict(cfg))) or have_meta.get("format") != DATA_FORMAT:
+            raise FileExistsError(f"{folder} holds planner data of another data config or format (format "
+                                  f"{have_meta.get('format', 1)}, this code writes {DATA_FORMAT}); choose another "
+                                  "--data folder")
     if not (want_geo or want_bb):
         return files
     t0 = time.perf_counter()
@@ -92,6 +143,7 @@ def build_data(folder: str | os.PathLike[str], cfg: DataConfig | None = None, ba
     D: dict[str, list[Any]] = {k: [] for k in keys}
     B: dict[str, list[Any]] = {k: [] for k in ("pose_features", "point_features", "patch_points")}
     jobs = [(0, i) for i in range(cfg.scenes)] + [(1, i) for i in range(cfg.val_scenes)]
+    scenes_meta: list[dict[str, Any]] = []
     bar = None
     if progress:
         from tqdm.auto import tqdm
@@ -101,18 +153,23 @@ def build_data(folder: str | os.PathLike[str], cfg: DataConfig | None = None, ba
         run_seed = cfg.seed + split
         family = ("home", "commercial")[i % 2]
         rng = np.random.default_rng(np.random.SeedSequence([run_seed, i, 11]))
+        profile = scene_profile(cfg, split, i)
         try:
             scene = make_scene(family, scene_seed(run_seed, i))
         except Exception:  # pragma: no cover - a failed layout: skip the scene
             continue
-        world = World(scene, camera=cam)
+        seeds = np.random.SeedSequence([run_seed, i, 13]).generate_state(2)
+        world = World(scene, camera=cam, sensor=profile, seed=int(seeds[0]))  # the expert path, in time order
+        side = World(scene, camera=cam, sensor=profile, seed=int(seeds[1]))  # the off-path windows
         nav = navigation_grid(scene)
+        n_before = len(D["split"])
         raw = scene.grid(0.05, (0.02, 1.4))
         windows: list[tuple[np.ndarray, np.ndarray]] = []
         D_rel: list[np.ndarray] = []
         for _ in range(cfg.episodes):
             mount = sample_mount(rng)
             world.set_mount(mount)
+            side.set_mount(mount)
             try:
                 ep = sample_episode(nav, rng)
             except Exception:
@@ -121,10 +178,31 @@ def build_data(folder: str | os.PathLike[str], cfg: DataConfig | None = None, ba
             P = ep.poses
             n = len(P)
             cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+            rendered = [-1]  # the last expert frame rendered (they are rendered in order, each once)
 
-            def render(pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-                world.reset(pose)
-                return world.render()
+            def expert_frame(j: int) -> tuple[np.ndarray, np.ndarray]:
+                while rendered[0] < j:
+                    k = rendered[0] = rendered[0] + 1
+                    if k == 0:
+                        world.reset(P[0])
+                    else:
+                        world.set_pose(P[k])
+                    cache[k] = world.render()
+                return cache[j]
+
+            def offset_frames(js: list[int], delta: np.ndarray) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+                """The frames ``P[j] o delta`` of ``js``, each rendered right after the frame before it."""
+                got: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+                last = None
+                for j in sorted(set(js)):
+                    if last != j - 1:
+                        side.reset(xytheta_compose(P[max(j - 1, 0)], delta))
+                        if j > 0:
+                            side.render()  # the previous frame: the motion effects of frame j need it
+                    side.set_pose(xytheta_compose(P[j], delta))
+                    got[j] = side.render()
+                    last = j
+                return got
 
             for t in range(0, n - 1, cfg.sample_every):
                 idx = [max(t - o, 0) for o in offsets]
@@ -143,13 +221,15 @@ def build_data(folder: str | os.PathLike[str], cfg: DataConfig | None = None, ba
                     target = P[t:]
                 cur = xytheta_compose(P[t], delta)
                 frames: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-                for o, j in zip(offsets, idx):
-                    if not delta.any():
-                        if j not in cache:
-                            cache[j] = render(P[j])
-                        frames[o] = cache[j]
-                    else:
-                        frames[o] = render(xytheta_compose(P[j], delta))
+                if delta.any():
+                    off = offset_frames(idx, delta)
+                    for o, j in zip(offsets, idx):
+                        frames[o] = off[j]
+                else:
+                    for o, j in zip(offsets, idx):
+                        frames[o] = expert_frame(j)
+                    for k in [k for k in cache if k < t - max(offsets)]:  # no later window reaches them
+                        del cache[k]
                 # geometry tokens and state tokens
                 pose_of = lambda o: xytheta_compose(P[max(t - o, 0)], delta)  # noqa: E731
                 pts = [frame_points(frames[o][1], rays, T_base_cam, g) for o in g.bev_offsets]
@@ -201,14 +281,18 @@ def build_data(folder: str | os.PathLike[str], cfg: DataConfig | None = None, ba
                                        .astype(np.float16))
             B["patch_points"].append(move_planar(f["patch_points"].reshape(n_s, M, -1, 3), rel).astype(np.float16))
         world.close()
+        side.close()
+        scenes_meta.append({"split": split, "index": i, "family": family, "samples": len(D["split"]) - n_before,
+                            "sensor": profile.to_dict()})
         if bar is not None:
             bar.update(1)
             bar.set_postfix(samples=len(D["split"]))
     if bar is not None:
         bar.close()
     arrays = {k: np.stack(v) if k not in ("split", "scene", "family") else np.asarray(v) for k, v in D.items()}
-    meta = {"config": asdict(cfg), "samples": int(len(arrays["split"])), "seconds": time.perf_counter() - t0,
-            "val_samples": int((arrays["split"] == 1).sum())}
+    meta = {"config": asdict(cfg), "format": DATA_FORMAT, "samples": int(len(arrays["split"])),
+            "seconds": time.perf_counter() - t0, "val_samples": int((arrays["split"] == 1).sum()),
+            "sensor": cfg.sensor_rule(), "scenes": scenes_meta}
     if want_geo:
         tmp = folder / "geometry.tmp.npz"
         np.savez(tmp, **arrays)

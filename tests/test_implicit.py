@@ -119,6 +119,39 @@ def test_chassis_from_camera_recovers_chassis(cache_dir: Path) -> None:
     np.testing.assert_allclose(ch, b["chassis"], atol=1e-5)
 
 
+def test_every_scene_has_its_own_sensor_draw_and_clean_targets(cache_dir: Path, tmp_path: Path) -> None:
+    from localizers.implicit.data import CACHE_FORMAT, cache_digest, scene_profile
+    from logogeo.sim.sensor_random import randomized_ranges
+
+    meta = json.loads((cache_dir / "meta.json").read_text())
+    assert meta["format"] == CACHE_FORMAT == 2 and meta["sensor"] == TINY_DATA.sensor_rule()
+    assert [(m["split"], m["index"]) for m in meta["scenes"]] == [(0, 0), (1, 0)]
+    ranges = randomized_ranges("kinect-v1", 0.5)
+    for m in meta["scenes"]:
+        prof = scene_profile(TINY_DATA, m["split"], m["index"])
+        assert m["sensor"] == prof.to_dict() and prof.name.startswith("kinect-v1~")
+        for k, (lo, hi) in ranges.items():
+            assert lo - 1e-12 <= abs(m["sensor"][k]) <= hi + 1e-12, k
+    assert meta["scenes"][0]["sensor"] != meta["scenes"][1]["sensor"]
+    assert sum(m["frames"] for m in meta["scenes"]) == meta["frames"]
+    c = WindowCache(cache_dir, 4)
+    noisy, clean = np.asarray(c.depth, np.float32), np.asarray(c.target_depth, np.float32)
+    assert noisy.shape == clean.shape and (clean > 0).mean() > (noisy > 0).mean()  # holes only in the input
+    both = (noisy > 0) & (clean > 0)
+    assert 0 < np.median(np.abs(noisy - clean)[both]) < 0.1  # noisy, but the same view
+    b = make_batch(c, c.windows(0)[:2], rng=None)
+    np.testing.assert_array_equal(b["valid"], b["target_depth"] > 0)
+    np.testing.assert_allclose(b["local_points"][..., 2], b["target_depth"])  # targets from the clean depth
+    assert c.digest == cache_digest(cache_dir) and len(c.digest) == 16
+    assert DataConfig().scenes == 108 and DataConfig().key() != TINY_DATA.key()
+    import shutil
+
+    shutil.copytree(cache_dir, tmp_path / "old")
+    (tmp_path / "old" / "meta.json").write_text(json.dumps({**meta, "format": 1}))
+    with pytest.raises(FileExistsError, match="format"):  # a cache of another format is not reused
+        build_cache(tmp_path / "old", TINY_DATA, progress=False)
+
+
 # ------------------------------------------------------------------------------ the model
 def _inputs(cfg: ModelConfig, B: int = 2, seed: int = 0) -> tuple[torch.Tensor, ...]:
     g = torch.Generator().manual_seed(seed)
@@ -201,34 +234,59 @@ def test_shipped_checkpoint_exists_and_is_small() -> None:
 
 
 # ------------------------------------------------------------------------------ training
-def _tiny_train(out: Path, cache: Path, steps: int, **kw: object) -> dict:
+def _tiny_train(out: Path, cache: Path, steps: int, stop_at: int = 0, **kw: object) -> dict:
     from localizers.implicit.train import TrainConfig, train
 
-    cfg = TrainConfig(steps=steps, minutes=5, batch=4, eval_every=1000, eval_windows=8, model=TINY, data=TINY_DATA,
-                      warmup=2, **kw)
-    return train(cfg, out, cache, progress=False)
+    opts = {"minutes": 5, "batch": 4, "eval_every": 1000, "eval_windows": 8, "model": TINY, "data": TINY_DATA,
+            "warmup": 2, **kw}
+    return train(TrainConfig(steps=steps, **opts), out, cache, progress=False, stop_at=stop_at)
 
 
 def test_training_is_deterministic_and_resumable(tmp_path: Path, cache_dir: Path) -> None:
+    import shutil
+
     a = _tiny_train(tmp_path / "a", cache_dir, 6)
     b = _tiny_train(tmp_path / "b", cache_dir, 6)
     assert a["digest"] == b["digest"]
-    _tiny_train(tmp_path / "c", cache_dir, 3)
-    # resume the 3-step run to 6 steps: the same weights as the straight run
-    from localizers.implicit.train import TrainConfig, train
-
+    c = _tiny_train(tmp_path / "c", cache_dir, 6, stop_at=3)  # 3 of the run's 6 steps, then the process ends
+    assert c["step"] == 3 and c["total_steps"] == 6
     st = torch.load(tmp_path / "c" / "last.pt", weights_only=True)  # no pickle of anything but tensors/numbers
-    assert st["step"] == 3
-    cfg = TrainConfig(steps=6, minutes=5, batch=4, eval_every=1000, eval_windows=8, model=TINY, data=TINY_DATA,
-                      warmup=2)
-    st["total_steps"] = 6
-    torch.save(st, tmp_path / "c" / "last.pt")
-    c = train(cfg, tmp_path / "c", cache_dir, progress=False)
-    assert c["step"] == 6 and c["digest"] == a["digest"]
+    assert st["step"] == 3 and st["total_steps"] == 6 and st["data_digest"] == a["data_digest"]
+    assert {"model", "optimizer", "scheduler", "seed", "signature", "torch_rng"} <= set(st)
+    # "another machine": the out folder and the cache copied to other paths; the run goes on to 6 steps
+    shutil.copytree(tmp_path / "c", tmp_path / "moved" / "run")
+    shutil.copytree(cache_dir, tmp_path / "moved" / "cache")
+    d = _tiny_train(tmp_path / "moved" / "run", tmp_path / "moved" / "cache", 6)
+    assert d["step"] == 6 and d["digest"] == a["digest"]  # the same final weights as the straight run
     for f in ("model.safetensors", "last.pt", "metrics.jsonl", "curves.png"):
         assert (tmp_path / "a" / f).exists(), f
     v = json.loads((tmp_path / "a" / "metrics.jsonl").read_text().splitlines()[-1])
     assert {"inc_trans_mm", "inc_yaw_deg", "world_points_median_m", "mount_height_cm"} <= set(v)
+    from localizers.implicit.checkpoint import read_metadata
+
+    meta = read_metadata(tmp_path / "moved" / "run" / "model.safetensors")
+    assert meta["sensor"] == {"base": "kinect-v1", "spread": 0.5, "per": "scene"}
+    assert meta["data_digest"] == a["data_digest"] and meta["data_format"] == 2
+    assert meta["commit"] == "unknown" or len(meta["commit"]) == 40
+    assert meta["run"]["total_steps"] == 6 and not meta["run"]["steps_from_minutes"]
+
+
+def test_a_resume_refuses_other_data_or_config(tmp_path: Path, cache_dir: Path) -> None:
+    from logogeo.config import ConfigError
+
+    _tiny_train(tmp_path / "r", cache_dir, 4, stop_at=2)
+    with pytest.raises(ConfigError, match=r"another config \(lr: 0.0015 -> 0.001\)"):
+        _tiny_train(tmp_path / "r", cache_dir, 4, lr=1e-3)
+    other = tmp_path / "other"
+    import shutil
+
+    shutil.copytree(cache_dir, other)
+    meta = json.loads((other / "meta.json").read_text())
+    meta["scenes"][0]["sensor"]["focal_error"] = 0.0  # a cache of another sensor draw
+    (other / "meta.json").write_text(json.dumps(meta))
+    with pytest.raises(ConfigError, match="other data"):
+        _tiny_train(tmp_path / "r", other, 4)
+    assert _tiny_train(tmp_path / "r", cache_dir, 4, eval_every=500)["step"] == 4  # a run-only change is fine
 
 
 def test_ablation_switches(tmp_path: Path, cache_dir: Path) -> None:

@@ -265,6 +265,46 @@ def test_tiny_training_run_resumes_and_loads_into_the_planner(tmp_path):
 
 
 @pytest.mark.slow
+def test_planner_data_is_rendered_through_per_scene_sensor_draws_and_resumes_elsewhere(tmp_path):
+    import json
+    import shutil
+
+    from planners.train import DataConfig, TrainConfig, train
+    from planners.train_data import data_digest, scene_profile
+
+    data = DataConfig(scenes=1, val_scenes=1, episodes=1, sample_every=8)
+    cfg = TrainConfig(variant="diffusion", steps=5, eval_every=100, batch=8, warmup=2, data=data)
+    a = train(cfg, tmp_path / "a", tmp_path / "data", progress=False)
+    meta = json.loads((tmp_path / "data" / "meta.json").read_text())
+    assert meta["format"] == 2 and meta["sensor"] == {"base": "kinect-v1", "spread": 0.5, "per": "scene"}
+    assert [(m["split"], m["index"]) for m in meta["scenes"]] == [(0, 0), (1, 0)]
+    for m in meta["scenes"]:
+        assert m["sensor"] == scene_profile(data, m["split"], m["index"]).to_dict()
+        assert m["sensor"]["name"].startswith("kinect-v1~")
+    # stopped at step 2, the out folder and the data copied elsewhere, resumed to 5: the same weights
+    b = train(cfg, tmp_path / "b", tmp_path / "data", progress=False, stop_at=2)
+    assert b["step"] == 2 and b["total_steps"] == 5
+    shutil.copytree(tmp_path / "b", tmp_path / "moved" / "run")
+    shutil.copytree(tmp_path / "data", tmp_path / "moved" / "data")
+    c = train(cfg, tmp_path / "moved" / "run", tmp_path / "moved" / "data", progress=False)
+    assert c["step"] == 5 and c["data_digest"] == a["data_digest"] == data_digest({"geometry": tmp_path / "data" /
+                                                                                   "geometry.npz"})
+    from safetensors.torch import load_file
+
+    ta = load_file(tmp_path / "a" / "model.safetensors")
+    tc = load_file(tmp_path / "moved" / "run" / "model.safetensors")
+    assert ta.keys() == tc.keys() and all(torch.equal(ta[k], tc[k]) for k in ta)
+    m = L.read_metadata(tmp_path / "moved" / "run" / "model.safetensors")
+    assert m["sensor"]["base"] == "kinect-v1" and m["data_digest"] == a["data_digest"]
+    assert (m["commit"] == "unknown" or len(m["commit"]) == 40) and m["run"]["total_steps"] == 5
+    from logogeo.config import ConfigError
+
+    with pytest.raises(ConfigError, match="another config"):  # resuming with another recipe is refused
+        train(TrainConfig(variant="diffusion", steps=5, batch=16, warmup=2, data=data), tmp_path / "moved" / "run",
+              tmp_path / "moved" / "data", progress=False)
+
+
+@pytest.mark.slow
 def test_tiny_logoplanner_stage2_bundles_the_backbone(tmp_path):
     from planners.train import DataConfig, TrainConfig, train
 

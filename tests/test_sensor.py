@@ -242,3 +242,46 @@ def test_world_renders_with_true_intrinsics_and_hands_out_nominal() -> None:
     for a, b in zip(frames[0], frames[1], strict=True):
         np.testing.assert_array_equal(a[0], b[0])
         np.testing.assert_array_equal(a[1], b[1])
+
+
+def test_randomized_profile_draws_each_field_in_its_stated_range() -> None:
+    from logogeo.sim.sensor_random import RANDOMIZED_FIELDS, SIGNED_FIELDS, randomized_profile, randomized_ranges
+
+    base = PROFILES["kinect-v1"]
+    ranges = randomized_ranges("kinect-v1", 0.5)
+    assert set(ranges) == set(RANDOMIZED_FIELDS)
+    # the docstring's table: +-50 % of kinect-v1, probabilities clipped to 1
+    assert ranges["lateral_noise_px"] == pytest.approx((0.4, 1.2)) and ranges["dark_dropout"] == (0.4, 1.0)
+    assert ranges["focal_error"] == pytest.approx((0.005, 0.015)) and ranges["shake_deg"] == pytest.approx((0.15, 0.45))
+    draws = [randomized_profile("kinect-v1", np.random.default_rng(s), 0.5) for s in range(200)]
+    for p in draws:
+        assert p.name.startswith("kinect-v1~") and len(p.name) == len("kinect-v1~") + 8
+        for k, (lo, hi) in ranges.items():
+            assert lo - 1e-12 <= abs(getattr(p, k)) <= hi + 1e-12, (k, getattr(p, k))
+        SensorProfile.from_dict(p.to_dict())  # passes the profile's own validation
+        # structural fields stay
+        for k in ("depth_min", "depth_max", "native_focal_px", "baseline_m", "axial_noise", "projector_shadow",
+                  "edge_threshold", "dark_threshold", "grazing_deg", "rgb_sigma", "exposure_s", "shake_hz", "wheel"):
+            assert getattr(p, k) == getattr(base, k), k
+    for k in SIGNED_FIELDS:  # both signs of the calibration errors occur
+        assert {np.sign(getattr(p, k)) for p in draws} == {-1.0, 1.0}, k
+    for k in ("lateral_noise_px", "readout_s", "axial_scale"):  # the draws fill the range
+        v = [getattr(p, k) for p in draws]
+        lo, hi = ranges[k]
+        assert min(v) < lo + 0.1 * (hi - lo) and max(v) > hi - 0.1 * (hi - lo), k
+    # reproducible from the seed (a generator or an int), different across seeds
+    assert randomized_profile("kinect-v1", np.random.default_rng(7)) == randomized_profile("kinect-v1", 7)
+    assert randomized_profile("kinect-v1", 7) != randomized_profile("kinect-v1", 8)
+    # spread 0: the base profile itself
+    assert randomized_profile("kinect-v1", 3, 0.0) == base and randomized_profile(base, 3, 0.0) is base
+    assert randomized_profile("clean", 3, 0.5).is_clean  # nothing to scale in the clean profile
+    for bad in (-0.1, 1.5, "0.5", True):
+        with pytest.raises(ConfigError, match="spread"):
+            randomized_profile("kinect-v1", 0, bad)
+
+
+def test_axial_scale_scales_the_axial_noise() -> None:
+    _, d = _apply(get_profile("clean", {"axial_noise": True, "axial_scale": 2.0}), _wall(3.0))
+    assert np.std(d - 3.0) == pytest.approx(2 * kinect_sigma(3.0), rel=0.05)
+    with pytest.raises(ConfigError, match="axial_scale"):
+        get_profile("clean", {"axial_scale": -1.0})

@@ -76,7 +76,7 @@ def test_device_resolution_and_backend() -> None:
 
 
 # ------------------------------------------------------------------------------ the loop on a toy problem
-def _toy_fit(out: Path, steps: int, minutes: float = 5.0, resume: bool = True) -> tuple[training.LoopState, list]:
+def _toy_fit(out: Path, steps: int, minutes: float = 5.0, resume: bool = True, **kw) -> tuple[training.LoopState, list]:
     env = training.setup("cpu")
     torch.manual_seed(0)
     model = torch.nn.Linear(3, 1)
@@ -97,7 +97,8 @@ def _toy_fit(out: Path, steps: int, minutes: float = 5.0, resume: bool = True) -
                       validate=lambda: {"w_err": float((model.weight - w).norm().detach())},
                       export=lambda s: exported.append(s.step),
                       plot=lambda s, p: training.plot_curves(s.history, s.vals, p, ("mse",), [("w", ("w_err",), True)]),
-                      eval_every=2, progress=False, resume=resume)
+                      eval_every=2, progress=False, resume=resume, **kw)
+    st.weights = model.weight.detach().clone()  # type: ignore[attr-defined]
     return st, exported
 
 
@@ -115,9 +116,66 @@ def test_fit_runs_resumes_and_writes_its_files(tmp_path: Path) -> None:
     assert [h["mse"] for h in b.history] == pytest.approx([h["mse"] for h in c.history], rel=1e-5)
 
 
-def test_a_time_budget_fixes_the_step_count(tmp_path: Path) -> None:
-    st, _ = _toy_fit(tmp_path / "t", 0, minutes=0.002)  # spent before the probe steps: stops on the budget
-    assert st.step >= 1 and st.train_seconds > 0.002 * 60 and st.vals[-1]["step"] == st.step
+def test_minutes_never_cut_a_run_short(tmp_path: Path) -> None:
+    lines: list[str] = []
+    st, _ = _toy_fit(tmp_path / "t", 30, minutes=1e-6, echo=lines.append)  # the budget is spent at once
+    assert st.step == st.total == 30 and st.vals[-1]["step"] == 30 and not st.estimated
+    # after the probe steps: the speed, the run's wall time and the steps that fit in --minutes
+    assert any("s/step: 30 steps take about" in x and "would fit about" in x for x in lines), lines
+
+
+def test_minutes_alone_fix_the_step_count_before_the_first_step(tmp_path: Path) -> None:
+    lines: list[str] = []
+    st, _ = _toy_fit(tmp_path / "m", 0, minutes=0.002, echo=lines.append)
+    assert st.estimated and st.total >= 1 and st.step == st.total and st.seconds_per_step > 0
+    assert any(f"the run is {st.total} steps" in x for x in lines), lines
+    saved = torch.load(tmp_path / "m" / "last.pt", weights_only=True)
+    assert saved["total_steps"] == st.total and saved["estimated"]
+    # the same run as --steps <that count>: the schedule spans it from step 0, the dry probe changed nothing
+    ref, _ = _toy_fit(tmp_path / "ref", st.total)
+    assert [h["lr"] for h in st.history] == [h["lr"] for h in ref.history]
+    assert torch.equal(st.weights, ref.weights)
+    again, _ = _toy_fit(tmp_path / "m", 0, minutes=5.0)  # a resume keeps the recorded count: no new estimate
+    assert again.total == st.total and again.step == st.total
+
+
+def test_a_stopped_run_copied_elsewhere_resumes_to_the_same_weights(tmp_path: Path) -> None:
+    import shutil
+
+    sig = {"lr": 1e-2, "model": {"dim": 3}}
+    a, _ = _toy_fit(tmp_path / "a", 7, signature=sig, data_digest="d1")
+    b, _ = _toy_fit(tmp_path / "b", 7, signature=sig, data_digest="d1", stop_at=3)
+    assert b.step == 3 and b.total == 7 and len(b.vals) == 1  # step 2's validation; no final one at the stop
+    shutil.copytree(tmp_path / "b", tmp_path / "elsewhere")
+    c, _ = _toy_fit(tmp_path / "elsewhere", 7, signature=sig, data_digest="d1")
+    assert c.step == 7 and torch.equal(c.weights, a.weights)
+    assert [h["lr"] for h in c.history] == [h["lr"] for h in a.history]
+    saved = torch.load(tmp_path / "elsewhere" / "last.pt", weights_only=True)
+    for k in ("model", "optimizer", "scheduler", "step", "total_steps", "seed", "signature", "data_digest",
+              "torch_rng", "commits"):
+        assert k in saved, k
+    assert len(saved["commits"]) == 1 and len(saved["commits"][0]) in (40, 7)  # a sha1 or "unknown"
+
+
+def test_a_resume_checks_data_config_and_seed(tmp_path: Path) -> None:
+    from logogeo.config import ConfigError
+
+    sig = {"lr": 1e-2, "data": {"scenes": 2}}
+    _toy_fit(tmp_path / "r", 3, signature=sig, data_digest="d1", stop_at=2)
+    with pytest.raises(ConfigError, match="other data .*d1"):
+        _toy_fit(tmp_path / "r", 3, signature=sig, data_digest="d2")
+    with pytest.raises(ConfigError, match=r"another config \(data.scenes: 2 -> 3\)"):
+        _toy_fit(tmp_path / "r", 3, signature={"lr": 1e-2, "data": {"scenes": 3}}, data_digest="d1")
+    st, _ = _toy_fit(tmp_path / "r", 3, signature=sig, data_digest="d1")  # the matching run goes on
+    assert st.step == 3
+    with pytest.raises(ConfigError, match="--steps N"):
+        _toy_fit(tmp_path / "none", 0, minutes=0.0)
+
+
+def test_git_commit(tmp_path: Path) -> None:
+    c = training.git_commit()
+    assert c == "unknown" or (len(c) == 40 and int(c, 16) >= 0)
+    assert training.git_commit(tmp_path) == "unknown"  # outside a git checkout
 
 
 # ------------------------------------------------------------------------------ options from dataclasses
@@ -154,11 +212,13 @@ def test_train_commands_list_their_options_with_defaults() -> None:
 
     r = CliRunner().invoke(app, ["train", "localizer", "--help"], env={"COLUMNS": "200"})
     assert r.exit_code == 0
-    for opt in ("--minutes", "15.5", "--device", "--no-odometry", "--scenes", "--data", "--model", "--ship"):
+    for opt in ("--steps", "17000", "--minutes", "--stop-at", "--device", "--no-odometry", "--scenes", "108",
+                "--sensor", "kinect-v1", "--sensor-spread", "--data", "--model", "--ship"):
         assert opt in r.output, opt
     r = CliRunner().invoke(app, ["train", "planner", "--help"], env={"COLUMNS": "200"})
     assert r.exit_code == 0
-    for opt in ("--variant", "--minutes", "12.0", "--device", "--stage1-minutes", "--no-goal", "--backbone"):
+    for opt in ("--variant", "--steps", "8000", "--minutes", "--stop-at", "--device", "--stage1-steps",
+                "--stage1-minutes", "--sensor-spread", "--no-goal", "--backbone"):
         assert opt in r.output, opt
     r = CliRunner().invoke(app, ["train", "reconstruction", "--help"], env={"COLUMNS": "200"})
     assert r.exit_code == 0 and "implicit_points.png" in r.output and "--checkpoint" in r.output

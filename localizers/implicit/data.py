@@ -2,9 +2,11 @@
 
 Cache layout (one folder, written atomically by renaming a temporary folder)::
 
-    meta.json     the data config, the camera (at model resolution), counts, timing
-    rgb.npy       (F, H, W, 3) uint8   frames at the model's input size
-    depth.npy     (F, H, W)    float16 metres (0 = invalid)
+    meta.json     the data config, the cache format, the camera (at model resolution), counts, timing,
+                  and ``scenes``: per rendered scene its split, index, family and sensor profile (the draw)
+    rgb.npy       (F, H, W, 3) uint8   frames at the model's input size (through the scene's sensor profile)
+    depth.npy     (F, H, W)    float16 metres (0 = invalid), through the scene's sensor profile: the input
+    target_depth.npy (F, H, W) float16 metres, the exact depth of the rigid, calibrated camera: the targets
     pose.npy      (F, 3)       float64 chassis pose (x, y, yaw) in the scene's world frame
     mount.npy     (F, 2)       float64 camera mount (height m, pitch rad) of the frame's episode
     goal.npy      (F, 2)       float64 the episode's goal (world frame)
@@ -14,8 +16,12 @@ Cache layout (one folder, written atomically by renaming a temporary folder)::
 Frames are rendered at 160x120 (the world's default, as the drift sequences are) and resampled to
 the model size with :func:`localizers.implicit.preprocess.resize_rgbd`, the same function the
 localizer applies at inference. Scenes alternate between the two families (home, commercial);
-every episode draws its own mount (height 0.25-1.25 m, pitch 0-30 degrees); half of the scenes
-are rendered with sensor noise.
+every episode draws its own mount (height 0.25-1.25 m, pitch 0-30 degrees). Every scene is rendered
+through its own sensor profile, drawn around the base profile (``kinect-v1``, the benchmark's default)
+by :func:`logogeo.sim.sensor_random.randomized_profile` with ``DataConfig.sensor_spread`` (+-50 %: noise,
+quantisation, holes, rolling shutter, RGB-depth offset, calibration errors, shake); the draw is recorded
+in ``meta.json``. The inputs are those images; the targets are the true poses and the clean geometry
+(``target_depth.npy``: the same view rendered exactly, by a second, noise-free world).
 
 Targets are derived on the fly (:func:`make_batch`), all in the last frame's chassis ``L``.
 """
@@ -29,13 +35,21 @@ import shutil
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from localizers.implicit.preprocess import ray_grid, resize_rgbd
 from logogeo.lie.matrix import planar_matrix, xytheta_between
+from logogeo.sim.sensor import DEFAULT_SENSOR
 
-__all__ = ["DataConfig", "WindowCache", "build_cache", "make_batch", "mount_matrix", "TRAIN_SEED"]
+__all__ = ["DataConfig", "WindowCache", "build_cache", "make_batch", "mount_matrix", "TRAIN_SEED", "CACHE_FORMAT",
+           "cache_digest", "scene_profile"]
+
+CACHE_FORMAT = 2
+"""Version of the cache's content rule, part of :meth:`DataConfig.key` and of ``meta.json`` (1: the old
+``NoiseSpec`` on part of the scenes, targets from the noisy depth; 2: a sensor profile drawn per scene,
+clean depth targets). A cache of another format is never reused."""
 
 TRAIN_SEED = 50_505
 """Run seed of the training scenes (``logogeo.sim.scene_seed(TRAIN_SEED, i)``), away from the small
@@ -59,11 +73,15 @@ class DataConfig:
             extremes are not at the edge of what the model saw (a regressor pulls those inwards).
         width, height: model input size; render_width, render_height: render size.
         fovy_deg: vertical field of view.
-        noisy_fraction: fraction of scenes rendered with sensor noise.
+        sensor: the base sensor profile (a name of :data:`logogeo.sim.sensor.PROFILES`) every scene's profile is
+            drawn around.
+        sensor_spread: each randomized field of the profile is the base's times a factor drawn uniformly in
+            ``[1 - spread, 1 + spread]``, per scene (:func:`logogeo.sim.sensor_random.randomized_profile`; 0: the base
+            profile itself on every scene).
         seed: run seed of the training scenes (validation uses ``seed + 1``).
     """
 
-    scenes: int = field(default=36, metadata={"help": "Training scenes (both families)."})
+    scenes: int = field(default=108, metadata={"help": "Training scenes (both families)."})
     val_scenes: int = field(default=4, metadata={"help": "Held-out validation scenes."})
     episodes: int = field(default=3, metadata={"help": "Start-goal episodes per scene, each with a random mount."})
     max_frames: int = field(default=120, metadata={"help": "Frames per start-goal episode."})
@@ -78,13 +96,41 @@ class DataConfig:
     render_width: int = 160
     render_height: int = 120
     fovy_deg: float = 58.0
-    noisy_fraction: float = 0.5
+    sensor: str = field(default=DEFAULT_SENSOR, metadata={
+        "help": "Base sensor profile of the training data; each scene draws its own profile around it."})
+    sensor_spread: float = field(default=0.5, metadata={
+        "help": "Per-scene sensor draw: each noise, hole, timing, calibration and shake parameter of the base "
+                "profile times a factor in [1 - spread, 1 + spread] (0: the base profile on every scene)."})
     seed: int = TRAIN_SEED
+
+    def __post_init__(self) -> None:
+        from logogeo.sim.sensor import PROFILES
+        from logogeo.sim.sensor_random import randomized_ranges
+
+        if self.sensor not in PROFILES:
+            from logogeo.config import ConfigError
+
+            raise ConfigError(f"--sensor {self.sensor!r}: expected one of {', '.join(PROFILES)}")
+        randomized_ranges(self.sensor, self.sensor_spread)  # ConfigError for a spread outside [0, 1]
 
     def key(self) -> str:
         import hashlib
 
-        return hashlib.sha1(json.dumps(asdict(self), sort_keys=True).encode()).hexdigest()[:10]
+        return hashlib.sha1(json.dumps({"format": CACHE_FORMAT, **asdict(self)}, sort_keys=True).encode()
+                            ).hexdigest()[:10]
+
+    def sensor_rule(self) -> dict[str, Any]:
+        """The sensor rule of the data, as recorded in checkpoints: base profile and spread."""
+        return {"base": self.sensor, "spread": self.sensor_spread, "per": "scene"}
+
+
+def scene_profile(cfg: DataConfig, split: int, index: int) -> Any:
+    """The sensor profile of scene ``index`` of ``split`` (0 train, 1 validation): a draw around ``cfg.sensor``
+    from its own stream ``(run seed, index, 7)``, apart from the scene's episode and mount draws."""
+    from logogeo.sim.sensor_random import randomized_profile
+
+    rng = np.random.default_rng(np.random.SeedSequence([cfg.seed + split, index, 7]))
+    return randomized_profile(cfg.sensor, rng, cfg.sensor_spread)
 
 
 def default_cache_dir() -> Path:
@@ -92,17 +138,20 @@ def default_cache_dir() -> Path:
 
 
 def build_cache(folder: str | os.PathLike[str], cfg: DataConfig = DataConfig(), progress: bool = True) -> Path:
-    """Render the windows' frames into ``folder`` (skipped when a complete cache with this config exists)."""
+    """Render the windows' frames into ``folder`` (skipped when a complete cache with this config and format
+    exists; FileExistsError for a cache of another config or format)."""
     from logogeo.camera import PinholeCamera
     from logogeo.sim import World, make_scene, navigation_grid, sample_episode, sample_mount, scene_seed
-    from logogeo.sim.config import MountRange, NoiseSpec
+    from logogeo.sim.config import MountRange
 
     folder = Path(folder)
     if (folder / "meta.json").exists():
         meta = json.loads((folder / "meta.json").read_text())
-        if meta.get("config") == asdict(cfg):
+        if meta.get("config") == json.loads(json.dumps(asdict(cfg))) and meta.get("format") == CACHE_FORMAT:
             return folder
-        raise FileExistsError(f"{folder} holds a cache with another data config; choose another --data folder")
+        raise FileExistsError(f"{folder} holds a cache with another data config or format (format "
+                              f"{meta.get('format', 1)}, this code writes {CACHE_FORMAT}); choose another --data "
+                              "folder")
     t0 = time.perf_counter()
     cam = PinholeCamera.from_fov(cfg.render_width, cfg.render_height, math.radians(cfg.fovy_deg))
     small = cam.resized(cfg.width, cfg.height)
@@ -110,7 +159,8 @@ def build_cache(folder: str | os.PathLike[str], cfg: DataConfig = DataConfig(), 
     dh, dp = (base.height[1] - base.height[0]) * cfg.mount_margin, (base.pitch[1] - base.pitch[0]) * cfg.mount_margin
     mount_range = MountRange(height=(base.height[0] - dh, base.height[1] + dh),
                              pitch=(base.pitch[0] - dp, base.pitch[1] + dp))
-    rgbs, depths, poses, mounts, goals, eps, splits = [], [], [], [], [], [], []
+    rgbs, depths, targets, poses, mounts, goals, eps, splits = [], [], [], [], [], [], [], []
+    scenes_meta: list[dict[str, Any]] = []
     jobs = [(0, i) for i in range(cfg.scenes)] + [(1, i) for i in range(cfg.val_scenes)]
     bar = None
     if progress:
@@ -122,19 +172,22 @@ def build_cache(folder: str | os.PathLike[str], cfg: DataConfig = DataConfig(), 
     for split, i in jobs:
         run_seed = cfg.seed + split
         family = families[i % 2]
-        noisy = (i % 4) >= 4 * (1 - cfg.noisy_fraction) if cfg.noisy_fraction < 1 else True
+        profile = scene_profile(cfg, split, i)
         rng = np.random.default_rng(np.random.SeedSequence([run_seed, i]))
         try:
             scene = make_scene(family, scene_seed(run_seed, i))
         except Exception:  # pragma: no cover - a failed layout: skip the scene
             continue
-        world = World(scene, camera=cam, noise=NoiseSpec() if noisy else None, seed=int(rng.integers(2**31)))
+        world = World(scene, camera=cam, sensor=profile, seed=int(rng.integers(2**31)))
+        exact = World(scene, camera=cam)  # the clean view of the same pose and mount: the targets' depth
         grid = navigation_grid(scene)
+        f0 = len(rgbs)
         try:
             kinds = [("goal", cfg.max_frames)] * cfg.episodes + [("loop", cfg.loop_max_frames)] * cfg.loop_episodes
             for kind, max_frames in kinds:
                 mount = sample_mount(rng, mount_range)
                 world.set_mount(mount)
+                exact.set_mount(mount)
                 ep = None
                 for _try in range(5):
                     try:
@@ -147,12 +200,17 @@ def build_cache(folder: str | os.PathLike[str], cfg: DataConfig = DataConfig(), 
                 if ep is None:
                     continue
                 K = min(len(ep), max_frames)
+                world.reset(ep.poses[0])  # a new episode: no motion from the last frame of the previous one
                 for k in range(K):
                     world.set_pose(ep.poses[k])
                     rgb, depth = world.render()
+                    exact.set_pose(ep.poses[k])
+                    rgb_true, depth_true = exact.render()
                     r, d = resize_rgbd(rgb, depth, cfg.width, cfg.height)
+                    _, dt = resize_rgbd(rgb_true, depth_true, cfg.width, cfg.height)
                     rgbs.append(r)
                     depths.append(d.astype(np.float16))
+                    targets.append(dt.astype(np.float16))
                     poses.append(ep.poses[k])
                     mounts.append((mount.height, mount.pitch))
                     goals.append(ep.goal)
@@ -161,6 +219,9 @@ def build_cache(folder: str | os.PathLike[str], cfg: DataConfig = DataConfig(), 
                 n_ep += 1
         finally:
             world.close()
+            exact.close()
+        scenes_meta.append({"split": split, "index": i, "family": family, "frames": len(rgbs) - f0,
+                            "sensor": profile.to_dict()})
         if bar is not None:
             bar.update(1)
     if bar is not None:
@@ -170,15 +231,20 @@ def build_cache(folder: str | os.PathLike[str], cfg: DataConfig = DataConfig(), 
         shutil.rmtree(tmp)
     tmp.mkdir(parents=True)
     np.save(tmp / "rgb.npy", np.stack(rgbs))
+    del rgbs
     np.save(tmp / "depth.npy", np.stack(depths))
+    del depths
+    np.save(tmp / "target_depth.npy", np.stack(targets))
+    del targets
     np.save(tmp / "pose.npy", np.asarray(poses, np.float64))
     np.save(tmp / "mount.npy", np.asarray(mounts, np.float64))
     np.save(tmp / "goal.npy", np.asarray(goals, np.float64))
     np.save(tmp / "episode.npy", np.asarray(eps, np.int32))
     np.save(tmp / "split.npy", np.asarray(splits, np.int8))
-    meta = {"config": asdict(cfg), "frames": len(rgbs), "episodes": n_ep,
+    meta = {"config": asdict(cfg), "format": CACHE_FORMAT, "frames": len(poses), "episodes": n_ep,
             "camera": {"fx": small.fx, "fy": small.fy, "cx": small.cx, "cy": small.cy,
                        "width": small.width, "height": small.height},
+            "sensor": cfg.sensor_rule(), "scenes": scenes_meta,
             "seconds": time.perf_counter() - t0}
     (tmp / "meta.json").write_text(json.dumps(meta, indent=1))
     if folder.exists():
@@ -202,8 +268,29 @@ def mount_matrix(height: np.ndarray, pitch: np.ndarray) -> np.ndarray:
 
 
 # ------------------------------------------------------------------------------ the cache
+def cache_digest(folder: str | os.PathLike[str]) -> str:
+    """A cheap fingerprint of a window cache: SHA-1 of its ``meta.json`` (without the timing), the shape and
+    dtype of every array, and the bytes of the small ones (poses, mounts, goals, episodes, splits). A copy of
+    the folder has the same digest; a cache of another config, format or scene draw has another."""
+    import hashlib
+
+    folder = Path(folder)
+    meta = json.loads((folder / "meta.json").read_text())
+    meta.pop("seconds", None)
+    h = hashlib.sha1(json.dumps(meta, sort_keys=True).encode())
+    for f in sorted(folder.glob("*.npy")):
+        a = np.load(f, mmap_mode="r")
+        h.update(f"{f.name}:{a.shape}:{a.dtype.str}".encode())
+        if f.stem in ("pose", "mount", "goal", "episode", "split"):
+            h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()[:16]
+
+
 class WindowCache:
-    """The cached frames (memory-mapped) and the valid windows of a split."""
+    """The cached frames (memory-mapped) and the valid windows of a split.
+
+    ``target_depth`` is the exact depth the targets are made of (a cache of format 1 has none: its depth
+    stands in)."""
 
     def __init__(self, folder: str | os.PathLike[str], window: int) -> None:
         folder = Path(folder)
@@ -211,6 +298,8 @@ class WindowCache:
         self.meta = json.loads((folder / "meta.json").read_text())
         self.rgb = np.load(folder / "rgb.npy", mmap_mode="r")
         self.depth = np.load(folder / "depth.npy", mmap_mode="r")
+        td = folder / "target_depth.npy"
+        self.target_depth = np.load(td, mmap_mode="r") if td.exists() else self.depth
         self.pose = np.load(folder / "pose.npy")
         self.mount = np.load(folder / "mount.npy")
         self.goal = np.load(folder / "goal.npy")
@@ -230,6 +319,13 @@ class WindowCache:
     def windows(self, split: int) -> np.ndarray:
         return self.starts[split]
 
+    @property
+    def digest(self) -> str:
+        """:func:`cache_digest` of the folder (computed once)."""
+        if not hasattr(self, "_digest"):
+            self._digest = cache_digest(self.folder)
+        return self._digest
+
     def statistics(self, n: int = 4000, seed: int = 0) -> dict[str, np.ndarray]:
         """Per-index mean/std of the chassis and camera-translation targets over training windows."""
         rng = np.random.default_rng(seed)
@@ -247,6 +343,11 @@ class WindowCache:
 def make_batch(cache: WindowCache, starts: np.ndarray, rng: np.random.Generator | None,
                with_images: bool = True) -> dict[str, np.ndarray]:
     """Inputs and targets for windows starting at ``starts`` (numpy, float32 images).
+
+    Inputs: ``rgb``, ``depth`` (the sensor's images), ``rays``, ``goal_in``. Targets: the poses
+    (``chassis``, ``T_L_cam``, ``mount``, ``goal``) and the clean geometry: ``target_depth`` (the exact
+    depth of the same view), ``local_points`` / ``world_points`` unprojected from it and ``valid``
+    (``target_depth > 0``), so holes and noise of the input do not reach the targets.
 
     With ``rng`` (training) the windows are augmented: a horizontal mirror (the chassis y and yaw
     change sign), a brightness/contrast jitter, and now and then a "start of run" window whose
@@ -282,18 +383,23 @@ def make_batch(cache: WindowCache, starts: np.ndarray, rng: np.random.Generator 
         return out
     rgb = cache.rgb[idx.reshape(-1)].reshape(B, N, *cache.rgb.shape[1:]).astype(np.float32) / 255.0
     depth = cache.depth[idx.reshape(-1)].reshape(B, N, *cache.depth.shape[1:]).astype(np.float32)
+    tdepth = depth if cache.target_depth is cache.depth else \
+        cache.target_depth[idx.reshape(-1)].reshape(B, N, *cache.depth.shape[1:]).astype(np.float32)
     if flip.any():
         rgb[flip] = rgb[flip][:, :, :, ::-1]
         depth[flip] = depth[flip][:, :, :, ::-1]
+        if tdepth is not depth:
+            tdepth[flip] = tdepth[flip][:, :, :, ::-1]
     if rng is not None:
         gain = rng.uniform(0.8, 1.2, (B, 1, 1, 1, 1)).astype(np.float32)
         bias = rng.uniform(-0.08, 0.08, (B, 1, 1, 1, 1)).astype(np.float32)
         rgb = np.clip(rgb * gain + bias, 0.0, 1.0)
     rays = cache.rays  # symmetric about the centre: a mirrored image has the same rays
-    local = np.concatenate([depth[..., None] * rays, depth[..., None]], axis=-1)  # (B,N,H,W,3)
+    local = np.concatenate([tdepth[..., None] * rays, tdepth[..., None]], axis=-1)  # (B,N,H,W,3)
     R, t = T_L_cam[:, :, None, None, :3, :3], T_L_cam[:, :, None, None, :3, 3]
     world = (R @ local[..., None])[..., 0] + t
     out.update({"rgb": np.ascontiguousarray(rgb), "depth": np.ascontiguousarray(depth), "rays": rays,
+                "target_depth": np.ascontiguousarray(tdepth),
                 "local_points": local.astype(np.float32), "world_points": world.astype(np.float32),
-                "valid": depth > 0})
+                "valid": tdepth > 0})
     return out

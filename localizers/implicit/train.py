@@ -7,14 +7,21 @@ fields of :class:`~localizers.implicit.train_config.TrainConfig` and ``RunOption
 :func:`logogeo.training.fit`. Outputs in ``--out``:
 
 - ``model.safetensors``: the weights (+ normalisation statistics) with the model config and the
-  training summary as JSON metadata; ``last.pt``: the resume state (tensors and plain numbers,
-  read with ``torch.load(weights_only=True)``); a rerun with the same ``--out`` resumes from it.
+  training summary as JSON metadata (with the git commit, the data's sensor rule and the data
+  digest); ``last.pt``: the resume state (tensors and plain numbers, read with
+  ``torch.load(weights_only=True)``); a rerun with the same ``--out`` resumes from it, on this or
+  another machine (copy ``--out``, and the cache or let it be rendered again: the data digest and
+  the config are checked).
 - ``metrics.jsonl``: one line per validation; ``curves.png``: loss and validation curves.
 
+A run is ``--steps`` steps (default 17000, about 2 CPU-hours at batch 16), and its learning-rate
+schedule spans all of them; ``--minutes`` never stops it (it only estimates: with ``--steps 0`` the
+run is the step count estimated to fit, fixed before the first step and recorded). ``--stop-at N``
+ends a process at step N with ``last.pt`` written, so one run can span several sessions.
+
 Determinism: batches are drawn from ``numpy.random.default_rng([seed, step, rank])`` and the model
-is initialised from ``seed``, so a run with a fixed ``steps`` is reproducible (and a resumed run
-continues the same sequence). With only ``minutes`` the step count is fixed from the speed of the
-first steps (written into the checkpoint), so the schedule depends on the machine's speed.
+is initialised from ``seed``, so a run is reproducible, and a resumed (or stopped and resumed) run
+continues the same sequence to the same weights.
 
 Losses (all targets in the last frame's chassis, normalised): chassis poses (smooth L1 on the
 normalised (x, y, yaw) of frames 0..N-2, the last increment weighted 2x; weight 4), camera poses
@@ -40,7 +47,7 @@ import torch.nn.functional as F
 from localizers.implicit.checkpoint import save_weights
 from localizers.implicit.data import WindowCache, build_cache, default_cache_dir, make_batch
 from localizers.implicit.model import ImplicitGeometryModel, inverse_world_point_transform
-from localizers.implicit.train_config import RunOptions, TrainConfig
+from localizers.implicit.train_config import RunOptions, TrainConfig, resume_signature
 from logogeo import training
 from logogeo.dataclass_fields import parse_args
 from logogeo.lie.matrix import planar_of, rigid_inverse, xytheta_between
@@ -74,7 +81,7 @@ def losses(model: Any, out: dict[str, torch.Tensor], b: dict[str, torch.Tensor],
     if cfg.points:
         valid = b["valid"].unsqueeze(-1).to(out["local_points"].dtype)
         nv = valid.sum().clamp_min(1.0)
-        z = b["depth"].unsqueeze(-1).clamp_min(0.1)
+        z = b.get("target_depth", b["depth"]).unsqueeze(-1).clamp_min(0.1)
         L["local_points"] = ((out["local_points"] - b["local_points"]).abs() / z * valid).sum() / (3 * nv)
         tgt = inverse_world_point_transform(b["world_points"])
         L["world_points"] = ((out["world_points_raw"] - tgt).abs() * valid).sum() / (3 * nv)
@@ -191,10 +198,11 @@ def window_weights(cache: WindowCache, starts: np.ndarray, turn_weight: float) -
 
 # ------------------------------------------------------------------------------- the run
 def train(cfg: TrainConfig, out: str | os.PathLike[str], data_dir: str | os.PathLike[str] | None = None,
-          progress: bool = True, resume: bool = True) -> dict[str, Any]:
+          progress: bool = True, resume: bool = True, stop_at: int = 0) -> dict[str, Any]:
     """Train (or resume) a model into ``out``; returns the final validation figures and paths.
 
     Multi-process when started by ``torchrun`` (``WORLD_SIZE`` > 1): gloo on CPU, nccl on CUDA.
+    ``stop_at`` > 0 stops at that step with ``last.pt`` written (see :func:`logogeo.training.fit`).
     """
     import time
 
@@ -237,12 +245,16 @@ def train(cfg: TrainConfig, out: str | os.PathLike[str], data_dir: str | os.Path
         L = losses(ddp, _forward(ddp, b), b, cfg)
         return L["total"], L
 
+    data_digest = cache.digest
+    commit = training.git_commit()
+
     def export(st: training.LoopState) -> None:
         extra = {"train_config": cfg.to_dict(), "step": st.step, "total_steps": st.total, "world_size": env.world,
                  "train_seconds": round(st.train_seconds, 1), "data_seconds": round(data_seconds, 1),
                  "data_frames": int(cache.meta["frames"]), "validation": st.vals[-1] if st.vals else {},
                  "heads": {"points": cfg.points, "goal": cfg.goal, "odometry": cfg.odometry and mcfg.window > 1},
-                 "camera": cache.meta["camera"]}
+                 "camera": cache.meta["camera"], "commit": commit, "sensor": cfg.data.sensor_rule(),
+                 "data_digest": data_digest, "data_format": int(cache.meta.get("format", 1)), "run": st.summary()}
         save_weights(model, out / "model.safetensors", extra)
 
     model.train()
@@ -254,11 +266,13 @@ def train(cfg: TrainConfig, out: str | os.PathLike[str], data_dir: str | os.Path
                       checkpoint_every_s=cfg.checkpoint_every_s, resume=resume, progress=progress,
                       desc="train implicit", postfix=("total",),
                       # goal_features (and the heads an ablation switches off) take no part in the loss
-                      find_unused_parameters=True)
+                      find_unused_parameters=True, signature=resume_signature(cfg), data_digest=data_digest,
+                      stop_at=stop_at)
     result = {"step": st.step, "total_steps": st.total, "rank": env.rank, "world_size": env.world,
               "digest": _params_digest(model), "validation": st.vals[-1] if st.vals else {}, "out": str(out),
               "data": str(data_dir), "data_seconds": data_seconds, "train_seconds": st.train_seconds,
-              "device": str(device)}
+              "device": str(device), "data_digest": data_digest, "commit": commit,
+              "seconds_per_step": st.seconds_per_step, "steps_from_minutes": st.estimated}
     (out / f"rank{env.rank}.json").write_text(json.dumps(result, indent=1))
     training.teardown(env)
     return result
@@ -267,8 +281,8 @@ def train(cfg: TrainConfig, out: str | os.PathLike[str], data_dir: str | os.Path
 def run(cfg: TrainConfig, opts: RunOptions | None = None) -> dict[str, Any]:
     """:func:`train` with the run options; ``opts.ship`` copies the result over the shipped checkpoint."""
     opts = opts or RunOptions()
-    res = train(cfg, opts.out, opts.data_dir, progress=not opts.quiet, resume=opts.resume)
-    if opts.ship and res["rank"] == 0:
+    res = train(cfg, opts.out, opts.data_dir, progress=not opts.quiet, resume=opts.resume, stop_at=opts.stop_at)
+    if opts.ship and res["rank"] == 0 and res["step"] >= res["total_steps"]:
         from localizers.implicit.checkpoint import DEFAULT_CHECKPOINT
 
         shutil.copyfile(Path(opts.out) / "model.safetensors", DEFAULT_CHECKPOINT)

@@ -15,7 +15,7 @@ from typing import Any
 
 from localizers.implicit.data import DataConfig
 
-__all__ = ["TrainConfig", "RunOptions"]
+__all__ = ["TrainConfig", "RunOptions", "RESUME_FREE", "resume_signature"]
 
 
 def _opt(default: Any, help: str) -> Any:  # noqa: A002 - the metadata key the CLI builders read
@@ -26,10 +26,13 @@ def _opt(default: Any, help: str) -> Any:  # noqa: A002 - the metadata key the C
 class TrainConfig:
     """Options of a training run (stored in the checkpoint metadata)."""
 
-    minutes: float = _opt(15.5, "Training time budget in minutes; the step count is fixed from the speed of the "
-                                "first steps (a fixed --steps ignores it).")
-    steps: int = _opt(0, "Fixed number of steps (0: as many as fit in --minutes); fixed steps make a run "
-                         "reproducible.")
+    minutes: float = _opt(0.0, "An estimate, never a stop: with --steps, print the step count that fits in this "
+                               "many minutes beside the run's estimated wall time; with --steps 0, the run is the "
+                               "step count estimated to fit (measured on dry steps before the first one, fixed and "
+                               "recorded in last.pt).")
+    steps: int = _opt(17000, "The run's length in steps (batch --batch); the learning-rate schedule spans all of "
+                             "them. 17000 steps of batch 16 are about 2 CPU-hours (stage 1 of logoplanner); 0: "
+                             "estimate from --minutes.")
     batch: int = _opt(16, "Global batch size (split across torchrun processes).")
     lr: float = _opt(1.5e-3, "Peak learning rate (AdamW, linear warm-up then cosine down to 3 %).")
     weight_decay: float = _opt(0.05, "AdamW weight decay.")
@@ -66,6 +69,16 @@ class TrainConfig:
         return asdict(self)
 
 
+RESUME_FREE = ("minutes", "steps", "device", "threads", "checkpoint_every_s", "eval_every")
+"""The :class:`TrainConfig` fields a resumed run may change (how it runs, not what it computes; ``steps``
+changes the length from the resumed step on). Every other field must match ``last.pt``'s."""
+
+
+def resume_signature(cfg: TrainConfig) -> dict[str, Any]:
+    """The part of ``cfg`` that must match across a resume (everything but :data:`RESUME_FREE`)."""
+    return {k: v for k, v in cfg.to_dict().items() if k not in RESUME_FREE}
+
+
 @dataclass
 class RunOptions:
     """Where a run writes and reads (not stored in the checkpoint)."""
@@ -75,6 +88,9 @@ class RunOptions:
     data_dir: Path | None = field(default=None, metadata={
         "help": "Cache folder of the rendered windows (default: $LOGOGEO_CACHE/implicit/<key>); built once.",
         "flag": "data"})
-    resume: bool = _opt(True, "Resume from <out>/last.pt when present.")
+    resume: bool = _opt(True, "Resume from <out>/last.pt when present (a copied --out resumes on another machine; "
+                              "the data digest and the config must match).")
+    stop_at: int = _opt(0, "Stop this process at step N with last.pt written (0: run to --steps); a rerun with the "
+                           "same --out goes on where it stopped: one run over several sessions or machines.")
     quiet: bool = _opt(False, "No progress bars.")
     ship: bool = _opt(False, "Copy the result over the checkpoint shipped in the package.")

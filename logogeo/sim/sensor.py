@@ -40,6 +40,7 @@ import numpy as np
 
 from logogeo.config import ConfigError
 from logogeo.sim.config import WheelSpec
+from logogeo.sim.image_motion import inter_frame_flow, warp
 
 __all__ = ["SensorProfile", "SensorModel", "PROFILES", "DEFAULT_SENSOR", "get_profile", "disparity_step",
            "quantize_depth", "edge_mask", "projector_shadow", "inter_frame_flow", "warp", "profile_label"]
@@ -63,6 +64,8 @@ class SensorProfile:
             (Khoshelham & Elberink 2012).
         axial_noise: Gaussian axial noise ``sigma(z) = 0.0012 + 0.0019 (z - 0.4)^2`` metres (Nguyen, Izadi &
             Lovell 2012, incidence below 60 degrees). Kinect v1: on.
+        axial_scale: factor on that ``sigma(z)`` (both coefficients), for a unit noisier or quieter than the
+            average one (:func:`randomized_profile` draws it). Kinect v1: 1.
         lateral_noise_px: lateral noise, standard deviation in native pixels (the render's pixel offset is
             scaled by ``f_render / native_focal_px``). Kinect v1: 0.8 px (Nguyen et al. 2012).
         projector_shadow: pixels that the camera sees but the projector (``baseline_m`` to the camera's right)
@@ -113,6 +116,7 @@ class SensorProfile:
     native_focal_px: float = 580.0
     baseline_m: float = 0.075
     axial_noise: bool = False
+    axial_scale: float = 1.0
     lateral_noise_px: float = 0.0
     projector_shadow: bool = False
     edge_threshold: float = 0.05
@@ -177,7 +181,8 @@ _TESTS: dict[str, Any] = {">= 0": lambda v: v >= 0, "> 0": lambda v: v > 0, "> -
                          "in [0, 90)": lambda v: 0 <= v < 90}
 PROFILE_RULES: dict[str, str] = {
     "name": "str", "depth_min": ">= 0", "depth_max": "> 0", "disparity_step_px": ">= 0", "native_focal_px": "> 0",
-    "baseline_m": "> 0", "axial_noise": "bool", "lateral_noise_px": ">= 0", "projector_shadow": "bool",
+    "baseline_m": "> 0", "axial_noise": "bool", "axial_scale": ">= 0", "lateral_noise_px": ">= 0",
+    "projector_shadow": "bool",
     "edge_threshold": "> 0", "edge_dropout": "in [0, 1]", "flying_pixels": "in [0, 1]", "random_dropout": "in [0, 1]",
     "dark_threshold": "in [0, 1]", "dark_dropout": "in [0, 1]", "grazing_deg": "in [0, 90]",
     "grazing_dropout": "in [0, 1]", "rgb_sigma": ">= 0", "exposure_s": ">= 0", "readout_s": ">= 0",
@@ -332,69 +337,6 @@ def _grazing_cos(depth: np.ndarray, fx: float) -> np.ndarray:
 
 
 # ============================================================================ motion
-def inter_frame_flow(depth: np.ndarray, K: np.ndarray, T_cur_prev: np.ndarray) -> np.ndarray:
-    """Flow ``(H, W, 2)`` from each pixel of the current image to where its point was in the previous one.
-
-    ``T_cur_prev`` is the previous camera's pose in the current camera frame (4x4). Pixels without depth
-    get zero flow.
-    """
-    H, W = depth.shape
-    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
-    v, u = np.mgrid[0:H, 0:W].astype(np.float64)
-    z = np.asarray(depth, dtype=np.float64)
-    X = np.stack([(u - cx) / fx * z, (v - cy) / fy * z, z], axis=-1)
-    R, t = T_cur_prev[:3, :3], T_cur_prev[:3, 3]
-    Xp = (X - t) @ R  # R^T (X - t)
-    zp = Xp[..., 2]
-    ok = (z > 0) & (zp > 1e-3)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        up = np.where(ok, fx * Xp[..., 0] / zp + cx, u)
-        vp = np.where(ok, fy * Xp[..., 1] / zp + cy, v)
-    return np.stack([up - u, vp - v], axis=-1)
-
-
-def _grid(H: int, W: int) -> tuple[np.ndarray, np.ndarray]:
-    """The pixel grid ``(v, u)`` as float64 ``(H, W)`` arrays (cached per size; read-only)."""
-    g = _GRIDS.get((H, W))
-    if g is None:
-        v, u = np.mgrid[0:H, 0:W].astype(np.float64)
-        v.flags.writeable = u.flags.writeable = False
-        g = _GRIDS[H, W] = (v, u)
-    return g
-
-
-_GRIDS: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
-
-
-def warp(img: np.ndarray, flow: np.ndarray, s: np.ndarray | float, nearest: bool = False) -> np.ndarray:
-    """The image at time offset ``s`` (frames; per row when an ``(H,)`` array): ``img`` sampled at ``q + s f(q)``.
-
-    Bilinear (``nearest=False``) for colour, nearest for depth (no mixing across edges). Samples outside the
-    image are clamped to the border.
-    """
-    H, W = img.shape[:2]
-    s = np.broadcast_to(np.asarray(s, dtype=np.float64).reshape(-1, 1) if np.ndim(s) else s, (H, W))
-    v, u = _grid(H, W)
-    us = np.clip(u + s * flow[..., 0], 0, W - 1)
-    vs = np.clip(v + s * flow[..., 1], 0, H - 1)
-    if nearest:
-        return img.reshape(H * W, *img.shape[2:])[np.rint(vs).astype(np.intp) * W + np.rint(us).astype(np.intp)]
-    u0, v0 = np.floor(us).astype(np.intp), np.floor(vs).astype(np.intp)
-    u1, v1 = np.minimum(u0 + 1, W - 1), np.minimum(v0 + 1, H - 1)
-    a, b = (us - u0).ravel(), (vs - v0).ravel()
-    a1, b1 = 1 - a, 1 - b
-    r0, r1 = (v0 * W).ravel(), (v1 * W).ravel()
-    u0, u1 = u0.ravel(), u1.ravel()
-    # channel planes (C, H*W) and flat indices: one contiguous gather per corner and channel; the same
-    # products in the same order as the textbook form f00 (1-a)(1-b) + f01 a (1-b) + f10 (1-a) b + f11 a b
-    f = np.ascontiguousarray(img.reshape(H * W, -1).T, dtype=np.float64)
-    out = np.take(f, r0 + u0, axis=1) * a1 * b1
-    out += np.take(f, r0 + u1, axis=1) * a * b1
-    out += np.take(f, r1 + u0, axis=1) * a1 * b
-    out += np.take(f, r1 + u1, axis=1) * a * b
-    return out.T.reshape(img.shape)
-
-
 class SensorModel:
     """Applies a :class:`SensorProfile` to the images a world renders, frame after frame.
 
@@ -481,7 +423,7 @@ class SensorModel:
         if p.axial_noise:
             from logogeo.sim.noise import kinect_sigma
 
-            z = z + rng.standard_normal(z.shape) * kinect_sigma(z)
+            z = z + rng.standard_normal(z.shape) * (kinect_sigma(z) * p.axial_scale)
         if p.disparity_step_px > 0:
             z = quantize_depth(np.where(valid, z, 0.0), p)
         z = z * (1.0 + p.depth_scale_error)
