@@ -1,38 +1,42 @@
 """Which episodes the navigation benchmark runs: held-out scenes, seeded mounts and start/goal pairs.
 
-Two splits with disjoint scene seeds (:data:`SPLITS`; :func:`split_scene_seed`):
+Three benchmark splits with disjoint scene seeds (:data:`SPLITS`; :func:`split_scene_seed`), split
+version :data:`SPLIT_VERSION` (recorded in every manifest):
 
-- ``test`` (the default, the figures the docs report): scene ``i`` of family ``f`` is
-  ``make_scene(f, scene_seed(seed + HELDOUT_SEED_OFFSET, i))``, the benchmark's held-out scenes as
-  they have always been (:func:`heldout_scene_seed`);
+- ``test`` (the default, the figures the docs report from split version 2 on): scene ``i`` is
+  ``scene_seed(seed + TEST_SEED_OFFSET, i) | TEST_SCENE_SEED_BIT``, scenes that no choice has seen;
+  bit 32 keeps them apart by construction from every 31-bit :func:`logogeo.sim.scene_seed` and every
+  val seed;
+- ``dev``: the benchmark's former test scenes, ``make_scene(f, scene_seed(seed + DEV_SEED_OFFSET, i))``
+  (:func:`heldout_scene_seed`), on which earlier choices were made (logoplanner's variants, the
+  critic weight) and the figures up to split version 1 were reported; their episodes are unchanged;
 - ``val`` (tuning and model selection): ``scene_seed(seed + VAL_SEED_OFFSET, i) | VAL_SCENE_SEED_BIT``.
   :func:`logogeo.sim.scene_seed` gives 31-bit seeds, so bit 31 set keeps every validation seed apart
-  from every seed it can give: the test scenes, the training scenes (``logogeo.sim.generate`` and the
+  from every seed it can give: the dev scenes, the training scenes (``logogeo.sim.generate`` and the
   learned methods' data builders) and the evaluation sequences (a second hashed run seed alone would
-  not: over run seeds 0-99 and scenes 0-999 four of its seeds fall among the test seeds).
+  not: over run seeds 0-99 and scenes 0-999 four of its seeds fall among the dev seeds).
 
 ``train`` (:data:`TRAIN_SPLIT`, not a benchmark split), :class:`eval.gym_env.NavEnv`'s default, is the planners'
 training namespace ``scene_seed(seed + planners.train_config.TRAIN_SEED, i)`` (seed 0: 70707, build_data's scenes).
 
 Pair ``j`` draws its camera mount (:func:`logogeo.sim.sample_mount`) and its start/goal
 (:func:`logogeo.sim.sample_episode`, 4-10 m geodesic) from
-``default_rng(SeedSequence([seed, family_index, i, j]))`` on the test split (``[..., j, 2]`` on val).
+``default_rng(SeedSequence([seed, family_index, i, j]))`` on the dev split (``[..., j, 2]`` on val,
+``[..., j, 4]`` on test).
 
 A job is one planner with one localizer on one episode (:class:`NavJob`); the localizer label
 ``drifted@S`` is the oracle with a random-walk drift of ``S`` percent per metre
 (:mod:`localizers.drifted`), and :data:`NO_LOCALIZER` labels the rows of end-to-end planners.
 
-A manifest (:func:`episode_record`, :func:`manifest_dict`, :func:`read_manifest`) lists a run's
-episodes (scene seeds, starts, goals, mounts), its split and closed-loop settings, so that the
-benchmark can be rerun exactly, inside the library (``logogeo navigate --manifest``) or outside it.
+A manifest (:mod:`eval.manifest`) lists a run's episodes (scene seeds, starts, goals, mounts), its split
+and closed-loop settings, so that the benchmark can be rerun exactly, inside the library (``logogeo
+navigate --manifest``) or outside it.
 """
 
 from __future__ import annotations
 
-import json
 from collections.abc import Sequence
-from dataclasses import dataclass, field
-from pathlib import Path
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -40,17 +44,20 @@ import numpy as np
 from logogeo.config import ConfigError
 
 if TYPE_CHECKING:
-    from eval.closed_loop import NavSettings
+    pass
 
 __all__ = [
     "HELDOUT_SEED_OFFSET",
+    "DEV_SEED_OFFSET",
+    "TEST_SEED_OFFSET",
+    "TEST_SCENE_SEED_BIT",
+    "SPLIT_VERSION",
     "VAL_SEED_OFFSET",
     "VAL_SCENE_SEED_BIT",
     "SPLITS",
     "TRAIN_SPLIT",
     "ALL_SPLITS",
     "DEFAULT_SPLIT",
-    "MANIFEST_FORMAT",
     "DEFAULT_FAMILIES",
     "EPISODE_KEY",
     "NO_LOCALIZER",
@@ -63,20 +70,23 @@ __all__ = [
     "check_split",
     "episode_seed",
     "make_episode",
-    "episode_record",
-    "manifest_dict",
-    "NavManifest",
-    "check_against_manifest",
-    "episode_records",
-    "read_manifest",
-    "check_records",
-    "check_manifest",
-    "manifest_settings",
-    "DERIVED_FIELDS",
 ]
 
-HELDOUT_SEED_OFFSET = 1 << 20
-"""Scene seeds of the test split are ``scene_seed(seed + HELDOUT_SEED_OFFSET, i)``: held out from training."""
+DEV_SEED_OFFSET = 1 << 20
+"""Scene seeds of the dev split (the test split up to split version 1) are ``scene_seed(seed + DEV_SEED_OFFSET, i)``."""
+
+TEST_SEED_OFFSET = 5 << 20
+"""Scene seeds of the test split are ``scene_seed(seed + TEST_SEED_OFFSET, i) | TEST_SCENE_SEED_BIT``."""
+
+TEST_SCENE_SEED_BIT = 1 << 32
+"""Set in every test scene seed and in no other split's (31-bit scene seeds; val sets bit 31 only)."""
+
+HELDOUT_SEED_OFFSET = TEST_SEED_OFFSET
+"""The test split's seed offset, as the settings stamp of ``logogeo navigate`` records it."""
+
+SPLIT_VERSION = 2
+"""Version of the split namespace, recorded in every manifest: 1 had val and test (today's dev); 2 renamed
+that test split ``dev`` and drew a fresh ``test`` that no choice had seen."""
 
 VAL_SEED_OFFSET = 2 << 20
 """Scene seeds of the val split are ``scene_seed(seed + VAL_SEED_OFFSET, i) | VAL_SCENE_SEED_BIT``."""
@@ -84,8 +94,8 @@ VAL_SEED_OFFSET = 2 << 20
 VAL_SCENE_SEED_BIT = 1 << 31
 """Set in every val scene seed and in no seed of :func:`logogeo.sim.scene_seed` (31 bits): disjoint by construction."""
 
-SPLITS = ("val", "test")
-"""``val``: tuning and model selection; ``test``: the reported figures (today's held-out scenes)."""
+SPLITS = ("val", "dev", "test")
+"""``val``: tuning and model selection; ``dev``: the former test scenes; ``test``: the reported figures."""
 
 TRAIN_SPLIT = "train"
 ALL_SPLITS = (TRAIN_SPLIT, *SPLITS)
@@ -93,11 +103,8 @@ ALL_SPLITS = (TRAIN_SPLIT, *SPLITS)
 
 DEFAULT_SPLIT = "test"
 
-_SPLIT_STREAM = {"test": (), "val": (2,), TRAIN_SPLIT: (3,)}
-"""Extra entropy of a split's mount/pair and noise draws (none on test: its episodes stay as they were)."""
-
-MANIFEST_FORMAT = "logogeo-navigate-manifest"
-"""The ``format`` field of ``manifest.json``."""
+_SPLIT_STREAM = {"dev": (), "val": (2,), TRAIN_SPLIT: (3,), "test": (4,)}
+"""Extra entropy of a split's mount/pair and noise draws (none on dev: its episodes stay as they were)."""
 
 DEFAULT_FAMILIES = ("home", "commercial")
 
@@ -209,10 +216,10 @@ def check_split(split: str, splits: Sequence[str] = SPLITS) -> str:
 
 
 def heldout_scene_seed(seed: int, scene: int) -> int:
-    """The scene seed of test-split scene ``scene`` for run seed ``seed`` (held out from training seeds)."""
+    """The scene seed of dev-split scene ``scene`` for run seed ``seed`` (the test split of split version 1)."""
     from logogeo.sim import scene_seed
 
-    return scene_seed(int(seed) + HELDOUT_SEED_OFFSET, int(scene))
+    return scene_seed(int(seed) + DEV_SEED_OFFSET, int(scene))
 
 
 def split_scene_seed(split: str, seed: int, scene: int) -> int:
@@ -220,8 +227,10 @@ def split_scene_seed(split: str, seed: int, scene: int) -> int:
     train: the planners' training scenes, see the module docstring)."""
     from logogeo.sim import scene_seed
 
-    if check_split(split, ALL_SPLITS) == "test":
+    if check_split(split, ALL_SPLITS) == "dev":
         return heldout_scene_seed(seed, scene)
+    if split == "test":
+        return scene_seed(int(seed) + TEST_SEED_OFFSET, int(scene)) | TEST_SCENE_SEED_BIT
     if split == TRAIN_SPLIT:
         from planners.train_config import TRAIN_SEED
 
@@ -258,233 +267,3 @@ def episode_seed(spec: EpisodeSpec) -> int:
 
 
 # ----------------------------------------------------------------------------------- the manifest
-def episode_record(spec: EpisodeSpec, scene: Any, ep: Any, mount: Any) -> dict[str, Any]:
-    """One episode of the manifest: what it is (family, scene, pair, run seed, split) and what it gives
-    (the scene seed for ``logogeo.sim.make_scene(family, scene_seed)``, the start chassis pose
-    ``[x, y, theta]`` and the goal ``[x, y]`` in the world, the goal in the start chassis frame, the
-    camera mount: height and pitch down in metres and radians, forward offset), from :func:`make_episode`."""
-    goal = np.asarray(ep.goal, float).reshape(2)
-    return {"family": spec.family, "scene": int(spec.scene), "pair": int(spec.pair), "seed": int(spec.seed),
-            "split": spec.split, "scene_seed": int(scene.seed), "layout": scene.layout,
-            "start": [float(v) for v in np.asarray(ep.start, float).reshape(3)],
-            "goal": [float(v) for v in goal],
-            "goal_start": [float(v) for v in np.asarray(ep.to_start_frame(goal), float).reshape(2)],
-            "mount": {"height": float(mount.height), "pitch": float(mount.pitch),
-                      "forward": float(getattr(mount, "forward", 0.0))},
-            "geodesic_m": float(ep.geodesic)}
-
-
-def manifest_dict(*, split: str, seed: int, settings: dict[str, Any], records: Sequence[dict[str, Any]],
-                  planners: Sequence[str], localizers: Sequence[str], configs: dict[str, Any]) -> dict[str, Any]:
-    """The content of ``manifest.json``: the schema version (:data:`eval.results.RESULTS_SCHEMA`), the
-    split, the closed-loop settings (:class:`eval.closed_loop.NavSettings` as a dict), the sensor profile
-    (its name and every knob's value, :class:`logogeo.sim.sensor.SensorProfile`), the episodes
-    (:func:`episode_record`) and, for information, the methods of the run."""
-    from eval.results import RESULTS_SCHEMA
-
-    return {"format": MANIFEST_FORMAT, "schema": RESULTS_SCHEMA, "split": check_split(split), "seed": int(seed),
-            "scene_seeds": {"test": f"scene_seed(seed + {HELDOUT_SEED_OFFSET}, scene)",
-                            "val": f"scene_seed(seed + {VAL_SEED_OFFSET}, scene) | {VAL_SCENE_SEED_BIT}"},
-            "units": "metres and radians; start [x, y, theta] and goal [x, y] in the world (ground plane), "
-                     "goal_start in the start chassis frame (x forward, y left); mount pitch is down",
-            "settings": settings, "sensor": _sensor_record(settings.get("sensor", "kinect-v1")),
-            "planners": list(planners), "localizers": list(localizers), "configs": configs,
-            "episodes": list(records)}
-
-
-def _sensor_record(name: str) -> dict[str, Any]:
-    """The sensor profile of a run, by name and knob by knob, so that it can be rebuilt outside the library."""
-    import dataclasses
-
-    from logogeo.sim.sensor import get_profile
-
-    return {"name": name, "profile": _plain(dataclasses.asdict(get_profile(name)))}
-
-
-def _plain(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {k: _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    return value.item() if hasattr(value, "item") else value
-
-
-@dataclass(frozen=True)
-class NavManifest:
-    """A manifest read back (:func:`read_manifest`): the run's split, seed, settings and episodes."""
-
-    path: Path
-    split: str
-    seed: int
-    settings: dict[str, Any]
-    episodes: tuple[EpisodeSpec, ...]
-    records: tuple[dict[str, Any], ...]
-    planners: tuple[str, ...]
-    localizers: tuple[str, ...]
-    configs: dict[str, Any]
-    derived: dict[str, Any] = field(default_factory=dict)
-    """The manifest's fields that this code derives rather than reads (:data:`DERIVED_FIELDS`: the sensor
-    profile, the scene-seed formulas, the units), as written; :func:`check_manifest` compares them."""
-
-
-DERIVED_FIELDS = ("sensor", "scene_seeds", "units")
-"""The top-level fields of ``manifest.json`` that a rerun derives from its settings and this code (never reads):
-a manifest whose value differs from the rerun's is a usage error (:func:`check_manifest`)."""
-
-
-def read_manifest(path: str | Path) -> NavManifest:
-    """Read ``manifest.json``; :class:`~logogeo.config.ConfigError` when it cannot be read, is not a
-    navigate manifest, was written under another schema than this code's (naming both versions), or its
-    settings are not valid closed-loop settings (:meth:`eval.closed_loop.NavSettings.validate`, the check
-    of the command-line options, naming the field)."""
-    from eval.results import RESULTS_SCHEMA
-
-    path = Path(path)
-    try:
-        m = json.loads(path.read_text())
-    except (OSError, ValueError) as exc:
-        raise ConfigError(f"cannot read the manifest {path}: {exc}") from None
-    if not isinstance(m, dict) or m.get("format") != MANIFEST_FORMAT:
-        raise ConfigError(f"{path} is not a navigate manifest (no \"format\": \"{MANIFEST_FORMAT}\")")
-    if m.get("schema") != RESULTS_SCHEMA:
-        raise ConfigError(f"the manifest {path} has schema {m.get('schema')!r}, this code has schema "
-                          f"{RESULTS_SCHEMA}: its episodes or metrics are defined differently; rerun it with "
-                          "the logogeo version that wrote it")
-    try:
-        split = check_split(m["split"])
-        records = tuple(dict(r) for r in m["episodes"])
-        specs = tuple(EpisodeSpec(str(r["family"]), int(r["scene"]), int(r["pair"]), int(r["seed"]),
-                                  str(r.get("split", split))) for r in records)
-        for s in specs:
-            family_index(s.family)
-        if not specs:
-            raise ConfigError("no episodes")
-        if any(s.split != split for s in specs):
-            raise ConfigError(f"episodes of another split than {split!r}")
-        settings = m["settings"]
-        manifest = NavManifest(path, split, int(m["seed"]), dict(settings), specs, records,
-                               tuple(m.get("planners", ())), tuple(m.get("localizers", ())),
-                               dict(m.get("configs", {})), {k: m[k] for k in DERIVED_FIELDS if k in m})
-    except (KeyError, TypeError, ValueError) as exc:
-        raise ConfigError(f"the manifest {path} is malformed ({type(exc).__name__}: {exc})") from None
-    manifest_settings(manifest)  # ConfigError for settings the command-line options could not give
-    return manifest
-
-
-_WHY = ("the manifest was edited, or the scene, episode or sensor code changed since it was written; rerun it "
-        "with the logogeo version that wrote it, or start a new run without --manifest")
-
-
-def check_records(manifest: NavManifest, records: Sequence[dict[str, Any]]) -> None:
-    """ConfigError when the episodes this code generates for the manifest's specs (``records``, in order)
-    are not the manifest's, in any field the manifest records (:func:`episode_record`: scene seed, layout,
-    start, goal, goal in the start frame, mount, geodesic length, ...; a field missing on either side counts
-    as a difference): the manifest was edited, or the scene or episode generator changed since it was written.
-    Floats compare within 1e-9 + 1e-9 * |value|; strings, ints and bools exactly. The message
-    names the episode and the field."""
-    for want, got in zip(manifest.records, records, strict=True):
-        where = f"episode {got['family']} s{got['scene']} p{got['pair']}"
-        diff = _difference(want, got)
-        if diff is not None:
-            raise ConfigError(f"the manifest {manifest.path}: {where}: {diff} ({_WHY})")
-
-
-def check_manifest(manifest: NavManifest, records: list[dict[str, Any]], settings: dict[str, Any]
-                   ) -> list[dict[str, Any]]:
-    """``records`` (this code's episodes for the manifest's specs, :func:`episode_records`), or ConfigError when
-    the manifest a rerun with them and ``settings`` (:meth:`NavSettings.to_dict`) writes (:func:`manifest_dict`)
-    differs from the one it reruns in a field the rerun derives: every field of every episode record
-    (:func:`check_records`) and the top-level :data:`DERIVED_FIELDS` (the sensor profile, knob by knob, the
-    scene-seed formulas, the units). The message names the first such field (and the episode)."""
-    written = json.loads(json.dumps(manifest_dict(split=manifest.split, seed=manifest.seed, settings=settings,
-                                                  records=records, planners=(), localizers=(), configs={})))
-    check_records(manifest, written["episodes"])
-    for k in DERIVED_FIELDS:
-        diff = _difference({k: manifest.derived[k]} if k in manifest.derived else {}, {k: written[k]})
-        if diff is not None:
-            note = (f"; its settings say sensor {written['sensor']['name']!r}" if k == "sensor" else "")
-            raise ConfigError(f"the manifest {manifest.path}: {diff}{note} ({_WHY})")
-    return records
-
-
-def manifest_settings(manifest: NavManifest) -> NavSettings:
-    """The manifest's closed-loop settings as a :class:`eval.closed_loop.NavSettings`, checked by its
-    :meth:`~eval.closed_loop.NavSettings.validate` like the command-line options (ConfigError naming the
-    manifest and the field)."""
-    from eval.closed_loop import NavSettings
-
-    try:
-        return NavSettings.from_dict(manifest.settings)
-    except ConfigError as exc:
-        raise ConfigError(f"the manifest {manifest.path}: {exc}") from None
-
-
-def _difference(want: Any, got: Any, name: str = "") -> str | None:
-    """The first field where the manifest's ``want`` differs from this code's ``got`` (None: the same), as
-    ``"field a in the manifest, b from this code"`` with the field's dotted path."""
-    if isinstance(got, dict) and isinstance(want, dict):
-        for k in [*got, *(k for k in want if k not in got)]:
-            path = f"{name}.{k}" if name else str(k)
-            if k not in want:
-                return f"{path} missing in the manifest ({got[k]!r} from this code)"
-            if k not in got:
-                return f"{path} {want[k]!r} in the manifest, which this code does not record"
-            diff = _difference(want[k], got[k], path)
-            if diff is not None:
-                return diff
-        return None
-    return None if _same(want, got) else f"{name} {want!r} in the manifest, {got!r} from this code"
-
-
-def _same(a: Any, b: Any) -> bool:
-    """``a`` (read from JSON) equals ``b`` (this code's): strings, bools, None and ints exactly, floats and
-    lists of numbers within the tolerance of :func:`check_records`, dicts field by field."""
-    if isinstance(b, dict) or isinstance(a, dict):
-        return isinstance(a, dict) and isinstance(b, dict) and _difference(a, b) is None
-    if b is None or isinstance(b, (str, bool)) or isinstance(a, (str, bool)) or a is None:
-        return type(a) is type(b) and a == b
-    if isinstance(b, (list, tuple)) and any(isinstance(v, (str, bool, dict, list, tuple)) or v is None for v in b):
-        return isinstance(a, (list, tuple)) and len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
-    if isinstance(b, int):  # a seed or a count: exactly
-        return isinstance(a, (int, float)) and a == b
-    return _close(a, b)
-
-
-def _close(a: Any, b: Any) -> bool:
-    try:
-        return bool(np.shape(a) == np.shape(b) and np.allclose(np.asarray(a, float), np.asarray(b, float),
-                                                                 rtol=1e-9, atol=1e-9))
-    except (TypeError, ValueError):
-        return False
-
-
-def check_against_manifest(m: NavManifest, **given: Any) -> None:
-    """ConfigError naming each value given beside a manifest that differs from the manifest's (``families``,
-    ``scenes``, ``pairs``, ``seed``, ``split``: None when not given; ``settings``: a NavSettings or None)."""
-    have = {"families": list(dict.fromkeys(e.family for e in m.episodes)),
-            "scenes": 1 + max(e.scene for e in m.episodes), "pairs": 1 + max(e.pair for e in m.episodes),
-            "seed": m.seed, "split": m.split}
-    same = lambda k, a, b: sorted(a) == sorted(b) if k == "families" else a == b  # noqa: E731
-    bad = [f"--{k} {given[k]!r} (the manifest's: {v!r})" for k, v in have.items()
-           if given[k] is not None and not same(k, given[k], v)]
-    if given["settings"] is not None:
-        mine, theirs = given["settings"].to_dict(), manifest_settings(m).to_dict()
-        bad += [f"settings {k} {mine[k]!r} (the manifest's: {theirs[k]!r})" for k in mine if mine[k] != theirs[k]]
-    if bad:
-        raise ConfigError(f"the manifest {m.path} fixes the episodes and settings; these conflict with it: "
-                          f"{'; '.join(bad)}")
-
-
-def episode_records(specs: Sequence[EpisodeSpec], settings: Any) -> list[dict[str, Any]]:
-    """The manifest's episodes, drawn as the loop draws them (the runner's world rejects colliding expert paths)."""
-    from eval.closed_loop import EpisodeRunner
-
-    runner = EpisodeRunner([], settings)
-    records = []
-    try:
-        for spec in specs:
-            scene, world = runner.world_for(spec)
-            records.append(episode_record(spec, *make_episode(spec, scene, world)))
-    finally:
-        runner.close()
-    return records

@@ -60,26 +60,32 @@ Episode columns (the row of :meth:`~eval.closed_loop.EpisodeRunner.run`; paper: 
   :meth:`planners.base.BasePlanner.pose_estimate`).
 
 Per planner x localizer x family (:func:`summarize`): SR (``sr``) and SR at 0.5 m (``sr_05``), each with the
-exact Clopper-Pearson 95 % interval (:func:`proportion_ci`: 6/6 gives [54, 100] %); SPL, NE, PE, the plan
-horizon and goal error means with
-``scipy.stats.bootstrap`` BCa 95 % intervals (:func:`bootstrap_ci`, seed 0; a degenerate sample gives the
-value itself). :func:`paired_differences` gives the differences the study asks about on the same episodes
-(paired by family, scene, pair, seed, split): each localizer against the oracle for the same planner, and
-logoplanner against diffusion with each localizer, with paired-bootstrap intervals over the episodes.
-:func:`table_one` renders the paper's Table I, :func:`metrics_table` every metric and :func:`paired_table`
-the differences; every table says which success rule judged its rows (:func:`rule_caption`).
+exact Clopper-Pearson 95 % interval (:func:`proportion_ci`: 6/6 gives [54, 100] %), which treats the episodes as
+independent, and SR's cluster-bootstrap interval beside it (``sr_cl_lo``, ``sr_cl_hi``: the episodes of a scene
+share its layout); SPL, NE, PE, the plan horizon and goal error means with 95 % intervals of the **cluster
+bootstrap by scene** (:func:`eval.nav_stats.cluster_bootstrap`: the scenes resampled with replacement within the
+family, every episode of a drawn scene kept, percentile interval, seed 0, the same whatever order the rows come
+in; Davison & Hinkley 1997, section 3.8; Field & Welsh 2007; ``scenes``: how many). :func:`paired_differences`
+gives the differences the study asks about on the same episodes (paired by family, scene, pair, seed, split):
+each localizer against the oracle for the same planner, and logoplanner against diffusion with each localizer,
+with cluster-bootstrap intervals over the scenes of the pairs, a two-sided p per difference and Holm's (1979)
+adjusted p over the table's family of tests (:func:`eval.nav_stats.holm`). :func:`table_one` renders the paper's
+Table I, :func:`metrics_table` every metric and :func:`paired_table` the differences; every table says which
+success rule judged its rows (:func:`rule_caption`) and the paired table its family and correction
+(:func:`paired_caption`). Runs at higher power that contain an earlier run's episodes say so
+(:func:`eval.nav_stats.nesting_note`).
 """
 
 from __future__ import annotations
 
 import math
-import warnings
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from eval.episodes import NO_LOCALIZER
+from eval.nav_stats import bootstrap_ci, cluster_bootstrap, cluster_of, holm, proportion_ci
 from eval.results import markdown_table
 from eval.stop_rule import rule_caption
 from logogeo.lie.matrix import wrap_angle
@@ -90,7 +96,7 @@ if TYPE_CHECKING:
 
 __all__ = ["start_outcome", "reached", "succeeded", "judge", "stuck", "shortest_to_region", "spl",
            "proportion_ci", "bootstrap_ci", "summarize", "paired_differences", "COLUMNS", "PAIRED_COLUMNS", "pct_row",
-           "table_one", "metrics_table", "paired_table", "report_tables"]
+           "table_one", "metrics_table", "paired_table", "paired_caption", "holm_rows", "report_tables", "ALPHA"]
 
 PAIR_KEY = ("family", "scene", "pair", "seed", "split")
 """The fields that make two rows the same episode (for the paired differences)."""
@@ -184,51 +190,23 @@ def spl(success: bool, shortest: float, length: float) -> float:
     return 1.0 if shortest <= 0 else shortest / max(length, shortest)
 
 
-def proportion_ci(successes: int, n: int, level: float = 0.95) -> tuple[float, float]:
-    """Exact (Clopper-Pearson) interval of a binomial proportion (``(nan, nan)`` for ``n = 0``); 6/6: [0.54, 1]."""
-    from scipy.stats import binomtest
-
-    if n <= 0:
-        return (math.nan, math.nan)
-    ci = binomtest(int(successes), int(n)).proportion_ci(confidence_level=level, method="exact")
-    return float(ci.low), float(ci.high)
-
-
-def bootstrap_ci(values: Sequence[float], n: int = 2000, level: float = 0.95, seed: int = 0,
-                 paired: Sequence[float] | None = None) -> tuple[float, float]:
-    """``scipy.stats.bootstrap`` BCa interval of the mean of ``values`` (of the mean of ``values - paired``,
-    resampled in pairs, when ``paired`` is given); fixed seed, and the same interval whatever order the values
-    (or pairs) come in, so a rerun whose episodes finish in another order prints the same table. ``(nan, nan)``
-    when empty; a degenerate sample (one value, or all equal) gives ``(value, value)`` without warnings."""
-    from scipy.stats import bootstrap
-
-    v = np.asarray(values, dtype=np.float64)
-    if paired is not None:
-        v = v - np.asarray(paired, dtype=np.float64)
-    v = np.sort(v[np.isfinite(v)])  # the mean does not see the order; the resamples then do not either
-    if len(v) == 0:
-        return (math.nan, math.nan)
-    m = float(v.mean())
-    if len(v) < 2 or np.ptp(v) <= 1e-12 * max(1.0, abs(m)):
-        return (m, m)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        res = bootstrap((v,), np.mean, n_resamples=n, confidence_level=level, method="BCa",
-                        rng=np.random.default_rng(seed))
-    lo, hi = float(res.confidence_interval.low), float(res.confidence_interval.high)
-    if not (math.isfinite(lo) and math.isfinite(hi)):  # BCa undefined (e.g. one outlier): percentile
-        q = np.random.default_rng(seed).integers(0, len(v), size=(n, len(v)))
-        means = v[q].mean(axis=1)
-        lo, hi = float(np.quantile(means, (1 - level) / 2)), float(np.quantile(means, (1 + level) / 2))
-    return lo, hi
-
-
 def _values(rs: Sequence[dict[str, Any]], key: str) -> list[float]:
     return [float(r[key]) for r in rs if r.get(key) is not None and math.isfinite(float(r[key]))]
 
 
 MEAN_METRICS = ("spl", "ne_m", "pe_m", "plan_horizon_m", "goal_err_m")
-"""The per-episode metrics whose means get bootstrap intervals in the summary."""
+"""The per-episode metrics whose means get cluster-bootstrap intervals in the summary."""
+
+ALPHA = 0.05
+"""The family-wise error rate of the paired table: a difference is marked where its Holm-adjusted p is below it."""
+
+
+def _boot(rs: Sequence[dict[str, Any]], value: Any) -> Any:
+    """The cluster bootstrap by scene of ``value(row)`` over the rows where it is a finite number."""
+    vals = [(value(r), r) for r in rs]
+    vals = [(float(x), r) for x, r in vals if x is not None and math.isfinite(float(x))]
+    return cluster_bootstrap([x for x, _ in vals], [cluster_of(r) for _, r in vals],
+                             strata=[r.get("family") for _, r in vals])
 
 
 def summarize(episodes: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -251,15 +229,18 @@ def summarize(episodes: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
         sr_lo, sr_hi = proportion_ci(k, len(rs))
         s05_lo, s05_hi = proportion_ci(k05, len(rs))
         rules = sorted({str(r["success_rule"]) for r in rs if r.get("success_rule")})
+        sr_cl = _boot(rs, lambda r: float(bool(r["success"])))
         row: dict[str, Any] = {"planner": p, "localizer": loc, "family": fam, "episodes": len(rs),
+                               "scenes": len({cluster_of(r) for r in rs}),
                                "drift_pct": rs[0].get("drift_pct"), "success_rule": ", ".join(rules) or None,
-                               "sr": k / len(rs), "sr_lo": sr_lo, "sr_hi": sr_hi,
+                               "sr": k / len(rs), "sr_lo": sr_lo, "sr_hi": sr_hi, "sr_cl_lo": sr_cl.lo,
+                               "sr_cl_hi": sr_cl.hi,
                                "sr_05": k05 / len(rs), "sr_05_lo": s05_lo, "sr_05_hi": s05_hi,
                                "stopped": int(sum(bool(r.get("stopped")) for r in rs))}
         for m in MEAN_METRICS:
-            v = [float(r.get("spl") or 0.0) for r in rs] if m == "spl" else _values(rs, m)
-            lo, hi = bootstrap_ci(v) if v else (None, None)
-            row.update({m: float(np.mean(v)) if v else None, f"{m}_lo": lo, f"{m}_hi": hi})
+            b = _boot(rs, (lambda r: r.get("spl") or 0.0) if m == "spl" else (lambda r, m=m: r.get(m)))
+            ok = b.clusters > 0
+            row.update({m: b.mean if ok else None, f"{m}_lo": b.lo if ok else None, f"{m}_hi": b.hi if ok else None})
         outcomes: dict[str, int] = {}
         for r in rs:
             outcomes[r["outcome"]] = outcomes.get(r["outcome"], 0) + 1
@@ -291,16 +272,24 @@ def _paired(name: str, base: str, a: Sequence[dict[str, Any]], b: Sequence[dict[
     pairs = [(r, by_b[_pair_key(r)]) for r in a if _pair_key(r) in by_b]
     if not pairs:
         return None
-    sa = [float(bool(x["success"])) for x, _ in pairs]
-    sb = [float(bool(y["success"])) for _, y in pairs]
-    pa = [float(x.get("spl") or 0.0) for x, _ in pairs]
-    pb = [float(y.get("spl") or 0.0) for _, y in pairs]
-    d_sr = bootstrap_ci(sa, paired=sb)
-    d_spl = bootstrap_ci(pa, paired=pb)
+    scenes = [cluster_of(x) for x, _ in pairs]  # the pair's scene: the pairing key holds it
+    fams = [x.get("family") for x, _ in pairs]
+    d_sr = cluster_bootstrap([float(bool(x["success"])) - float(bool(y["success"])) for x, y in pairs], scenes,
+                             strata=fams)
+    d_spl = cluster_bootstrap([float(x.get("spl") or 0.0) - float(y.get("spl") or 0.0) for x, y in pairs], scenes,
+                              strata=fams)
     return {"comparison": name, "baseline": base, "planner": planner, "localizer": localizer, "family": family,
-            "episodes": len(pairs), "d_sr": float(np.mean(sa) - np.mean(sb)), "d_sr_lo": d_sr[0],
-            "d_sr_hi": d_sr[1], "d_spl": float(np.mean(pa) - np.mean(pb)), "d_spl_lo": d_spl[0],
-            "d_spl_hi": d_spl[1]}
+            "episodes": len(pairs), "scenes": d_sr.clusters, "d_sr": d_sr.mean, "d_sr_lo": d_sr.lo,
+            "d_sr_hi": d_sr.hi, "d_sr_p": d_sr.p, "d_spl": d_spl.mean, "d_spl_lo": d_spl.lo, "d_spl_hi": d_spl.hi,
+            "d_spl_p": d_spl.p}
+
+
+def holm_rows(diffs: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The rows with Holm-adjusted p (``d_sr_p_holm``, ``d_spl_p_holm``) over their family: the ΔSR and ΔSPL
+    tests of all the rows together (``holm_family``: how many; Holm 1979, :func:`eval.nav_stats.holm`)."""
+    adj = holm([d.get(f"d_{m}_p") for d in diffs for m in ("sr", "spl")])
+    return [{**d, "d_sr_p_holm": adj[2 * i], "d_spl_p_holm": adj[2 * i + 1], "holm_family": len(adj)}
+            for i, d in enumerate(diffs)]
 
 
 def paired_differences(episodes: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -309,9 +298,14 @@ def paired_differences(episodes: Sequence[dict[str, Any]]) -> list[dict[str, Any
     Rows: for each planner, each localizer minus the oracle (``"<loc> - oracle"``); for each localizer
     diffusion ran with (and ``none``: logoplanner's only rows), logoplanner minus diffusion
     (``"logoplanner - diffusion/<loc>"``). ``d_sr`` and ``d_spl`` are mean differences (SR in 0-1); their
-    intervals are the paired bootstrap over episodes (the episode pairs resampled together,
-    ``scipy.stats.bootstrap`` BCa of the mean per-episode difference, seed 0): for SR this is the bootstrap
-    of the difference of paired proportions (each episode contributes -1, 0 or +1).
+    intervals (``_lo``, ``_hi``) are the cluster bootstrap by scene of the mean per-episode difference
+    (:func:`eval.nav_stats.cluster_bootstrap`: the scenes of the pairs resampled with replacement, every pair of
+    a drawn scene kept, the pairs resampled together; percentile 95 %, seed 0; Davison & Hinkley 1997,
+    section 3.8): for SR the difference of paired proportions (each pair contributes -1, 0 or +1). ``d_sr_p``,
+    ``d_spl_p``: the two-sided cluster-bootstrap p of "no difference" from the same resamples,
+    ``2 min(1 + #{d* <= 0}, 1 + #{d* >= 0}) / (n + 1)``; ``d_sr_p_holm``, ``d_spl_p_holm``: Holm's (1979)
+    step-down adjustment over the family of all the returned rows' ΔSR and ΔSPL tests (:func:`holm_rows`;
+    ``holm_family`` tests); ``scenes``: the scene clusters of the pairs.
     """
     by: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
     for r in episodes:
@@ -332,7 +326,7 @@ def paired_differences(episodes: Sequence[dict[str, Any]]) -> list[dict[str, Any
                 if row:
                     out.append(row)
                 break
-    return out
+    return holm_rows(out)
 
 
 def _ci(lo: Any, hi: Any, scale: float = 100.0, fmt: str = ".0f") -> str | None:
@@ -343,8 +337,9 @@ def _ci(lo: Any, hi: Any, scale: float = 100.0, fmt: str = ".0f") -> str | None:
 
 COLUMNS: list[tuple[str, str, str]] = [
     ("planner", "planner", ""), ("localizer", "localizer", ""), ("pose_source", "pose from", ""),
-    ("mount", "mount", ""), ("family", "family", ""), ("episodes", "episodes", "d"), ("sr_pct", "SR (%)", ".1f"),
-    ("sr_ci", "SR 95% CI (exact)", ""), ("sr_05_pct", "SR@0.5m (%)", ".1f"), ("sr_05_ci", "SR@0.5m 95% CI", ""),
+    ("mount", "mount", ""), ("family", "family", ""), ("episodes", "episodes", "d"), ("scenes", "scenes", "d"),
+    ("sr_pct", "SR (%)", ".1f"), ("sr_ci", "SR 95% CI (exact)", ""), ("sr_cl_ci", "SR 95% CI (scenes)", ""),
+    ("sr_05_pct", "SR@0.5m (%)", ".1f"), ("sr_05_ci", "SR@0.5m 95% CI", ""),
     ("spl_pct", "SPL (%)", ".1f"), ("spl_ci", "SPL 95% CI", ""),
     ("ne_m", "NE (m)", ".2f"), ("ne_ci", "NE 95% CI", ""), ("pe_m", "PE (m)", ".2f"), ("pe_ci", "PE 95% CI", ""),
     ("plan_horizon_m", "plan horizon (m)", ".2f"), ("stopped", "stopped", "d"),
@@ -356,10 +351,13 @@ COLUMNS: list[tuple[str, str, str]] = [
 
 PAIRED_COLUMNS: list[tuple[str, str, str]] = [
     ("comparison", "comparison", ""), ("planner", "planner", ""), ("family", "family", ""),
-    ("episodes", "paired episodes", "d"), ("d_sr_pct", "ΔSR (pp)", "+.1f"), ("d_sr_ci", "ΔSR 95% CI", ""),
-    ("d_spl_pct", "ΔSPL (pp)", "+.1f"), ("d_spl_ci", "ΔSPL 95% CI", ""),
+    ("episodes", "paired episodes", "d"), ("scenes", "scenes", "d"), ("d_sr_pct", "ΔSR (pp)", ""),
+    ("d_sr_ci", "ΔSR 95% CI", ""), ("d_sr_p", "ΔSR p", ".3f"), ("d_sr_p_holm", "ΔSR p (Holm)", ".3f"),
+    ("d_spl_pct", "ΔSPL (pp)", ""), ("d_spl_ci", "ΔSPL 95% CI", ""), ("d_spl_p", "ΔSPL p", ".3f"),
+    ("d_spl_p_holm", "ΔSPL p (Holm)", ".3f"),
 ]
-"""The columns of the paired-differences table (:func:`paired_table`), percentage points."""
+"""The columns of the paired-differences table (:func:`paired_table`), percentage points; a difference in bold
+where its Holm-adjusted p is below :data:`ALPHA`."""
 
 
 def pct_row(r: dict[str, Any]) -> dict[str, Any]:
@@ -370,6 +368,7 @@ def pct_row(r: dict[str, Any]) -> dict[str, Any]:
     d["sr_05_ci"] = _ci(r.get("sr_05_lo"), r.get("sr_05_hi"))
     d["spl_pct"] = None if r.get("spl") is None else 100 * r["spl"]
     d["sr_ci"] = _ci(r.get("sr_lo"), r.get("sr_hi"))
+    d["sr_cl_ci"] = _ci(r.get("sr_cl_lo"), r.get("sr_cl_hi"))
     d["spl_ci"] = _ci(r.get("spl_lo"), r.get("spl_hi"))
     d["ne_ci"] = _ci(r.get("ne_m_lo"), r.get("ne_m_hi"), 1.0, ".2f")
     d["pe_ci"] = _ci(r.get("pe_m_lo"), r.get("pe_m_hi"), 1.0, ".2f")
@@ -381,12 +380,37 @@ def metrics_table(summary: Sequence[dict[str, Any]]) -> str:
     return markdown_table([pct_row(r) for r in summary], COLUMNS)
 
 
+def _finite(x: Any) -> Any:
+    return x if x is not None and math.isfinite(x) else None
+
+
+def _marked(d: dict[str, Any], m: str) -> str:
+    """``"+12.5"``, in bold where the Holm-adjusted p of the difference is below :data:`ALPHA`."""
+    text = f"{100 * d[f'd_{m}']:+.1f}"
+    adj = _finite(d.get(f"d_{m}_p_holm"))
+    return f"**{text}**" if adj is not None and adj < ALPHA else text
+
+
 def paired_table(diffs: Sequence[dict[str, Any]]) -> str:
-    """The paired differences (:func:`paired_differences`) as a markdown table in percentage points."""
-    rows = [{**d, "d_sr_pct": 100 * d["d_sr"], "d_spl_pct": 100 * d["d_spl"],
+    """The paired differences (:func:`paired_differences`) as a markdown table in percentage points: each
+    difference with its unadjusted cluster-bootstrap 95 % interval, its p and its Holm-adjusted p over the family
+    of this table's tests (recomputed over exactly the rows given, :func:`holm_rows`), in bold only where the
+    adjusted p is below :data:`ALPHA`."""
+    rows = [{**d, **{f"d_{m}_{k}": _finite(d.get(f"d_{m}_{k}")) for m in ("sr", "spl") for k in ("p", "p_holm")},
+             "d_sr_pct": _marked(d, "sr"), "d_spl_pct": _marked(d, "spl"),
              "d_sr_ci": _ci(d["d_sr_lo"], d["d_sr_hi"], fmt="+.0f"),
-             "d_spl_ci": _ci(d["d_spl_lo"], d["d_spl_hi"], fmt="+.0f")} for d in diffs]
+             "d_spl_ci": _ci(d["d_spl_lo"], d["d_spl_hi"], fmt="+.0f")} for d in holm_rows(diffs)]
     return markdown_table(rows, PAIRED_COLUMNS)
+
+
+def paired_caption(diffs: Sequence[dict[str, Any]], rule: str) -> str:
+    """The paired table's title: the success rule, the intervals, the family of tests and its correction."""
+    m = len(diffs)
+    what = f"{m} comparison" + ("" if m == 1 else "s")
+    return (f"Paired differences on the same episodes ({rule}; percentage points; 95 % intervals: cluster "
+            f"bootstrap by scene, unadjusted; p: two-sided cluster-bootstrap p; family: all {2 * m} tests in this "
+            f"table (ΔSR and ΔSPL of its {what}), Holm-Bonferroni adjusted p beside each interval; bold: "
+            f"adjusted p < {ALPHA:g})")
 
 
 def table_one(summary: Sequence[dict[str, Any]]) -> str:
@@ -422,8 +446,9 @@ def report_tables(summary: Sequence[dict[str, Any]], diffs: Sequence[dict[str, A
     rule of its rows (:func:`rule_caption`; a ``##`` section heading for ``table.md``)."""
     rule = rule_caption(summary)
     h = (lambda t: [f"## {t}", ""]) if markdown else (lambda t: [t])  # noqa: E731
-    return [*h(f"Table I ({rule}; SR and SPL in %; SR: exact Clopper-Pearson 95 % interval, SPL: BCa bootstrap)"),
-            table_one(summary), "", *h(f"All metrics ({rule})"), metrics_table(summary), "",
-            *h(f"Paired differences on the same episodes ({rule}; percentage points; paired bootstrap 95 % "
-               "intervals)"),
-            paired_table(diffs) if diffs else "(no paired episodes)", ""]
+    return [*h(f"Table I ({rule}; SR and SPL in %; SR: exact Clopper-Pearson 95 % interval, episodes as "
+               "independent; SPL: cluster bootstrap by scene)"),
+            table_one(summary), "",
+            *h(f"All metrics ({rule}; SR: exact interval, episodes as independent, and cluster bootstrap by scene; "
+               "SPL, NE, PE: cluster bootstrap by scene, 95 % percentile)"), metrics_table(summary), "",
+            *h(paired_caption(diffs, rule)), paired_table(diffs) if diffs else "(no paired episodes)", ""]

@@ -1,8 +1,9 @@
 """``logogeo navigate``: every planner × localizer on held-out scenes of both families, in the closed loop.
 
-Splits (``--split``, :data:`eval.episodes.SPLITS`): ``test`` (the default; the figures the docs
-report) and ``val`` (tuning and model selection), with disjoint scene seeds, both disjoint from the
-training scenes (:mod:`eval.episodes`). Every run writes ``manifest.json`` (its split, settings and
+Splits (``--split``, :data:`eval.episodes.SPLITS`, split version 2): ``test`` (the default; fresh
+scenes no choice has seen, the figures the docs report), ``dev`` (the former test scenes) and ``val``
+(tuning and model selection), with disjoint scene seeds, all disjoint from the training scenes
+(:mod:`eval.episodes`). Every run writes ``manifest.json`` (its split, settings and
 episodes: scene seeds, starts, goals, mounts); ``--manifest FILE`` reruns exactly that benchmark.
 
 :func:`run_navigation` runs a grid of planners × localizers × episodes in the embedded MuJoCo world
@@ -71,19 +72,21 @@ from eval.episodes import (
     SPLITS,
     EpisodeSpec,
     NavJob,
-    NavManifest,
-    check_against_manifest,
-    check_manifest,
     check_split,
-    episode_records,
     family_index,
     heldout_scene_seed,
     make_episode,
+    parse_localizer,
+    split_scene_seed,
+)
+from eval.manifest import (
+    NavManifest,
+    check_against_manifest,
+    check_manifest,
+    episode_records,
     manifest_dict,
     manifest_settings,
-    parse_localizer,
     read_manifest,
-    split_scene_seed,
 )
 from eval.nav_metrics import bootstrap_ci, paired_differences, report_tables, stuck, summarize, table_one
 from eval.options import (
@@ -100,27 +103,9 @@ from eval.results import FAILED, ResultsTable, failure_row, is_failed, lock_fold
 from eval.stop_rule import settings_caption
 from logogeo.config import ConfigError
 
-__all__ = [
-    "HELDOUT_SEED_OFFSET",
-    "NO_LOCALIZER",
-    "NavSettings",
-    "NavJob",
-    "EpisodeSpec",
-    "EpisodeRunner",
-    "make_episode",
-    "heldout_scene_seed",
-    "split_scene_seed",
-    "SPLITS",
-    "read_manifest",
-    "parse_localizer",
-    "summarize",
-    "bootstrap_ci",
-    "stuck",
-    "run_navigation",
-    "navigate_command",
-    "table_one",
-    "DEFAULT_EPISODES",
-]
+__all__ = ["HELDOUT_SEED_OFFSET", "NO_LOCALIZER", "NavSettings", "NavJob", "EpisodeSpec", "EpisodeRunner",
+           "make_episode", "heldout_scene_seed", "split_scene_seed", "SPLITS", "read_manifest", "parse_localizer",
+           "summarize", "bootstrap_ci", "stuck", "run_navigation", "navigate_command", "table_one", "DEFAULT_EPISODES"]
 
 DEFAULT_EPISODES = 40
 """``logogeo navigate --episodes``: episodes per family and cell (20 test scenes x 2 pairs). At 40 a 95 %
@@ -182,7 +167,9 @@ def _check_names(planner_names: Sequence[str], localizer_labels: Sequence[str], 
         family_index(fam)
 
 
-_SPLIT_NOTE = {"test": "held-out scenes: the reported figures", "val": "validation scenes: for tuning only"}
+_SPLIT_NOTE = {"test": "fresh held-out scenes, split version 2: the reported figures",
+               "dev": "the former test scenes (split version 1), seen by earlier choices",
+               "val": "validation scenes: for tuning only"}
 
 
 def _check_settings(out: Path, stamp: dict[str, Any], fresh: bool) -> None:
@@ -233,15 +220,15 @@ def run_navigation(
     """Run planners × localizers × episodes (resuming from ``out/episodes``); returns ``(episodes, summary)`` rows.
 
     The summary (``out/results.json``, ``out/results.csv``, ``out/table.md``) covers the episodes of
-    this grid; ``out/manifest.json`` lists them (:func:`eval.episodes.manifest_dict`). ``episodes`` per
+    this grid; ``out/manifest.json`` lists them (:func:`eval.manifest.manifest_dict`). ``episodes`` per
     family and cell are the first ``episodes`` of (scene, pair) for scenes ``0, 1, ...`` and ``pairs`` pairs
     per scene; ``scenes`` instead takes every pair of that many scenes (give one or the other). Left at None,
     ``families``, ``episodes``, ``pairs``, ``seed``, ``split`` and ``settings`` are ``("home",
     "commercial")``, :data:`DEFAULT_EPISODES` (40), 2, 0, ``"test"`` and ``NavSettings()``, or, with ``manifest`` (a
-    :class:`~eval.episodes.NavManifest` or its path), the manifest's episodes, seed, split and settings;
+    :class:`~eval.manifest.NavManifest` or its path), the manifest's episodes, seed, split and settings;
     a value given beside a manifest must equal the manifest's (ConfigError otherwise), its settings pass
     :meth:`NavSettings.validate`, and what this code generates must be the manifest's in every field it
-    records (:func:`eval.episodes.check_manifest`: each episode's layout, start, ..., the sensor profile).
+    records (:func:`eval.manifest.check_manifest`: each episode's layout, start, ..., the sensor profile).
     A job that fails leaves a failure row
     (``status`` and ``outcome`` "failed", not a success, SPL 0) that counts against its method; a
     rerun retries it only with ``retry_failed``. ``batch``: episodes stepped in lockstep per worker
@@ -380,8 +367,8 @@ def navigate_command(
     pairs: int = typer.Option(2, min=1, help="Start/goal pairs per scene."),
     families: str = typer.Option("home,commercial", help="Scene families."),
     seed: int = typer.Option(0, min=0, help="Run seed (scenes, mounts, start/goal pairs, noise)."),
-    split: str = typer.Option(DEFAULT_SPLIT, "--split", help="Scene split: test (held-out scenes, the reported "
-                              "figures) or val (disjoint scenes for tuning and model selection)."),
+    split: str = typer.Option(DEFAULT_SPLIT, "--split", help="Scene split: test (fresh held-out scenes, the "
+                              "reported figures), dev (the former test scenes) or val (tuning, model selection)."),
     manifest: Path = typer.Option(None, "--manifest", help="Rerun exactly the episodes and settings of a run's "
                                   "manifest.json (its planners, localizers and --config unless given); an "
                                   "episode or settings option that differs from it is a usage error."),

@@ -171,7 +171,7 @@ def test_manifest_edited_geodesic(capsys, tmp_path, manifest) -> None:
 
 def test_manifest_geodesic_within_float_tolerance_is_accepted() -> None:
     """The float tolerance of the comparison: a last-digit difference is not an edit, a millimetre is."""
-    from eval.episodes import _difference
+    from eval.manifest import _difference
 
     rec = {"geodesic_m": 5.252691193458111, "layout": "apartment", "scene_seed": 7}
     assert _difference({**rec, "geodesic_m": 5.252691193458112}, rec) is None

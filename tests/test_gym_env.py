@@ -128,7 +128,7 @@ def test_default_split_is_train_and_val_test_by_split():
     assert seeds["val"] == split_scene_seed("val", 0, 0) and seeds["test"] == split_scene_seed("test", 0, 0)
     assert len(set(seeds.values())) == 3
     with pytest.raises(ValueError, match="unknown split"):
-        _env(split="dev")
+        _env(split="former-test")
 
 
 def test_wheel_odometry_is_in_the_observation_as_the_benchmark_frames_carry_it():
@@ -170,7 +170,7 @@ def test_wheel_odometry_is_in_the_observation_as_the_benchmark_frames_carry_it()
 def test_stop_action_ends_the_episode_and_success_needs_it():
     """Driving into the region is no success; the stop action ends the episode there as one (the oracle-stop
     rule: success on entering); a stop far from the goal ends it as "stopped", a failure."""
-    spec = EpisodeSpec("commercial", 1, 0, 0, "test")
+    spec = EpisodeSpec("commercial", 1, 0, 0, "dev")
     settings = NavSettings(**SMALL, max_seconds=20.0)
     env = gym_env.NavEnv(settings=settings)
     try:
@@ -245,9 +245,9 @@ def _drive_env(env: gym_env.NavEnv, spec: EpisodeSpec, settings: NavSettings, st
 
 
 @pytest.mark.parametrize(("spec", "allow_contacts", "expected"), [
-    (EpisodeSpec("commercial", 1, 0, 0), False, "success"),
-    (EpisodeSpec("home", 0, 0, 0), False, "collision"),
-    (EpisodeSpec("home", 0, 0, 0), True, "stuck"),  # pushes against the wall: contacts counted, then stuck
+    (EpisodeSpec("commercial", 1, 0, 0, "dev"), False, "success"),  # dev: the scenes these outcomes were read on
+    (EpisodeSpec("home", 0, 0, 0, "dev"), False, "collision"),
+    (EpisodeSpec("home", 0, 0, 0, "dev"), True, "stuck"),  # pushes against the wall: contacts counted, then stuck
 ])
 def test_same_outcome_as_the_benchmark_loop(spec, allow_contacts, expected):
     """The same commands give the same outcome, step count and contacts in the env as in EpisodeRunner."""

@@ -1,6 +1,7 @@
 """The benchmark's metrics: the success rule (goal in sight), the any-angle shortest path of SPL (analytic
 cases and a lower-bound property), PE/NE/goal-error definitions, exact SR intervals, bootstrap intervals and
-the paired differences (synthetic rows)."""
+the paired differences with their Holm-adjusted p (synthetic rows); eval/nav_stats.py's own tests are in
+tests/test_nav_stats.py."""
 
 import math
 import warnings
@@ -180,8 +181,10 @@ def test_bootstrap_does_not_depend_on_the_order_of_the_episodes():
     assert nm.bootstrap_ci(a, paired=b) != nm.bootstrap_ci(a, paired=b[perm])  # the pairing still matters
 
 
-def _ep(planner, localizer, pair, success, spl=None, family="home"):
-    return {"planner": planner, "localizer": localizer, "family": family, "scene": 0, "pair": pair, "seed": 0,
+def _ep(planner, localizer, pair, success, spl=None, family="home", scene=None):
+    """An episode row; each pair in its own scene unless ``scene`` is given (the bootstrap clusters by scene)."""
+    scene = pair if scene is None else scene
+    return {"planner": planner, "localizer": localizer, "family": family, "scene": scene, "pair": pair, "seed": 0,
             "split": "test", "success": success, "spl": (0.8 if success else 0.0) if spl is None else spl,
             "outcome": "success" if success else "timeout", "ne_m": 0.5, "pe_m": 0.4, "goal_err_m": 0.1,
             "steps": 10, "pose_source": f"localizer:{localizer}"}
@@ -215,3 +218,56 @@ def test_paired_differences_pair_the_same_episodes():
     assert not any(d["comparison"] == "oracle - oracle" for d in diffs)
     text = nm.paired_table(diffs)
     assert "ΔSR" in text and "kiss-icp - oracle" in text and "-50.0" in text
+    assert {"d_sr_p", "d_sr_p_holm", "d_spl_p", "d_spl_p_holm", "holm_family", "scenes"} <= set(k)
+    assert k["holm_family"] == 2 * len(diffs) and k["scenes"] == 8
+    assert all(d["d_sr_p_holm"] >= d["d_sr_p"] for d in diffs if math.isfinite(d["d_sr_p"]))
+
+
+def _diff(name, d_sr, p_sr, d_spl, p_spl):
+    return {"comparison": name, "planner": "astar", "family": "home", "episodes": 40, "scenes": 20,
+            "d_sr": d_sr, "d_sr_lo": d_sr - 0.1, "d_sr_hi": d_sr + 0.1, "d_sr_p": p_sr,
+            "d_spl": d_spl, "d_spl_lo": d_spl - 0.1, "d_spl_hi": d_spl + 0.1, "d_spl_p": p_spl}
+
+
+def test_paired_table_marks_a_difference_only_where_the_holm_adjusted_p_is_below_alpha():
+    """Raw p 0.02 and 0.04 are below 0.05 but not after Holm over the table's 6 tests; only p 0.001 (x 6) is."""
+    diffs = [_diff("a - oracle", -0.30, 0.001, -0.20, 0.04), _diff("b - oracle", -0.15, 0.02, -0.05, 0.5),
+             _diff("c - oracle", 0.0, 0.5, 0.01, 0.9)]
+    [a, b, c] = nm.holm_rows(diffs)
+    assert a["d_sr_p_holm"] == pytest.approx(0.006) and a["holm_family"] == 6
+    assert b["d_sr_p_holm"] == pytest.approx(0.1) and a["d_spl_p_holm"] == pytest.approx(0.16)
+    text = nm.paired_table(diffs)
+    assert text.count("**") == 2 and "**-30.0**" in text  # one bold difference
+    assert "| -15.0 |" in text and "| -20.0 |" in text  # raw p < 0.05, adjusted not: plain
+    assert "[-40, -20]" in text  # the interval shown is the unadjusted one
+    assert "ΔSR p (Holm)" in text and "0.006" in text and "0.100" in text
+    cap = nm.paired_caption(diffs, "success rule `stop`")
+    assert "all 6 tests in this table" in cap and "Holm-Bonferroni" in cap and "unadjusted" in cap
+    assert "adjusted p < 0.05" in cap and "cluster bootstrap by scene" in cap
+    # the family is the table: one row alone is its own family of 2 tests
+    assert "**-15.0**" in nm.paired_table([diffs[1]])  # 0.02 x 2 = 0.04 < 0.05
+
+
+def test_paired_differences_cluster_the_pairs_by_scene_and_give_the_same_table_in_any_order():
+    """20 scenes x 2 pairs: the kiss-icp rows fail on 12 scenes (both pairs), so the difference is clustered."""
+    rows = []
+    for s in range(20):
+        for q in range(2):
+            pair = 2 * s + q
+            rows += [_ep("astar", "oracle", pair, True, scene=s), _ep("astar", "kiss-icp", pair, s >= 12, scene=s)]
+    diffs = nm.paired_differences(rows)
+    [k] = diffs
+    assert k["scenes"] == 20 and k["episodes"] == 40 and k["d_sr"] == pytest.approx(-0.6)
+    assert k["d_sr_hi"] < 0 and k["d_sr_p_holm"] < 0.05 and "**-60.0**" in nm.paired_table(diffs)
+    perm = np.random.default_rng(5).permutation(len(rows))
+    assert nm.paired_differences([rows[i] for i in perm]) == diffs
+    summ = nm.summarize(rows)
+    assert nm.summarize([rows[i] for i in perm]) == summ
+    kiss = next(r for r in summ if r["localizer"] == "kiss-icp")
+    assert kiss["scenes"] == 20 and kiss["sr_cl_lo"] < kiss["sr"] < kiss["sr_cl_hi"]
+    # scenes cluster the outcomes (both pairs of a scene alike): the scene interval is wider than the exact one
+    assert kiss["sr_cl_hi"] - kiss["sr_cl_lo"] > kiss["sr_hi"] - kiss["sr_lo"]
+    text = nm.metrics_table(summ)
+    assert "SR 95% CI (scenes)" in text and "scenes" in text
+    lines = "\n".join(nm.report_tables(summ, diffs))
+    assert "episodes as independent" in lines and "all 2 tests in this table" in lines

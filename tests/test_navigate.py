@@ -71,7 +71,7 @@ def test_episode_spec_is_deterministic_and_held_out():
     assert a[2] == b[2]
     from logogeo.sim import scene_seed
 
-    assert a[0].seed == nav.heldout_scene_seed(0, 0) != scene_seed(0, 0)
+    assert a[0].seed == nav.split_scene_seed("test", 0, 0) != scene_seed(0, 0)
     c = nav.make_episode(nav.EpisodeSpec("home", 0, 2, 0))
     assert not np.array_equal(a[1].start, c[1].start)
 
@@ -299,7 +299,7 @@ def test_navigate_manifest_rerun_gives_identical_rows(tmp_path):
     assert man["planners"] == ["astar"] and man["localizers"] == ["oracle"]
     (ep,) = man["episodes"]
     assert (ep["family"], ep["scene"], ep["pair"], ep["seed"]) == ("home", 0, 0, 0)
-    assert ep["scene_seed"] == nav.heldout_scene_seed(0, 0)
+    assert ep["scene_seed"] == nav.split_scene_seed("test", 0, 0)
     scene, episode, mount = nav.make_episode(nav.EpisodeSpec("home", 0, 0, 0))
     assert ep["start"] == pytest.approx(list(episode.start)) and ep["goal"] == pytest.approx(list(episode.goal))
     assert ep["goal_start"] == pytest.approx(list(episode.to_start_frame(episode.goal)))
@@ -362,18 +362,18 @@ def test_navigate_val_split_rows_key_and_table(tmp_path):
     rows = json.loads((tmp_path / "episodes" / "results.json").read_text())
     assert sorted(r["split"] for r in rows) == ["test", "val"]
     val = next(r for r in rows if r["split"] == "val")
-    assert val["scene_seed"] == nav.split_scene_seed("val", 0, 0) != nav.heldout_scene_seed(0, 0)
+    assert val["scene_seed"] == nav.split_scene_seed("val", 0, 0) != nav.split_scene_seed("test", 0, 0)
     assert "val split" in (tmp_path / "table.md").read_text()
     assert {r["split"] for r in json.loads((tmp_path / "results.json").read_text())} == {"val"}
     assert json.loads((tmp_path / "manifest.json").read_text())["split"] == "val"
     for r in rows:  # an old folder: no split field
         del r["split"]
-    (tmp_path / "episodes" / "results.json").write_text(json.dumps([r for r in rows if r["scene_seed"] < 2**31]))
+    (tmp_path / "episodes" / "results.json").write_text(json.dumps([r for r in rows if not r["scene_seed"] & 2**31]))
     mtime = (tmp_path / "episodes" / "results.json").stat().st_mtime_ns
     assert CliRunner().invoke(app, base).exit_code == 0
     assert (tmp_path / "episodes" / "results.json").stat().st_mtime_ns == mtime  # resumed, nothing re-run
-    res = CliRunner().invoke(app, [*base, "--split", "dev"])
-    assert res.exit_code == 2 and "unknown split 'dev'" in _plain(res.output)
+    res = CliRunner().invoke(app, [*base, "--split", "former-test"])
+    assert res.exit_code == 2 and "unknown split 'former-test'" in _plain(res.output)
 
 
 def test_batch_option_rows_equal_one_at_a_time(tmp_path):

@@ -1,5 +1,6 @@
-"""The benchmark's splits (eval.episodes): val and test scene seeds are disjoint from each other and from
-every training and evaluation scene seed; test is exactly the held-out scenes the figures were made on.
+"""The benchmark's splits (eval.episodes, split version 2): val, dev and test scene seeds are disjoint from
+each other and from every training and evaluation scene seed; dev is exactly the held-out scenes the
+earlier figures were made on, test is fresh.
 
 The training seeds are read from the real data builders (``planners.train_data.build_data``,
 ``localizers.implicit.data.build_cache``) and the implicit evaluation (``eval.train.eval_sequences``):
@@ -90,31 +91,55 @@ def _implicit_eval_seeds(tmp_path, monkeypatch) -> set[int]:
     return {dataset.scene_seed(c["seed"], i) for c in calls for i in range(c["scenes"])}
 
 
-def test_val_test_and_training_scene_seeds_are_pairwise_disjoint(tmp_path, monkeypatch):
-    val, test = _split_seeds("val"), _split_seeds("test")
-    assert len(val) > 99_000 and len(test) > 99_000
+def test_val_dev_test_and_training_scene_seeds_are_pairwise_disjoint(tmp_path, monkeypatch):
+    val, dev, test = _split_seeds("val"), _split_seeds("dev"), _split_seeds("test")
+    assert len(val) > 99_000 and len(dev) > 99_000 and len(test) > 99_000
     train = (_planner_training_seeds(tmp_path, monkeypatch) | _implicit_training_seeds(tmp_path, monkeypatch)
              | _implicit_eval_seeds(tmp_path, monkeypatch))
-    assert not val & test, sorted(val & test)[:5]
+    assert not val & dev and not val & test and not dev & test
     assert not test & train, f"training / evaluation scenes among the test scenes: {sorted(test & train)[:5]}"
+    assert not dev & train, f"training / evaluation scenes among the dev scenes: {sorted(dev & train)[:5]}"
     assert not val & train, sorted(val & train)[:5]
-    assert all(s & E.VAL_SCENE_SEED_BIT for s in val)  # disjoint by construction from every 31-bit scene_seed
-    assert not any(s & E.VAL_SCENE_SEED_BIT for s in test | train)
+    assert all(s & E.VAL_SCENE_SEED_BIT and not s & E.TEST_SCENE_SEED_BIT for s in val)
+    assert all(s & E.TEST_SCENE_SEED_BIT for s in test)  # disjoint by construction: bit 32
+    assert not any(s & (E.VAL_SCENE_SEED_BIT | E.TEST_SCENE_SEED_BIT) for s in dev | train)
 
 
-def test_test_split_is_todays_heldout_scenes():
-    """The test split is the benchmark's held-out scenes as before: same scene seeds, mounts, pairs, noise."""
+def test_dev_split_is_the_former_test_split():
+    """Split version 2 renamed the held-out scenes the figures were made on to dev: same scene seeds,
+    mounts, pairs and noise as before; the test split draws fresh scenes and episodes."""
     for s, i in ((0, 0), (0, 5), (3, 2)):
-        assert E.split_scene_seed("test", s, i) == E.heldout_scene_seed(s, i)
-    assert E.heldout_scene_seed(0, 0) == 313686689  # pinned: today's home/commercial scene 0 of seed 0
-    spec = E.EpisodeSpec("home", 0, 0, 0)
-    assert spec.split == "test" and spec == E.EpisodeSpec("home", 0, 0, 0, "test")
-    scene, ep, mount = E.make_episode(spec)
+        assert E.split_scene_seed("dev", s, i) == E.heldout_scene_seed(s, i)
+    assert E.heldout_scene_seed(0, 0) == 313686689  # pinned: the former test scene 0 of seed 0
+    dev = E.EpisodeSpec("home", 0, 0, 0, "dev")
+    scene, ep, mount = E.make_episode(dev)
     assert scene.seed == 313686689
     assert list(ep.start) == pytest.approx([6.775, 2.775, 2.248981693115193], abs=1e-9)  # pinned
     assert (mount.height, mount.pitch) == pytest.approx((0.887, 0.14126))
+    assert E.NavJob("astar", "oracle", dev).stem == "astar__oracle__dev_home_s000_p00"
+    spec = E.EpisodeSpec("home", 0, 0, 0)
+    assert spec.split == "test" == E.DEFAULT_SPLIT and E.SPLIT_VERSION == 2
+    st, et, mt = E.make_episode(spec)
+    assert st.seed == E.split_scene_seed("test", 0, 0) and st.seed & E.TEST_SCENE_SEED_BIT and st.seed != scene.seed
+    assert E.episode_seed(spec) != E.episode_seed(dev)
     job = E.NavJob("astar", "oracle", spec)
     assert job.stem == "astar__oracle__home_s000_p00" and job.fields()["split"] == "test"
+    assert job.key != E.NavJob("astar", "oracle", dev).key
+
+
+def test_manifests_record_the_split_version_and_refuse_another(tmp_path):
+    import json
+
+    from eval.manifest import manifest_dict, read_manifest
+    from eval.results import RESULTS_SCHEMA
+
+    m = manifest_dict(split="test", seed=0, settings={}, records=[], planners=[], localizers=[], configs={})
+    assert m["split_version"] == E.SPLIT_VERSION and set(m["scene_seeds"]) == {"val", "dev", "test"}
+    old = {**m, "schema": RESULTS_SCHEMA, "split_version": 1, "episodes": [{"family": "home", "scene": 0,
+                                                                           "pair": 0, "seed": 0}]}
+    (tmp_path / "manifest.json").write_text(json.dumps(old))
+    with pytest.raises(ConfigError, match="split version 1.*dev"):
+        read_manifest(tmp_path / "manifest.json")
 
 
 def test_val_split_draws_other_scenes_and_episodes():
@@ -130,5 +155,5 @@ def test_val_split_draws_other_scenes_and_episodes():
 def test_unknown_split_is_a_config_error():
     with pytest.raises(ConfigError, match="split"):
         E.EpisodeSpec("home", 0, 0, 0, "nope")
-    with pytest.raises(ConfigError, match="val, test"):
-        E.split_scene_seed("dev", 0, 0)
+    with pytest.raises(ConfigError, match="val, dev, test"):
+        E.split_scene_seed("former-test", 0, 0)
