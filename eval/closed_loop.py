@@ -209,6 +209,7 @@ class _Trace:
     frames: list[dict[str, Any]] = field(default_factory=list)
     lost: int = 0
     mount: str = "none"  # the mount the localizer used at the last step: "given", "estimated" or "none"
+    planner_mount: str = "none"  # the mount the planner used: "given" (reset with the true one) or the estimate's
     contacts: int = 0
     outcome: str = "timeout"
     horizon: list[float] = field(default_factory=list)  # each plan's horizon (eval.stop_rule.plan_horizon), m
@@ -279,6 +280,7 @@ class Episode:
         given = mount if settings.mount == "given" else None  # "estimated": from the floor
         loc.reset(world.camera, given)
         planner.reset(world.camera, given, ep.to_start_frame(ep.goal))
+        self.planner_given = given is not None
         self.t_start = time.perf_counter()
         self.goal_w = np.asarray(ep.goal, float)
         self.trace = tr = _Trace(poses=[world.pose])
@@ -311,6 +313,8 @@ class Episode:
                           index=self.k, odometry=world.odometry)
         est = feed(self.loc, frame, truth=world.T_world_cam)
         tr.mount = "none" if est.mount is None else "estimated" if est.mount_estimated else "given"
+        # a planner reset without a mount lifts depth through the estimate's (see planners.base.Planner.reset)
+        tr.planner_mount = "given" if self.planner_given else tr.mount
         tr.lost += 0 if self.own else int(not est.ok)  # LOST, or any status that is not a confident estimate
         tr.loc_ms.append(est.seconds * 1e3)
         self._images = (rgb, depth)
@@ -421,8 +425,9 @@ class EpisodeRunner:
 def _row(job: NavJob, scene: Any, ep: Any, mount: Any, drift: float | None, tr: _Trace, settings: NavSettings,
          dt: float) -> dict[str, Any]:
     """The episode row (``wall_s`` is added by :meth:`Episode.row`). ``mount``: what the localizer used ("given",
-    "estimated" from the floor, "none"); an end-to-end planner reads no mount (its backbone predicts the
-    camera pose): "estimated"."""
+    "estimated" from the floor, "none"); ``planner_mount``: what the planner lifted depth with ("given": the
+    true mount at reset; otherwise the estimate's); an end-to-end planner reads no mount (its backbone
+    predicts the camera pose): "estimated" in both."""
     goal_w = np.asarray(ep.goal, float)
     P = np.array(tr.poses)
     length = float(np.linalg.norm(np.diff(P[:, :2], axis=0), axis=1).sum())
@@ -441,6 +446,7 @@ def _row(job: NavJob, scene: Any, ep: Any, mount: Any, drift: float | None, tr: 
         **job.fields(), "status": "ok", "scene_seed": int(scene.seed),
         "layout": scene.layout,
         "drift_pct": drift, "mount": tr.mount if job.localizer != NO_LOCALIZER else "estimated",
+        "planner_mount": "estimated" if job.localizer == NO_LOCALIZER else tr.planner_mount,
         "mount_height_m": mount.height, "mount_pitch_deg": math.degrees(mount.pitch),
         "geodesic_m": float(ep.geodesic), "euclidean_m": float(np.hypot(*(ep.start[:2] - goal_w))),
         "outcome": tr.outcome, "success": success, "success_rule": settings.success_rule, **stopped,

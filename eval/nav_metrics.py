@@ -246,9 +246,11 @@ def summarize(episodes: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
             outcomes[r["outcome"]] = outcomes.get(r["outcome"], 0) + 1
         sources = sorted({str(r["pose_source"]) for r in rs if r.get("pose_source")})
         mounts = sorted({str(r["mount"]) for r in rs if r.get("mount")})
+        p_mounts = sorted({str(r["planner_mount"]) for r in rs if r.get("planner_mount")})
         row.update({
             "pose_source": ", ".join(sources) or None,
             "mount": ", ".join(mounts) or None,
+            "planner_mount": ", ".join(p_mounts) or None,
             "final_pose_error_m": float(np.mean(_values(rs, "final_pose_error_m"))) if _values(
                 rs, "final_pose_error_m") else None,
             "collisions": int(sum(int(r.get("collisions") or 0) for r in rs)),
@@ -337,7 +339,8 @@ def _ci(lo: Any, hi: Any, scale: float = 100.0, fmt: str = ".0f") -> str | None:
 
 COLUMNS: list[tuple[str, str, str]] = [
     ("planner", "planner", ""), ("localizer", "localizer", ""), ("pose_source", "pose from", ""),
-    ("mount", "mount", ""), ("family", "family", ""), ("episodes", "episodes", "d"), ("scenes", "scenes", "d"),
+    ("mount", "localizer mount", ""), ("planner_mount", "planner mount", ""), ("family", "family", ""),
+    ("episodes", "episodes", "d"), ("scenes", "scenes", "d"),
     ("sr_pct", "SR (%)", ".1f"), ("sr_ci", "SR 95% CI (exact)", ""), ("sr_cl_ci", "SR 95% CI (scenes)", ""),
     ("sr_05_pct", "SR@0.5m (%)", ".1f"), ("sr_05_ci", "SR@0.5m 95% CI", ""),
     ("spl_pct", "SPL (%)", ".1f"), ("spl_ci", "SPL 95% CI", ""),
@@ -422,9 +425,10 @@ def table_one(summary: Sequence[dict[str, Any]]) -> str:
     for (p, loc), fams in by.items():
         drift = next(iter(fams.values())).get("drift_pct")
         mount = next(iter(fams.values())).get("mount")
+        p_mount = next(iter(fams.values())).get("planner_mount")
         row: dict[str, Any] = {"method": p, "oracle": "✓" if loc == "oracle" else "×",
                                "localizer": "none (end to end)" if loc == NO_LOCALIZER else loc,
-                               "mount": mount or "–",
+                               "mount": mount or "–", "planner_mount": p_mount or "–",
                                "_order": (-1.0 if drift is None else float(drift), loc)}
         for fam, tag in (("home", "home"), ("commercial", "comm")):
             r = fams.get(fam)
@@ -434,7 +438,7 @@ def table_one(summary: Sequence[dict[str, Any]]) -> str:
         rows.append(row)
     rows.sort(key=lambda r: (r["method"], r["oracle"] != "✓", r.pop("_order")))
     cols = [("method", "Method", ""), ("oracle", "Oracle loc.", ""), ("localizer", "Localizer", ""),
-            ("mount", "Mount", ""),
+            ("mount", "Localizer mount", ""), ("planner_mount", "Planner mount", ""),
             ("home_sr", "Home SR ↑ (%)", ""), ("home_spl", "Home SPL ↑ (%)", ""),
             ("comm_sr", "Commercial SR ↑ (%)", ""), ("comm_spl", "Commercial SPL ↑ (%)", "")]
     return markdown_table(rows, cols)
