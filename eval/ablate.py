@@ -37,6 +37,7 @@ from typing import Any
 import typer
 
 from logogeo.config import ConfigError
+from logogeo.sim.sensor import DEFAULT_SENSOR
 
 __all__ = ["Row", "TABLES", "Recipe", "run_ablation", "ablate_app", "FEATURES_HELP", "finished_run"]
 
@@ -174,7 +175,7 @@ def _check_models(rows: tuple[Row, ...], r: Recipe) -> None:
 
 # ------------------------------------------------------------------------------------------ the run
 def run_ablation(table: str, out: Path, *, seeds: int = 3, recipe: Recipe | None = None, episodes: int = 40,
-                 families: tuple[str, ...] = ("home", "commercial"), sensor: str = "kinect-v1",
+                 families: tuple[str, ...] = ("home", "commercial"), sensor: str = DEFAULT_SENSOR,
                  settings: Any = None, workers: int = 1, progress: bool = True,
                  echo: Callable[[str], Any] = print) -> dict[str, Any]:
     """Train and evaluate every row of ``table`` for seeds ``0 .. seeds-1`` (see the module docstring).
@@ -263,7 +264,7 @@ def _command(table: str, doc: str) -> Callable[..., None]:
                                            "'{\"dim\": 64}' (a row's own window/depth_input win)."),
         episodes: int = typer.Option(40, "--episodes", "-n", min=1, help="Test-split episodes per family and seed."),
         families: str = typer.Option("home,commercial", help="Scene families."),
-        sensor: str = typer.Option("kinect-v1", help="Sensor and base profile of the evaluation (kinect-v1 or "
+        sensor: str = typer.Option(DEFAULT_SENSOR, help="Sensor and base profile of the evaluation (kinect-v1 or "
                                    "clean)."),
         max_seconds: float = typer.Option(120.0, min=0.1, help="Timeout per episode, simulated seconds."),
         device: str = typer.Option("auto", help="Training device: auto (CUDA when available), cpu or cuda."),

@@ -48,6 +48,7 @@ from eval.nav_metrics import judge, shortest_to_region, spl, start_outcome
 from eval.stop_rule import SUCCESS_RULES, StopRule, plan_horizon, stop_fields
 from logogeo.lie.matrix import xytheta_act, xytheta_act_inverse
 from logogeo.sim.geodesic import sight_grid
+from logogeo.sim.sensor import DEFAULT_SENSOR
 from planners.base import PlanStatus
 
 __all__ = ["NavSettings", "EpisodeRunner", "Episode", "WorldSlot"]
@@ -101,7 +102,7 @@ class NavSettings:
     stuck_distance: float = 0.1
     stuck_turn: float = 0.5
     allow_contacts: bool = False
-    sensor: str = "kinect-v1"
+    sensor: str = DEFAULT_SENSOR
     mount: str = "given"
     width: int = 160
     height: int = 120

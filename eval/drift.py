@@ -80,6 +80,7 @@ from eval.options import (
 )
 from eval.results import FAILED, ResultsTable, failure_row, is_failed, markdown_table
 from logogeo.config import ConfigError
+from logogeo.sim.sensor import DEFAULT_SENSOR
 
 __all__ = ["DriftJob", "run_job", "run_study", "default_sequences", "drift_command", "COLUMNS", "RESUME_KEY",
            "BAD_FRAMES", "sequence_digest", "default_localizers", "check_odometry", "DEFAULT_LOCALIZERS",
@@ -167,7 +168,7 @@ DEFAULT_SET: tuple[tuple[str, str, int, bool], ...] = (
 DEFAULT_SEED = 7
 
 
-def default_sequences(cache: Path | None = None, progress: bool = True, sensor: Any = "kinect-v1") -> list[Path]:
+def default_sequences(cache: Path | None = None, progress: bool = True, sensor: Any = DEFAULT_SENSOR) -> list[Path]:
     """The embedded default sequences (:data:`DEFAULT_SET`), generated into ``cache`` on first use.
 
     ``cache`` defaults to ``$LOGOGEO_CACHE`` or ``~/.cache/logogeo``. Each sequence is written
@@ -382,7 +383,7 @@ def drift_command(
                                     "from tuning on 0-249)."),
     cache: Path = typer.Option(None, help="Cache folder for the embedded default sequences "
                                "(default: $LOGOGEO_CACHE or ~/.cache/logogeo)."),
-    sensor: str = typer.Option("kinect-v1", "--sensor", help="Sensor profile of the embedded default "
+    sensor: str = typer.Option(DEFAULT_SENSOR, "--sensor", help="Sensor profile of the embedded default "
                                "sequences: kinect-v1 or clean (docs/world.md); not used with --dataset."),
     no_plots: bool = typer.Option(False, "--no-plots", help="Skip the PNG plots."),
     config: str = typer.Option(None, "--config", help="JSON (or a JSON file) of per-localizer "

@@ -10,6 +10,8 @@ from pathlib import Path
 
 import typer
 
+from logogeo.sim.sensor import DEFAULT_SENSOR
+
 
 def generate(
     family: str = typer.Option("home", help="Scene family: home (rooms, doors, clutter) or commercial "
@@ -21,7 +23,7 @@ def generate(
                              "per episode: <family>_s<scene>_e<episode>/."),
     width: int = typer.Option(160, min=8, help="Image width in pixels."),
     height: int = typer.Option(120, min=8, help="Image height in pixels."),
-    sensor: str = typer.Option("kinect-v1", "--sensor", help="Sensor and base profile: kinect-v1 (a Kinect v1 "
+    sensor: str = typer.Option(DEFAULT_SENSOR, "--sensor", help="Sensor and base profile: kinect-v1 (a Kinect v1 "
                                "on an uncalibrated differential-drive base, see docs/world.md) or clean "
                                "(exact images and wheel odometry)."),
     sensor_config: str = typer.Option(None, "--sensor-config", help="JSON (or a JSON file) of SensorProfile "

@@ -30,6 +30,7 @@ from eval.episodes import (
     make_episode,
 )
 from logogeo.config import ConfigError
+from logogeo.sim.sensor import DEFAULT_SENSOR
 
 if TYPE_CHECKING:
     from eval.closed_loop import NavSettings
@@ -72,7 +73,7 @@ def manifest_dict(*, split: str, seed: int, settings: dict[str, Any], records: S
                             "val": f"scene_seed(seed + {VAL_SEED_OFFSET}, scene) | {VAL_SCENE_SEED_BIT}"},
             "units": "metres and radians; start [x, y, theta] and goal [x, y] in the world (ground plane), "
                      "goal_start in the start chassis frame (x forward, y left); mount pitch is down",
-            "settings": settings, "sensor": _sensor_record(settings.get("sensor", "kinect-v1")),
+            "settings": settings, "sensor": _sensor_record(settings.get("sensor", DEFAULT_SENSOR)),
             "planners": list(planners), "localizers": list(localizers), "configs": configs,
             "episodes": list(records)}
 

@@ -102,6 +102,7 @@ from eval.options import (
 from eval.results import FAILED, ResultsTable, failure_row, is_failed, lock_folder
 from eval.stop_rule import settings_caption
 from logogeo.config import ConfigError
+from logogeo.sim.sensor import DEFAULT_SENSOR
 
 __all__ = ["HELDOUT_SEED_OFFSET", "NO_LOCALIZER", "NavSettings", "NavJob", "EpisodeSpec", "EpisodeRunner",
            "make_episode", "heldout_scene_seed", "split_scene_seed", "SPLITS", "read_manifest", "parse_localizer",
@@ -388,7 +389,7 @@ def navigate_command(
                                 "oracle-stop (the old rule: success on entering the region; for comparison)."),
     allow_contacts: bool = typer.Option(False, "--allow-contacts", help="Count collisions and go on "
                                         "(default: a collision ends the episode as a failure)."),
-    sensor: str = typer.Option("kinect-v1", "--sensor", help="Sensor and base profile: kinect-v1 (Kinect v1 "
+    sensor: str = typer.Option(DEFAULT_SENSOR, "--sensor", help="Sensor and base profile: kinect-v1 (Kinect v1 "
                                "depth/colour, calibration error, shake, an uncalibrated wheel base; docs/world.md) "
                                "or clean (exact images and wheel odometry)."),
     mount: str = typer.Option("given", "--mount", help="given (localizers and planners get the episode's true "
@@ -447,7 +448,7 @@ def navigate_command(
                                  "e.g. --localizers oracle")
     if noise:
         typer.echo("warning: --noise is deprecated: it means --sensor kinect-v1 (the default)", err=True)
-        sensor, given = "kinect-v1", given | {"sensor"}
+        sensor, given = DEFAULT_SENSOR, given | {"sensor"}
     # --sensor, --mount, --max-seconds, --stuck-turn, --success: checked by NavSettings.validate (as a manifest's)
     flags = {"allow_contacts": allow_contacts, "sensor": sensor, "max_seconds": max_seconds,
              "stuck_turn": stuck_turn, "mount": mount, "success_rule": success_rule}

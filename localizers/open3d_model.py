@@ -53,18 +53,13 @@ class Open3DModelConfig(LocalizerConfig):
             0.2.
         predict: ray-cast the model at the constant-velocity prediction and start the ICP there
             (a ray-cast every frame); False: ray-cast at the last fused pose, as KinectFusion (the
-            ICP then starts from no motion). False (7-Scenes: 0.0195 m instead of 0.0199 m on frames
-            0-249, the same 0.0297 m on 0-499). On the embedded world's 10 Hz test arc (160x120,
-            4 cm and 3 degrees per frame, planar walls) neither setting tracks: depth-only ICP
-            slides along the walls; use open3d-rgbd there.
+            ICP then starts from no motion). False (docs/handheld.md). On a ground robot's planar
+            walls neither setting tracks well (depth-only ICP slides along them); use open3d-rgbd.
         grid_shift: ray-cast from the pose moved by this many voxels along each model axis. On a
             still camera Open3D's ray-cast surface sits about half a voxel off the fused depth along
-            (+x, +y, +z) of the model frame, so the ICP walks the camera away: 11, 18, 22, 25 mm
-            after 1-4 repeats of 7-Scenes frame 0 at 0.01 m voxels (6, 10, 12, 14 mm at 0.005 m:
-            it scales with the voxel). 0.5 cuts that to 4 and 7 mm after 1 and 3 repeats (the rest is
-            along x, and does not scale with the voxel). On 7-Scenes it moves ATE from 0.0195 to
-            0.0197 m on frames 0-249, from 0.0275 to 0.0309 m on 250-499 and from 0.0297 to 0.0410 m
-            on 0-499 (docs/handheld.md; the ground truth is itself KinectFusion's): not a default. 0.0.
+            (+x, +y, +z) of the model frame, so the ICP walks the camera away (by an amount that
+            scales with the voxel); 0.5 cuts most of that walk. 0.0 (7-Scenes' ground truth is itself
+            KinectFusion's and may share the offset; the figures are in docs/handheld.md).
         update_every: fuse every n-th tracked frame (1 = every frame); without ``predict`` the
             ray-cast too. 1.
         downsample: register depth shrunk by this integer factor (depth sampled at block centres,

@@ -72,8 +72,10 @@ class Open3DRGBDConfig(LocalizerConfig):
             most accurate measured, on 7-Scenes and on the embedded world).
         depth_min: depths below this (metres) are ignored. 0.1.
         depth_max: depths beyond this (metres) are ignored (passed to Open3D). 3.0.
-        iterations: Gauss-Newton iterations per pyramid level, finest level first (Open3D's
-            order for both APIs); the number of entries is the number of levels. (10, 5, 3).
+        iterations: Gauss-Newton iterations per pyramid level; the number of entries is the number
+            of levels. Tensor methods: the first entry runs at the coarsest level, as in Open3D's
+            ``RGBDOdometryMultiScale`` (whose loop :meth:`Open3DRGBDLocalizer._multi_scale` keeps);
+            legacy methods: Open3D's ``iteration_number_per_pyramid_level``. (10, 5, 3).
         depth_outlier_trunc, depth_huber_delta, intensity_huber_delta: tensor loss parameters
             (Open3D defaults 0.07, 0.05, 0.1; intensity in [0, 1]).
         depth_diff_max: legacy correspondence depth gate in metres. 0.03.
@@ -87,23 +89,18 @@ class Open3DRGBDConfig(LocalizerConfig):
             7-Scenes jump from frame 14 to frame 400 0.048-0.057 (the old 0.05 passed it).
         keyframe_translation, keyframe_rotation: register against a keyframe that is replaced
             once the camera moved more than this many metres / radians from it (or the fitness
-            drops below ``keyframe_min_fitness``); 0 and 0 = plain frame to frame. 0.1, 0.1.
-            Keyframes cut the drift of a slow ground robot at 10 Hz by about 8x (embedded world:
-            0.7 % instead of 5.5 %); on hand-held 7-Scenes at 30 Hz frame to frame is better
-            (``keyframe_translation=0, keyframe_rotation=0``: ATE 0.022 m on frames 0-299).
+            drops below ``keyframe_min_fitness``); 0 and 0 = plain frame to frame. 0.1, 0.1 (the
+            hand-held defaults track frame to frame; the figures behind both choices are in
+            docs/results.md and docs/handheld.md).
         keyframe_min_fitness: see above. 0.0.
         keyframe_refine: with keyframes, first register the frame to the previous frame (from the
             constant-velocity guess) and start the keyframe registration at that result instead of
-            at the guess: two registrations per frame. False. On 7-Scenes (0.05 m / 0.05 rad
-            keyframes) 0.0054 m instead of 0.0086 m frame to frame on frames 0-59 but 0.028 m
-            instead of 0.0186 m on 0-249 (docs/handheld.md): not a hand-held default.
+            at the guess: two registrations per frame. False (measured in docs/handheld.md).
         sync_streams: never register a frame whose colour or depth repeats the previous frame's
             exactly (a recorder's duplicates of two unsynchronised streams,
             :mod:`localizers.stream_sync`): a repeated depth keeps the previous pose (the same
             depth sample's instant), a stale colour gets the constant-velocity prediction per depth
-            sample; neither becomes a reference. False: on 7-Scenes (43 colour and 43 depth
-            repeats) 0.0191 / 0.0389 / 0.0422 m on frames 0-249 / 250-499 / 0-499 against
-            0.0186 / 0.0395 / 0.0389 m (docs/handheld.md).
+            sample; neither becomes a reference. False (measured in docs/handheld.md).
         downsample: register images shrunk by this integer factor (block-mean colour, depth
             sampled at block centres, intrinsics from ``camera.resized``): about n^2 times
             cheaper. 0 = automatic, ``max(1, width // 320)``: 2 at 640x480 (as accurate on
@@ -111,9 +108,9 @@ class Open3DRGBDConfig(LocalizerConfig):
         device: Open3D device for the tensor API. "CPU:0".
         threads: Open3D's CPU thread limit (``open3d.utility.set_max_threads``, process-wide, set
             by :meth:`reset`); 0 = Open3D's default (every core). 1: Open3D's parallel reductions
-            (TBB) sum in a different order on every call with more than one thread, so the same
-            run gave a different trajectory each time (ATE 0.002405 / 0.002549 / 0.002460 m on 20
-            frames); with one thread a run repeats bit for bit (see docs/results.md).
+            (TBB) sum in a different order on every call with more than one thread; with one thread
+            and the numpy pyramid (:mod:`localizers.rgbd_pyramid`) a run repeats bit for bit
+            (docs/results.md, "Determinism").
 
     Hand-held platform defaults (:meth:`~localizers.base.LocalizerConfig.platform_defaults`):
     frame to frame (``keyframe_translation=0, keyframe_rotation=0``) and no floor prior

@@ -15,6 +15,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from logogeo.sim.sensor import DEFAULT_SENSOR
+
 if TYPE_CHECKING:  # the head and geometry configs live with their (torch) models
     from planners._learned import HeadConfig
     from planners.diffusion import GeometryConfig
@@ -70,7 +72,7 @@ class DataConfig:
     width: int = 160
     height: int = 120
     fovy_deg: float = 58.0
-    sensor: str = _opt("kinect-v1", "Base sensor profile of the training data; each scene draws its own profile "
+    sensor: str = _opt(DEFAULT_SENSOR, "Base sensor profile of the training data; each scene draws its own profile "
                                     "around it.")
     sensor_spread: float = _opt(0.5, "Per-scene sensor draw: each noise, hole, timing, calibration and shake "
                                      "parameter of the base profile times a factor in [1 - spread, 1 + spread] "
