@@ -1,47 +1,16 @@
-"""``astar``: the classical baseline. Depth of the last K frames -> local occupancy grid -> Dijkstra
-distance field from the robot -> target cell picked on it -> path traced back and smoothed.
+"""``astar``: the classical reference, in the spirit of Nav2 / move_base, as named parts of one config.
 
-Despite its registry name (kept so that result tables stay comparable) this is not an A* search: there is
-no heuristic and no single goal node. One Dijkstra run from the robot's cell gives the cost to every
-reachable cell of the local grid, and the target is chosen afterwards from that field (step 4).
-
-The pipeline, top to bottom (one call of :meth:`AStarPlanner.plan`):
-
-1. **Obstacle points.** The frame's depth (every ``pixel_stride``-th pixel, up to ``max_range``) is
-   unprojected; a point is an obstacle when its height above the ground, measured in the chassis
-   frame through the mount (``T_base_cam``), lies in the robot's height band ``(z_min, z_max)``. The
-   obstacle points are placed in the localizer's world frame with the estimate's ``T_world_cam`` and
-   kept for the last ``history`` frames (thinned to one point per half cell per frame).
-2. **Local grid.** All kept points are brought into the *current* chassis frame through the current
-   estimate (``inverse(T_world_base)``) and rasterised into a square grid centred on the robot
-   (``2 * half_size`` metres, ``resolution`` cells). The poses come from the localizer, so drift
-   blurs and doubles the map: the effect under study. Unknown space is free, but costs
-   ``unknown_cost`` times more than space a recent frame looked across (per image column, from the
-   camera to its nearest obstacle or furthest ground point).
-3. **Inflation.** Cells closer than ``robot_radius + inflation_margin`` to an obstacle cell are
-   blocked; a soft cost ``1 + clearance_weight * max(0, 1 - c / clearance_pref)^2`` (``c`` the
-   clearance beyond the inflation) keeps the path off the walls. Blocked cells within
-   ``escape_radius`` of the robot stay passable at a high cost, so a robot that a blurred map has
-   walled in can still get out.
-4. **Distance field and target.** Dijkstra (``scipy.sparse.csgraph``, no early stop, no heuristic)
-   from the robot's cell over the whole 8-connected grid (no corner cutting;
-   :class:`logogeo.sim.lattice.GridLattice`) gives the cost ``D`` of every reachable cell. The target
-   is then read off that field: the goal's cell when the goal is inside the grid and reachable; a
-   blocked or walled-off goal inside the grid gives the reached free cell minimising
-   ``|cell - goal| + 0.2 D``; a goal beyond the grid (unknown, hence free space) gives the reached cell
-   of the grid's 2-cell border minimising ``D + unknown_cost * |cell - goal|``, and the straight tail
-   from it to the goal is appended. The path is the predecessor chain from the target back to the
-   robot.
-5. **Smoothing.** Greedy shortcut and cubic spline (:func:`logogeo.sim.planning.shortcut` /
-   :func:`~logogeo.sim.planning.smooth`), resampled every ``waypoint_spacing`` metres; headings are the
-   path tangents.
-6. **Commitment.** The previous plan (kept in the world frame) is followed on while it is still
-   passable on the new grid and at most ``commit_margin`` metres longer than the new path: without
-   it the robot flip-flops between the two ways round an obstacle whose far end it cannot see.
-7. **Fallback.** When nothing but the robot's cell is reachable the plan turns in place towards the
-   goal side (status ``no_path``).
-
-Everything is numpy/scipy; no localizer is imported (the estimate's poses are all the planner needs).
+One :meth:`AStarPlanner.plan`, top to bottom (docs/planners.md, "The classical planners", has the details):
+(1) obstacle layer (:class:`Costmap`): a persistent log-odds grid in the start chassis frame; the depth,
+lifted through the camera and the mount and placed with the estimate's planar pose, marks the cells of points
+in the height band, and each ray clears the cells it passes at most ``clear_height`` above the floor;
+(2) inflation layer (:func:`inflate`): lethal within the inscribed radius, then costmap_2d's exponential
+decay; (3) global planner (:func:`astar`): A* (8-connected, octile heuristic) from the robot to the goal on a
+window of the costmap, every step, the previous path kept while passable and not much costlier; (4) the path,
+shortcut and splined, as SE2 waypoints in the current chassis frame (the closed loop's pure pursuit follows
+them); (5) recoveries (Nav2's behaviour server) when there is no path or no progress: ``clear`` (stale cells),
+``spin``, ``back_up``, ``clear_all``, then planning resumes; after ``max_recoveries`` it gives up (a stop); an
+``initial_spin`` looks around before the first plan; (6) ``reached`` (stop) within ``goal_tolerance``.
 """
 
 from __future__ import annotations
@@ -56,360 +25,476 @@ from scipy import ndimage
 from scipy.sparse.csgraph import dijkstra
 
 from logogeo.config import check_min
-from logogeo.lie.matrix import rigid_inverse
-from logogeo.sim.lattice import GridLattice, clearance_factor, trace_path
+from logogeo.lie.matrix import wrap_angle, xytheta_act, xytheta_act_inverse
+from logogeo.sim.grid import OccupancyGrid
+from logogeo.sim.lattice import GridLattice, trace_path
+from logogeo.sim.planning import shortcut, smooth
 from planners.base import BasePlanner, ConfigError, Plan, PlannerConfig, PlanStatus
+from planners.dijkstra import _headings, _resample
 
 if TYPE_CHECKING:  # pragma: no cover
     from localizers.base import Estimate
     from logogeo.io import RGBDFrame
-    from logogeo.sim.grid import OccupancyGrid
 
-__all__ = ["AStarConfig", "AStarPlanner", "LocalMap"]
+__all__ = ["AStarConfig", "AStarPlanner", "Costmap", "RECOVERIES", "astar", "inflate", "octile"]
+
+RECOVERIES = ("clear", "spin", "back_up", "clear_all")  # the recovery behaviours by name, in their default order
+
 
 @dataclass
 class AStarConfig(PlannerConfig):
-    """Options of the classical planner (defaults suit the embedded world's 0.25 m robot).
+    """Options of the ``astar`` planner (defaults suit the embedded world's 0.25 m robot at 10 Hz).
 
-    Attributes:
-        history: number of most recent frames whose depth is fused into the local grid. 40 (4 s at 10 Hz).
-        resolution: grid cell size, metres. 0.05.
-        half_size: the local grid covers ``[-half_size, half_size]^2`` metres around the robot. 5.0.
-        z_min, z_max: height band of obstacle points above the ground, metres (the robot's height). 0.05, 1.4.
-        max_range: depth beyond this is ignored, metres. 6.0.
-        pixel_stride: use every n-th depth pixel in both directions. 2.
-        min_hits: points a cell needs (summed over the history) to count as occupied. 2.
-        robot_radius: robot radius, metres. 0.25.
-        inflation_margin: extra inflation beyond the radius (raster error, tracking error), metres. 0.1.
-        clearance_pref: clearance (beyond the inflation) below which a cell costs extra, metres. 0.35.
-        clearance_weight: weight of that extra cost (0: plain lengths). 3.0.
-        escape_radius: inflated cells within this distance of the robot stay passable (cost x ``escape_cost``). 0.35.
-        escape_cost: cost factor of those cells. 20.0.
-        comfort: clearance the greedy shortcut keeps where it can, metres. 0.15.
-        waypoint_spacing: spacing of the output waypoints, metres. 0.1.
-        turn_step: heading step of the turn-in-place fallback waypoints, radians. 0.3.
-        commit_margin: the previous plan is kept while it stays passable and is at most this much longer
-            than the new one, metres (hysteresis against flip-flopping; 0: always replan). 0.5.
-        unknown_cost: cost factor of cells no recent frame looked across (unknown space is free, but a
-            path through seen free space is preferred). 2.0.
-        commit_deviation: the previous plan is dropped when the robot is further than this from it, metres. 0.3.
+    Obstacle layer: ``resolution`` cell size, m (0.05); ``map_size`` side of the square map centred on the start,
+    m (30); ``z_min``, ``z_max`` obstacle height band, m (0.05, 1.4); ``mark_range`` marking range from the
+    camera, m (4.5); ``raytrace_range`` rays to further points clear nothing, m (5); ``pixel_stride`` every n-th
+    depth pixel (2); ``clear_height`` rays clear where at most this high, m (0.3); ``hit_logodds``,
+    ``miss_logodds`` log-odds per marking / clearing frame (0.6, 0.3); ``occupied_logodds`` obstacle threshold
+    (1); ``logodds_min``, ``logodds_max`` clamp (-2, 3); ``stale_steps`` an obstacle cell not marked for this many
+    steps is stale (50). Inflation layer: ``robot_radius`` m (0.25); ``safety_margin`` added to it for the
+    inscribed (lethal) radius, m (0.05); ``inflation_radius`` m (0.8); ``cost_scaling`` 1/m (6); ``cost_weight``
+    extra factor at the inscribed radius (4); ``unknown_cost`` factor on unknown cells (1.5); ``escape_radius``
+    m (0.3) and ``escape_cost`` factor (20) of lethal cells around the robot.
+
+    Planner and path: ``window_size`` side of the square search window (a goal beyond it is approached along the
+    straight line), m (10); ``plan_tolerance`` a blocked goal is replaced by the nearest passable cell within
+    this, m (0.6); ``commit_margin`` the previous path is kept while at most this much costlier, m (0.5; 0:
+    never); ``comfort`` clearance the shortcut keeps where it can, m (0.15); ``smooth_length`` the path's first
+    metres that are shortcut and splined, m (2); ``waypoint_spacing`` m (0.1). Recoveries: ``recoveries``
+    behaviour names, cycled in this order (:data:`RECOVERIES`); ``max_recoveries`` recoveries without progress
+    before giving up (8); stalled: moved less than ``stall_distance`` m (0.04) and turned less than
+    ``stall_turn`` rad (0.25) over ``stall_steps`` steps (12); no progress: moved less than ``progress_distance``
+    m (0.3) over ``progress_steps`` steps (80); ``spin_angle`` rad (3), ``initial_spin`` the look-around before the
+    first plan, the long way round to the first path's bearing, rad (5; 0: none): a spin ends there or once it
+    turned ``spin_min`` rad (2) with the path within 1 rad ahead (pure pursuit then drives on an arc);
+    ``backup_distance`` m (0.5); ``clear_radius`` m (1.5); ``behavior_steps`` a spin or back-up ends after at
+    most this many steps (110).
     """
 
-    history: int = 40
     resolution: float = 0.05
-    half_size: float = 5.0
+    map_size: float = 30.0
     z_min: float = 0.05
     z_max: float = 1.4
-    max_range: float = 6.0
+    mark_range: float = 4.5
+    raytrace_range: float = 5.0
     pixel_stride: int = 2
-    min_hits: int = 2
+    clear_height: float = 0.3
+    hit_logodds: float = 0.6
+    miss_logodds: float = 0.3
+    occupied_logodds: float = 1.0
+    logodds_min: float = -2.0
+    logodds_max: float = 3.0
+    stale_steps: int = 50
     robot_radius: float = 0.25
-    inflation_margin: float = 0.1
-    clearance_pref: float = 0.35
-    clearance_weight: float = 3.0
-    escape_radius: float = 0.35
+    safety_margin: float = 0.05
+    inflation_radius: float = 0.8
+    cost_scaling: float = 6.0
+    cost_weight: float = 4.0
+    unknown_cost: float = 1.5
+    escape_radius: float = 0.3
     escape_cost: float = 20.0
-    comfort: float = 0.15
-    waypoint_spacing: float = 0.1
-    turn_step: float = 0.3
+    window_size: float = 10.0
+    plan_tolerance: float = 0.6
     commit_margin: float = 0.5
-    unknown_cost: float = 2.0
-    commit_deviation: float = 0.3
+    comfort: float = 0.15
+    smooth_length: float = 2.0
+    waypoint_spacing: float = 0.1
+    recoveries: tuple[str, ...] = RECOVERIES
+    max_recoveries: int = 8
+    stall_steps: int = 12
+    stall_distance: float = 0.04
+    stall_turn: float = 0.25
+    progress_steps: int = 80
+    progress_distance: float = 0.3
+    spin_angle: float = 3.0
+    spin_min: float = 2.0
+    initial_spin: float = 5.0
+    backup_distance: float = 0.5
+    clear_radius: float = 1.5
+    behavior_steps: int = 110
 
     def validate(self) -> None:
         super().validate()
-        check_min(self, 1, "history", "pixel_stride", "min_hits")
-        check_min(self, 0, "resolution", "max_range", "waypoint_spacing", "clearance_pref", strict=True)
-        check_min(self, 0, "robot_radius", "inflation_margin")
-        if self.half_size <= 2 * self.resolution:
-            raise ConfigError(f"half_size must be larger than two cells (2 * resolution = {2 * self.resolution}), "
-                              f"got {self.half_size}")
-        if not self.z_min < self.z_max:
-            raise ConfigError(f"z_min ({self.z_min}) must be below z_max ({self.z_max})")
+        check_min(self, 1, "pixel_stride", "stall_steps", "progress_steps", "behavior_steps", "stale_steps",
+                  "unknown_cost", "escape_cost")
+        check_min(self, 0, "max_recoveries", "safety_margin", "commit_margin", "comfort", "escape_radius",
+                  "plan_tolerance", "smooth_length", "cost_weight", "clear_radius", "initial_spin", "spin_min",
+                  "stall_distance", "stall_turn")
+        check_min(self, 0, "resolution", "mark_range", "raytrace_range", "waypoint_spacing", "hit_logodds",
+                  "miss_logodds", "robot_radius", "cost_scaling", "spin_angle", "backup_distance", "progress_distance",
+                  strict=True)
+        inscribed = self.robot_radius + self.safety_margin
+        for ok, rule in ((self.z_min < self.z_max, f"z_min ({self.z_min}) must be below z_max ({self.z_max})"),
+                         (self.logodds_min < 0 < self.occupied_logodds <= self.logodds_max,
+                          "need logodds_min < 0 < occupied_logodds <= logodds_max, got "
+                          f"{self.logodds_min}, {self.occupied_logodds}, {self.logodds_max}"),
+                         (self.inflation_radius >= inscribed, f"inflation_radius ({self.inflation_radius}) must be "
+                          f"at least the inscribed radius robot_radius + safety_margin ({inscribed})"),
+                         (8 * self.resolution <= self.window_size <= self.map_size, "need 8 * resolution <= "
+                          f"window_size <= map_size, got {self.window_size} (map_size {self.map_size})"),
+                         (set(self.recoveries) <= set(RECOVERIES), f"unknown recoveries in {list(self.recoveries)}; "
+                          f"valid: {', '.join(RECOVERIES)}")):
+            if not ok:
+                raise ConfigError(rule)
 
 
-class LocalMap:
-    """The fused evidence of the last ``history`` frames, in the localizer's world frame.
-
-    Per frame it keeps the obstacle points (height band) and *seen* points: samples along every
-    image column's ground-plane bearing from the camera up to the nearest obstacle of that column
-    (or the furthest ground point seen), i.e. the free space the frame looked across.
-
-    Args:
-        config: the planner config (height band, range, stride, history, resolution).
-    """
+# ---------------------------------------------------------------------------------- obstacle layer
+class Costmap:
+    """The persistent log-odds occupancy of the obstacle layer, ``n x n`` cells centred on the start: cell
+    ``[iy, ix]`` covers ``origin + ([ix, iy] + [0, 1)) * resolution`` in the start chassis frame."""
 
     def __init__(self, config: AStarConfig) -> None:
-        self.config = config
-        self.frames: deque[np.ndarray] = deque(maxlen=config.history)
-        self.seen: deque[np.ndarray] = deque(maxlen=config.history)
+        self.config = c = config
+        self.n = int(math.ceil(c.map_size / c.resolution))
+        self.origin = np.full(2, -0.5 * self.n * c.resolution)
+        self.reset()
 
-    def clear(self) -> None:
-        """Forget every frame."""
-        self.frames.clear()
-        self.seen.clear()
+    def reset(self) -> None:  # forget everything
+        n = self.n
+        self.logodds, self.known = np.zeros((n, n), np.float32), np.zeros((n, n), bool)
+        self.last_mark = np.full((n, n), -(2**40), np.int64)  # the step each cell was last marked
+        self._scratch, self.step = np.zeros(n * n, bool), 0
 
-    @staticmethod
-    def _thin(p: np.ndarray, cell: float) -> np.ndarray:
-        if len(p) == 0:
-            return p
-        keys = np.floor(p[:, :2] / cell).astype(np.int64)
-        _, first = np.unique(keys[:, 0] * 1_000_003 + keys[:, 1], return_index=True)
-        return p[first]
+    def cell(self, xy: np.ndarray) -> np.ndarray:
+        """Integer cells ``(..., 2)`` as ``(ix, iy)`` of start-frame points (may be out of the map)."""
+        return np.floor((np.asarray(xy, float) - self.origin) / self.config.resolution).astype(np.int64)
 
-    def add(self, depth: np.ndarray, rays: np.ndarray, T_base_cam: np.ndarray, T_world_cam: np.ndarray) -> int:
-        """Add one frame; returns the number of obstacle points kept.
+    def _flat(self, xy: np.ndarray) -> np.ndarray:
+        ij = self.cell(xy)
+        ij = ij[((ij >= 0) & (ij < self.n)).all(axis=-1)]
+        return ij[:, 1] * self.n + ij[:, 0]
 
-        Args:
-            depth: ``(H, W)`` float32 metres, 0 invalid.
-            rays: ``(H, W, 3)`` the camera's rays (z = 1).
-            T_base_cam: 4x4 mount (heights are measured in the chassis frame through it).
-            T_world_cam: 4x4 the estimated camera pose (places the points in the world).
-        """
+    @property
+    def occupied(self) -> np.ndarray:  # (n, n) bool: the obstacle cells
+        return self.logodds >= self.config.occupied_logodds
+
+    def update(self, points: np.ndarray, camera: np.ndarray, pose: np.ndarray) -> tuple[int, int]:
+        """Fuse one frame: ``points`` ``(M, 3)`` valid depth points and ``camera`` ``(3,)`` in the chassis frame,
+        ``pose`` the chassis's planar pose ``(x, y, theta)`` in the start frame. Returns (marked, cleared) cells."""
         c = self.config
-        s = c.pixel_stride
-        d = np.asarray(depth, dtype=np.float32)[::s, ::s]
-        r = rays[::s, ::s]
-        ok = np.isfinite(d) & (d > 0) & (d < c.max_range)
-        p_base = (r * d[..., None]) @ T_base_cam[:3, :3].T + T_base_cam[:3, 3]  # (h, w, 3)
-        z = p_base[..., 2]
-        obst = ok & (z > c.z_min) & (z < c.z_max)
-        ground = ok & (np.abs(z) <= c.z_min)
-        T_world_base = T_world_cam @ rigid_inverse(T_base_cam)
-        p_world = p_base[obst] @ T_world_base[:3, :3].T + T_world_base[:3, 3]
-        p_world = self._thin(p_world, 0.5 * c.resolution)
-        self.frames.append(p_world.astype(np.float64))
-        # seen free space: per column, from the camera to the nearest obstacle (or the furthest ground point)
-        cam = T_base_cam[:2, 3]
-        rng = np.hypot(p_base[..., 0] - cam[0], p_base[..., 1] - cam[1])
-        r_obs = np.where(obst, rng, np.inf).min(axis=0)
-        r_gnd = np.where(ground, rng, 0.0).max(axis=0)
-        reach = np.where(np.isfinite(r_obs), r_obs, r_gnd)
-        dirs = r[r.shape[0] // 2] @ T_base_cam[:3, :3].T  # (w, 3) column bearings in the chassis frame
-        bearing = np.arctan2(dirs[:, 1], dirs[:, 0])
-        step = max(2.0 * c.resolution, 0.1)
-        t = np.arange(step, c.max_range, step)
-        keep = t[None, :] < reach[:, None] - c.resolution
-        pts = np.stack([cam[0] + np.cos(bearing)[:, None] * t[None, :], cam[1] + np.sin(bearing)[:, None] * t[None, :]],
-                       axis=-1)[keep]
-        pw = np.concatenate([pts, np.zeros((len(pts), 1))], axis=1) @ T_world_base[:3, :3].T + T_world_base[:3, 3]
-        self.seen.append(self._thin(pw, step))
-        return len(p_world)
+        self.step += 1
+        z, reach = points[:, 2], np.hypot(*(points[:, :2] - camera[:2]).T)
+        marked = np.unique(self._flat(xytheta_act(pose, points[(z > c.z_min) & (z < c.z_max)
+                                                               & (reach <= c.mark_range), :2])))
+        # clearing: the part of each ray at most clear_height above the floor, short of an obstacle point's cell
+        ends = points[((z < c.clear_height) | (camera[2] < c.clear_height)) & (reach <= c.raytrace_range)]
+        key = np.floor(ends[:, :2] / c.resolution).astype(np.int64) @ np.array([1, 1 << 20])
+        ends = ends[np.unique(key, return_index=True)[1]]  # one ray per endpoint cell
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s0 = np.where(camera[2] > c.clear_height, (camera[2] - c.clear_height) / (camera[2] - ends[:, 2]), 0.0)
+        length = np.maximum(np.hypot(*(ends[:, :2] - camera[:2]).T), 1e-9)
+        s1 = np.where((ends[:, 2] > c.z_min) & (ends[:, 2] < c.z_max), 1.0 - c.resolution / length, 1.0)
+        ok = np.isfinite(s0) & (s1 > s0)
+        ends, s0, s1, length, cleared = ends[ok], s0[ok], s1[ok], length[ok], np.zeros(0, np.int64)
+        if len(ends):
+            k = np.ceil((s1 - s0) * length / (0.7 * c.resolution)).astype(np.int64) + 1  # samples per ray
+            t = np.arange(int(k.max()))[None, :] / np.maximum(k - 1, 1)[:, None]
+            s = (s0[:, None] + (s1 - s0)[:, None] * t)[t <= 1.0]
+            rays = np.repeat(np.arange(len(ends)), (t <= 1.0).sum(axis=1))
+            cleared = self._flat(xytheta_act(pose, camera[:2] + s[:, None] * (ends[rays, :2] - camera[:2])))
+        L, K, mask = self.logodds.reshape(-1), self.known.reshape(-1), self._scratch
+        mask[cleared] = True
+        mask[marked] = False  # marking wins within a frame
+        cleared = cleared[mask[cleared]]
+        mask[cleared] = False
+        L[cleared] -= c.miss_logodds  # (a repeated index is updated once: one update per cell and frame)
+        L[marked] += c.hit_logodds
+        np.clip(L, c.logodds_min, c.logodds_max, out=L)
+        K[cleared] = K[marked] = True
+        self.last_mark.reshape(-1)[marked] = self.step
+        return len(marked), len(cleared)
 
-    def points(self) -> np.ndarray:
-        """``(M, 3)`` all kept obstacle points (world frame)."""
-        if not self.frames:
-            return np.zeros((0, 3))
-        return np.concatenate(list(self.frames))
-
-    def _counts(self, P: np.ndarray, T_base_world: np.ndarray) -> np.ndarray:
-        c = self.config
-        n = int(round(2 * c.half_size / c.resolution))
-        if len(P) == 0:
-            return np.zeros((n, n), dtype=np.int64)
-        xy = P @ T_base_world[:2, :3].T + T_base_world[:2, 3]
-        ij = np.floor((xy + c.half_size) / c.resolution).astype(np.int64)
-        ij = ij[(ij >= 0).all(axis=1) & (ij < n).all(axis=1)]
-        return np.bincount(ij[:, 1] * n + ij[:, 0], minlength=n * n).reshape(n, n)
-
-    def rasterize(self, T_base_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Obstacle hit counts ``(n, n)`` and the seen mask ``(n, n)`` in the robot-centred grid."""
-        counts = self._counts(self.points(), T_base_world)
-        seen_pts = np.concatenate(list(self.seen)) if self.seen else np.zeros((0, 3))
-        seen = self._counts(seen_pts, T_base_world) > 0
-        k = max(int(round(max(2.0 * self.config.resolution, 0.1) / self.config.resolution)), 1)
-        seen = ndimage.binary_dilation(seen, iterations=k) | (counts > 0)
-        return counts, seen
+    def clear(self, xy: np.ndarray, radius: float, what: str) -> int:
+        """Clear the cells whose centres lie within ``radius`` of start-frame ``xy``: ``"stale"`` obstacle cells
+        (not marked for ``stale_steps``) and ``"all"`` cells back to unknown; ``"footprint"`` (the cells under the
+        robot) to at most free. Returns how many changed."""
+        res, r = self.config.resolution, int(math.ceil(radius / self.config.resolution)) + 1
+        ix, iy = self.cell(xy)
+        gy, gx = np.mgrid[iy - r:iy + r + 1, ix - r:ix + r + 1]
+        centre = self.origin[:, None, None] + (np.stack([gx, gy]) + 0.5) * res - np.reshape(xy, (2, 1, 1))
+        sel = (np.hypot(*centre) <= radius) & (gx >= 0) & (gx < self.n) & (gy >= 0) & (gy < self.n)
+        cy, cx = gy[sel], gx[sel]
+        if what == "footprint":
+            self.logodds[cy, cx], self.known[cy, cx] = np.minimum(self.logodds[cy, cx], 0.0), True
+            return len(cy)
+        stale = (self.logodds[cy, cx] > 0) & (self.step - self.last_mark[cy, cx] >= self.config.stale_steps)
+        hit = stale if what == "stale" else self.known[cy, cx]
+        self.logodds[cy[hit], cx[hit]], self.known[cy[hit], cx[hit]] = 0.0, what == "stale"
+        return int(hit.sum())
 
 
+# ---------------------------------------------------------------------------------- inflation layer
+def inflate(occupied: np.ndarray, known: np.ndarray, config: AStarConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The inflation layer of an obstacle window: ``(passable, factor, distance)``: metres from each cell centre to
+    the nearest obstacle cell centre (inf: none); passable beyond ``robot_radius + safety_margin`` (inscribed);
+    factor ``1 + cost_weight * exp(-cost_scaling * (distance - inscribed))`` within ``inflation_radius``, else 1,
+    times ``unknown_cost`` where not ``known``."""
+    c = config
+    d = ndimage.distance_transform_edt(~occupied) * c.resolution if occupied.any() else np.full(occupied.shape, np.inf)
+    inscribed = c.robot_radius + c.safety_margin
+    with np.errstate(over="ignore", invalid="ignore"):
+        bump = c.cost_weight * np.exp(-c.cost_scaling * np.maximum(d - inscribed, 0.0))
+    factor = 1.0 + np.where(d <= c.inflation_radius, bump, 0.0)
+    return d > inscribed + 1e-9, np.where(known, factor, factor * c.unknown_cost), d
+
+
+# ---------------------------------------------------------------------------------- A*
+def octile(shape: tuple[int, int], goal: int, resolution: float) -> np.ndarray:
+    """Octile distance (metres) of every cell of an ``(ny, nx)`` grid to cell ``goal`` (flat index)."""
+    gy, gx = divmod(int(goal), shape[1])
+    dy, dx = np.abs(np.arange(shape[0]) - gy)[:, None], np.abs(np.arange(shape[1]) - gx)[None, :]
+    return (resolution * (np.maximum(dx, dy) + (math.sqrt(2.0) - 1.0) * np.minimum(dx, dy))).reshape(-1)
+
+
+def astar(lattice: GridLattice, passable: np.ndarray, factor: np.ndarray, start: int, goal: int,
+          bound: float | None = None) -> tuple[np.ndarray | None, float, int]:
+    """A* from cell ``start`` to cell ``goal`` (flat ``iy * nx + ix``) on the lattice's 8-connected grid (no
+    corner cutting, cost ``length * factor[entered cell]``) with the octile heuristic times ``min(factor)``
+    (admissible and consistent: a shortest path). A* with a consistent ``h`` settles the nodes Dijkstra settles
+    on the reduced costs ``w(u, v) - h(u) + h(v) >= 0``, in the same order (a node's reduced distance is its
+    ``f = g + h`` minus ``h(start)``), so this runs scipy's C Dijkstra on them with its ``limit`` as the f-bound:
+    the slack ``f - h(start)`` starts at ``1.05 (bound - h(start)) + 0.1 m`` (``bound``: a path cost estimate,
+    e.g. the previous path's) or ``0.1 m + h(start) / 20`` and grows 4x per round (4 rounds, then unbounded).
+    Returns ``(cells from start to goal or None, path cost in metres, cells settled over all rounds)``."""
+    f, p = np.asarray(factor, np.float64).reshape(-1), np.asarray(passable, bool).reshape(-1)
+    if not (p[start] and p[goal]):
+        return None, math.inf, 0
+    h = octile(lattice.shape, goal, lattice.resolution) * float(f[p].min())
+    G = lattice.graph(p, f)
+    w = G.data
+    G.data = np.maximum(w - h[lattice.src] + h[lattice.dst], 1e-9 * lattice.resolution)  # inf stays inf
+    settled, slack = 0, 0.1 + 0.05 * float(h[start])
+    if bound is not None and math.isfinite(bound):
+        slack = max(bound - float(h[start]), 0.0) * 1.05 + 0.1
+    for limit in (slack, 4 * slack, 16 * slack, 64 * slack, np.inf):
+        D, pred = dijkstra(G, directed=True, indices=start, return_predecessors=True, limit=limit)
+        settled += int(np.isfinite(D).sum())
+        if np.isfinite(D[goal]):
+            nodes = trace_path(pred, start, goal)
+            iy, ix = np.divmod(nodes, lattice.shape[1])
+            step = lattice.resolution * np.hypot(np.diff(ix), np.diff(iy))
+            return nodes, float((step * f[nodes[1:]]).sum()), settled
+    return None, math.inf, settled
+
+
+# ---------------------------------------------------------------------------------- the planner
 class AStarPlanner(BasePlanner):
-    """The classical baseline registered as ``astar`` (not A*): fused local occupancy grid, a Dijkstra
-    distance field from the robot's cell, the target cell picked from it, the path traced back and
-    smoothed (see the module docstring)."""
+    """Nav2-style classical planner: persistent fused costmap with ray-traced clearing and inflation, A* replanned
+    every step, recovery behaviours (spin, back up, clear the costmap). See the module docstring."""
 
     name = "astar"
     Config = AStarConfig
+    config: AStarConfig
 
     def __init__(self, config: AStarConfig | dict[str, Any] | None = None, **overrides: Any) -> None:
         super().__init__(config, **overrides)
-        c: AStarConfig = self.config  # type: ignore[assignment]
-        self.n = int(round(2 * c.half_size / c.resolution))
-        self._lattice = GridLattice(self.n, c.resolution)
-        self.map = LocalMap(c)
-        self.last_grid: OccupancyGrid | None = None
-        self.last_seen = np.zeros((self.n, self.n), dtype=bool)
-        self._prev_world: np.ndarray | None = None
+        self.map = Costmap(self.config)
+        self._lattice: GridLattice | None = None
+        self._reset()
 
     def _reset(self) -> None:
-        self.map.clear()
-        self.last_grid = None
-        self._prev_world: np.ndarray | None = None  # the last plan's path, (M, 2) in the world frame
+        self.map.reset()
+        self.mode, self.recoveries, self._next = "navigate", 0, 0  # mode: navigate, spin, back_up or gave_up
+        self._hist: deque[np.ndarray] = deque(maxlen=self.config.progress_steps + 1)  # recent poses
+        self._path: np.ndarray | None = None  # the followed path, (M, 2) start frame
+        self._rec_cost: float | None = None  # the planned cost at the first recovery since the last progress
+        self._last_cost, self._mode_steps, self._turned, self._angle = math.inf, 0, 0.0, 0.0
+        self._target, self.window = np.zeros(2), {}
 
-    # -- map -----------------------------------------------------------------------------
-    def _poses(self, estimate: Estimate) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-        """``(T_base_cam, T_world_cam, T_world_base)`` as 4x4 matrices, or None without a mount."""
+    def _observe(self, frame: RGBDFrame, estimate: Estimate) -> np.ndarray | None:
+        """Fuse the frame into the costmap; returns the planar pose ``(x, y, theta)`` (start frame) or None."""
         mount = self.mount if self.mount is not None else estimate.mount
-        if mount is None:
+        if mount is None or estimate.planar is None:
             return None
-        T_wc = np.asarray(estimate.T_world_cam.as_matrix(), dtype=np.float64)
-        if estimate.T_world_base is not None:
-            T_wb = np.asarray(estimate.T_world_base.as_matrix(), dtype=np.float64)
-        else:
-            T_wb = T_wc @ mount.matrix_cam_base
-        return mount.matrix_base_cam, T_wc, T_wb
+        pose = np.asarray(estimate.planar.xytheta, np.float64).reshape(3)
+        if frame.depth is not None:
+            pts, ok = frame.camera.unproject(np.asarray(frame.depth, np.float32))
+            s, T = self.config.pixel_stride, np.asarray(mount.matrix_base_cam, np.float64)
+            pts = pts[::s, ::s][ok[::s, ::s]].astype(np.float64)
+            self.map.update(pts @ T[:3, :3].T + T[:3, 3], T[:3, 3], pose)
+        self.map.clear(pose[:2], 0.8 * self.config.robot_radius, "footprint")
+        return pose
 
-    def _observe(self, frame: RGBDFrame, estimate: Estimate) -> None:
-        poses = self._poses(estimate)
-        if poses is None or frame.depth is None:
-            return
-        self.map.add(frame.depth, frame.camera.rays, poses[0], poses[1])
-
-    def local_grid(self, T_world_base: np.ndarray) -> tuple[np.ndarray, OccupancyGrid]:
-        """The raw obstacle grid ``(n, n)`` (bool) in the current chassis frame, and its inflated
-        :class:`~logogeo.sim.grid.OccupancyGrid` (origin ``(-half_size, -half_size)``)."""
-        from logogeo.sim.grid import OccupancyGrid
-
-        c: AStarConfig = self.config  # type: ignore[assignment]
-        counts, seen = self.map.rasterize(rigid_inverse(T_world_base))
-        occ = counts >= c.min_hits
-        self.last_seen = seen
-        grid = OccupancyGrid(occ, np.array([-c.half_size, -c.half_size]), c.resolution)
-        return occ, grid
-
-    # -- planning -------------------------------------------------------------------------
     def _plan(self, frame: RGBDFrame, estimate: Estimate, goal: np.ndarray) -> Plan:
-        from logogeo.sim.grid import OccupancyGrid
-        from logogeo.sim.planning import shortcut, smooth
-
-        c: AStarConfig = self.config  # type: ignore[assignment]
-        poses = self._poses(estimate)
-        if poses is None:
+        c = self.config
+        pose = self._observe(frame, estimate)
+        if pose is None:
             return Plan(np.zeros((1, 3)), status=PlanStatus.NO_POSE, info={"reason": "no mount"})
-        self._observe(frame, estimate)
-        n, res, h = self.n, c.resolution, c.half_size
-        occ, raw = self.local_grid(poses[2])
-        # clearance (metres) from every cell centre to the nearest obstacle cell centre
-        clear = ndimage.distance_transform_edt(~occ) * res if occ.any() else np.full((n, n), np.inf)
-        inflate = c.robot_radius + c.inflation_margin
-        free = clear > inflate + 1e-9
-        centres = (np.arange(n) + 0.5) * res - h
-        X, Y = np.meshgrid(centres, centres)  # X[iy, ix]
-        near = np.hypot(X, Y) <= c.escape_radius
-        passable = free | near
-        factor = clearance_factor(np.maximum(clear - inflate, 0.0), c.clearance_pref, c.clearance_weight)
-        factor = np.where(self.last_seen, factor, factor * c.unknown_cost)
-        factor = np.where(free, factor, c.escape_cost)
-        start = (n // 2) * n + n // 2  # the cell whose lower-left corner is the robot (origin)
-        G = self._lattice.graph(passable, factor)
-        D, pred = dijkstra(G, directed=True, indices=start, return_predecessors=True)
-        D = D.reshape(n, n)
-        gx, gy = float(goal[0]), float(goal[1])
-        to_goal = np.hypot(X - gx, Y - gy)
-        reached = np.isfinite(D) & free
-        goal_inside = abs(gx) < h - res and abs(gy) < h - res
-        target = -1
-        if goal_inside:
-            g = int(math.floor((gy + h) / res)) * n + int(math.floor((gx + h) / res))
-            if reached.flat[g]:
-                target = g  # the goal cell itself
-            elif reached.any():  # blocked or walled off: the closest approach, shorter paths preferred
-                score = np.where(reached, to_goal + 0.2 * D, np.inf)
-                target = int(np.argmin(score))
-        else:  # the goal lies beyond the grid (unknown, hence free): best edge cell, then straight on
-            edge = np.zeros((n, n), dtype=bool)
-            edge[:2, :] = edge[-2:, :] = edge[:, :2] = edge[:, -2:] = True
-            score = np.where(reached & edge, D + c.unknown_cost * to_goal, np.inf)
-            if np.isfinite(score).any():
-                target = int(np.argmin(score))
-            elif reached.any():
-                score = np.where(reached, to_goal + 0.2 * D, np.inf)
-                target = int(np.argmin(score))
-        info: dict[str, Any] = {"points": int(sum(len(f) for f in self.map.frames)),
-                                "occupied_cells": int(occ.sum()), "reached_cells": int(reached.sum())}
-        self.last_grid = OccupancyGrid(~passable, raw.origin, res)
-        if target < 0 or target == start:
-            return self._turn_in_place(goal, info)
-        nodes = trace_path(pred, start, target)
-        path = np.stack([centres[nodes % n], centres[nodes // n]], axis=-1)
-        path[0] = (0.0, 0.0)
-        smooth_grid = OccupancyGrid(~passable, raw.origin, res)
-        vertices = shortcut(smooth_grid, path, c.comfort)
-        xy = smooth(smooth_grid, vertices, ds=0.5 * c.waypoint_spacing)
-        cost = float(D.flat[target])
-        if not goal_inside:  # unknown (free) space beyond the grid: straight on to the goal
-            tail = _line(xy[-1], np.array([gx, gy]), c.waypoint_spacing)
-            xy = np.concatenate([xy, tail[1:]])
-            cost += c.unknown_cost * float(to_goal.flat[target])
-        elif to_goal.flat[target] <= 1.5 * res:
-            xy[-1] = (gx, gy)
-        xy = _resample(xy, c.waypoint_spacing)
-        kept = self._keep_previous(xy, passable, np.array([gx, gy]), poses[2])
-        info["kept_previous"] = kept is not None
-        if kept is not None:
-            xy = kept
-        self._prev_world = xy @ poses[2][:2, :2].T + poses[2][:2, 3]
-        wp = np.concatenate([xy, _headings(xy)[:, None]], axis=1)
-        info["goal_inside"] = goal_inside
-        info["target_to_goal_m"] = float(to_goal.flat[target])
-        return Plan(wp, status=PlanStatus.OK, cost=cost, info=info)
+        prev, self._mode_steps = (self._hist[-1] if self._hist else pose), self._mode_steps + 1
+        self._hist.append(pose)
+        info: dict[str, Any] = {"mode": self.mode, "recoveries": self.recoveries}
+        if self.steps == 1 and c.initial_spin > 0:  # look around first, the long way round to the path's bearing
+            path = self._global_plan(pose)[0]
+            self._start("spin", -math.copysign(1.0, self._ahead(self.goal_start[None] if path is None else path,
+                                                                 pose)), c.initial_spin)
+        if self.mode == "gave_up":
+            return self._stop(info, "gave up")
+        if self.mode == "spin":  # until turned the angle, or turned spin_min with the path within 1 rad ahead
+            self._turned += abs(float(wrap_angle(pose[2] - prev[2])))
+            if self._turned < self._angle - 0.05 and self._mode_steps <= c.behavior_steps:
+                path = self._global_plan(pose)[0] if self._turned >= c.spin_min else None
+                if path is None or abs(self._ahead(path, pose)) > 1.0:
+                    return self._behaviour(pose, info)
+        elif self.mode == "back_up" and self._mode_steps <= c.behavior_steps:
+            if float(np.hypot(*(self._target - pose[:2]))) > 0.1:
+                return self._behaviour(pose, info)
+        if self.mode != "navigate":  # a behaviour ended: the progress checks start afresh
+            self.mode, self._hist = "navigate", deque([pose], maxlen=c.progress_steps + 1)
+        for _ in range(len(c.recoveries) + 1):
+            path, cost = self._global_plan(pose)
+            if path is not None and not self._stalled():
+                r = self._rec_cost  # progress (a cost drop) sets the recoveries back to 0; after a path-less one, the
+                if r is not None and (math.isinf(r) or cost < r - c.progress_distance):  # first cost is the reference
+                    self.recoveries, self._rec_cost = (self.recoveries, cost) if math.isinf(r) else (0, None)
+                self._last_cost = cost
+                return self._follow(path, pose, cost, info)
+            if self.recoveries >= c.max_recoveries or not c.recoveries:
+                self.mode = "gave_up"
+                return self._stop(info, "gave up")
+            name = c.recoveries[self._next % len(c.recoveries)]
+            self._next, self.recoveries = self._next + 1, self.recoveries + 1
+            if self._rec_cost is None:
+                self._rec_cost = cost if path is not None else self._last_cost
+            self._hist = deque([pose], maxlen=c.progress_steps + 1)
+            info.setdefault("recovery", []).append(name)
+            if name == "spin":  # towards the goal's side
+                b = self._ahead(self.goal_start[None], pose)
+                return self._start("spin", math.copysign(1.0, b), c.spin_angle, pose, info)
+            if name == "back_up":
+                target = self._backup_target(pose)
+                if target is not None:
+                    return self._start("back_up", target, 0.0, pose, info)
+            else:
+                self.map.clear(pose[:2], c.clear_radius, "stale" if name == "clear" else "all")
+                self._path = None
+        return self._stop(info, "no path")
 
-    def _keep_previous(self, new_xy: np.ndarray, passable: np.ndarray, goal: np.ndarray,
-                       T_world_base: np.ndarray) -> np.ndarray | None:
-        """The previous plan's remainder (current frame) when it is still passable and not much longer than
-        the new one (hysteresis against flip-flopping between two ways round an obstacle); else None."""
-        c: AStarConfig = self.config  # type: ignore[assignment]
-        prev = self._prev_world
-        if prev is None or len(prev) < 2 or c.commit_margin <= 0:
+    @staticmethod
+    def _ahead(path: np.ndarray, pose: np.ndarray) -> float:
+        """Bearing (rad, from the robot's heading) of the start-frame path's point 0.5 m on (its end if shorter)."""
+        xy = np.asarray(xytheta_act_inverse(pose, path), float)
+        i = min(int(np.searchsorted(np.cumsum(np.hypot(*np.diff(xy, axis=0).T)), 0.5)) + 1, len(xy) - 1)
+        return math.atan2(xy[i, 1], xy[i, 0])
+
+    def _start(self, mode: str, target: Any, angle: float, pose: Any = None, info: Any = None) -> Plan | None:
+        """Start ``spin`` (``target``: direction +-1, ``angle``: rad) or ``back_up`` (``target``: start-frame xy)."""
+        self.mode, self._target, self._angle = mode, target, angle
+        self._path, self._mode_steps, self._turned = None, 0, 0.0
+        return None if pose is None else self._behaviour(pose, info or {})
+
+    def _behaviour(self, pose: np.ndarray, info: dict[str, Any]) -> Plan:
+        """The running behaviour's plan: a turn in place (spin) or the straight way to the target (back_up)."""
+        if self.mode == "spin":
+            left = math.copysign(min(max(self._angle - self._turned, 0.3), 1.5), self._target)
+            return Plan(np.array([[0.0, 0.0, 0.0], [0.0, 0.0, left]]), status=PlanStatus.NO_PATH, info=info)
+        rel = np.asarray(xytheta_act_inverse(pose, self._target), float)
+        xy = np.linspace(np.zeros(2), rel, max(int(np.hypot(*rel) / self.config.waypoint_spacing), 1) + 1)
+        return Plan(np.concatenate([xy, _headings(xy)[:, None]], axis=1), status=PlanStatus.NO_PATH, info=info)
+
+    @staticmethod
+    def _stop(info: dict[str, Any], reason: str) -> Plan:  # a single waypoint at the origin: stand still
+        return Plan(np.zeros((1, 3)), status=PlanStatus.NO_PATH, info={**info, "reason": reason})
+
+    def _stalled(self) -> bool:
+        """Stalled (barely moved or turned over ``stall_steps``) or no progress (over ``progress_steps``)."""
+        c, h = self.config, self._hist
+        if len(h) > c.stall_steps:
+            a, b = h[-1 - c.stall_steps], h[-1]
+            if math.hypot(*(b[:2] - a[:2])) < c.stall_distance and abs(float(wrap_angle(b[2] - a[2]))) < c.stall_turn:
+                return True
+        P = np.asarray(h)
+        return len(h) > c.progress_steps and bool(np.hypot(*(P[:, :2] - P[0, :2]).T).max() < c.progress_distance)
+
+    def _global_plan(self, pose: np.ndarray) -> tuple[np.ndarray | None, float]:
+        """A* on the inflated window: the path ``(M, 2)`` (start frame) and its cost (m), or ``(None, inf)``."""
+        c, m = self.config, self.map
+        res, k = c.resolution, min(int(round(c.window_size / c.resolution)), m.n)
+        robot, goal, half = pose[:2], self.goal_start, 0.5 * k * c.resolution
+        keep = min(1.0, half - 2 * res)  # the window holds the robot at least this far inside
+        i0 = np.clip(m.cell(np.clip(0.5 * (robot + goal), robot - half + keep, robot + half - keep) - half), 0, m.n - k)
+        win = (slice(i0[1], i0[1] + k), slice(i0[0], i0[0] + k))
+        passable, factor, dist = inflate(m.occupied[win], m.known[win], c)
+        origin = m.origin + res * i0
+        ctr = origin[:, None] + (np.arange(k)[None, :] + 0.5) * res  # (2, k) cell centres along x, y
+        escape = ~passable & (np.hypot(ctr[0][None, :] - robot[0], ctr[1][:, None] - robot[1])
+                              <= max(c.escape_radius, res))
+        passable, factor = passable | escape, np.where(escape, c.escape_cost, factor)
+        # the goal, or where the straight line to it leaves the window, or the passable cell nearest to it
+        d, lo, hi = goal - robot, origin + 2 * res, origin + (k - 2) * res
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = float(np.nanmin(np.where(d > 0, (hi - robot) / d, np.where(d < 0, (lo - robot) / d, np.inf))))
+        g = np.clip(((robot + min(max(t, 0.0), 1.0) * d - origin) / res).astype(int), 0, k - 1)
+        if not passable[g[1], g[0]]:
+            dd, (jy, jx) = ndimage.distance_transform_edt(~passable, return_indices=True)
+            if dd[g[1], g[0]] * res <= c.plan_tolerance:
+                g = np.array([jx[g[1], g[0]], jy[g[1], g[0]]])
+        s = np.clip(((robot - origin) / res).astype(int), 0, k - 1)
+        if self._lattice is None or self._lattice.shape != (k, k):
+            self._lattice = GridLattice(k, res)
+        self.window = dict(origin=origin, passable=passable, factor=factor, distance=dist, goal_inside=t >= 1)
+        prev = self._rest(pose)
+        bound, ok = self._cost(prev) if prev is not None else (None, False)
+        nodes, cost, self.window["settled"] = astar(self._lattice, passable, factor, int(s[1] * k + s[0]),
+                                                    int(g[1] * k + g[0]), bound if ok else None)
+        if nodes is None:
+            return None, math.inf
+        xy = np.stack([ctr[0][nodes % k], ctr[1][nodes // k]], axis=-1)
+        xy[0] = robot
+        if t >= 1.0 and np.hypot(*(xy[-1] - goal)) <= 1.5 * res:
+            xy[-1] = goal
+        # shortcut and spline the first smooth_length metres (what the controller follows) on their neighbourhood
+        # (the robot's escape cells count as free there); the rest stays the A* cells
+        n = int(np.searchsorted(np.cumsum(np.hypot(*np.diff(xy, axis=0).T)), c.smooth_length)) + 1
+        head, tail = xy[:n + 1], xy[n + 1:]
+        a = np.clip(np.floor((head.min(axis=0) - origin) / res).astype(int) - 10, 0, k)
+        b = np.clip(np.ceil((head.max(axis=0) - origin) / res).astype(int) + 10, 0, k)
+        grid = OccupancyGrid(~passable[a[1]:b[1], a[0]:b[0]], origin + a * res, res)
+        return np.concatenate([smooth(grid, shortcut(grid, head, c.comfort), ds=0.5 * c.waypoint_spacing), tail]), cost
+
+    def _rest(self, pose: np.ndarray) -> np.ndarray | None:
+        """The previous path from the robot on (start frame), or None when there is none or the robot left it."""
+        prev = self._path
+        if prev is None or len(prev) < 2:
             return None
-        T = rigid_inverse(T_world_base)
-        xy = prev @ T[:2, :2].T + T[:2, 3]
-        d = np.hypot(xy[:, 0], xy[:, 1])
-        i = int(np.argmin(d))
-        if d[i] > c.commit_deviation:
+        i = int(np.argmin(np.hypot(*(prev - pose[:2]).T)))
+        rest = np.concatenate([pose[None, :2], prev[i + 1:]])
+        return rest if np.hypot(*(prev[i] - pose[:2])) <= 0.3 and len(rest) > 1 else None
+
+    def _follow(self, path: np.ndarray, pose: np.ndarray, cost: float, info: dict[str, Any]) -> Plan:
+        """Commit (the previous path while passable and not much costlier); the waypoints in the current frame."""
+        rest, info["kept_previous"] = self._rest(pose), False
+        if rest is not None and self.config.commit_margin > 0:
+            old, ok = self._cost(rest)
+            if ok and old <= self._cost(path)[0] + self.config.commit_margin:
+                path, info["kept_previous"] = rest, True
+        self._path = path = _resample(path, self.config.waypoint_spacing)
+        xy = np.asarray(xytheta_act_inverse(pose, path), float)
+        info.update(cost=cost, settled=self.window["settled"], goal_inside=self.window["goal_inside"])
+        return Plan(np.concatenate([xy, _headings(xy)[:, None]], axis=1), status=PlanStatus.OK, cost=cost, info=info)
+
+    def _cost(self, xy: np.ndarray) -> tuple[float, bool]:
+        """Cost (metres) of a start-frame polyline on the window's factors, and whether it is passable."""
+        w, res = self.window, self.config.resolution
+        pts = _resample(xy, 0.5 * res)
+        ij = np.floor((pts - w["origin"]) / res).astype(int)
+        ins = ((ij >= 0) & (ij < w["passable"].shape[0])).all(axis=1)
+        f = np.full(len(pts), self.config.unknown_cost)
+        f[ins] = w["factor"][ij[ins, 1], ij[ins, 0]]
+        ok = bool(w["passable"][ij[ins, 1], ij[ins, 0]].all())
+        return float((np.hypot(*np.diff(pts, axis=0).T) * f[1:]).sum()), ok
+
+    def _backup_target(self, pose: np.ndarray) -> np.ndarray | None:
+        """Back-up target (start frame): of 24 headings, the point ``backup_distance`` away whose straight way
+        keeps the most clearance from known obstacles (at least ``robot_radius``), behind the robot preferred."""
+        c, w = self.config, self.window
+        if not w:
             return None
-        rest = np.concatenate([np.zeros((1, 2)), xy[i + 1:]])
-        if len(rest) < 2:
-            return None
-        n, res, h = self.n, c.resolution, c.half_size
-        ij = np.floor((_resample(rest, 0.5 * res) + h) / res).astype(np.int64)
-        inside = (ij >= 0).all(axis=1) & (ij < n).all(axis=1)
-        if not passable[ij[inside, 1], ij[inside, 0]].all():
-            return None
-        seg = lambda a: float(np.linalg.norm(np.diff(a, axis=0), axis=1).sum())  # noqa: E731
-        old_len = seg(rest) + float(np.hypot(*(rest[-1] - goal)))
-        new_len = seg(new_xy) + float(np.hypot(*(new_xy[-1] - goal)))
-        if old_len > new_len + c.commit_margin:
-            return None
-        return _resample(rest, c.waypoint_spacing)
-
-    def _turn_in_place(self, goal: np.ndarray, info: dict[str, Any]) -> Plan:
-        c: AStarConfig = self.config  # type: ignore[assignment]
-        bearing = math.atan2(goal[1], goal[0])
-        sign = 1.0 if bearing >= 0 else -1.0
-        th = sign * c.turn_step * np.arange(6)
-        wp = np.stack([np.zeros(6), np.zeros(6), th], axis=-1)
-        info["reason"] = "no path: turning in place"
-        return Plan(wp, status=PlanStatus.NO_PATH, info=info)
-
-
-def _line(a: np.ndarray, b: np.ndarray, step: float) -> np.ndarray:
-    k = max(int(math.ceil(float(np.linalg.norm(b - a)) / step)), 1)
-    t = np.linspace(0.0, 1.0, k + 1)[:, None]
-    return a + t * (b - a)
-
-
-def _resample(xy: np.ndarray, ds: float) -> np.ndarray:
-    seg = np.linalg.norm(np.diff(xy, axis=0), axis=1)
-    s = np.concatenate([[0.0], np.cumsum(seg)])
-    if s[-1] <= 1e-9:
-        return xy[:1].copy()
-    q = np.linspace(0.0, s[-1], max(int(math.ceil(s[-1] / ds)), 1) + 1)
-    return np.stack([np.interp(q, s, xy[:, 0]), np.interp(q, s, xy[:, 1])], axis=-1)
-
-
-def _headings(xy: np.ndarray) -> np.ndarray:
-    if len(xy) < 2:
-        return np.zeros(len(xy))
-    d = np.diff(xy, axis=0)
-    th = np.arctan2(d[:, 1], d[:, 0])
-    return np.concatenate([th, th[-1:]])
+        phi = np.linspace(0.0, 2 * np.pi, 24, endpoint=False)
+        t = np.linspace(0.0, 1.0, max(int(c.backup_distance / (0.5 * c.resolution)), 2))
+        rel = c.backup_distance * np.stack([np.cos(phi)[:, None] * t, np.sin(phi)[:, None] * t], axis=-1)
+        ij = np.floor((np.asarray(xytheta_act(pose, rel)) - w["origin"]) / c.resolution).astype(int)
+        ij = np.clip(ij, 0, w["distance"].shape[0] - 1)
+        clear = w["distance"][ij[..., 1], ij[..., 0]][:, 2:].min(axis=1)
+        best = int(np.argmax(np.where(clear > c.robot_radius, np.minimum(clear, c.inflation_radius)
+                                      + 0.05 * (1.0 - np.cos(phi)), -np.inf)))
+        return np.asarray(xytheta_act(pose, rel[best, -1]), float) if clear[best] > c.robot_radius else None

@@ -1,4 +1,5 @@
-"""Planner protocol, registry, configs, the astar planner on synthetic frames, and the drifted localizer."""
+"""Planner protocol, registry, configs, the dijkstra planner on synthetic frames, and the drifted localizer
+(the Nav2-style ``astar`` has its own tests/test_astar.py)."""
 
 from __future__ import annotations
 
@@ -57,24 +58,26 @@ def _frame_and_estimate(depth, camera, mount, xytheta=(0.0, 0.0, 0.0), index=0):
 
 # ------------------------------------------------------------------------------ registry and configs
 def test_registry_lists_astar_and_learned_names():
-    assert "astar" in planners.available()
-    assert {"astar", "diffusion", "logoplanner"} <= set(planners.registered())
-    p = planners.create("astar", history=10)
-    assert isinstance(p, Planner)
+    assert {"astar", "dijkstra"} <= set(planners.available())
+    assert {"astar", "dijkstra", "diffusion", "logoplanner"} <= set(planners.registered())
+    p = planners.create("dijkstra", history=10)
+    assert isinstance(p, Planner) and isinstance(planners.create("astar"), Planner)
     assert p.config.history == 10
     assert planners.config_class("astar").__name__ == "AStarConfig"
+    assert planners.config_class("dijkstra").__name__ == "DijkstraConfig"
 
 
 def test_unknown_name_and_key_errors_are_clear():
     with pytest.raises(KeyError, match="registered"):
         planners.create("nope")
     with pytest.raises(ConfigError, match="valid keys"):
-        planners.create("astar", histroy=3)
+        planners.create("dijkstra", histroy=3)
     with pytest.raises(ConfigError, match="must be an int"):
-        planners.create("astar", history="3")
+        planners.create("dijkstra", history="3")
     with pytest.raises(ConfigError):
-        planners.create("astar", z_min=2.0, z_max=1.0)
-    planners.create("astar", resolution=1)  # ints are accepted for floats
+        planners.create("dijkstra", z_min=2.0, z_max=1.0)
+    planners.create("dijkstra", resolution=1)  # ints are accepted for floats
+    planners.create("astar", resolution=1)
 
 
 def test_register_a_planner_by_name():
@@ -117,13 +120,15 @@ def test_plan_before_reset_raises():
     frame, est = _frame_and_estimate(np.zeros((120, 160), np.float32), cam, mount)
     with pytest.raises(RuntimeError, match="reset"):
         planners.create("astar").plan(frame, est)
+    with pytest.raises(RuntimeError, match="reset"):
+        planners.create("dijkstra").plan(frame, est)
 
 
-# ------------------------------------------------------------------------------ astar
-def test_astar_open_floor_goes_straight_to_the_goal():
+# ------------------------------------------------------------------------------ dijkstra (the simple classical row)
+def test_dijkstra_open_floor_goes_straight_to_the_goal():
     cam, mount = _camera(), _mount()
     depth = _wall_depth(cam, mount, wall_x=100.0)  # floor only
-    p = planners.create("astar")
+    p = planners.create("dijkstra")
     p.reset(cam, mount, np.array([3.0, 0.0]))
     frame, est = _frame_and_estimate(depth, cam, mount)
     plan = p.plan(frame, est)
@@ -134,10 +139,10 @@ def test_astar_open_floor_goes_straight_to_the_goal():
     np.testing.assert_allclose(plan.goal, [3.0, 0.0])
 
 
-def test_astar_goes_round_a_wall():
+def test_dijkstra_goes_round_a_wall():
     cam, mount = _camera(), _mount()
     depth = _wall_depth(cam, mount, wall_x=1.5, y_range=(-0.8, 0.8))
-    p = planners.create("astar")
+    p = planners.create("dijkstra")
     p.reset(cam, mount, np.array([3.0, 0.0]))
     frame, est = _frame_and_estimate(depth, cam, mount)
     plan = p.plan(frame, est)
@@ -150,20 +155,20 @@ def test_astar_goes_round_a_wall():
     np.testing.assert_allclose(plan.end, [3.0, 0.0], atol=0.06)
 
 
-def test_astar_goal_in_the_current_frame_uses_the_estimate():
+def test_dijkstra_goal_in_the_current_frame_uses_the_estimate():
     cam, mount = _camera(), _mount()
     depth = _wall_depth(cam, mount, wall_x=100.0)
-    p = planners.create("astar")
+    p = planners.create("dijkstra")
     p.reset(cam, mount, np.array([3.0, 0.0]))
     frame, est = _frame_and_estimate(depth, cam, mount, xytheta=(1.0, 0.0, math.pi / 2))
     plan = p.plan(frame, est)
     np.testing.assert_allclose(plan.goal, [0.0, -2.0], atol=1e-9)  # the goal is now on the robot's right
 
 
-def test_astar_far_goal_gets_a_straight_tail_and_reached_goal_stops():
+def test_dijkstra_far_goal_gets_a_straight_tail_and_reached_goal_stops():
     cam, mount = _camera(), _mount()
     depth = _wall_depth(cam, mount, wall_x=100.0)
-    p = planners.create("astar", half_size=3.0)
+    p = planners.create("dijkstra", half_size=3.0)
     p.reset(cam, mount, np.array([8.0, 1.0]))
     frame, est = _frame_and_estimate(depth, cam, mount)
     plan = p.plan(frame, est)
@@ -174,9 +179,9 @@ def test_astar_far_goal_gets_a_straight_tail_and_reached_goal_stops():
     assert plan.status == PlanStatus.REACHED
 
 
-def test_astar_walled_in_turns_in_place():
+def test_dijkstra_walled_in_turns_in_place():
     cam, mount = _camera(), _mount()
-    p = planners.create("astar", escape_radius=0.0)
+    p = planners.create("dijkstra", escape_radius=0.0)
     p.reset(cam, mount, np.array([3.0, 0.0]))
     # put obstacle points all round the robot directly into the map
     th = np.linspace(0, 2 * np.pi, 400)
@@ -189,10 +194,10 @@ def test_astar_walled_in_turns_in_place():
     assert np.allclose(plan.waypoints[:, :2], 0.0) and abs(plan.waypoints[-1, 2]) > 0.5
 
 
-def test_astar_map_follows_the_estimated_pose():
+def test_dijkstra_map_follows_the_estimated_pose():
     """Points seen from one pose land where the estimate says once the robot has moved (drift moves them)."""
     cam, mount = _camera(), _mount()
-    p = planners.create("astar")
+    p = planners.create("dijkstra")
     p.reset(cam, mount, np.array([5.0, 0.0]))
     depth = _wall_depth(cam, mount, wall_x=2.0)
     frame, est = _frame_and_estimate(depth, cam, mount)
@@ -206,9 +211,9 @@ def test_astar_map_follows_the_estimated_pose():
     assert abs(np.median(xs0) - np.median(xs1) - 1.0) < 0.06
 
 
-def test_astar_history_forgets_old_frames():
+def test_dijkstra_history_forgets_old_frames():
     cam, mount = _camera(), _mount()
-    p = planners.create("astar", history=2)
+    p = planners.create("dijkstra", history=2)
     p.reset(cam, mount, np.array([5.0, 0.0]))
     depth = _wall_depth(cam, mount, wall_x=2.0, y_range=(-0.5, 0.5))
     for k in range(4):
@@ -331,7 +336,8 @@ def test_astar_and_the_world_planner_use_the_one_grid_graph():
 
     import logogeo.sim.planning as sim_planning
     import planners.astar as astar
+    import planners.dijkstra as dijkstra
 
-    for mod in (astar, sim_planning):
+    for mod in (astar, dijkstra, sim_planning):
         src = inspect.getsource(mod)
         assert "GridLattice" in src and "_OFFSETS" not in src and "class _Lattice" not in src
