@@ -12,12 +12,11 @@ import dataclasses
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 from _cli import run_cli as _cli
 from _cli import usage_error as _usage_error
 from test_eval import _straight_sequence
-
-import numpy as np
 
 from localizers.base import Status
 from localizers.oracle import OracleLocalizer
@@ -276,7 +275,7 @@ def test_two_runs_into_one_out_never_lose_or_mix_rows(capsys, seq, tmp_path) -> 
     results = [p.communicate(timeout=300) for p in procs]
     codes = [p.returncode for p in procs]
     assert 0 in codes and set(codes) <= {0, 2}, (codes, results)
-    for c, (o, e) in zip(codes, results, strict=True):
+    for c, (_out, e) in zip(codes, results, strict=True):
         assert c == 0 or "in use by another run" in e, e
     rows = _rows(out)
     assert len(rows) == codes.count(0)  # every run that exited 0 has its row: none lost

@@ -135,7 +135,7 @@ def _run(mode: str, within: float, spec: tuple = SPEC, **settings):  # noqa: ANN
     runner = EpisodeRunner([], s)
     runner.planners["fake"] = _Fake(mode, within)
     try:
-        e = runner.start(NavJob("fake", "oracle", EpisodeSpec(*spec, 0, "dev")))  # EpisodeRunner.run, keeping the episode
+        e = runner.start(NavJob("fake", "oracle", EpisodeSpec(*spec, 0, "dev")))  # as EpisodeRunner.run does
         while not e.done:
             frame, est = e.sense()
             e.act(e.planner.plan(frame, est), est)
