@@ -120,19 +120,17 @@ def default_localizers(seqs: Sequence[Any]) -> tuple[list[str], list[str]]:
     """The localizers of a run without ``--localizers`` on these sequences, and one line per choice
     saying why: the hand-held set where every sequence is hand-held, the ground-robot set otherwise,
     less any localizer that needs wheel odometry where a sequence has none."""
-    import localizers
-
     platforms = {s.meta.get("platform") for s in seqs}
     hand_held = bool(seqs) and platforms == {"hand-held"}
     names = list(HAND_HELD_LOCALIZERS if hand_held else DEFAULT_LOCALIZERS)
     reason = ("every sequence is hand-held: frame-to-model tracking (open3d-model) joins" if hand_held
               else "the sequences are not all hand-held")
     why = [f"localizers: the {'hand-held' if hand_held else 'ground-robot'} default set ({reason}; -l chooses others)"]
-    no_odo = [s for s in seqs if s.odometry(0) is None] if seqs else []
     for n in list(names):
-        if getattr(localizers.REGISTRY.resolve(n), "needs_odometry", False) and no_odo:
+        missing = _without_odometry(n, seqs)
+        if missing is not None:
             names.remove(n)
-            why.append(f"localizers: {n} left out: it integrates wheel odometry, and {_seq_label(no_odo[0])} has none")
+            why.append(f"localizers: {n} left out: it integrates wheel odometry, and {_seq_label(missing)} has none")
     return names, why
 
 
@@ -140,19 +138,24 @@ def _seq_label(seq: Any) -> str:
     return Path(seq.path).name if getattr(seq, "path", None) is not None else "a sequence"
 
 
+def _without_odometry(localizer: str, seqs: Sequence[Any]) -> Any:
+    """The first sequence without wheel odometry when ``localizer`` integrates it, else None."""
+    import localizers
+
+    if not getattr(localizers.REGISTRY.resolve(localizer), "needs_odometry", False):
+        return None
+    return next((s for s in seqs if s.odometry(0) is None), None)
+
+
 def check_odometry(localizer_names: Sequence[str], seqs: Sequence[Any]) -> None:
     """ConfigError where a named localizer integrates wheel odometry and a sequence has none (a setup
     error: every frame would be LOST and read as tracking loss)."""
-    import localizers
-
     for n in localizer_names:
-        if not getattr(localizers.REGISTRY.resolve(n), "needs_odometry", False):
-            continue
-        for s in seqs:
-            if s.odometry(0) is None:
-                platform = s.meta.get("platform") or "unknown platform"
-                raise ConfigError(f"{n} integrates wheel odometry, and {_seq_label(s)} ({platform}) has none: "
-                                  f"leave {n} out of --localizers")
+        s = _without_odometry(n, seqs)
+        if s is not None:
+            platform = s.meta.get("platform") or "unknown platform"
+            raise ConfigError(f"{n} integrates wheel odometry, and {_seq_label(s)} ({platform}) has none: "
+                              f"leave {n} out of --localizers")
 
 
 #: The embedded default: (group, family, scenes, loop). Seeds are fixed, so every machine renders
