@@ -83,9 +83,13 @@ class NavSettings:
         sensor: the sensor and base profile (:data:`logogeo.sim.sensor.PROFILES`): ``"kinect-v1"`` (the
             default: Kinect v1 depth and colour, calibration error, shake, an uncalibrated wheel base) or
             ``"clean"`` (exact images and wheel odometry). ``"kinect-v1"``.
-        mount: ``"given"`` (the localizer and the planner get the episode's true mount) or
-            ``"estimated"`` (they get None: classical localizers estimate it from the first frame's
-            floor, ``reset(camera, None)``). The row's ``mount`` column says what each method used.
+        mount: ``"estimated"`` (the default: no method gets the true mount, ``reset(camera, None)``;
+            classical localizers and the oracle estimate it from the first frame's floor, the implicit
+            localizer and logoplanner learn it, and each planner lifts depth with its localizer's estimate,
+            so every row of the default grid runs on the same information as the end-to-end one) or
+            ``"given"`` (the localizer and the planner get the episode's true mount: a calibrated robot;
+            the implicit localizer ignores it). The rows' ``mount`` and ``planner_mount`` columns say what
+            each used. ``"estimated"``.
         width, height: image size (fovy 58 degrees). 160, 120.
         controller: pure-pursuit gains.
 
@@ -103,7 +107,7 @@ class NavSettings:
     stuck_turn: float = 0.5
     allow_contacts: bool = False
     sensor: str = DEFAULT_SENSOR
-    mount: str = "given"
+    mount: str = "estimated"
     width: int = 160
     height: int = 120
     controller: PurePursuitConfig = field(default_factory=PurePursuitConfig)
@@ -443,6 +447,8 @@ def _row(job: NavJob, scene: Any, ep: Any, mount: Any, drift: float | None, tr: 
         driven = float(np.linalg.norm(np.diff(P[:i + 1, :2], axis=0), axis=1).sum())
         drift_pct = 100.0 * final_err / driven if driven > 0 else None
     last = lambda v: float(v[-1]) if v and math.isfinite(v[-1]) else None  # noqa: E731  (the final step)
+    # PE and its horizon: the last plan that goes somewhere (a stop's plan, REACHED, has horizon 0)
+    moving = next((i + 1 for i in range(len(tr.horizon) - 1, -1, -1) if tr.horizon[i] > 0), len(tr.horizon))
     return {
         **job.fields(), "status": "ok", "scene_seed": int(scene.seed),
         "layout": scene.layout,
@@ -453,7 +459,7 @@ def _row(job: NavJob, scene: Any, ep: Any, mount: Any, drift: float | None, tr: 
         "outcome": tr.outcome, "success": success, "success_rule": settings.success_rule, **stopped,
         "shortest_m": shortest, "spl": spl(success, shortest, length),
         "ne_m": float(np.hypot(*(P[-1, :2] - goal_w))),  # at the stop (the final pose), or the end without one
-        "pe_m": last(tr.pe), "plan_horizon_m": last(tr.horizon), "pe_est_m": last(tr.pe_est),
+        "pe_m": last(tr.pe[:moving]), "plan_horizon_m": last(tr.horizon[:moving]), "pe_est_m": last(tr.pe_est[:moving]),
         "goal_err_m": last(tr.goal_err),
         "goal_err_mean_m": float(np.nanmean(tr.goal_err)) if np.isfinite(tr.goal_err).any() else None,
         "path_length_m": length, "steps": len(tr.poses) - 1, "sim_seconds": (len(tr.poses) - 1) * dt,

@@ -43,13 +43,14 @@ Episode columns (the row of :meth:`~eval.closed_loop.EpisodeRunner.run`; paper: 
   ``p = path_length_m`` (the true path driven).
 - ``ne_m`` (m): NE, navigation error: distance from the robot's final stopping position (the stop; without a
   stop, the last true position: collision, stuck, timeout) to the goal.
-- ``pe_m`` (m): PE, planning error: distance from the end of the *last* planned trajectory, placed in the
-  world with the true pose of that (final) step, to the goal (not a per-step mean).
-- ``plan_horizon_m`` (m): the horizon of that last plan (:func:`eval.stop_rule.plan_horizon`: the metres of
-  path it covers from the robot through its waypoints), beside PE because PE is not comparable across
-  horizons: the learned planners plan 8 tokens x 0.4 s (at most 1.6 m), astar plans to the goal; a stop's plan
-  (REACHED) has horizon 0 and PE the goal distance at the stop.
-- ``pe_est_m`` (m): the same end against the goal as the planner saw it (its own frame), final step.
+- ``pe_m`` (m): PE, planning error (the LoGoPlanner paper): distance from the end of the *last* planned
+  trajectory, placed in the world with the true pose of the step it was planned at, to the goal (not a
+  per-step mean). The last plan that goes somewhere: a stop's plan (REACHED, a single waypoint at the robot)
+  covers nothing, so the plan before it counts (an episode with only such plans: its last one).
+- ``plan_horizon_m`` (m): the horizon of that plan (:func:`eval.stop_rule.plan_horizon`: the metres of path it
+  covers from the robot through its waypoints), beside PE because PE is not comparable across horizons: the
+  learned planners plan 8 tokens x 0.4 s (at most 1.6 m), astar plans to the goal.
+- ``pe_est_m`` (m): the same plan's end against the goal as the planner saw it (its own frame).
 - ``goal_err_m`` (m): the goal error at the final step: the planner's goal in its own current frame
   (``Plan.goal``: logoplanner's through its own odometry, astar's and diffusion's through the localizer's
   pose) against the true goal in the true current frame; ``goal_err_mean_m`` its mean over the steps.
@@ -433,8 +434,9 @@ def table_one(summary: Sequence[dict[str, Any]]) -> str:
         for fam, tag in (("home", "home"), ("commercial", "comm")):
             r = fams.get(fam)
             for m in ("sr", "spl"):
+                ci = None if r is None else _ci(r.get(m + "_lo"), r.get(m + "_hi"))  # none from one scene
                 row[f"{tag}_{m}"] = None if r is None or r.get(m) is None else \
-                    f"{100 * r[m]:.1f} {_ci(r.get(m + '_lo'), r.get(m + '_hi'))}"
+                    f"{100 * r[m]:.1f}" + ("" if ci is None else f" {ci}")
         rows.append(row)
     rows.sort(key=lambda r: (r["method"], r["oracle"] != "✓", r.pop("_order")))
     cols = [("method", "Method", ""), ("oracle", "Oracle loc.", ""), ("localizer", "Localizer", ""),

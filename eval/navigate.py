@@ -392,9 +392,11 @@ def navigate_command(
     sensor: str = typer.Option(DEFAULT_SENSOR, "--sensor", help="Sensor and base profile: kinect-v1 (Kinect v1 "
                                "depth/colour, calibration error, shake, an uncalibrated wheel base; docs/world.md) "
                                "or clean (exact images and wheel odometry)."),
-    mount: str = typer.Option("given", "--mount", help="given (localizers and planners get the episode's true "
-                              "mount) or estimated (they get none: classical localizers estimate it from the "
-                              "first frame's floor); the rows' mount column says what each method used."),
+    mount: str = typer.Option(NavSettings().mount, "--mount", help="estimated (no method gets the true mount: "
+                              "classical localizers and the oracle estimate it from the first frame's floor, the "
+                              "learned ones learn it, planners use their localizer's; every row on the same "
+                              "information) or given (localizers and planners get the episode's true mount: a "
+                              "calibrated robot); the rows' mount columns say what each method used."),
     noise: bool = typer.Option(False, "--noise", hidden=True, help="Deprecated alias of --sensor kinect-v1."),
     max_seconds: float = typer.Option(120.0, help="Timeout per episode, simulated seconds (>= 0.1: one step)."),
     stuck_turn: float = typer.Option(0.5, help="A robot that moved < 0.1 m over 30 steps is not stuck "

@@ -1,4 +1,4 @@
-"""Report plots (PNG, matplotlib with the Agg backend) and the episode GIF (Pillow).
+"""Report plots (PNG, matplotlib with the Agg backend; each episode's path and the episode GIF: Pillow).
 
 The drift study's trajectories over maps and errors along distance (:func:`plot_drift_study`); the
 navigation benchmark's episode paths (:func:`plot_episode`), episode animation (:func:`write_gif`)
@@ -121,30 +121,55 @@ def plot_drift_study(rows: list[dict[str, Any]], out: Path) -> list[Path]:
 
 
 def plot_episode(scene: Any, ep: Any, poses: np.ndarray, est_xy: np.ndarray, path: Path, row: dict[str, Any]) -> None:
-    """The episode over its map: occupancy (inflated band grey), expert path, true path, estimated path, start, goal."""
+    """The episode over its map (PNG, Pillow: one per episode, so cheap to draw): occupancy (inflated band grey),
+    shortest path (green), true path (blue), estimated path (orange), start (green dot), goal (red, with the
+    success radius dotted) and where the robot stopped (black cross); the title line names the episode."""
+    from PIL import Image, ImageDraw
+
     from logogeo.sim import navigation_grid
 
-    plt = _plt()
     path.parent.mkdir(parents=True, exist_ok=True)
-    grid = scene.grid(0.05, (0.02, 1.4))
+    grid, band = scene.grid(0.05, (0.02, 1.4)), navigation_grid(scene)
     ny, nx = grid.shape
-    fig, ax = plt.subplots(figsize=(6.0, max(2.5, 6.0 * ny / max(nx, 1)) + 0.5), dpi=100)
-    grid.plot(ax, inflated=navigation_grid(scene))
-    ax.plot(ep.path[:, 0], ep.path[:, 1], "--", color="tab:green", lw=1.2, label=f"shortest {ep.geodesic:.1f} m")
-    ax.plot(poses[:, 0], poses[:, 1], "-", color="tab:blue", lw=1.6, label=f"robot {row['path_length_m']:.1f} m")
-    if len(est_xy):
-        ax.plot(est_xy[:, 0], est_xy[:, 1], "-", color="tab:orange", lw=1.0, alpha=0.8, label="estimated")
-    ax.plot(*ep.start[:2], "o", color="tab:green", ms=7, zorder=4)
-    ax.plot(*ep.goal[:2], "*", color="tab:red", ms=12, zorder=4)
-    ax.add_patch(plt.Circle(tuple(ep.goal[:2]), 1.0, fill=False, ls=":", color="tab:red"))
+    k = max(1, int(round(480 / max(nx, ny))))  # pixels per cell: the longer side about 480 px
+    top = 14  # the title line
+    img = np.full((ny, nx, 3), 255, np.uint8)
+    img[band.occupied] = 200
+    img[grid.occupied] = 40
+    im = Image.new("RGB", (nx * k, ny * k + top), "white")
+    im.paste(Image.fromarray(img[::-1]).resize((nx * k, ny * k), Image.NEAREST), (0, top))
+    draw = ImageDraw.Draw(im)
+    x0, y0 = grid.origin
+    res = grid.resolution
+
+    def px(xy: np.ndarray) -> list[tuple[float, float]]:
+        xy = np.atleast_2d(np.asarray(xy, float))[:, :2]
+        return [(float((x - x0) / res * k), float(top + ny * k - (y - y0) / res * k)) for x, y in xy]
+
+    for line, colour, width in ((ep.path, (44, 160, 44), 1), (poses, (31, 119, 180), 2), (est_xy, (255, 127, 14), 1)):
+        if len(line) > 1:
+            draw.line(px(line), fill=colour, width=width)
+
+    def mark(xy: Any, r: float, colour: tuple[int, int, int], outline: bool = False) -> None:
+        (u, v), = px(xy)
+        box = (u - r, v - r, u + r, v + r)
+        if outline:
+            draw.ellipse(box, outline=colour)
+        else:
+            draw.ellipse(box, fill=colour)
+
+    mark(ep.start, 4, (44, 160, 44))
+    mark(ep.goal, 5, (214, 39, 40))
+    mark(ep.goal, 1.0 / res * k, (214, 39, 40), outline=True)  # the 1 m success radius
     if row.get("stop_x") is not None:  # where the robot stopped (the success rule judges there)
-        ax.plot(row["stop_x"], row["stop_y"], "X", color="black", ms=8, zorder=5, label=f"stop ({row['stop_reason']})")
-    ax.legend(loc="upper right", fontsize=6)
-    ax.set_title(f"{row['planner']} / {row['localizer']} / {row['family']} s{row['scene']} p{row['pair']}: "
-                 f"{row['outcome']}, SPL {row['spl']:.2f}, NE {row['ne_m']:.2f} m", fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+        (u, v), = px([row["stop_x"], row["stop_y"]])
+        draw.line([(u - 4, v - 4), (u + 4, v + 4)], fill="black", width=2)
+        draw.line([(u - 4, v + 4), (u + 4, v - 4)], fill="black", width=2)
+    stop = f", stop {row['stop_reason']}" if row.get("stop_x") is not None else ""
+    draw.text((2, 1), f"{row['planner']} / {row['localizer']} / {row['family']} s{row['scene']} p{row['pair']}: "
+              f"{row['outcome']}{stop}, SPL {row['spl']:.2f}, NE {row['ne_m']:.2f} m, path {row['path_length_m']:.1f}"
+              f" m (shortest to the region {row.get('shortest_m', float('nan')):.1f})", fill="black")
+    im.save(path)
 
 
 def write_gif(scene: Any, ep: Any, frames: list[dict[str, Any]], path: Path, title: str = "") -> None:

@@ -22,14 +22,14 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from scipy import ndimage
-from scipy.sparse.csgraph import dijkstra
 
 from logogeo.config import check_min
-from logogeo.lie.matrix import wrap_angle, xytheta_act, xytheta_act_inverse
+from logogeo.lie.matrix import transform_points, wrap_angle, xytheta_act, xytheta_act_inverse
 from logogeo.sim.grid import OccupancyGrid
-from logogeo.sim.lattice import GridLattice, trace_path
+from logogeo.sim.lattice import GridLattice
 from logogeo.sim.planning import shortcut, smooth
 from planners.base import BasePlanner, ConfigError, Plan, PlannerConfig, PlanStatus
+from planners.costmap import Costmap, astar, inflate, octile
 from planners.dijkstra import _headings, _resample
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -57,7 +57,9 @@ class AStarConfig(PlannerConfig):
     m (0.3) and ``escape_cost`` factor (20) of lethal cells around the robot.
 
     Planner and path: ``window_size`` side of the square search window (a goal beyond it is approached along the
-    straight line), m (10); ``plan_tolerance`` a blocked goal is replaced by the nearest passable cell within
+    straight line), m (10); ``replan_steps`` A* every this many steps (5: 2 Hz at 10 Hz; Nav2 replans at 1 Hz),
+    and at once when the followed path is blocked, left or stalled (1: every step);
+    ``plan_tolerance`` a blocked goal is replaced by the nearest passable cell within
     this, m (0.6); ``commit_margin`` the previous path is kept while at most this much costlier, m (0.5; 0:
     never); ``comfort`` clearance the shortcut keeps where it can, m (0.15); ``smooth_length`` the path's first
     metres that are shortcut and splined, m (2); ``waypoint_spacing`` m (0.1). Recoveries: ``recoveries``
@@ -94,6 +96,7 @@ class AStarConfig(PlannerConfig):
     escape_radius: float = 0.3
     escape_cost: float = 20.0
     window_size: float = 10.0
+    replan_steps: int = 5
     plan_tolerance: float = 0.6
     commit_margin: float = 0.5
     comfort: float = 0.15
@@ -115,8 +118,8 @@ class AStarConfig(PlannerConfig):
 
     def validate(self) -> None:
         super().validate()
-        check_min(self, 1, "pixel_stride", "stall_steps", "progress_steps", "behavior_steps", "stale_steps",
-                  "unknown_cost", "escape_cost")
+        check_min(self, 1, "pixel_stride", "replan_steps", "stall_steps", "progress_steps", "behavior_steps",
+                  "stale_steps", "unknown_cost", "escape_cost")
         check_min(self, 0, "max_recoveries", "safety_margin", "commit_margin", "comfort", "escape_radius",
                   "plan_tolerance", "smooth_length", "cost_weight", "clear_radius", "initial_spin", "spin_min",
                   "stall_distance", "stall_turn")
@@ -136,145 +139,6 @@ class AStarConfig(PlannerConfig):
                           f"valid: {', '.join(RECOVERIES)}")):
             if not ok:
                 raise ConfigError(rule)
-
-
-# ---------------------------------------------------------------------------------- obstacle layer
-class Costmap:
-    """The persistent log-odds occupancy of the obstacle layer, ``n x n`` cells centred on the start: cell
-    ``[iy, ix]`` covers ``origin + ([ix, iy] + [0, 1)) * resolution`` in the start chassis frame."""
-
-    def __init__(self, config: AStarConfig) -> None:
-        self.config = c = config
-        self.n = int(math.ceil(c.map_size / c.resolution))
-        self.origin = np.full(2, -0.5 * self.n * c.resolution)
-        self.reset()
-
-    def reset(self) -> None:  # forget everything
-        n = self.n
-        self.logodds, self.known = np.zeros((n, n), np.float32), np.zeros((n, n), bool)
-        self.last_mark = np.full((n, n), -(2**40), np.int64)  # the step each cell was last marked
-        self._scratch, self.step = np.zeros(n * n, bool), 0
-
-    def cell(self, xy: np.ndarray) -> np.ndarray:
-        """Integer cells ``(..., 2)`` as ``(ix, iy)`` of start-frame points (may be out of the map)."""
-        return np.floor((np.asarray(xy, float) - self.origin) / self.config.resolution).astype(np.int64)
-
-    def _flat(self, xy: np.ndarray) -> np.ndarray:
-        ij = self.cell(xy)
-        ij = ij[((ij >= 0) & (ij < self.n)).all(axis=-1)]
-        return ij[:, 1] * self.n + ij[:, 0]
-
-    @property
-    def occupied(self) -> np.ndarray:  # (n, n) bool: the obstacle cells
-        return self.logodds >= self.config.occupied_logodds
-
-    def update(self, points: np.ndarray, camera: np.ndarray, pose: np.ndarray) -> tuple[int, int]:
-        """Fuse one frame: ``points`` ``(M, 3)`` valid depth points and ``camera`` ``(3,)`` in the chassis frame,
-        ``pose`` the chassis's planar pose ``(x, y, theta)`` in the start frame. Returns (marked, cleared) cells."""
-        c = self.config
-        self.step += 1
-        z, reach = points[:, 2], np.hypot(*(points[:, :2] - camera[:2]).T)
-        marked = np.unique(self._flat(xytheta_act(pose, points[(z > c.z_min) & (z < c.z_max)
-                                                               & (reach <= c.mark_range), :2])))
-        # clearing: the part of each ray at most clear_height above the floor, short of an obstacle point's cell
-        ends = points[((z < c.clear_height) | (camera[2] < c.clear_height)) & (reach <= c.raytrace_range)]
-        key = np.floor(ends[:, :2] / c.resolution).astype(np.int64) @ np.array([1, 1 << 20])
-        ends = ends[np.unique(key, return_index=True)[1]]  # one ray per endpoint cell
-        with np.errstate(divide="ignore", invalid="ignore"):
-            s0 = np.where(camera[2] > c.clear_height, (camera[2] - c.clear_height) / (camera[2] - ends[:, 2]), 0.0)
-        length = np.maximum(np.hypot(*(ends[:, :2] - camera[:2]).T), 1e-9)
-        s1 = np.where((ends[:, 2] > c.z_min) & (ends[:, 2] < c.z_max), 1.0 - c.resolution / length, 1.0)
-        ok = np.isfinite(s0) & (s1 > s0)
-        ends, s0, s1, length, cleared = ends[ok], s0[ok], s1[ok], length[ok], np.zeros(0, np.int64)
-        if len(ends):
-            k = np.ceil((s1 - s0) * length / (0.7 * c.resolution)).astype(np.int64) + 1  # samples per ray
-            t = np.arange(int(k.max()))[None, :] / np.maximum(k - 1, 1)[:, None]
-            s = (s0[:, None] + (s1 - s0)[:, None] * t)[t <= 1.0]
-            rays = np.repeat(np.arange(len(ends)), (t <= 1.0).sum(axis=1))
-            cleared = self._flat(xytheta_act(pose, camera[:2] + s[:, None] * (ends[rays, :2] - camera[:2])))
-        L, K, mask = self.logodds.reshape(-1), self.known.reshape(-1), self._scratch
-        mask[cleared] = True
-        mask[marked] = False  # marking wins within a frame
-        cleared = cleared[mask[cleared]]
-        mask[cleared] = False
-        L[cleared] -= c.miss_logodds  # (a repeated index is updated once: one update per cell and frame)
-        L[marked] += c.hit_logodds
-        np.clip(L, c.logodds_min, c.logodds_max, out=L)
-        K[cleared] = K[marked] = True
-        self.last_mark.reshape(-1)[marked] = self.step
-        return len(marked), len(cleared)
-
-    def clear(self, xy: np.ndarray, radius: float, what: str) -> int:
-        """Clear the cells whose centres lie within ``radius`` of start-frame ``xy``: ``"stale"`` obstacle cells
-        (not marked for ``stale_steps``) and ``"all"`` cells back to unknown; ``"footprint"`` (the cells under the
-        robot) to at most free. Returns how many changed."""
-        res, r = self.config.resolution, int(math.ceil(radius / self.config.resolution)) + 1
-        ix, iy = self.cell(xy)
-        gy, gx = np.mgrid[iy - r:iy + r + 1, ix - r:ix + r + 1]
-        centre = self.origin[:, None, None] + (np.stack([gx, gy]) + 0.5) * res - np.reshape(xy, (2, 1, 1))
-        sel = (np.hypot(*centre) <= radius) & (gx >= 0) & (gx < self.n) & (gy >= 0) & (gy < self.n)
-        cy, cx = gy[sel], gx[sel]
-        if what == "footprint":
-            self.logodds[cy, cx], self.known[cy, cx] = np.minimum(self.logodds[cy, cx], 0.0), True
-            return len(cy)
-        stale = (self.logodds[cy, cx] > 0) & (self.step - self.last_mark[cy, cx] >= self.config.stale_steps)
-        hit = stale if what == "stale" else self.known[cy, cx]
-        self.logodds[cy[hit], cx[hit]], self.known[cy[hit], cx[hit]] = 0.0, what == "stale"
-        return int(hit.sum())
-
-
-# ---------------------------------------------------------------------------------- inflation layer
-def inflate(occupied: np.ndarray, known: np.ndarray, config: AStarConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The inflation layer of an obstacle window: ``(passable, factor, distance)``: metres from each cell centre to
-    the nearest obstacle cell centre (inf: none); passable beyond ``robot_radius + safety_margin`` (inscribed);
-    factor ``1 + cost_weight * exp(-cost_scaling * (distance - inscribed))`` within ``inflation_radius``, else 1,
-    times ``unknown_cost`` where not ``known``."""
-    c = config
-    d = ndimage.distance_transform_edt(~occupied) * c.resolution if occupied.any() else np.full(occupied.shape, np.inf)
-    inscribed = c.robot_radius + c.safety_margin
-    with np.errstate(over="ignore", invalid="ignore"):
-        bump = c.cost_weight * np.exp(-c.cost_scaling * np.maximum(d - inscribed, 0.0))
-    factor = 1.0 + np.where(d <= c.inflation_radius, bump, 0.0)
-    return d > inscribed + 1e-9, np.where(known, factor, factor * c.unknown_cost), d
-
-
-# ---------------------------------------------------------------------------------- A*
-def octile(shape: tuple[int, int], goal: int, resolution: float) -> np.ndarray:
-    """Octile distance (metres) of every cell of an ``(ny, nx)`` grid to cell ``goal`` (flat index)."""
-    gy, gx = divmod(int(goal), shape[1])
-    dy, dx = np.abs(np.arange(shape[0]) - gy)[:, None], np.abs(np.arange(shape[1]) - gx)[None, :]
-    return (resolution * (np.maximum(dx, dy) + (math.sqrt(2.0) - 1.0) * np.minimum(dx, dy))).reshape(-1)
-
-
-def astar(lattice: GridLattice, passable: np.ndarray, factor: np.ndarray, start: int, goal: int,
-          bound: float | None = None) -> tuple[np.ndarray | None, float, int]:
-    """A* from cell ``start`` to cell ``goal`` (flat ``iy * nx + ix``) on the lattice's 8-connected grid (no
-    corner cutting, cost ``length * factor[entered cell]``) with the octile heuristic times ``min(factor)``
-    (admissible and consistent: a shortest path). A* with a consistent ``h`` settles the nodes Dijkstra settles
-    on the reduced costs ``w(u, v) - h(u) + h(v) >= 0``, in the same order (a node's reduced distance is its
-    ``f = g + h`` minus ``h(start)``), so this runs scipy's C Dijkstra on them with its ``limit`` as the f-bound:
-    the slack ``f - h(start)`` starts at ``1.05 (bound - h(start)) + 0.1 m`` (``bound``: a path cost estimate,
-    e.g. the previous path's) or ``0.1 m + h(start) / 20`` and grows 4x per round (4 rounds, then unbounded).
-    Returns ``(cells from start to goal or None, path cost in metres, cells settled over all rounds)``."""
-    f, p = np.asarray(factor, np.float64).reshape(-1), np.asarray(passable, bool).reshape(-1)
-    if not (p[start] and p[goal]):
-        return None, math.inf, 0
-    h = octile(lattice.shape, goal, lattice.resolution) * float(f[p].min())
-    G = lattice.graph(p, f)
-    w = G.data
-    G.data = np.maximum(w - h[lattice.src] + h[lattice.dst], 1e-9 * lattice.resolution)  # inf stays inf
-    settled, slack = 0, 0.1 + 0.05 * float(h[start])
-    if bound is not None and math.isfinite(bound):
-        slack = max(bound - float(h[start]), 0.0) * 1.05 + 0.1
-    for limit in (slack, 4 * slack, 16 * slack, 64 * slack, np.inf):
-        D, pred = dijkstra(G, directed=True, indices=start, return_predecessors=True, limit=limit)
-        settled += int(np.isfinite(D).sum())
-        if np.isfinite(D[goal]):
-            nodes = trace_path(pred, start, goal)
-            iy, ix = np.divmod(nodes, lattice.shape[1])
-            step = lattice.resolution * np.hypot(np.diff(ix), np.diff(iy))
-            return nodes, float((step * f[nodes[1:]]).sum()), settled
-    return None, math.inf, settled
 
 
 # ---------------------------------------------------------------------------------- the planner
@@ -300,6 +164,7 @@ class AStarPlanner(BasePlanner):
         self._rec_cost: float | None = None  # the planned cost at the first recovery since the last progress
         self._last_cost, self._mode_steps, self._turned, self._angle = math.inf, 0, 0.0, 0.0
         self._target, self.window = np.zeros(2), {}
+        self._since_plan, self._goal_inside = 0, False  # steps since the last A*; whether its goal was inside
 
     def _observe(self, frame: RGBDFrame, estimate: Estimate) -> np.ndarray | None:
         """Fuse the frame into the costmap; returns the planar pose ``(x, y, theta)`` (start frame) or None."""
@@ -311,7 +176,7 @@ class AStarPlanner(BasePlanner):
             pts, ok = frame.camera.unproject(np.asarray(frame.depth, np.float32))
             s, T = self.config.pixel_stride, np.asarray(mount.matrix_base_cam, np.float64)
             pts = pts[::s, ::s][ok[::s, ::s]].astype(np.float64)
-            self.map.update(pts @ T[:3, :3].T + T[:3, 3], T[:3, 3], pose)
+            self.map.update(transform_points(T, pts), T[:3, 3], pose)
         self.map.clear(pose[:2], 0.8 * self.config.robot_radius, "footprint")
         return pose
 
@@ -340,6 +205,9 @@ class AStarPlanner(BasePlanner):
                 return self._behaviour(pose, info)
         if self.mode != "navigate":  # a behaviour ended: the progress checks start afresh
             self.mode, self._hist = "navigate", deque([pose], maxlen=c.progress_steps + 1)
+        kept = self._between_plans(pose)
+        if kept is not None:
+            return self._follow(kept, pose, self._cost(kept)[0], {**info, "replanned": False})
         for _ in range(len(c.recoveries) + 1):
             path, cost = self._global_plan(pose)
             if path is not None and not self._stalled():
@@ -405,8 +273,10 @@ class AStarPlanner(BasePlanner):
         P = np.asarray(h)
         return len(h) > c.progress_steps and bool(np.hypot(*(P[:, :2] - P[0, :2]).T).max() < c.progress_distance)
 
-    def _global_plan(self, pose: np.ndarray) -> tuple[np.ndarray | None, float]:
-        """A* on the inflated window: the path ``(M, 2)`` (start frame) and its cost (m), or ``(None, inf)``."""
+    def _inflated_window(self, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+        """The search window around the robot and the goal, inflated (``self.window``: origin, passable, factor,
+        distance): returns ``(passable, factor, cell centres (2, k) along x and y, k)``; the robot's lethal cells
+        within ``escape_radius`` are passable at ``escape_cost``."""
         c, m = self.config, self.map
         res, k = c.resolution, min(int(round(c.window_size / c.resolution)), m.n)
         robot, goal, half = pose[:2], self.goal_start, 0.5 * k * c.resolution
@@ -419,6 +289,15 @@ class AStarPlanner(BasePlanner):
         escape = ~passable & (np.hypot(ctr[0][None, :] - robot[0], ctr[1][:, None] - robot[1])
                               <= max(c.escape_radius, res))
         passable, factor = passable | escape, np.where(escape, c.escape_cost, factor)
+        self.window = dict(origin=origin, passable=passable, factor=factor, distance=dist, goal_inside=False)
+        return passable, factor, ctr, k
+
+    def _global_plan(self, pose: np.ndarray) -> tuple[np.ndarray | None, float]:
+        """A* on the inflated window: the path ``(M, 2)`` (start frame) and its cost (m), or ``(None, inf)``."""
+        c = self.config
+        self._since_plan = 0
+        passable, factor, ctr, k = self._inflated_window(pose)
+        res, robot, goal, origin = c.resolution, pose[:2], self.goal_start, self.window["origin"]
         # the goal, or where the straight line to it leaves the window, or the passable cell nearest to it
         d, lo, hi = goal - robot, origin + 2 * res, origin + (k - 2) * res
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -431,7 +310,7 @@ class AStarPlanner(BasePlanner):
         s = np.clip(((robot - origin) / res).astype(int), 0, k - 1)
         if self._lattice is None or self._lattice.shape != (k, k):
             self._lattice = GridLattice(k, res)
-        self.window = dict(origin=origin, passable=passable, factor=factor, distance=dist, goal_inside=t >= 1)
+        self.window["goal_inside"] = self._goal_inside = t >= 1
         prev = self._rest(pose)
         bound, ok = self._cost(prev) if prev is not None else (None, False)
         nodes, cost, self.window["settled"] = astar(self._lattice, passable, factor, int(s[1] * k + s[0]),
@@ -459,6 +338,20 @@ class AStarPlanner(BasePlanner):
         i = int(np.argmin(np.hypot(*(prev - pose[:2]).T)))
         rest = np.concatenate([pose[None, :2], prev[i + 1:]])
         return rest if np.hypot(*(prev[i] - pose[:2])) <= 0.3 and len(rest) > 1 else None
+
+    def _between_plans(self, pose: np.ndarray) -> np.ndarray | None:
+        """The followed path from the robot on, kept without a new A* (start frame), or None to plan now: kept for
+        ``replan_steps - 1`` steps after a plan while the robot is on it, making progress, and the path is passable
+        on the freshly inflated window (Nav2's replanning rate with a path-validity check)."""
+        self._since_plan += 1
+        if self.config.replan_steps <= 1 or self._since_plan >= self.config.replan_steps or self._stalled():
+            return None
+        rest = self._rest(pose)
+        if rest is None:
+            return None
+        self._inflated_window(pose)
+        self.window.update(goal_inside=self._goal_inside, settled=0)
+        return rest if self._cost(rest)[1] else None
 
     def _follow(self, path: np.ndarray, pose: np.ndarray, cost: float, info: dict[str, Any]) -> Plan:
         """Commit (the previous path while passable and not much costlier); the waypoints in the current frame."""

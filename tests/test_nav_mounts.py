@@ -32,7 +32,8 @@ def test_the_summary_and_table_one_show_both_mounts() -> None:
              "mount": "given", "planner_mount": "estimated", "pose_source": "localizer:oracle"} for i in range(3)]
     s = summarize(rows)
     assert s[0]["planner_mount"] == "estimated" and s[0]["mount"] == "given"
-    assert "Planner mount" in table_one(s)
+    table = table_one(s)
+    assert "Planner mount" in table and "None" not in table  # an interval the data cannot give is left out
 
 
 def _planners() -> list[str]:

@@ -25,7 +25,7 @@ from logogeo.io import RGBDFrame  # noqa: E402
 
 PRIVILEGED = {"oracle", "drifted"}
 _CLEAN = {"sensor": "clean"} if "sensor" in NavSettings.__dataclass_fields__ else {}  # the sensor helper's field
-SMALL = NavSettings(width=32, height=24, max_seconds=0.5, **_CLEAN)
+SMALL = NavSettings(width=32, height=24, max_seconds=0.5, mount="given", **_CLEAN)
 SPEC = EpisodeSpec("commercial", 1, 0, 0)
 
 

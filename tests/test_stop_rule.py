@@ -164,8 +164,10 @@ def test_reached_inside_the_region_is_a_success_with_ne_at_the_stop():
     stop = np.array([row["stop_x"], row["stop_y"]])
     assert row["ne_m"] == pytest.approx(float(np.hypot(*(stop - row["_goal"]))))
     assert row["ne_m"] <= 0.25 + 0.05 and row["success_05"]  # REACHED at the planner's 0.25 m tolerance
-    assert row["stop_step"] == row["steps"] and row["plan_horizon_m"] == 0.0  # the stop's plan
-    assert row["pe_m"] == pytest.approx(row["ne_m"])  # a stop's plan ends at the robot
+    assert row["stop_step"] == row["steps"]
+    # PE and its horizon come from the last plan that goes somewhere (the stop's plan covers nothing): the fake's
+    # plans end at the goal it is given, which the oracle's true pose places on the true goal
+    assert row["plan_horizon_m"] > 0.0 and row["pe_m"] < 0.02 < row["ne_m"]
 
 
 def test_standstill_inside_the_region_is_a_stop():
