@@ -85,7 +85,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from eval.episodes import NO_LOCALIZER
+from eval.episodes import NO_LOCALIZER, SPLIT_VERSION
 from eval.nav_stats import bootstrap_ci, cluster_bootstrap, cluster_of, holm, proportion_ci
 from eval.results import markdown_table
 from eval.stop_rule import rule_caption
@@ -417,6 +417,17 @@ def paired_caption(diffs: Sequence[dict[str, Any]], rule: str) -> str:
             f"adjusted p < {ALPHA:g})")
 
 
+def design_caption(summary: Sequence[dict[str, Any]]) -> str:
+    """The split (with :data:`eval.episodes.SPLIT_VERSION`) and the mounts of the summary rows, for a caption:
+    ``"test split (version 2); mounts: localizers estimated, planners estimated"``."""
+    def values(k: str) -> str:
+        v = sorted({x for r in summary for x in str(r.get(k) or "").split(", ") if x})
+        return "/".join(v) or "not recorded"
+
+    return (f"{values('split')} split (version {SPLIT_VERSION}); mounts: localizers {values('mount')}, "
+            f"planners {values('planner_mount')}")
+
+
 def table_one(summary: Sequence[dict[str, Any]]) -> str:
     """The paper's Table I: planner rows, localization (oracle ✓ / estimated ×), Home and Commercial SR, SPL (%)."""
     by: dict[tuple[str, str], dict[str, dict[str, Any]]] = {}
@@ -450,7 +461,7 @@ def report_tables(summary: Sequence[dict[str, Any]], diffs: Sequence[dict[str, A
                   markdown: bool = False) -> list[str]:
     """Table I, every metric and the paired differences, as lines, each table under a title that names the success
     rule of its rows (:func:`rule_caption`; a ``##`` section heading for ``table.md``)."""
-    rule = rule_caption(summary)
+    rule = f"{rule_caption(summary)}; {design_caption(summary)}"
     h = (lambda t: [f"## {t}", ""]) if markdown else (lambda t: [t])  # noqa: E731
     return [*h(f"Table I ({rule}; SR and SPL in %; SR: exact Clopper-Pearson 95 % interval, episodes as "
                "independent; SPL: cluster bootstrap by scene)"),

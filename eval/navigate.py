@@ -62,9 +62,8 @@ import typer
 
 from eval.batched import DEFAULT_BATCH, run_episodes
 from eval.closed_loop import EpisodeRunner, NavSettings
-from eval.engines import check_engine, default_workers, pending
+from eval.engines import default_workers, pending
 from eval.episodes import (
-    DEFAULT_FAMILIES,
     DEFAULT_SPLIT,
     EPISODE_KEY,
     HELDOUT_SEED_OFFSET,
@@ -72,8 +71,6 @@ from eval.episodes import (
     SPLITS,
     EpisodeSpec,
     NavJob,
-    check_split,
-    family_index,
     heldout_scene_seed,
     make_episode,
     parse_localizer,
@@ -85,14 +82,21 @@ from eval.manifest import (
     check_manifest,
     episode_records,
     manifest_dict,
-    manifest_settings,
     read_manifest,
 )
 from eval.nav_metrics import bootstrap_ci, paired_differences, report_tables, stuck, summarize, table_one
+from eval.nav_plan import (
+    DEFAULT_EPISODES,
+    MOUNT_NOTE,
+    SPLIT_NOTE,
+    NavRun,
+    check_run,
+    check_settings,
+    make_jobs,
+    resolve_run,
+)
 from eval.options import (
     bad_parameter,
-    check_config_names,
-    check_configs,
     load_name_configs,
     output_folder,
     report_failures,
@@ -101,98 +105,14 @@ from eval.options import (
 )
 from eval.results import FAILED, ResultsTable, failure_row, is_failed, lock_folder
 from eval.stop_rule import settings_caption
-from logogeo.config import ConfigError
+from logogeo.atomic import atomic_write
 from logogeo.sim.sensor import DEFAULT_SENSOR
 
 __all__ = ["HELDOUT_SEED_OFFSET", "NO_LOCALIZER", "NavSettings", "NavJob", "EpisodeSpec", "EpisodeRunner",
            "make_episode", "heldout_scene_seed", "split_scene_seed", "SPLITS", "read_manifest", "parse_localizer",
            "summarize", "bootstrap_ci", "stuck", "run_navigation", "navigate_command", "table_one", "DEFAULT_EPISODES"]
 
-DEFAULT_EPISODES = 40
-"""``logogeo navigate --episodes``: episodes per family and cell (20 test scenes x 2 pairs). At 40 a 95 %
-Clopper-Pearson interval of an SR near 50 % is about +-16 points, of a paired difference of two methods
-on the same episodes narrower (docs/results.md)."""
-
 SUMMARY_KEY = ("planner", "localizer", "family")
-
-
-def _weights_of(planner: str, localizer_label: str, configs: dict[str, dict[str, Any]]) -> str | None:
-    """``"planner:digest|localizer:digest"`` over the learned checkpoints a job loads (None: none)."""
-    import localizers
-    import planners
-
-    parts = []
-    d = planners.weights_digest(planner, configs.get(planner, {}))
-    if d:
-        parts.append(f"{planner}:{d}")
-    if localizer_label != NO_LOCALIZER:
-        name, _, _ = parse_localizer(localizer_label)
-        d = localizers.weights_digest(name, configs.get(name, {}))
-        if d:
-            parts.append(f"{name}:{d}")
-    return "|".join(parts) or None
-
-
-def _digest(obj: Any) -> str:
-    import hashlib
-
-    return hashlib.sha1(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()[:12]
-
-
-def _job_config(planner: str, localizer_label: str, configs: dict[str, dict[str, Any]]) -> str:
-    """The options of a job's planner and localizer as canonical JSON (part of the episode key)."""
-    loc = parse_localizer(localizer_label)[0] if localizer_label != NO_LOCALIZER else None
-    used = {n: configs[n] for n in (planner, loc) if n is not None and n in configs}
-    return json.dumps(used, sort_keys=True, default=str)
-
-
-def _check_names(planner_names: Sequence[str], localizer_labels: Sequence[str], families: Sequence[str]) -> None:
-    """ConfigError for an unknown or unavailable planner, localizer or scene family."""
-    import localizers
-    import planners
-
-    bad_p = sorted(set(planner_names) - set(planners.available()))
-    if bad_p:
-        raise ConfigError(f"unknown or unavailable planner(s) {bad_p}; "
-                          f"available: {', '.join(planners.available())}"
-                          f" (registered: {', '.join(planners.registered())}; see `logogeo planners`)")
-    for lab in localizer_labels:
-        if lab == NO_LOCALIZER:
-            raise ConfigError(f"{NO_LOCALIZER!r} is not a localizer: it labels the rows of end-to-end planners "
-                              "(e.g. logoplanner), which run beside no localizer whatever --localizers says")
-        name, _, _ = parse_localizer(lab)
-        if name not in localizers.available():
-            raise ConfigError(f"unknown or unavailable localizer {lab!r}; available: "
-                              f"{', '.join(localizers.available())} (and drifted@S; see `logogeo localizers`)")
-    for fam in families:
-        family_index(fam)
-
-
-_SPLIT_NOTE = {"test": "fresh held-out scenes, split version 2: the reported figures",
-               "dev": "the former test scenes (split version 1), seen by earlier choices",
-               "val": "validation scenes: for tuning only"}
-
-
-def _check_settings(out: Path, stamp: dict[str, Any], fresh: bool) -> None:
-    from logogeo.atomic import atomic_write
-
-    path = out / "settings.json"
-    if path.exists() and not fresh:
-        try:
-            old = json.loads(path.read_text())
-        except (OSError, ValueError) as exc:
-            raise ConfigError(f"{path} is corrupt ({exc}); move it away, use another --out, or --fresh") from None
-        if not isinstance(old, dict):
-            raise ConfigError(f"{path} is corrupt (not a JSON object); move it away, use another --out, or --fresh")
-        if old != stamp:
-            diff = sorted(k for k in set(old) | set(stamp) if old.get(k) != stamp.get(k))
-            raise ConfigError(
-                f"{out} holds episodes run with other settings ({', '.join(diff)} differ); "
-                "use another --out, or --fresh to discard them")
-    if fresh:
-        for p in (out / "episodes" / "results.json", out / "episodes" / "results.csv"):
-            p.unlink(missing_ok=True)
-    atomic_write(path, json.dumps(stamp, indent=1, sort_keys=True) + "\n")
 
 
 def run_navigation(
@@ -239,98 +159,62 @@ def run_navigation(
     non-positive count, a bad split, a bad engine, an ``out`` that cannot be written or holds episodes
     of other settings, a corrupt results file, a manifest that conflicts or does not match.
     """
-    import planners
-    from eval.plots import plot_drift_sweep
-    from logogeo.atomic import atomic_write
-
+    m, run = resolve_run(planner_names, families=families, episodes=episodes, scenes=scenes, pairs=pairs, seed=seed,
+                         split=split, settings=settings, manifest=manifest, counts={"--workers": workers,
+                                                                                     "--batch": batch})
     configs = dict(configs or {})
-    import localizers
-
-    m = read_manifest(manifest) if isinstance(manifest, (str, Path)) else manifest
-    if m is not None:
-        if episodes is not None:
-            raise ConfigError("the manifest fixes the episodes: --episodes cannot be given beside it")
-        check_against_manifest(m, families=families, scenes=scenes, pairs=pairs, seed=seed, split=split,
-                                settings=settings)
-        settings, seed, split = manifest_settings(m), m.seed, m.split  # validated as the CLI options are
-        families = list(dict.fromkeys(e.family for e in m.episodes))
-    settings = settings if settings is not None else NavSettings()
-    families = list(DEFAULT_FAMILIES if families is None else families)
-    if scenes is not None and episodes is not None:
-        raise ConfigError(f"--episodes {episodes} and --scenes {scenes}: give one (episodes per family and cell, "
-                          "or every pair of that many scenes)")
-    pairs = 2 if pairs is None else pairs
-    if scenes is None:
-        episodes = DEFAULT_EPISODES if episodes is None else episodes
-        scenes = -(-int(episodes) // max(int(pairs), 1))  # the fewest scenes that hold them
-    else:
-        episodes = int(scenes) * int(pairs)
-    seed, split = (0 if seed is None else seed), check_split(DEFAULT_SPLIT if split is None else split)
-    if not planner_names or not families:
-        raise ConfigError("need at least one planner and one scene family")
-    for what, n in (("--episodes", episodes), ("--scenes", scenes), ("--pairs", pairs), ("--workers", workers),
-                    ("--batch", batch)):
-        if int(n) < 1:
-            raise ConfigError(f"{what} must be >= 1, got {n}")
-    if int(seed) < 0:
-        raise ConfigError(f"--seed must be >= 0, got {seed}")
-    specs = (list(m.episodes) if m is not None else
-             [EpisodeSpec(fam, k // pairs, k % pairs, int(seed), split) for fam in families for k in range(episodes)])
-    _check_names(planner_names, localizer_labels, families)
-    check_engine(engine)
-    loc_names = sorted({parse_localizer(lab)[0] for lab in localizer_labels})
-    check_config_names(configs, [*planner_names, *loc_names])
-    check_configs(planners, configs, planner_names)
-    check_configs(localizers, configs, loc_names)
+    check_run(run, planner_names, localizer_labels, configs, engine)
     # a manifest must record what this code generates, in every field: checked before anything is written
-    records = None if m is None else check_manifest(m, episode_records(specs, settings), settings.to_dict())
+    records = (episode_records(run.specs, run.settings) if m is None else
+               check_manifest(m, episode_records(run.specs, run.settings), run.settings.to_dict()))
     out = output_folder(Path(out), ("episodes", "trajectories", "paths"), (  # what a run writes, checked up front
         "settings.json", "manifest.json", "results.json", "results.csv", "paired.json", "table.md", "drift_sweep.png",
         "episodes/results.json", "episodes/results.csv", *(("episode.gif",) if gif else ())))
     lock = lock_folder(out)  # held to the end of the run: a second run into this --out stops here  # noqa: F841
-    stamp = {"seed": int(seed), "settings": settings.to_dict(), "configs": configs,
-             "heldout_seed_offset": HELDOUT_SEED_OFFSET}
-    _check_settings(out, json.loads(json.dumps(stamp)), fresh)
-    episodes = ResultsTable(out / "episodes", key=EPISODE_KEY)
-    for r in episodes.rows:  # rows written before there were splits: the held-out scenes are the test split
+    check_settings(out, json.loads(json.dumps(run.stamp(configs))), fresh)
+    episodes_table = ResultsTable(out / "episodes", key=EPISODE_KEY)
+    for r in episodes_table.rows:  # rows written before there were splits: the held-out scenes are the test split
         r.setdefault("split", DEFAULT_SPLIT)
-    labels_of = {p: (list(localizer_labels) if planners.uses_localizer(p) else [NO_LOCALIZER]) for p in planner_names}
-    weights: dict[tuple[str, str], str | None] = {}
-    for p in planner_names:
-        for loc in labels_of[p]:
-            try:
-                weights[p, loc] = _weights_of(p, loc, configs)  # hashed once
-            except FileNotFoundError as exc:
-                raise ConfigError(f"{p} / {loc}: {exc}: point the 'checkpoint' option at a trained model") from None
-    settings_digest = _digest({"settings": settings.to_dict(), "heldout_seed_offset": HELDOUT_SEED_OFFSET})
-    records = episode_records(specs, settings) if records is None else records
+    all_jobs = make_jobs(run, planner_names, localizer_labels, configs)
     atomic_write(out / "manifest.json", json.dumps(manifest_dict(
-        split=split, seed=int(seed), settings=settings.to_dict(), records=records, planners=list(planner_names),
-        localizers=list(localizer_labels), configs=configs), indent=1) + "\n")
-    all_jobs = [NavJob(p, loc, spec, weights=weights[p, loc], config=_job_config(p, loc, configs),
-                       settings=settings_digest)
-                for spec in specs for p in planner_names for loc in labels_of[p]]
+        split=run.split, seed=run.seed, settings=run.settings.to_dict(), records=records,
+        planners=list(planner_names), localizers=list(localizer_labels), configs=configs), indent=1) + "\n")
     wanted = {j.key for j in all_jobs}
-    jobs = pending(all_jobs, episodes.done(retry_failed), key=lambda j: j.key)
+    jobs = pending(all_jobs, episodes_table.done(retry_failed), key=lambda j: j.key)
     if gif and jobs and not (out / "episode.gif").exists():
         jobs[0] = dataclasses.replace(jobs[0], record=True)
+    _run_jobs(jobs, episodes_table, list(planner_names), run.settings, configs, out, batch=batch, engine=engine,
+              workers=workers, address=address, progress=progress)
+    rows = [r for r in episodes_table.rows if episodes_table.key_of(r) in wanted]
+    return rows, write_reports(rows, run, out)
+
+
+def _run_jobs(jobs: list[NavJob], table: ResultsTable, planner_names: list[str], settings: NavSettings,
+              configs: dict[str, dict[str, Any]], out: Path, **engine: Any) -> None:
+    """Run the pending jobs, each result (or failure row) into ``table`` as it lands, with a running success count."""
     seen = {"ok": 0, "n": 0}
 
     def on_result(job: NavJob, row: dict[str, Any]) -> str:
-        episodes.add(row)
+        table.add(row)
         seen["ok"] += int(row["success"])
         seen["n"] += 1
         return (f"{job.planner}/{job.localizer}/{job.episode.family} {row['outcome']} "
                 f"(success {seen['ok']}/{seen['n']})")
 
     def on_failure(job: NavJob, exc: BaseException) -> None:
-        episodes.add({**failure_row(job.fields(), exc), "outcome": FAILED, "success": False, "spl": 0.0,
-                      "drift_pct": parse_localizer(job.localizer)[2]})
+        table.add({**failure_row(job.fields(), exc), "outcome": FAILED, "success": False, "spl": 0.0,
+                   "drift_pct": parse_localizer(job.localizer)[2]})
         seen["n"] += 1
 
-    run_episodes(jobs, list(planner_names), settings, configs, out, batch=batch, engine=engine, workers=workers,
-                 address=address, on_result=on_result, on_failure=on_failure, progress=progress)
-    rows = [r for r in episodes.rows if episodes.key_of(r) in wanted]
+    run_episodes(jobs, planner_names, settings, configs, out, on_result=on_result, on_failure=on_failure, **engine)
+
+
+def write_reports(rows: list[dict[str, Any]], run: NavRun, out: Path) -> list[dict[str, Any]]:
+    """The summary of ``rows`` (``out/results.json``, ``.csv``), the paired differences (``out/paired.json``), the
+    drift sweep's plot and ``out/table.md``; returns the summary rows."""
+    from eval.plots import plot_drift_sweep
+
+    settings, split = run.settings, run.split
     summary = [{**r, "split": split} for r in summarize(rows)]
     table = ResultsTable(out, key=SUMMARY_KEY)
     table.rows = [{k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in r.items()}
@@ -341,15 +225,18 @@ def run_navigation(
                                                    for k, v in d.items()} for d in diffs], indent=1) + "\n")
     sweep_png = plot_drift_sweep(summary, out / "drift_sweep.png")
     md = ["# Closed-loop navigation", "",
-          f"{len(rows)} episodes; {split} split ({_SPLIT_NOTE[split]}; episodes in `manifest.json`); seed {seed}; "
-          f"{settings_caption(settings)}; "
+          f"{len(rows)} episodes; {split} split ({SPLIT_NOTE[split]}; episodes in `manifest.json`); seed {run.seed}; "
+          f"{settings_caption(settings)}; mounts `{settings.mount}` ({MOUNT_NOTE[settings.mount]}); "
           f"timeout {settings.max_seconds:.0f} s, "
           f"collisions {'counted' if settings.allow_contacts else 'end the episode'}.",
+          "", "Episodes nest: each family's are the first (scene, pair) of the split's scenes for the seed, so a run "
+          "with fewer --episodes on the same split and seed holds a subset of these (not independent evidence; "
+          "`eval.nav_stats.nesting_note` says how two runs share episodes).",
           "", *report_tables(summary, diffs, markdown=True)]
     if sweep_png is not None:
         md += [f"Drift sweep: `{sweep_png.name}`", ""]
     atomic_write(out / "table.md", "\n".join(md))
-    return rows, summary
+    return summary
 
 
 def navigate_command(

@@ -11,7 +11,10 @@ import pytest
 
 pytest.importorskip("mujoco")
 
-from eval import nav_metrics  # noqa: E402
+from eval import (
+    nav_metrics,  # noqa: E402
+    nav_plan,  # noqa: E402
+)
 from eval import navigate as nav  # noqa: E402
 from logogeo.config import ConfigError  # noqa: E402
 
@@ -179,7 +182,7 @@ def test_success_rule_option_tables_and_key(tmp_path):
     assert res.exit_code == 2 and "success_rule" in _plain(res.output)  # the manifest fixes the rule
     from eval.episodes import EpisodeSpec, NavJob
 
-    keys = {NavJob("astar", "oracle", EpisodeSpec("home", 0, 0), settings=nav._digest(
+    keys = {NavJob("astar", "oracle", EpisodeSpec("home", 0, 0), settings=nav_plan._digest(
         {"settings": nav.NavSettings(success_rule=r).to_dict(), "heldout_seed_offset": nav.HELDOUT_SEED_OFFSET})).key
         for r in ("stop", "oracle-stop")}
     assert len(keys) == 2
@@ -261,8 +264,8 @@ def test_end_to_end_planner_runs_once_beside_no_localizer(tmp_path):
     assert logo["pose_source"] == "planner" and logo["final_pose_error_m"] is not None  # its own odometry
     assert logo["weights"] == f"logoplanner:{planners.weights_digest('logoplanner')}"  # part of the resume key
     assert next(r for r in rows if r["planner"] == "astar")["weights"] is None
-    assert nav._weights_of("diffusion", "implicit", {}).startswith("diffusion:") and "|implicit:" in \
-        nav._weights_of("diffusion", "implicit", {})
+    assert nav_plan._weights_of("diffusion", "implicit", {}).startswith("diffusion:") and "|implicit:" in \
+        nav_plan._weights_of("diffusion", "implicit", {})
     assert (tmp_path / "drift_sweep.png").exists()
 
 
