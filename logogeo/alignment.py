@@ -9,12 +9,11 @@ names are also exported by :mod:`logogeo.trajectory`, where they were first defi
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any, Literal, NamedTuple
+from typing import Any, Literal, NamedTuple
 
 import numpy as np
 
-if TYPE_CHECKING:  # pragma: no cover
-    from logogeo.trajectory import Trajectory
+from logogeo._trajectory import Trajectory, compose_left
 
 __all__ = ["Aligned", "AlignmentError", "AlignMethod", "umeyama", "align", "compose_left"]
 
@@ -23,18 +22,6 @@ AlignMethod = Literal["se3", "sim3", "origin", "none"]
 
 class AlignmentError(ValueError):
     """Raised when Umeyama alignment is impossible (too few points, collinear points...)."""
-
-
-def compose_left(T: np.ndarray, M: np.ndarray, scale: float = 1.0) -> np.ndarray:
-    """The similarity ``x -> T (s x)`` applied to poses ``M`` ``(N, d+1, d+1)``: rotations
-    ``R_T R_i``, positions ``s R_T t_i + t_T`` (``T`` one ``(d+1, d+1)`` rigid transform)."""
-    d = M.shape[-1] - 1
-    R_T = T[:d, :d]
-    out = np.zeros_like(M)
-    out[:, :d, :d] = R_T @ M[:, :d, :d]
-    out[:, :d, d] = scale * (M[:, :d, d] @ R_T.T) + T[:d, d]
-    out[:, d, d] = 1.0
-    return out
 
 
 def umeyama(src: Any, dst: Any, with_scale: bool = False) -> tuple[np.ndarray, np.ndarray, float]:
@@ -128,7 +115,6 @@ def align(
     """
     from logogeo.lie import SE2, SE3
     from logogeo.lie.matrix import rigid_inverse
-    from logogeo.trajectory import Trajectory
 
     _check_pair(ref, est)
     d = est.dim
@@ -156,8 +142,6 @@ def align(
 
 def _check_kinds(ref: Trajectory, est: Trajectory) -> None:
     """TypeError unless ``ref`` and ``est`` are both SE3 or both SE2 :class:`~logogeo.trajectory.Trajectory`."""
-    from logogeo.trajectory import Trajectory
-
     for name, tr in (("ref", ref), ("est", est)):
         if not isinstance(tr, Trajectory):
             raise TypeError(f"{name} must be a logogeo Trajectory, got {type(tr).__name__}")

@@ -10,15 +10,13 @@ from __future__ import annotations
 import math
 import os
 from pathlib import Path
-from typing import TYPE_CHECKING, Union
+from typing import Union
 
 import numpy as np
 
 from logogeo._text import read_text
+from logogeo._trajectory import Trajectory
 from logogeo.atomic import atomic_write
-
-if TYPE_CHECKING:  # pragma: no cover
-    from logogeo.trajectory import Trajectory
 
 __all__ = ["TUMFormatError", "read_tum", "write_tum"]
 
@@ -43,7 +41,6 @@ def read_tum(path: PathLike) -> Trajectory:
     are not UTF-8 text; ``FileNotFoundError`` / ``IsADirectoryError`` naming the path.
     """
     from logogeo.lie import SE3
-    from logogeo.trajectory import Trajectory
 
     p = Path(path)
     rows: list[list[float]] = []
@@ -108,8 +105,6 @@ def write_tum(path: PathLike, traj: Trajectory) -> None:
     A planar (SE2) trajectory is written as SE3 on the ground plane ``z = 0``. A header comment
     line names the columns.
     """
-    from logogeo.trajectory import Trajectory
-
     if not isinstance(traj, Trajectory):
         raise TypeError(f"write_tum needs a Trajectory, got {type(traj).__name__}")
     t3 = traj.to_se3()
