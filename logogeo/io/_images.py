@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from .frames import SequenceError
+from ._errors import SequenceError
 
 __all__ = ["ImageReadError", "read_rgb", "read_depth_raw", "write_rgb_png", "write_depth_png", "image_size", "backend"]
 

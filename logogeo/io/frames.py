@@ -31,16 +31,13 @@ if TYPE_CHECKING:  # pragma: no cover
     from logogeo.mount import CameraMount
     from logogeo.trajectory import Trajectory
 
+from logogeo.io._errors import SequenceError
 from logogeo.io.frame import RGBDFrame, _readonly
 
 __all__ = ["RGBDFrame", "RGBDSequence", "FileSequence", "InMemorySequence", "SequenceError", "BAD_FRAMES"]
 
 BAD_FRAMES = ("raise", "lost")
 """What a sequence does with a frame whose images cannot be read (see :class:`RGBDSequence`)."""
-
-
-class SequenceError(ValueError):
-    """A sequence folder, or a file in it, is malformed or of an unrecognised layout."""
 
 
 def _pose_from_matrix(m: np.ndarray) -> SE3:
