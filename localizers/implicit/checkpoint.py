@@ -15,8 +15,8 @@ import os
 from pathlib import Path
 from typing import Any
 
-from localizers.implicit.localizer import DEFAULT_CHECKPOINT
 from localizers.implicit.model import ImplicitGeometryModel, ModelConfig
+from localizers.implicit.paths import DEFAULT_CHECKPOINT
 from logogeo.checkpoint import load_state_dict, read_metadata, save_state_dict
 
 __all__ = ["save_weights", "load_model", "read_metadata", "DEFAULT_CHECKPOINT", "FORMAT"]

@@ -36,11 +36,9 @@ import numpy as np
 
 from localizers.base import ConfigError, Estimate, LocalizerConfig, Status, depth_consistency, make_config
 from localizers.implicit.odometry import FrameWindow, PlanarOdometry, previous_chassis
+from localizers.implicit.paths import DEFAULT_CHECKPOINT
 from logogeo.lie import SE2
 from logogeo.lie.matrix import planar_matrix, rigid_inverse
-
-DEFAULT_CHECKPOINT = Path(__file__).with_name("default.safetensors")
-"""The checkpoint shipped inside the package (see docs/implicit.md for how it was trained)."""
 
 __all__ = ["ImplicitConfig", "ImplicitLocalizer", "ModelOutputError"]
 
