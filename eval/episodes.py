@@ -37,14 +37,11 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from logogeo.config import ConfigError
-
-if TYPE_CHECKING:
-    pass
 
 __all__ = [
     "HELDOUT_SEED_OFFSET",

@@ -91,7 +91,7 @@ from eval.stop_rule import rule_caption
 from logogeo.lie.matrix import wrap_angle
 
 if TYPE_CHECKING:
-    from eval.closed_loop import NavSettings
+    from eval.nav_settings import NavSettings
     from logogeo.sim.grid import OccupancyGrid
 
 __all__ = ["start_outcome", "reached", "succeeded", "judge", "stuck", "shortest_to_region", "spl",

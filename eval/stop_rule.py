@@ -29,16 +29,13 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from eval.nav_settings import SUCCESS_RULES
+
 if TYPE_CHECKING:
-    from eval.closed_loop import NavSettings
+    from eval.nav_settings import NavSettings
 
 __all__ = ["SUCCESS_RULES", "SR_05_RADIUS", "STOP_REASONS", "StopRule", "plan_horizon", "stop_fields",
            "rule_caption", "settings_caption"]
-
-SUCCESS_RULES = ("stop", "oracle-stop")
-"""``NavSettings.success_rule``: ``"stop"`` (a success is a stop within the radius, goal in sight; the default) or
-``"oracle-stop"`` (the old rule: success at the first step in the region; for comparison). See the module
-docstring of :mod:`eval.nav_metrics`."""
 
 SR_05_RADIUS = 0.5
 """The radius of the second success rate, ``sr_05`` (metres), judged at the same stop as ``sr``."""
