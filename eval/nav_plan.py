@@ -13,7 +13,6 @@ from typing import Any
 
 import localizers
 import planners
-from eval.closed_loop import NavSettings
 from eval.engines import check_engine
 from eval.episodes import (
     DEFAULT_FAMILIES,
@@ -27,6 +26,7 @@ from eval.episodes import (
     parse_localizer,
 )
 from eval.manifest import NavManifest, check_against_manifest, manifest_settings, read_manifest
+from eval.nav_settings import NavSettings
 from eval.options import check_config_names, check_configs
 from logogeo.atomic import atomic_write
 from logogeo.config import ConfigError

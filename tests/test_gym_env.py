@@ -20,7 +20,7 @@ from logogeo.lie.matrix import xytheta_act_inverse  # noqa: E402
 from logogeo.sim import unicycle  # noqa: E402
 from logogeo.sim.config import Limits  # noqa: E402
 
-SMALL = {"width": 32, "height": 24}
+SMALL = {"width": 32, "height": 24, "mount": "given"}  # 32x24 has too few floor pixels to estimate a mount
 
 
 def _env(**kw):

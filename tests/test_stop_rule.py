@@ -131,7 +131,8 @@ def _run(mode: str, within: float, spec: tuple = SPEC, **settings):  # noqa: ANN
     from eval.closed_loop import EpisodeRunner
     from eval.episodes import EpisodeSpec, NavJob
 
-    s = NavSettings(**{"width": 32, "height": 24, "max_seconds": 25.0, **settings})
+    s = NavSettings(**{"width": 32, "height": 24, "max_seconds": 25.0, "mount": "given", **settings})  # 32x24: too
+    # few floor pixels to estimate a mount
     runner = EpisodeRunner([], s)
     runner.planners["fake"] = _Fake(mode, within)
     try:
