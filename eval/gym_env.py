@@ -120,7 +120,7 @@ class NavEnv(gymnasium.Env):
             scenes).
         settings: the closed-loop settings (success radius, timeout, stuck rule, sensor, image size); the
             benchmark's defaults.
-        width, height, max_seconds, sensor: shortcuts that override those fields of ``settings``
+        width, height, max_seconds, sensor, mount: shortcuts that override those fields of ``settings``
             (``sensor``: a profile name of :data:`logogeo.sim.sensor.PROFILES`, e.g. "clean").
         reward_distance: ``"geodesic"`` or ``"euclidean"`` (progress term of the reward).
         progress_scale, step_penalty, success_bonus, collision_penalty: reward shaping.
@@ -132,13 +132,13 @@ class NavEnv(gymnasium.Env):
     def __init__(self, families: Sequence[str] = DEFAULT_FAMILIES, scenes: int = 3, pairs: int = 2,
                  run_seed: int = 0, settings: NavSettings | None = None, *, split: str = TRAIN_SPLIT,
                  width: int | None = None, height: int | None = None, max_seconds: float | None = None,
-                 sensor: str | None = None,
+                 sensor: str | None = None, mount: str | None = None,
                  reward_distance: str = "geodesic", progress_scale: float = 1.0, step_penalty: float = 0.01,
                  success_bonus: float = 10.0, collision_penalty: float = 10.0,
                  render_mode: str | None = None) -> None:
         s = settings if settings is not None else NavSettings()
         over = {k: v for k, v in (("width", width), ("height", height), ("max_seconds", max_seconds),
-                                  ("sensor", sensor)) if v is not None}
+                                  ("sensor", sensor), ("mount", mount)) if v is not None}
         self.settings = dataclasses.replace(s, **over) if over else s
         self.families = tuple(families)
         for f in self.families:
