@@ -118,10 +118,21 @@ def run_jobs(
     closes (unless ``report=False``); a failed job gives no result, only ``on_failure``.
     ConfigError for an unknown engine or a missing Ray.
     """
-    from tqdm.auto import tqdm
-
     check_engine(engine)
     jobs = list(jobs)
+    results = _outcomes(fn, jobs, engine, workers, address, initializer, initargs, batched, chunk_size)
+    failures = _collect(results, len(jobs), on_result, on_failure, desc, unit, progress)
+    if report:
+        for job, exc in failures:
+            print(f"failed: {label(job)}: {type(exc).__name__}: {exc}", file=sys.stderr)
+    return failures
+
+
+def _outcomes(fn: Callable[..., Any], jobs: list[Any], engine: str, workers: int, address: str | None,
+              initializer: Callable[..., Any] | None, initargs: tuple[Any, ...], batched: bool,
+              chunk_size: int | None) -> Outcome:
+    """The ``(job, result, exception)`` stream of the chosen engine (lazy: nothing runs until it is read);
+    a batched run deals the jobs out in shares or pieces (see :func:`run_jobs`)."""
     if batched:
         if initializer is None:
             raise ValueError("batched=True needs an initializer (the per-worker runner)")
@@ -131,21 +142,26 @@ def run_jobs(
         else:
             chunks = [jobs[i::k] for i in range(k)] if jobs else []
         if engine == "ray":
-            results = _unchunk(_ray(functools.partial(_run_chunk, fn), chunks, workers, address, initializer,
-                                    initargs))
-        elif workers <= 1:
-            results = _in_process_batched(fn, jobs, initializer, initargs)
-        else:
-            results = _unchunk(_process_pool(functools.partial(_run_chunk, fn), chunks, workers, initializer,
-                                             initargs))
-    elif engine == "ray":
-        results = _ray(fn, jobs, workers, address, initializer, initargs)
-    elif workers <= 1:
-        results = _in_process(fn, jobs, initializer, initargs)
-    else:
-        results = _process_pool(fn, jobs, workers, initializer, initargs)
-    failures: list[tuple[J, BaseException]] = []
-    bar = tqdm(total=len(jobs), desc=desc, unit=unit, disable=not progress or not jobs)
+            return _unchunk(_ray(functools.partial(_run_chunk, fn), chunks, workers, address, initializer, initargs))
+        if workers <= 1:
+            return _in_process_batched(fn, jobs, initializer, initargs)
+        return _unchunk(_process_pool(functools.partial(_run_chunk, fn), chunks, workers, initializer, initargs))
+    if engine == "ray":
+        return _ray(fn, jobs, workers, address, initializer, initargs)
+    if workers <= 1:
+        return _in_process(fn, jobs, initializer, initargs)
+    return _process_pool(fn, jobs, workers, initializer, initargs)
+
+
+def _collect(results: Outcome, total: int, on_result: Callable[[Any, Any], str | None] | None,
+             on_failure: Callable[[Any, BaseException], None] | None, desc: str, unit: str,
+             progress: bool) -> list[tuple[Any, BaseException]]:
+    """Read the outcomes under one progress bar: each result to ``on_result`` (its note beside the bar),
+    each failure to ``on_failure``; returns the failures."""
+    from tqdm.auto import tqdm
+
+    failures: list[tuple[Any, BaseException]] = []
+    bar = tqdm(total=total, desc=desc, unit=unit, disable=not progress or not total)
     try:
         for job, result, exc in results:
             bar.update(1)
@@ -159,9 +175,6 @@ def run_jobs(
                 bar.set_postfix_str(note)
     finally:
         bar.close()
-    if report:
-        for job, exc in failures:
-            print(f"failed: {label(job)}: {type(exc).__name__}: {exc}", file=sys.stderr)
     return failures
 
 
