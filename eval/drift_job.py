@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -186,10 +186,20 @@ def run_job(job: DriftJob, out: str | os.PathLike[str]) -> dict[str, Any]:
     ``out/trajectories/<sequence>/``.
     """
     import localizers
-    from localizers.base import feed
-    from logogeo import SE3, Trajectory, metrics
-    from logogeo.trajectory import write_tum
 
+    seq, frames = _job_frames(job)
+    loc = localizers.create(job.localizer, **dict(job.config))
+    loc.reset(seq.camera, seq.mount if job.mount_mode == "given" else None)
+    run = _track(loc, frames)
+    _check_run(job, run)
+    m = _measure(seq, loc, run)
+    stem = _trajectory_stem(job)
+    _write_trajectories(Path(out) / "trajectories" / job.name, stem, m)
+    return _row(job, run, m, stem)
+
+
+def _job_frames(job: DriftJob) -> tuple[RGBDSequence, Any]:
+    """The checks of the job's options, then its sequence and the stretch of frames it runs on."""
     if job.max_frames is not None and job.max_frames < 1:
         raise ConfigError(f"max_frames must be >= 1, got {job.max_frames}")
     if job.mount_mode not in MOUNT_MODES:
@@ -203,62 +213,103 @@ def run_job(job: DriftJob, out: str | os.PathLike[str]) -> dict[str, Any]:
     frames = seq if (job.first_frame, end) == (0, None) else seq[job.first_frame:end]
     if len(frames) == 0:
         raise ValueError(f"{job.name}: the sequence has no frames")
-    loc = localizers.create(job.localizer, **dict(job.config))
-    loc.reset(seq.camera, seq.mount if job.mount_mode == "given" else None)
-    stamps: list[float] = []
-    est_poses: list[Any] = []
-    gt_poses: list[Any] = []
-    seconds: list[float] = []
-    est_mount = None
-    lost = 0
-    mount_estimated = False
-    with_gt: list[int] = []
-    used = "none"
+    return seq, frames
+
+
+@dataclass
+class _Tracked:
+    """What a localizer did over the frames: per frame its seconds; per frame with ground truth its time,
+    estimate and truth (``with_gt``: those frames' indices); its lost frames and the mount it used."""
+
+    stamps: list[float] = field(default_factory=list)
+    est_poses: list[Any] = field(default_factory=list)
+    gt_poses: list[Any] = field(default_factory=list)
+    seconds: list[float] = field(default_factory=list)
+    with_gt: list[int] = field(default_factory=list)
+    est_mount: Any = None
+    lost: int = 0
+    mount_estimated: bool = False
+    used: str = "none"
+
+
+def _track(loc: Any, frames: Any) -> _Tracked:
+    """Feed every frame to the localizer and keep what the metrics need."""
+    from localizers.base import feed
+
+    run = _Tracked()
     for k, frame in enumerate(frames):
         est = feed(loc, frame)  # the truth stays here (the metrics' side); the localizer gets a GT-free copy
-        used = "none" if est.mount is None else "estimated" if est.mount_estimated else "given"
-        seconds.append(est.seconds)
-        lost += int(not est.ok)  # LOST, or any other status that is not a confident estimate
-        mount_estimated = mount_estimated or est.mount_estimated
-        est_mount = est.mount or est_mount
+        run.used = "none" if est.mount is None else "estimated" if est.mount_estimated else "given"
+        run.seconds.append(est.seconds)
+        run.lost += int(not est.ok)  # LOST, or any other status that is not a confident estimate
+        run.mount_estimated = run.mount_estimated or est.mount_estimated
+        run.est_mount = est.mount or run.est_mount
         if frame.T_world_cam is None:
             continue
-        with_gt.append(k)
-        stamps.append(frame.timestamp)
-        est_poses.append(est.T_world_cam)
-        gt_poses.append(frame.T_world_cam)
-    if 2 * lost > len(seconds):
-        raise ValueError(f"{job.name}: {job.localizer} was lost on {lost} of {len(seconds)} frames (more than half); "
-                         "its ATE would describe a constant-velocity guess, so none is reported")
-    if len(stamps) < 2:
+        run.with_gt.append(k)
+        run.stamps.append(frame.timestamp)
+        run.est_poses.append(est.T_world_cam)
+        run.gt_poses.append(frame.T_world_cam)
+    return run
+
+
+def _check_run(job: DriftJob, run: _Tracked) -> None:
+    """ValueError where the run cannot be measured: lost on more than half its frames, or fewer than two
+    frames with ground truth."""
+    if 2 * run.lost > len(run.seconds):
+        raise ValueError(f"{job.name}: {job.localizer} was lost on {run.lost} of {len(run.seconds)} frames (more "
+                         "than half); its ATE would describe a constant-velocity guess, so none is reported")
+    if len(run.stamps) < 2:
         raise ValueError(f"{job.name}: fewer than two frames with ground truth")
-    ts = np.asarray(stamps)
-    gt = Trajectory(ts, SE3.stack(gt_poses))
-    online = Trajectory(ts, SE3.stack(est_poses))
+
+
+@dataclass(frozen=True)
+class _Measured:
+    """A run's trajectories (ground truth, online, the measured one: the smoother's final one where there is
+    one) and their metrics."""
+
+    ts: np.ndarray
+    gt: Any
+    online: Any
+    est: Any
+    smoothed: bool
+    ate: Any
+    ate_align: str
+    drift: Any
+    origin: Any
+    length: float
+    ate_planar: float | None
+
+
+def _measure(seq: RGBDSequence, loc: Any, run: _Tracked) -> _Measured:
+    """The trajectories (ground truth, online, the one measured) and their metrics."""
+    from logogeo import SE3, Trajectory, metrics
+    from logogeo.trajectory import AlignmentError
+
+    ts = np.asarray(run.stamps)
+    gt = Trajectory(ts, SE3.stack(run.gt_poses))
+    online = Trajectory(ts, SE3.stack(run.est_poses))
     # A smoother (the pose graph) revises earlier frames after a loop closure: its final
     # trajectory is what it outputs, as a SLAM system's is; the online one is kept beside it.
     smoothed = hasattr(loc, "trajectory")
-    est_traj = Trajectory(ts, loc.trajectory()[np.asarray(with_gt)]) if smoothed else online
-
-    from logogeo.trajectory import AlignmentError
-
+    est_traj = Trajectory(ts, loc.trajectory()[np.asarray(run.with_gt)]) if smoothed else online
     try:
         ate, ate_align = metrics.ate(gt, est_traj, align="se3", associate=False), "se3"
     except AlignmentError:  # a straight path leaves the rotation about it undetermined
         ate, ate_align = metrics.ate(gt, est_traj, align="origin", associate=False), "origin"
     dr = _safe(metrics.drift, gt, est_traj, 1.0, associate=False)
     origin = metrics.ate(gt, est_traj, align="origin", associate=False)
-    length = gt.path_length()
     ate_planar = None
-    if seq.mount is not None and est_mount is not None:
+    if seq.mount is not None and run.est_mount is not None:
         # each side through its own mount: the localizer's may be estimated (or learned)
         gt_planar = Trajectory(ts, seq.mount.base_from_camera(gt.poses).to_planar())
-        est_planar = Trajectory(ts, est_mount.base_from_camera(est_traj.poses).to_planar())
+        est_planar = Trajectory(ts, run.est_mount.base_from_camera(est_traj.poses).to_planar())
         ate_planar = metrics.ate(gt_planar, est_planar, align=ate_align, associate=False).rmse
+    return _Measured(ts, gt, online, est_traj, smoothed, ate, ate_align, dr, origin, gt.path_length(), ate_planar)
 
-    period = float(np.median(np.diff(ts))) if len(ts) > 1 else math.nan
-    mean_s = float(np.mean(seconds))
-    folder = Path(out) / "trajectories" / job.name
+
+def _trajectory_stem(job: DriftJob) -> str:
+    """The name of the job's trajectory file: the localizer, then what else tells its runs apart."""
     stem = job.localizer
     if job.config:  # options in the name: runs of one localizer with other options do not collide
         import hashlib
@@ -272,29 +323,44 @@ def run_job(job: DriftJob, out: str | os.PathLike[str]) -> dict[str, Any]:
         stem += f"-n{job.max_frames}"
     if job.bad_frames != "raise":
         stem += f"-{job.bad_frames}"
-    write_tum(folder / f"{stem}.txt", est_traj)
-    write_tum(folder / "groundtruth.txt", gt)  # this run's: the plots draw this run's rows over it
+    return stem
+
+
+def _write_trajectories(folder: Path, stem: str, m: _Measured) -> None:
+    """The measured trajectory as ``<stem>.txt`` and the ground truth beside it (TUM format)."""
+    from logogeo.trajectory import write_tum
+
+    write_tum(folder / f"{stem}.txt", m.est)
+    write_tum(folder / "groundtruth.txt", m.gt)  # this run's: the plots draw this run's rows over it
+
+
+def _row(job: DriftJob, run: _Tracked, m: _Measured, stem: str) -> dict[str, Any]:
+    """The job's result row (the fields are documented in :mod:`eval.drift`)."""
+    from logogeo import metrics
+
+    period = float(np.median(np.diff(m.ts))) if len(m.ts) > 1 else math.nan
+    mean_s = float(np.mean(run.seconds))
     return {
         **job.fields(),
         "status": "ok",
-        "frames": len(seconds),
-        "path_length_m": length,
-        "ate_rmse_m": ate.rmse,
-        "ate_alignment": ate_align,
-        "ate_online_m": getattr(_safe(metrics.ate, gt, online, align=ate_align, associate=False), "rmse", None)
-        if smoothed else ate.rmse,
-        "smoothed": smoothed,
+        "frames": len(run.seconds),
+        "path_length_m": m.length,
+        "ate_rmse_m": m.ate.rmse,
+        "ate_alignment": m.ate_align,
+        "ate_online_m": getattr(_safe(metrics.ate, m.gt, m.online, align=m.ate_align, associate=False), "rmse", None)
+        if m.smoothed else m.ate.rmse,
+        "smoothed": m.smoothed,
         "trajectory_file": f"{stem}.txt",
-        "ate_planar_m": ate_planar,
-        "rpe_trans_pct": None if dr is None else dr.trans_pct,
-        "rpe_rot_deg_per_m": None if dr is None else dr.rot_deg_per_m,
-        "final_drift_m": float(origin.errors[-1]),
-        "final_drift_pct": 100.0 * float(origin.errors[-1]) / length if length > 0 else None,
+        "ate_planar_m": m.ate_planar,
+        "rpe_trans_pct": None if m.drift is None else m.drift.trans_pct,
+        "rpe_rot_deg_per_m": None if m.drift is None else m.drift.rot_deg_per_m,
+        "final_drift_m": float(m.origin.errors[-1]),
+        "final_drift_pct": 100.0 * float(m.origin.errors[-1]) / m.length if m.length > 0 else None,
         "ms_per_frame": 1000.0 * mean_s,
-        "ms_per_frame_median": 1000.0 * float(np.median(seconds)),
+        "ms_per_frame_median": 1000.0 * float(np.median(run.seconds)),
         "realtime_factor": period / mean_s if mean_s > 0 else None,
-        "lost_frames": lost,
-        "mount_estimated": mount_estimated,
-        "mount": used,
+        "lost_frames": run.lost,
+        "mount_estimated": run.mount_estimated,
+        "mount": run.used,
         "warning": job.warning,
     }
