@@ -73,6 +73,7 @@ from .frames import FileSequence, RGBDFrame, SequenceError
 
 if TYPE_CHECKING:  # pragma: no cover
     from logogeo.camera import PinholeCamera
+    from logogeo.mount import CameraMount
 
 __all__ = [
     "read_project",
@@ -148,10 +149,31 @@ def write_sequence(
     Returns:
         ``path`` as a Path.
     """
-    from ._images import write_depth_png, write_rgb_png
-
     path = Path(path)
-    meta = {} if meta is None else meta
+    depth_scale, sidecar_meta = _check_write(path, {} if meta is None else meta, depth_scale, depth_overflow,
+                                             overwrite)
+    tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    try:
+        (tmp / "rgb").mkdir(parents=True)
+        (tmp / "depth").mkdir()
+        camera, stamps, poses = _write_images(tmp, frames, depth_scale, depth_overflow)
+        chassis = sidecar_meta["chassis_poses"]
+        if chassis is not None and len(chassis) != len(stamps):
+            raise ValueError(f"meta['chassis_poses'] has {len(chassis)} poses for {len(stamps)} frames")
+        _write_index(tmp, camera, stamps, poses, sidecar_meta, depth_scale)
+        _move_into_place(tmp, path)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return path
+
+
+def _check_write(path: Path, meta: dict[str, Any], depth_scale: float, depth_overflow: str,
+                 overwrite: bool) -> tuple[float, dict[str, Any]]:
+    """The checks of :func:`write_sequence`'s arguments, before any file is written: the depth scale (as a
+    float) and the sidecar's fields of ``meta``."""
     depth_scale = float(depth_scale)
     if not (depth_scale > 0 and math.isfinite(depth_scale)):
         raise ValueError(f"depth_scale must be a positive number of units per metre, got {depth_scale}")
@@ -164,83 +186,88 @@ def write_sequence(
     sidecar_meta = sidecar_fields(meta, path.name)  # validate meta before writing any image
     if not path.parent.is_dir():
         raise FileNotFoundError(f"parent folder does not exist: {path.parent}")
+    return depth_scale, sidecar_meta
 
-    tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    try:
-        (tmp / "rgb").mkdir(parents=True)
-        (tmp / "depth").mkdir()
-        stamps: list[str] = []
-        pose_stamps: list[float] = []
-        pose_mats: list[np.ndarray] = []
-        camera = None
-        for k, frame in enumerate(frames):
-            if not isinstance(frame, RGBDFrame):
-                raise TypeError(f"frame {k}: expected an RGBDFrame, got {type(frame).__name__}")
-            if camera is None:
-                camera = frame.camera
-            elif frame.camera != camera:
-                raise ValueError(f"frame {k}: camera {frame.camera} differs from the first frame's {camera}")
-            stamp = f"{frame.timestamp:.6f}"
-            if stamps and not float(stamp) > float(stamps[-1]):
-                raise ValueError(
-                    f"frame {k}: timestamp {frame.timestamp!r} s is not after the previous frame's "
-                    f"{stamps[-1]} s (timestamps must increase by at least 1 µs)"
-                )
-            write_rgb_png(tmp / "rgb" / f"{stamp}.png", np.asarray(frame.rgb))
-            write_depth_png(tmp / "depth" / f"{stamp}.png", _to_raw_depth(frame.depth, depth_scale, depth_overflow))
-            stamps.append(stamp)
-            if frame.T_world_cam is not None:
-                pose_stamps.append(float(stamp))
-                pose_mats.append(np.asarray(frame.T_world_cam.as_matrix(), dtype=np.float64))
+
+def _write_images(tmp: Path, frames: Iterable[RGBDFrame], depth_scale: float,
+                  depth_overflow: str) -> tuple[PinholeCamera, list[str], tuple[list[float], list[np.ndarray]]]:
+    """Stream the frames' images into ``tmp/rgb`` and ``tmp/depth``, checking each frame as it comes;
+    returns the camera, the timestamps as written and ``(times, T_world_cam matrices)`` of the frames with
+    a pose."""
+    from ._images import write_depth_png, write_rgb_png
+
+    stamps: list[str] = []
+    pose_stamps: list[float] = []
+    pose_mats: list[np.ndarray] = []
+    camera = None
+    for k, frame in enumerate(frames):
+        if not isinstance(frame, RGBDFrame):
+            raise TypeError(f"frame {k}: expected an RGBDFrame, got {type(frame).__name__}")
         if camera is None:
-            raise ValueError("write_sequence: no frames to write")
-        n = len(stamps)
-        chassis = sidecar_meta["chassis_poses"]
-        if chassis is not None and len(chassis) != n:
-            raise ValueError(f"meta['chassis_poses'] has {len(chassis)} poses for {n} frames")
+            camera = frame.camera
+        elif frame.camera != camera:
+            raise ValueError(f"frame {k}: camera {frame.camera} differs from the first frame's {camera}")
+        stamp = f"{frame.timestamp:.6f}"
+        if stamps and not float(stamp) > float(stamps[-1]):
+            raise ValueError(
+                f"frame {k}: timestamp {frame.timestamp!r} s is not after the previous frame's "
+                f"{stamps[-1]} s (timestamps must increase by at least 1 µs)"
+            )
+        write_rgb_png(tmp / "rgb" / f"{stamp}.png", np.asarray(frame.rgb))
+        write_depth_png(tmp / "depth" / f"{stamp}.png", _to_raw_depth(frame.depth, depth_scale, depth_overflow))
+        stamps.append(stamp)
+        if frame.T_world_cam is not None:
+            pose_stamps.append(float(stamp))
+            pose_mats.append(np.asarray(frame.T_world_cam.as_matrix(), dtype=np.float64))
+    if camera is None:
+        raise ValueError("write_sequence: no frames to write")
+    return camera, stamps, (pose_stamps, pose_mats)
 
-        if pose_mats:
-            from logogeo.trajectory import Trajectory, write_tum
 
-            write_tum(tmp / "groundtruth.txt", Trajectory.from_matrices(np.asarray(pose_stamps), np.stack(pose_mats)))
-        sidecar = {
-            "format": SIDECAR_FORMAT,
-            "version": SIDECAR_VERSION,
-            "name": sidecar_meta["name"],
-            "num_frames": n,
-            "camera": camera_dict(camera),
-            "depth_scale": depth_scale,
-            **{k: sidecar_meta[k] for k in ("mount", "scene", "goal", "expert_path", "chassis_poses", "extras")},
-        }
-        (tmp / SIDECAR_NAME).write_text(format_sidecar(sidecar))
-        # rgb.txt and depth.txt last: a folder is only complete once they exist.
-        for kind, what in (("rgb", "color images"), ("depth", "depth maps")):
-            lines = [f"# {what}\n", f"# logogeo sequence {sidecar_meta['name']}\n", "# timestamp filename\n"]
-            lines += [f"{s} {kind}/{s}.png\n" for s in stamps]
-            (tmp / f"{kind}.txt").write_text("".join(lines))
+def _write_index(tmp: Path, camera: PinholeCamera, stamps: list[str], poses: tuple[list[float], list[np.ndarray]],
+                 sidecar_meta: dict[str, Any], depth_scale: float) -> None:
+    """The files beside the images: groundtruth.txt (when a frame has a pose), the sidecar, and last
+    rgb.txt and depth.txt (a folder is only complete once they exist)."""
+    pose_stamps, pose_mats = poses
+    if pose_mats:
+        from logogeo.trajectory import Trajectory, write_tum
 
-        if path.exists() or path.is_symlink():
-            old = path.with_name(f"{path.name}.old-{os.getpid()}")
-            if old.exists():
-                shutil.rmtree(old)
-            os.rename(path, old)
-            try:
-                os.rename(tmp, path)
-            except BaseException:
-                os.rename(old, path)
-                raise
-            if old.is_dir() and not old.is_symlink():
-                shutil.rmtree(old, ignore_errors=True)
-            else:
-                old.unlink()
-        else:
+        write_tum(tmp / "groundtruth.txt", Trajectory.from_matrices(np.asarray(pose_stamps), np.stack(pose_mats)))
+    sidecar = {
+        "format": SIDECAR_FORMAT,
+        "version": SIDECAR_VERSION,
+        "name": sidecar_meta["name"],
+        "num_frames": len(stamps),
+        "camera": camera_dict(camera),
+        "depth_scale": depth_scale,
+        **{k: sidecar_meta[k] for k in ("mount", "scene", "goal", "expert_path", "chassis_poses", "extras")},
+    }
+    (tmp / SIDECAR_NAME).write_text(format_sidecar(sidecar))
+    for kind, what in (("rgb", "color images"), ("depth", "depth maps")):
+        lines = [f"# {what}\n", f"# logogeo sequence {sidecar_meta['name']}\n", "# timestamp filename\n"]
+        lines += [f"{s} {kind}/{s}.png\n" for s in stamps]
+        (tmp / f"{kind}.txt").write_text("".join(lines))
+
+
+def _move_into_place(tmp: Path, path: Path) -> None:
+    """Rename the complete ``tmp`` to ``path``; an existing ``path`` is moved aside first, put back if the
+    rename fails, and removed once the new folder is in place."""
+    if path.exists() or path.is_symlink():
+        old = path.with_name(f"{path.name}.old-{os.getpid()}")
+        if old.exists():
+            shutil.rmtree(old)
+        os.rename(path, old)
+        try:
             os.rename(tmp, path)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    return path
+        except BaseException:
+            os.rename(old, path)
+            raise
+        if old.is_dir() and not old.is_symlink():
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            old.unlink()
+    else:
+        os.rename(tmp, path)
 
 
 # ------------------------------------------------------------------------------------------
@@ -291,66 +318,13 @@ def read_project(
     folder = sequence_folder(path, "sequence")
     check_camera_option(camera)
     side_path = folder / SIDECAR_NAME
-    require_files(folder, (SIDECAR_NAME,), "not a logogeo sequence")
-    side = load_json_object(side_path)
-    if side.get("format") != SIDECAR_FORMAT:
-        raise SequenceError(f"{side_path}: 'format' must be {SIDECAR_FORMAT!r}, got {side.get('format')!r}")
-    version = side.get("version")
-    if not isinstance(version, int) or version < 1 or version > SIDECAR_VERSION:
-        raise SequenceError(
-            f"{side_path}: unsupported sidecar version {version!r} (this logogeo reads up to {SIDECAR_VERSION})"
-        )
-    require_keys(side, ("camera", "depth_scale", "num_frames"), str(side_path))
-    require_files(folder, ("rgb.txt", "depth.txt"), "incomplete logogeo sequence")
+    side = _read_sidecar(folder, side_path)
     if camera is None:
-        cam_value = side["camera"]
-        if not isinstance(cam_value, dict) or "width" not in cam_value or "height" not in cam_value:
-            raise SequenceError(f"{side_path}: 'camera' must be {{fx, fy, cx, cy, width, height}}")
-        camera = camera_from_intrinsics(cam_value, *_first_image_size(folder), f"{side_path}: camera")
-    try:
-        depth_scale = float(side["depth_scale"])
-    except (TypeError, ValueError):
-        raise SequenceError(f"{side_path}: 'depth_scale' must be a number") from None
-    if not (depth_scale > 0 and math.isfinite(depth_scale)):
-        raise SequenceError(f"{side_path}: 'depth_scale' must be positive, got {depth_scale}")
-
-    mount = None
-    mount_value = side.get("mount")
-    if mount_value is not None:
-        from logogeo.mount import CameraMount
-
-        if not isinstance(mount_value, dict):
-            raise SequenceError(f"{side_path}: 'mount' must be {{height, pitch, forward}} or null")
-        try:
-            mount = CameraMount(
-                float(mount_value["height"]), float(mount_value["pitch"]), float(mount_value.get("forward", 0.0))
-            )
-        except KeyError as exc:
-            raise SequenceError(f"{side_path}: 'mount' lacks {exc.args[0]!r}") from None
-        except (TypeError, ValueError) as exc:
-            raise SequenceError(f"{side_path}: invalid 'mount': {exc}") from None
-
-    scene = side.get("scene") or {}
-    if not isinstance(scene, dict):
-        raise SequenceError(f"{side_path}: 'scene' must be {{family, seed}} or null")
-    extras = side.get("extras") or {}
-    if not isinstance(extras, dict):
-        raise SequenceError(f"{side_path}: 'extras' must be an object")
+        camera = _sidecar_camera(side["camera"], folder, side_path)
+    depth_scale = _sidecar_depth_scale(side["depth_scale"], side_path)
+    mount = _sidecar_mount(side.get("mount"), side_path)
     seq_name = name or side.get("name") or folder.resolve().name
-    meta: dict[str, Any] = dict(extras)
-    meta.update(
-        {
-            "layout": "logogeo",
-            "platform": extras.get("platform") or "ground-robot",
-            "depth_scale": depth_scale,
-            "name": seq_name,
-            "scene_family": scene.get("family"),
-            "seed": scene.get("seed"),
-            "goal": _array_or_none(side.get("goal"), f"{side_path}: goal", 1),
-            "expert_path": _array_or_none(side.get("expert_path"), f"{side_path}: expert_path", 2),
-            "chassis_poses": _array_or_none(side.get("chassis_poses"), f"{side_path}: chassis_poses", 2),
-        }
-    )
+    meta = _sidecar_meta(side, side_path, seq_name, depth_scale)
     from .tum_rgbd import open_tum_layout
 
     seq = open_tum_layout(
@@ -368,18 +342,99 @@ def read_project(
     )
     for k in ("rgb_files", "depth_files"):
         seq.meta.pop(k, None)
-    n = side["num_frames"]
+    _check_frame_counts(seq, side["num_frames"], meta["chassis_poses"], folder, side_path)
+    seq._set_odometry(_cumulative_odometry(meta.get("odometry"), len(seq), side_path))
+    return seq
+
+
+def _read_sidecar(folder: Path, side_path: Path) -> dict[str, Any]:
+    """The sidecar, checked: its format and version, the keys every version has, and the list files."""
+    require_files(folder, (SIDECAR_NAME,), "not a logogeo sequence")
+    side = load_json_object(side_path)
+    if side.get("format") != SIDECAR_FORMAT:
+        raise SequenceError(f"{side_path}: 'format' must be {SIDECAR_FORMAT!r}, got {side.get('format')!r}")
+    version = side.get("version")
+    if not isinstance(version, int) or version < 1 or version > SIDECAR_VERSION:
+        raise SequenceError(
+            f"{side_path}: unsupported sidecar version {version!r} (this logogeo reads up to {SIDECAR_VERSION})"
+        )
+    require_keys(side, ("camera", "depth_scale", "num_frames"), str(side_path))
+    require_files(folder, ("rgb.txt", "depth.txt"), "incomplete logogeo sequence")
+    return side
+
+
+def _sidecar_camera(cam_value: Any, folder: Path, side_path: Path) -> PinholeCamera:
+    """The sidecar's camera, at the size of the first colour image when there is one."""
+    if not isinstance(cam_value, dict) or "width" not in cam_value or "height" not in cam_value:
+        raise SequenceError(f"{side_path}: 'camera' must be {{fx, fy, cx, cy, width, height}}")
+    return camera_from_intrinsics(cam_value, *_first_image_size(folder), f"{side_path}: camera")
+
+
+def _sidecar_depth_scale(value: Any, side_path: Path) -> float:
+    """The sidecar's ``depth_scale``: a positive, finite number."""
+    try:
+        depth_scale = float(value)
+    except (TypeError, ValueError):
+        raise SequenceError(f"{side_path}: 'depth_scale' must be a number") from None
+    if not (depth_scale > 0 and math.isfinite(depth_scale)):
+        raise SequenceError(f"{side_path}: 'depth_scale' must be positive, got {depth_scale}")
+    return depth_scale
+
+
+def _sidecar_mount(mount_value: Any, side_path: Path) -> CameraMount | None:
+    """The sidecar's ``mount`` as a :class:`~logogeo.mount.CameraMount`, or None for null."""
+    if mount_value is None:
+        return None
+    from logogeo.mount import CameraMount
+
+    if not isinstance(mount_value, dict):
+        raise SequenceError(f"{side_path}: 'mount' must be {{height, pitch, forward}} or null")
+    try:
+        return CameraMount(
+            float(mount_value["height"]), float(mount_value["pitch"]), float(mount_value.get("forward", 0.0))
+        )
+    except KeyError as exc:
+        raise SequenceError(f"{side_path}: 'mount' lacks {exc.args[0]!r}") from None
+    except (TypeError, ValueError) as exc:
+        raise SequenceError(f"{side_path}: invalid 'mount': {exc}") from None
+
+
+def _sidecar_meta(side: dict[str, Any], side_path: Path, seq_name: str, depth_scale: float) -> dict[str, Any]:
+    """The sequence's flat ``meta`` (see the module docstring): the extras, then the sidecar's fields."""
+    scene = side.get("scene") or {}
+    if not isinstance(scene, dict):
+        raise SequenceError(f"{side_path}: 'scene' must be {{family, seed}} or null")
+    extras = side.get("extras") or {}
+    if not isinstance(extras, dict):
+        raise SequenceError(f"{side_path}: 'extras' must be an object")
+    meta: dict[str, Any] = dict(extras)
+    meta.update(
+        {
+            "layout": "logogeo",
+            "platform": extras.get("platform") or "ground-robot",
+            "depth_scale": depth_scale,
+            "name": seq_name,
+            "scene_family": scene.get("family"),
+            "seed": scene.get("seed"),
+            "goal": _array_or_none(side.get("goal"), f"{side_path}: goal", 1),
+            "expert_path": _array_or_none(side.get("expert_path"), f"{side_path}: expert_path", 2),
+            "chassis_poses": _array_or_none(side.get("chassis_poses"), f"{side_path}: chassis_poses", 2),
+        }
+    )
+    return meta
+
+
+def _check_frame_counts(seq: FileSequence, n: Any, chassis: np.ndarray | None, folder: Path,
+                        side_path: Path) -> None:
+    """SequenceError unless the sidecar's frame count and chassis poses match the frames rgb.txt lists."""
     if n != len(seq):
         raise SequenceError(
             f"{folder}: incomplete logogeo sequence: {SIDECAR_NAME} says {n} frames, rgb.txt lists {len(seq)}"
         )
-    if meta["chassis_poses"] is not None and meta["chassis_poses"].shape != (len(seq), 3):
+    if chassis is not None and chassis.shape != (len(seq), 3):
         raise SequenceError(
-            f"{side_path}: chassis_poses must be {len(seq)} rows of [x, y, theta], "
-            f"got shape {meta['chassis_poses'].shape}"
+            f"{side_path}: chassis_poses must be {len(seq)} rows of [x, y, theta], got shape {chassis.shape}"
         )
-    seq._set_odometry(_cumulative_odometry(meta.get("odometry"), len(seq), side_path))
-    return seq
 
 
 def _cumulative_odometry(increments: Any, n: int, where: Path) -> np.ndarray | None:
