@@ -162,42 +162,14 @@ def read_interndata(
     require_files(folder, ("data.json",), "not an InternData-N1 folder")
     data = load_json_object(json_path)
     require_keys(data, ("camera_trajectory", "camera_intrinsic"), str(json_path))
-
-    colors = numbered_files(folder / "rgb", _NUM_RE, "images")
-    if not colors:
-        raise SequenceError(f"{folder}: no colour images rgb/<n>.jpg")
-    numbers, rgb_files, depth_files = numbered_frames(colors, lambda n: folder / "depth" / f"{n}.png", folder)
-
-    mats = _trajectory_matrices(data["camera_trajectory"], str(json_path))
-    if numbers[-1] >= mats.shape[0]:
-        raise SequenceError(
-            f"{json_path}: camera_trajectory has {mats.shape[0]} poses but there are images up to "
-            f"rgb/{numbers[-1]}{rgb_files[-1].suffix}"
-        )
-    poses = check_pose_matrices(mats[numbers], [f"{json_path}: camera_trajectory[{n}]" for n in numbers])
-
-    stamps_value = data.get("timestamps")
-    if stamps_value is not None:
-        try:
-            stamps_all = np.asarray(stamps_value, dtype=np.float64).reshape(-1)
-        except (TypeError, ValueError):
-            raise SequenceError(f"{json_path}: timestamps must be a list of numbers") from None
-        if stamps_all.shape[0] != mats.shape[0]:
-            raise SequenceError(
-                f"{json_path}: {stamps_all.shape[0]} timestamps for {mats.shape[0]} camera_trajectory poses"
-            )
-        timestamps = stamps_all[numbers]
-        if not np.all(np.isfinite(timestamps)) or np.any(np.diff(timestamps) <= 0):
-            raise SequenceError(f"{json_path}: timestamps must be finite and increasing")
-    else:
-        timestamps = np.asarray(numbers, dtype=np.float64) / float(fps)
-
+    numbers, rgb_files, depth_files = _frame_files(folder)
+    mats, poses = _frame_poses(data["camera_trajectory"], numbers, rgb_files[-1], json_path)
+    timestamps = _timestamps(data.get("timestamps"), numbers, mats.shape[0], fps, json_path)
     if camera is None:
         from ._images import image_size
 
         width, height = image_size(rgb_files[0])
         camera = camera_from_intrinsics(data["camera_intrinsic"], width, height, f"{json_path}: camera_intrinsic")
-
     meta: dict[str, Any] = {
         "layout": "interndata",
         "platform": "ground-robot",
@@ -208,27 +180,9 @@ def read_interndata(
     }
     mount = None
     if data.get("camera_extrinsic") is not None:
-        try:
-            E = np.asarray(data["camera_extrinsic"], dtype=np.float64)
-        except (TypeError, ValueError):
-            raise SequenceError(f"{json_path}: camera_extrinsic must be a 4x4 matrix") from None
-        if E.shape == (16,):
-            E = E.reshape(4, 4)
-        if E.shape != (4, 4):
-            raise SequenceError(f"{json_path}: camera_extrinsic must be a 4x4 matrix, got shape {E.shape}")
-        E = check_pose_matrices(E[None], [f"{json_path}: camera_extrinsic"])[0]
-        if not np.isfinite(E).all():
-            raise SequenceError(f"{json_path}: camera_extrinsic has non-finite entries")
-        E_inv = rigid_inverse(E)
-        if extrinsic == "auto":
-            # As T_cam_base, the camera in the chassis frame is inv(E); as T_base_cam it is E.
-            convention = "T_cam_base" if _upright_score(E_inv) >= _upright_score(E) else "T_base_cam"
-        else:
-            convention = extrinsic
-        T_base_cam = E_inv if convention == "T_cam_base" else E
-        T_cam_base = rigid_inverse(T_base_cam)
+        convention, T_base_cam = _read_extrinsic(data["camera_extrinsic"], extrinsic, json_path)
         meta["extrinsic_convention"] = convention
-        meta["T_cam_base"] = T_cam_base.tolist()
+        meta["T_cam_base"] = rigid_inverse(T_base_cam).tolist()
         mount = mount_from_extrinsic(T_base_cam)
     return FileSequence(
         rgb_files=rgb_files,
@@ -243,3 +197,62 @@ def read_interndata(
         path=folder,
         bad_frames=bad_frames,
     )
+
+
+def _frame_files(folder: Path) -> tuple[list[int], list[Path], list[Path]]:
+    """The frame numbers of ``rgb/<n>.jpg`` in order, with each frame's colour and depth file."""
+    colors = numbered_files(folder / "rgb", _NUM_RE, "images")
+    if not colors:
+        raise SequenceError(f"{folder}: no colour images rgb/<n>.jpg")
+    return numbered_frames(colors, lambda n: folder / "depth" / f"{n}.png", folder)
+
+
+def _frame_poses(value: Any, numbers: list[int], last_rgb: Path, json_path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """All of ``camera_trajectory``'s 4x4 matrices, and the checked poses of the frames' numbers."""
+    mats = _trajectory_matrices(value, str(json_path))
+    if numbers[-1] >= mats.shape[0]:
+        raise SequenceError(
+            f"{json_path}: camera_trajectory has {mats.shape[0]} poses but there are images up to "
+            f"rgb/{numbers[-1]}{last_rgb.suffix}"
+        )
+    return mats, check_pose_matrices(mats[numbers], [f"{json_path}: camera_trajectory[{n}]" for n in numbers])
+
+
+def _timestamps(value: Any, numbers: list[int], n_poses: int, fps: float, json_path: Path) -> np.ndarray:
+    """The frames' times: data.json's ``timestamps`` (one per trajectory pose, finite and increasing over the
+    frames), or ``n / fps`` without them."""
+    if value is None:
+        return np.asarray(numbers, dtype=np.float64) / float(fps)
+    try:
+        stamps_all = np.asarray(value, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError):
+        raise SequenceError(f"{json_path}: timestamps must be a list of numbers") from None
+    if stamps_all.shape[0] != n_poses:
+        raise SequenceError(f"{json_path}: {stamps_all.shape[0]} timestamps for {n_poses} camera_trajectory poses")
+    timestamps = stamps_all[numbers]
+    if not np.all(np.isfinite(timestamps)) or np.any(np.diff(timestamps) <= 0):
+        raise SequenceError(f"{json_path}: timestamps must be finite and increasing")
+    return timestamps
+
+
+def _read_extrinsic(value: Any, extrinsic: str, json_path: Path) -> tuple[str, np.ndarray]:
+    """``camera_extrinsic`` checked (a finite rigid 4x4, or its 16 numbers) and read as ``extrinsic`` says:
+    the convention it was read as and ``T_base_cam``."""
+    try:
+        E = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise SequenceError(f"{json_path}: camera_extrinsic must be a 4x4 matrix") from None
+    if E.shape == (16,):
+        E = E.reshape(4, 4)
+    if E.shape != (4, 4):
+        raise SequenceError(f"{json_path}: camera_extrinsic must be a 4x4 matrix, got shape {E.shape}")
+    E = check_pose_matrices(E[None], [f"{json_path}: camera_extrinsic"])[0]
+    if not np.isfinite(E).all():
+        raise SequenceError(f"{json_path}: camera_extrinsic has non-finite entries")
+    E_inv = rigid_inverse(E)
+    if extrinsic == "auto":
+        # As T_cam_base, the camera in the chassis frame is inv(E); as T_base_cam it is E.
+        convention = "T_cam_base" if _upright_score(E_inv) >= _upright_score(E) else "T_base_cam"
+    else:
+        convention = extrinsic
+    return convention, E_inv if convention == "T_cam_base" else E
