@@ -141,116 +141,162 @@ def build_cache(folder: str | os.PathLike[str], cfg: DataConfig = DataConfig(), 
     """Render the windows' frames into ``folder`` (skipped when a complete cache with this config and format
     exists; FileExistsError for a cache of another config or format)."""
     from logogeo.camera import PinholeCamera
-    from logogeo.sim import World, make_scene, navigation_grid, sample_episode, sample_mount, scene_seed
-    from logogeo.sim.config import MountRange
 
     folder = Path(folder)
-    if (folder / "meta.json").exists():
-        meta = json.loads((folder / "meta.json").read_text())
-        if meta.get("config") == json.loads(json.dumps(asdict(cfg))) and meta.get("format") == CACHE_FORMAT:
-            return folder
-        raise FileExistsError(f"{folder} holds a cache with another data config or format (format "
-                              f"{meta.get('format', 1)}, this code writes {CACHE_FORMAT}); choose another --data "
-                              "folder")
+    if _cache_present(folder, cfg):
+        return folder
     t0 = time.perf_counter()
     cam = PinholeCamera.from_fov(cfg.render_width, cfg.render_height, math.radians(cfg.fovy_deg))
-    small = cam.resized(cfg.width, cfg.height)
-    base = MountRange()
-    dh, dp = (base.height[1] - base.height[0]) * cfg.mount_margin, (base.pitch[1] - base.pitch[0]) * cfg.mount_margin
-    mount_range = MountRange(height=(base.height[0] - dh, base.height[1] + dh),
-                             pitch=(base.pitch[0] - dp, base.pitch[1] + dp))
-    rgbs, depths, targets, poses, mounts, goals, eps, splits = [], [], [], [], [], [], [], []
-    scenes_meta: list[dict[str, Any]] = []
+    frames = _Frames()
     jobs = [(0, i) for i in range(cfg.scenes)] + [(1, i) for i in range(cfg.val_scenes)]
     bar = None
     if progress:
         from tqdm.auto import tqdm
 
         bar = tqdm(total=len(jobs), desc="render training scenes", unit="scene")
-    n_ep = 0
-    families = ("home", "commercial")
+    mount_range = _mount_range(cfg)
     for split, i in jobs:
-        run_seed = cfg.seed + split
-        family = families[i % 2]
-        profile = scene_profile(cfg, split, i)
-        rng = np.random.default_rng(np.random.SeedSequence([run_seed, i]))
-        try:
-            scene = make_scene(family, scene_seed(run_seed, i))
-        except Exception:  # pragma: no cover - a failed layout: skip the scene
-            continue
-        world = World(scene, camera=cam, sensor=profile, seed=int(rng.integers(2**31)))
-        exact = World(scene, camera=cam)  # the clean view of the same pose and mount: the targets' depth
-        grid = navigation_grid(scene)
-        f0 = len(rgbs)
-        try:
-            kinds = [("goal", cfg.max_frames)] * cfg.episodes + [("loop", cfg.loop_max_frames)] * cfg.loop_episodes
-            for kind, max_frames in kinds:
-                mount = sample_mount(rng, mount_range)
-                world.set_mount(mount)
-                exact.set_mount(mount)
-                ep = None
-                for _try in range(5):
-                    try:
-                        cand = sample_episode(grid, rng, kind=kind)
-                    except Exception:
-                        break
-                    if not any(world.collides(p) for p in cand.poses[:max_frames]):
-                        ep = cand
-                        break
-                if ep is None:
-                    continue
-                K = min(len(ep), max_frames)
-                world.reset(ep.poses[0])  # a new episode: no motion from the last frame of the previous one
-                for k in range(K):
-                    world.set_pose(ep.poses[k])
-                    rgb, depth = world.render()
-                    exact.set_pose(ep.poses[k])
-                    rgb_true, depth_true = exact.render()
-                    r, d = resize_rgbd(rgb, depth, cfg.width, cfg.height)
-                    _, dt = resize_rgbd(rgb_true, depth_true, cfg.width, cfg.height)
-                    rgbs.append(r)
-                    depths.append(d.astype(np.float16))
-                    targets.append(dt.astype(np.float16))
-                    poses.append(ep.poses[k])
-                    mounts.append((mount.height, mount.pitch))
-                    goals.append(ep.goal)
-                    eps.append(n_ep)
-                    splits.append(split)
-                n_ep += 1
-        finally:
-            world.close()
-            exact.close()
-        scenes_meta.append({"split": split, "index": i, "family": family, "frames": len(rgbs) - f0,
-                            "sensor": profile.to_dict()})
-        if bar is not None:
+        if _render_scene(cfg, split, i, cam, mount_range, frames) and bar is not None:
             bar.update(1)
     if bar is not None:
         bar.close()
+    _write_cache(folder, cfg, frames, cam.resized(cfg.width, cfg.height), t0)
+    return folder
+
+
+def _cache_present(folder: Path, cfg: DataConfig) -> bool:
+    """Whether ``folder`` holds a complete cache of this config and format; FileExistsError for one of another."""
+    if not (folder / "meta.json").exists():
+        return False
+    meta = json.loads((folder / "meta.json").read_text())
+    if meta.get("config") == json.loads(json.dumps(asdict(cfg))) and meta.get("format") == CACHE_FORMAT:
+        return True
+    raise FileExistsError(f"{folder} holds a cache with another data config or format (format "
+                          f"{meta.get('format', 1)}, this code writes {CACHE_FORMAT}); choose another --data "
+                          "folder")
+
+
+def _mount_range(cfg: DataConfig) -> Any:
+    """The benchmark's mount range widened by ``cfg.mount_margin`` of its span at both ends."""
+    from logogeo.sim.config import MountRange
+
+    base = MountRange()
+    dh, dp = (base.height[1] - base.height[0]) * cfg.mount_margin, (base.pitch[1] - base.pitch[0]) * cfg.mount_margin
+    return MountRange(height=(base.height[0] - dh, base.height[1] + dh), pitch=(base.pitch[0] - dp, base.pitch[1] + dp))
+
+
+@dataclass
+class _Frames:
+    """The cache's frames as they are rendered (one entry per frame in each list), the episodes so far and
+    each rendered scene's record for ``meta.json``."""
+
+    rgbs: list[np.ndarray] = field(default_factory=list)
+    depths: list[np.ndarray] = field(default_factory=list)
+    targets: list[np.ndarray] = field(default_factory=list)
+    poses: list[np.ndarray] = field(default_factory=list)
+    mounts: list[tuple[float, float]] = field(default_factory=list)
+    goals: list[Any] = field(default_factory=list)
+    eps: list[int] = field(default_factory=list)
+    splits: list[int] = field(default_factory=list)
+    episodes: int = 0
+    scenes: list[dict[str, Any]] = field(default_factory=list)
+
+
+def _render_scene(cfg: DataConfig, split: int, i: int, cam: Any, mount_range: Any, frames: _Frames) -> bool:
+    """Render scene ``i`` of ``split`` (0 train, 1 validation): its episodes, each with its own mount, through
+    the scene's sensor profile and exactly; False where the layout failed (the scene is skipped)."""
+    from logogeo.sim import World, make_scene, navigation_grid, sample_mount, scene_seed
+
+    run_seed = cfg.seed + split
+    family = ("home", "commercial")[i % 2]
+    profile = scene_profile(cfg, split, i)
+    rng = np.random.default_rng(np.random.SeedSequence([run_seed, i]))
+    try:
+        scene = make_scene(family, scene_seed(run_seed, i))
+    except Exception:  # pragma: no cover - a failed layout: skip the scene
+        return False
+    world = World(scene, camera=cam, sensor=profile, seed=int(rng.integers(2**31)))
+    exact = World(scene, camera=cam)  # the clean view of the same pose and mount: the targets' depth
+    grid = navigation_grid(scene)
+    f0 = len(frames.rgbs)
+    try:
+        kinds = [("goal", cfg.max_frames)] * cfg.episodes + [("loop", cfg.loop_max_frames)] * cfg.loop_episodes
+        for kind, max_frames in kinds:
+            mount = sample_mount(rng, mount_range)
+            world.set_mount(mount)
+            exact.set_mount(mount)
+            ep = _free_episode(grid, rng, kind, world, max_frames)
+            if ep is None:
+                continue
+            _render_episode(cfg, world, exact, ep, min(len(ep), max_frames), mount, split, frames)
+            frames.episodes += 1
+    finally:
+        world.close()
+        exact.close()
+    frames.scenes.append({"split": split, "index": i, "family": family, "frames": len(frames.rgbs) - f0,
+                          "sensor": profile.to_dict()})
+    return True
+
+
+def _free_episode(grid: Any, rng: np.random.Generator, kind: str, world: Any, max_frames: int) -> Any:
+    """An episode of ``kind`` whose first ``max_frames`` poses are free of collisions (5 tries), or None."""
+    from logogeo.sim import sample_episode
+
+    for _try in range(5):
+        try:
+            cand = sample_episode(grid, rng, kind=kind)
+        except Exception:
+            return None
+        if not any(world.collides(p) for p in cand.poses[:max_frames]):
+            return cand
+    return None
+
+
+def _render_episode(cfg: DataConfig, world: Any, exact: Any, ep: Any, K: int, mount: Any, split: int,
+                    frames: _Frames) -> None:
+    """The first ``K`` frames of an episode at the model's size: the input through the sensor, the target
+    depth exact."""
+    world.reset(ep.poses[0])  # a new episode: no motion from the last frame of the previous one
+    for k in range(K):
+        world.set_pose(ep.poses[k])
+        rgb, depth = world.render()
+        exact.set_pose(ep.poses[k])
+        rgb_true, depth_true = exact.render()
+        r, d = resize_rgbd(rgb, depth, cfg.width, cfg.height)
+        _, dt = resize_rgbd(rgb_true, depth_true, cfg.width, cfg.height)
+        frames.rgbs.append(r)
+        frames.depths.append(d.astype(np.float16))
+        frames.targets.append(dt.astype(np.float16))
+        frames.poses.append(ep.poses[k])
+        frames.mounts.append((mount.height, mount.pitch))
+        frames.goals.append(ep.goal)
+        frames.eps.append(frames.episodes)
+        frames.splits.append(split)
+
+
+def _write_cache(folder: Path, cfg: DataConfig, frames: _Frames, small: Any, t0: float) -> None:
+    """Write the arrays and ``meta.json`` into a temporary folder, then rename it to ``folder``."""
     tmp = folder.with_name(folder.name + f".tmp{os.getpid()}")
     if tmp.exists():
         shutil.rmtree(tmp)
     tmp.mkdir(parents=True)
-    np.save(tmp / "rgb.npy", np.stack(rgbs))
-    del rgbs
-    np.save(tmp / "depth.npy", np.stack(depths))
-    del depths
-    np.save(tmp / "target_depth.npy", np.stack(targets))
-    del targets
-    np.save(tmp / "pose.npy", np.asarray(poses, np.float64))
-    np.save(tmp / "mount.npy", np.asarray(mounts, np.float64))
-    np.save(tmp / "goal.npy", np.asarray(goals, np.float64))
-    np.save(tmp / "episode.npy", np.asarray(eps, np.int32))
-    np.save(tmp / "split.npy", np.asarray(splits, np.int8))
-    meta = {"config": asdict(cfg), "format": CACHE_FORMAT, "frames": len(poses), "episodes": n_ep,
+    for name, images in (("rgb", frames.rgbs), ("depth", frames.depths), ("target_depth", frames.targets)):
+        np.save(tmp / f"{name}.npy", np.stack(images))
+        images.clear()  # the frames are in the stacked copy on disk: free them before the next stack
+    np.save(tmp / "pose.npy", np.asarray(frames.poses, np.float64))
+    np.save(tmp / "mount.npy", np.asarray(frames.mounts, np.float64))
+    np.save(tmp / "goal.npy", np.asarray(frames.goals, np.float64))
+    np.save(tmp / "episode.npy", np.asarray(frames.eps, np.int32))
+    np.save(tmp / "split.npy", np.asarray(frames.splits, np.int8))
+    meta = {"config": asdict(cfg), "format": CACHE_FORMAT, "frames": len(frames.poses), "episodes": frames.episodes,
             "camera": {"fx": small.fx, "fy": small.fy, "cx": small.cx, "cy": small.cy,
                        "width": small.width, "height": small.height},
-            "sensor": cfg.sensor_rule(), "scenes": scenes_meta,
+            "sensor": cfg.sensor_rule(), "scenes": frames.scenes,
             "seconds": time.perf_counter() - t0}
     (tmp / "meta.json").write_text(json.dumps(meta, indent=1))
     if folder.exists():
         shutil.rmtree(folder)
     os.replace(tmp, folder)
-    return folder
 
 
 # ------------------------------------------------------------------------------ geometry helpers
