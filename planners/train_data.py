@@ -16,7 +16,7 @@ import math
 import os
 import shutil
 import time
-from dataclasses import asdict
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -96,52 +96,113 @@ def build_data(folder: str | os.PathLike[str], cfg: DataConfig | None = None, ba
     """Render the samples into ``folder`` (skipped when present). With ``backbone`` (a path to an
     implicit checkpoint) the backbone features are computed too. Returns the files."""
     from logogeo.camera import PinholeCamera
-    from logogeo.sim import World, make_scene, navigation_grid, plan_path, sample_episode, sample_mount, scene_seed
-    from logogeo.sim.planning import time_parameterize
 
     cfg = cfg or DataConfig()
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    geo_file, bb_file = folder / "geometry.npz", folder / "backbone.npz"
-    want_geo = not geo_file.exists()
-    want_bb = backbone is not None and not bb_file.exists()
-    files = {"geometry": geo_file}
-    if backbone is not None:
-        files["backbone"] = bb_file
-        files["backbone_weights"] = folder / "backbone.safetensors"
+    files = _data_files(folder, backbone)
+    want_geo = not files["geometry"].exists()
+    want_bb = backbone is not None and not files["backbone"].exists()
     if not want_geo and (folder / "meta.json").exists():
-        have_meta = json.loads((folder / "meta.json").read_text())
-        if have_meta.get("config") != json.loads(json.dumps(asdict(cfg))) or have_meta.get("format") != DATA_FORMAT:
-            raise FileExistsError(f"{folder} holds planner data of another data config or format (format "
-                                  f"{have_meta.get('format', 1)}, this code writes {DATA_FORMAT}); choose another "
-                                  "--data folder")
+        _check_meta(folder, cfg)
     if not (want_geo or want_bb):
         return files
     t0 = time.perf_counter()
-    h, g = cfg.head, cfg.geometry
     cam = PinholeCamera.from_fov(cfg.width, cfg.height, math.radians(cfg.fovy_deg))
-    rays = cam.rays
-    bb_model = None
-    if want_bb:
-        from localizers.implicit.checkpoint import load_model
-        from localizers.implicit.preprocess import ray_grid, resize_rgbd
-        from planners.logoplanner import backbone_features, move_planar
-
-        shutil.copyfile(backbone, files["backbone_weights"])
-        bb_model, bb_meta = load_model(files["backbone_weights"])
-        bcfg = bb_model.config
-        bb_rays = torch.from_numpy(ray_grid(cam.resized(bcfg.width, bcfg.height)))
-        bb_odo = bool(bb_meta.get("heads", {}).get("odometry", True))
-        if not 1 <= bcfg.window <= len(BACKBONE_OFFSETS):
-            raise ValueError(f"backbone window {bcfg.window}: the planner data renders windows of 1 to "
-                             f"{len(BACKBONE_OFFSETS)} frames")
-        bb_offsets = BACKBONE_OFFSETS[len(BACKBONE_OFFSETS) - bcfg.window:]  # the last `window` frames
+    bb = _load_backbone(backbone, files["backbone_weights"], cam) if want_bb else None
     mem = tuple(cfg.memory)
-    offsets = sorted(set(g.bev_offsets) | {m + o for m in (mem if want_bb else (0,)) for o in BACKBONE_OFFSETS})
-    K = h.horizon
-    keys = ["bev", "poses", "goal", "actions", "cands", "labels", "split", "scene", "family"]
-    D: dict[str, list[Any]] = {k: [] for k in keys}
-    B: dict[str, list[Any]] = {k: [] for k in ("pose_features", "point_features", "patch_points")}
+    offsets = sorted(set(cfg.geometry.bev_offsets) | {m + o for m in (mem if want_bb else (0,))
+                                                      for o in BACKBONE_OFFSETS})
+    run = _Run(cfg, cam.rays, offsets, mem, bb)
+    scenes_meta = _render_scenes(run, cam, progress)
+    arrays = {k: np.stack(v) if k not in ("split", "scene", "family") else np.asarray(v) for k, v in run.D.items()}
+    meta = {"config": asdict(cfg), "format": DATA_FORMAT, "samples": int(len(arrays["split"])),
+            "seconds": time.perf_counter() - t0, "val_samples": int((arrays["split"] == 1).sum()),
+            "sensor": cfg.sensor_rule(), "scenes": scenes_meta}
+    if want_geo:
+        _save_npz(folder, "geometry", arrays)
+        (folder / "meta.json").write_text(json.dumps(meta, indent=1))
+    if want_bb:
+        _save_npz(folder, "backbone", {**{k: np.concatenate(v) for k, v in run.B.items()}, "split": arrays["split"]})
+        (folder / "backbone.json").write_text(json.dumps({**meta, "backbone": str(backbone),
+                                                          "backbone_sha": file_hash(files["backbone_weights"])}))
+    return files
+
+
+def _data_files(folder: Path, backbone: str | None) -> dict[str, Path]:
+    """The files of a data folder: the geometry, and with a backbone its features and its weights' copy."""
+    files = {"geometry": folder / "geometry.npz"}
+    if backbone is not None:
+        files["backbone"] = folder / "backbone.npz"
+        files["backbone_weights"] = folder / "backbone.safetensors"
+    return files
+
+
+def _check_meta(folder: Path, cfg: DataConfig) -> None:
+    """FileExistsError when the folder's data is of another data config or format."""
+    have_meta = json.loads((folder / "meta.json").read_text())
+    if have_meta.get("config") != json.loads(json.dumps(asdict(cfg))) or have_meta.get("format") != DATA_FORMAT:
+        raise FileExistsError(f"{folder} holds planner data of another data config or format (format "
+                              f"{have_meta.get('format', 1)}, this code writes {DATA_FORMAT}); choose another "
+                              "--data folder")
+
+
+def _save_npz(folder: Path, name: str, arrays: dict[str, np.ndarray]) -> None:
+    """``folder/<name>.npz``, written to a temporary file and renamed."""
+    tmp = folder / f"{name}.tmp.npz"
+    np.savez(tmp, **arrays)
+    os.replace(tmp, folder / f"{name}.npz")
+
+
+@dataclass(frozen=True)
+class _Backbone:
+    """The frozen implicit backbone whose features the data caches: the model, its ray grid, whether it has
+    an odometry head, and the frame offsets of its window (the last ``window`` of :data:`BACKBONE_OFFSETS`)."""
+
+    model: Any
+    rays: torch.Tensor
+    odometry: bool
+    offsets: tuple[int, ...]
+
+
+def _load_backbone(backbone: str | os.PathLike[str], weights: Path, cam: Any) -> _Backbone:
+    """Copy the checkpoint ``backbone`` to ``weights`` and load it; ValueError for a window the data cannot
+    render."""
+    from localizers.implicit.checkpoint import load_model
+    from localizers.implicit.preprocess import ray_grid
+
+    shutil.copyfile(backbone, weights)
+    model, meta = load_model(weights)
+    bcfg = model.config
+    rays = torch.from_numpy(ray_grid(cam.resized(bcfg.width, bcfg.height)))
+    odometry = bool(meta.get("heads", {}).get("odometry", True))
+    if not 1 <= bcfg.window <= len(BACKBONE_OFFSETS):
+        raise ValueError(f"backbone window {bcfg.window}: the planner data renders windows of 1 to "
+                         f"{len(BACKBONE_OFFSETS)} frames")
+    return _Backbone(model, rays, odometry, BACKBONE_OFFSETS[len(BACKBONE_OFFSETS) - bcfg.window:])
+
+
+@dataclass
+class _Run:
+    """What every scene of a build shares: the config, the camera's rays, the frame offsets a sample reads
+    (back from its frame), the memory of the backbone windows, the backbone (None without one), and the
+    samples so far: ``D`` the geometry, ``B`` the backbone features."""
+
+    cfg: DataConfig
+    rays: np.ndarray
+    offsets: list[int]
+    mem: tuple[int, ...]
+    bb: _Backbone | None
+    D: dict[str, list[Any]] = field(default_factory=lambda: {k: [] for k in (
+        "bev", "poses", "goal", "actions", "cands", "labels", "split", "scene", "family")})
+    B: dict[str, list[Any]] = field(default_factory=lambda: {k: [] for k in (
+        "pose_features", "point_features", "patch_points")})
+
+
+def _render_scenes(run: _Run, cam: Any, progress: bool) -> list[dict[str, Any]]:
+    """Every scene of the run (the training scenes, then the validation ones) under one progress bar;
+    returns each rendered scene's record for ``meta.json``."""
+    cfg = run.cfg
     jobs = [(0, i) for i in range(cfg.scenes)] + [(1, i) for i in range(cfg.val_scenes)]
     scenes_meta: list[dict[str, Any]] = []
     bar = None
@@ -150,159 +211,227 @@ def build_data(folder: str | os.PathLike[str], cfg: DataConfig | None = None, ba
 
         bar = tqdm(total=len(jobs), desc="render planner samples", unit="scene")
     for split, i in jobs:
-        run_seed = cfg.seed + split
-        family = ("home", "commercial")[i % 2]
-        rng = np.random.default_rng(np.random.SeedSequence([run_seed, i, 11]))
-        profile = scene_profile(cfg, split, i)
-        try:
-            scene = make_scene(family, scene_seed(run_seed, i))
-        except Exception:  # pragma: no cover - a failed layout: skip the scene
+        record = _render_scene(run, cam, split, i)
+        if record is None:  # a failed layout: the scene is skipped
             continue
-        seeds = np.random.SeedSequence([run_seed, i, 13]).generate_state(2)
-        world = World(scene, camera=cam, sensor=profile, seed=int(seeds[0]))  # the expert path, in time order
-        side = World(scene, camera=cam, sensor=profile, seed=int(seeds[1]))  # the off-path windows
-        nav = navigation_grid(scene)
-        n_before = len(D["split"])
-        raw = scene.grid(0.05, (0.02, 1.4))
-        windows: list[tuple[np.ndarray, np.ndarray]] = []
-        D_rel: list[np.ndarray] = []
-        for _ in range(cfg.episodes):
-            mount = sample_mount(rng)
-            world.set_mount(mount)
-            side.set_mount(mount)
-            try:
-                ep = sample_episode(nav, rng)
-            except Exception:
-                continue
-            T_base_cam = np.asarray(mount.matrix_base_cam)
-            P = ep.poses
-            n = len(P)
-            cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-            rendered = [-1]  # the last expert frame rendered (they are rendered in order, each once)
-
-            def expert_frame(j: int) -> tuple[np.ndarray, np.ndarray]:
-                while rendered[0] < j:
-                    k = rendered[0] = rendered[0] + 1
-                    if k == 0:
-                        world.reset(P[0])
-                    else:
-                        world.set_pose(P[k])
-                    cache[k] = world.render()
-                return cache[j]
-
-            def offset_frames(js: list[int], delta: np.ndarray) -> dict[int, tuple[np.ndarray, np.ndarray]]:
-                """The frames ``P[j] o delta`` of ``js``, each rendered right after the frame before it."""
-                got: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-                last = None
-                for j in sorted(set(js)):
-                    if last != j - 1:
-                        side.reset(xytheta_compose(P[max(j - 1, 0)], delta))
-                        if j > 0:
-                            side.render()  # the previous frame: the motion effects of frame j need it
-                    side.set_pose(xytheta_compose(P[j], delta))
-                    got[j] = side.render()
-                    last = j
-                return got
-
-            for t in range(0, n - 1, cfg.sample_every):
-                idx = [max(t - o, 0) for o in offsets]
-                delta = np.zeros(3)
-                target = None
-                if rng.random() < cfg.perturb:
-                    d = np.array([rng.uniform(-0.1, 0.1), rng.uniform(-0.3, 0.3), rng.uniform(-0.6, 0.6)])
-                    wp = xytheta_compose(P[idx], d)
-                    if nav.is_free(wp[:, :2]).all():
-                        pp = plan_path(nav, wp[offsets.index(0), :2], ep.goal)
-                        if pp is not None and len(pp.xy) >= 2:
-                            tp = time_parameterize(pp.xy, heading0=float(wp[offsets.index(0), 2]))
-                            target = tp.poses
-                            delta = d
-                if target is None:
-                    target = P[t:]
-                cur = xytheta_compose(P[t], delta)
-                frames: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-                if delta.any():
-                    off = offset_frames(idx, delta)
-                    for o, j in zip(offsets, idx):
-                        frames[o] = off[j]
-                else:
-                    for o, j in zip(offsets, idx):
-                        frames[o] = expert_frame(j)
-                    for k in [k for k in cache if k < t - max(offsets)]:  # no later window reaches them
-                        del cache[k]
-                # geometry tokens and state tokens
-                pose_of = lambda o: xytheta_compose(P[max(t - o, 0)], delta)  # noqa: E731
-                pts = [frame_points(frames[o][1], rays, T_base_cam, g) for o in g.bev_offsets]
-                rel = relative_poses(cur, np.stack([pose_of(o) for o in g.bev_offsets]))
-                D["bev"].append(bev_grid(pts, rel, g).astype(np.float16))
-                state = relative_poses(cur, np.stack([pose_of(o) for o in g.pose_offsets]))
-                D["poses"].append(pose_token_features(state))
-                D["goal"].append(relative_poses(cur, np.array([ep.goal[0], ep.goal[1], 0.0]))[:2].astype(np.float32))
-                # target: the next K tokens (stride frames each), held at the end
-                sel = np.minimum(np.arange(K + 1) * h.stride, len(target) - 1)
-                fut = relative_poses(cur, target[sel])
-                fut[0] = 0.0
-                acts = poses_to_actions(fut)
-                negs = rotated_negatives(acts, rng, cfg.negatives)
-                cands = np.concatenate([acts[None], negs])  # (M+1, K, 3)
-                wps = actions_to_poses(cands)  # (M+1, K+1, 3) current frame
-                mid = 0.5 * (wps[:, 1:, :2] + wps[:, :-1, :2])
-                xy = np.concatenate([wps[:, 1:, :2], mid], 1)
-                clear = raw.clearance_at(xytheta_act(cur, xy)).min(axis=1)
-                D["cands"].append(cands.astype(np.float32))
-                D["labels"].append(clearance_label(clear).astype(np.float32))
-                D["actions"].append(acts.astype(np.float32))
-                D["split"].append(split)
-                D["scene"].append(i)
-                D["family"].append(i % 2)
-                if want_bb:  # the windows ending mem[k] frames back, and where their chassis is now
-                    for m in mem:
-                        ims = [resize_rgbd(frames[m + o][0], frames[m + o][1], bcfg.width, bcfg.height)
-                               for o in bb_offsets]
-                        windows.append((np.stack([q[0] for q in ims]), np.stack([q[1] for q in ims])))
-                    D_rel.append(relative_poses(cur, np.stack([pose_of(m) for m in mem])))
-        if want_bb and windows:
-            M = len(mem)
-            with torch.inference_mode():
-                feats: dict[str, list[np.ndarray]] = {k: [] for k in B}
-                for s in range(0, len(windows), 32):
-                    chunk = windows[s:s + 32]
-                    r = torch.from_numpy(np.stack([c[0] for c in chunk])).float().div_(255.0)
-                    d = torch.from_numpy(np.stack([c[1] for c in chunk]))
-                    f = backbone_features(bb_model, r, d, bb_rays, bb_odo)
-                    for k in B:
-                        feats[k].append(f[k].numpy())
-            f = {k: np.concatenate(v) for k, v in feats.items()}
-            n_s = len(windows) // M
-            rel = np.stack(D_rel[-n_s:])  # (S, M, 3)
-            B["pose_features"].append(f["pose_features"].reshape(n_s, M, *f["pose_features"].shape[1:])[:, 0]
-                                      .astype(np.float16))
-            B["point_features"].append(f["point_features"].reshape(n_s, M, *f["point_features"].shape[1:])
-                                       .astype(np.float16))
-            B["patch_points"].append(move_planar(f["patch_points"].reshape(n_s, M, -1, 3), rel).astype(np.float16))
-        world.close()
-        side.close()
-        scenes_meta.append({"split": split, "index": i, "family": family, "samples": len(D["split"]) - n_before,
-                            "sensor": profile.to_dict()})
+        scenes_meta.append(record)
         if bar is not None:
             bar.update(1)
-            bar.set_postfix(samples=len(D["split"]))
+            bar.set_postfix(samples=len(run.D["split"]))
     if bar is not None:
         bar.close()
-    arrays = {k: np.stack(v) if k not in ("split", "scene", "family") else np.asarray(v) for k, v in D.items()}
-    meta = {"config": asdict(cfg), "format": DATA_FORMAT, "samples": int(len(arrays["split"])),
-            "seconds": time.perf_counter() - t0, "val_samples": int((arrays["split"] == 1).sum()),
-            "sensor": cfg.sensor_rule(), "scenes": scenes_meta}
-    if want_geo:
-        tmp = folder / "geometry.tmp.npz"
-        np.savez(tmp, **arrays)
-        os.replace(tmp, geo_file)
-        (folder / "meta.json").write_text(json.dumps(meta, indent=1))
-    if want_bb:
-        bb = {k: np.concatenate(v) for k, v in B.items()}
-        tmp = folder / "backbone.tmp.npz"
-        np.savez(tmp, **bb, split=arrays["split"])
-        os.replace(tmp, bb_file)
-        (folder / "backbone.json").write_text(json.dumps({**meta, "backbone": str(backbone),
-                                                          "backbone_sha": file_hash(files["backbone_weights"])}))
-    return files
+    return scenes_meta
+
+
+@dataclass
+class _Scene:
+    """One scene being rendered: its split and index, the two worlds (``world`` renders the expert paths in
+    time order, ``side`` the off-path windows), its navigation and raw grids, its random stream, and the
+    backbone windows of its samples with where their chassis is now."""
+
+    split: int
+    index: int
+    world: Any
+    side: Any
+    nav: Any
+    raw: Any
+    rng: np.random.Generator
+    windows: list[tuple[np.ndarray, np.ndarray]] = field(default_factory=list)
+    rels: list[np.ndarray] = field(default_factory=list)
+
+
+def _render_scene(run: _Run, cam: Any, split: int, i: int) -> dict[str, Any] | None:
+    """The samples of scene ``i`` of ``split`` (0 train, 1 validation) and their backbone features, through
+    the scene's own sensor profile; returns the scene's record, or None where its layout failed."""
+    from logogeo.sim import World, make_scene, navigation_grid, sample_episode, sample_mount, scene_seed
+
+    cfg = run.cfg
+    run_seed = cfg.seed + split
+    family = ("home", "commercial")[i % 2]
+    rng = np.random.default_rng(np.random.SeedSequence([run_seed, i, 11]))
+    profile = scene_profile(cfg, split, i)
+    try:
+        scene = make_scene(family, scene_seed(run_seed, i))
+    except Exception:  # pragma: no cover - a failed layout: skip the scene
+        return None
+    seeds = np.random.SeedSequence([run_seed, i, 13]).generate_state(2)
+    world = World(scene, camera=cam, sensor=profile, seed=int(seeds[0]))  # the expert path, in time order
+    side = World(scene, camera=cam, sensor=profile, seed=int(seeds[1]))  # the off-path windows
+    nav = navigation_grid(scene)
+    n_before = len(run.D["split"])
+    sc = _Scene(split, i, world, side, nav, scene.grid(0.05, (0.02, 1.4)), rng)
+    for _ in range(cfg.episodes):
+        mount = sample_mount(rng)
+        world.set_mount(mount)
+        side.set_mount(mount)
+        try:
+            ep = sample_episode(sc.nav, rng)
+        except Exception:
+            continue
+        _episode_samples(run, sc, ep, np.asarray(mount.matrix_base_cam))
+    if run.bb is not None and sc.windows:
+        _backbone_features(run.bb, run.mem, sc, run.B)
+    world.close()
+    side.close()
+    return {"split": split, "index": i, "family": family, "samples": len(run.D["split"]) - n_before,
+            "sensor": profile.to_dict()}
+
+
+class _EpisodeFrames:
+    """The frames of an episode's expert path ``P``: rendered in order, each once (:meth:`expert`), or
+    shifted off the path by ``delta`` (:meth:`offset`)."""
+
+    def __init__(self, world: Any, side: Any, P: np.ndarray) -> None:
+        self.world, self.side, self.P = world, side, P
+        self.cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self.rendered = -1  # the last expert frame rendered
+
+    def expert(self, j: int) -> tuple[np.ndarray, np.ndarray]:
+        """The frame ``P[j]``, rendering the expert frames up to it in order."""
+        while self.rendered < j:
+            k = self.rendered = self.rendered + 1
+            if k == 0:
+                self.world.reset(self.P[0])
+            else:
+                self.world.set_pose(self.P[k])
+            self.cache[k] = self.world.render()
+        return self.cache[j]
+
+    def forget_before(self, j: int) -> None:
+        """Drop the cached expert frames before ``j`` (no later window reaches them)."""
+        for k in [k for k in self.cache if k < j]:
+            del self.cache[k]
+
+    def offset(self, js: list[int], delta: np.ndarray) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+        """The frames ``P[j] o delta`` of ``js``, each rendered right after the frame before it."""
+        got: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        last = None
+        for j in sorted(set(js)):
+            if last != j - 1:
+                self.side.reset(xytheta_compose(self.P[max(j - 1, 0)], delta))
+                if j > 0:
+                    self.side.render()  # the previous frame: the motion effects of frame j need it
+            self.side.set_pose(xytheta_compose(self.P[j], delta))
+            got[j] = self.side.render()
+            last = j
+        return got
+
+
+def _episode_samples(run: _Run, sc: _Scene, ep: Any, T_base_cam: np.ndarray) -> None:
+    """A sample every ``sample_every`` frames of the episode's expert path, some of them off the path (then
+    the target is a path planned back to the goal); their geometry, targets and backbone windows."""
+    cfg, offsets, P = run.cfg, run.offsets, ep.poses
+    frames = _EpisodeFrames(sc.world, sc.side, P)
+    for t in range(0, len(P) - 1, cfg.sample_every):
+        idx = [max(t - o, 0) for o in offsets]
+        delta, target = _perturbation(run, sc, ep, t, idx)
+        cur = xytheta_compose(P[t], delta)
+        if delta.any():
+            off = frames.offset(idx, delta)
+            window = {o: off[j] for o, j in zip(offsets, idx)}
+        else:
+            window = {o: frames.expert(j) for o, j in zip(offsets, idx)}
+            frames.forget_before(t - max(offsets))
+        pose_of = lambda o: xytheta_compose(P[max(t - o, 0)], delta)  # noqa: E731
+        _add_tokens(run, window, cur, pose_of, ep.goal, T_base_cam)
+        _add_candidates(run, sc, cur, target)
+        run.D["split"].append(sc.split)
+        run.D["scene"].append(sc.index)
+        run.D["family"].append(sc.index % 2)
+        if run.bb is not None:  # the windows ending mem[k] frames back, and where their chassis is now
+            _add_windows(run.bb, run.mem, sc, window, cur, pose_of)
+
+
+def _perturbation(run: _Run, sc: _Scene, ep: Any, t: int, idx: list[int]) -> tuple[np.ndarray, np.ndarray]:
+    """``(delta, target)`` of the sample at frame ``t``: with probability ``perturb`` a random shift off the
+    path whose window is free and from which a path to the goal is planned (its poses the target);
+    otherwise no shift and the rest of the expert path."""
+    from logogeo.sim import plan_path
+    from logogeo.sim.planning import time_parameterize
+
+    rng, nav, P, offsets = sc.rng, sc.nav, ep.poses, run.offsets
+    delta = np.zeros(3)
+    target = None
+    if rng.random() < run.cfg.perturb:
+        d = np.array([rng.uniform(-0.1, 0.1), rng.uniform(-0.3, 0.3), rng.uniform(-0.6, 0.6)])
+        wp = xytheta_compose(P[idx], d)
+        if nav.is_free(wp[:, :2]).all():
+            pp = plan_path(nav, wp[offsets.index(0), :2], ep.goal)
+            if pp is not None and len(pp.xy) >= 2:
+                tp = time_parameterize(pp.xy, heading0=float(wp[offsets.index(0), 2]))
+                target = tp.poses
+                delta = d
+    if target is None:
+        target = P[t:]
+    return delta, target
+
+
+def _add_tokens(run: _Run, window: dict[int, tuple[np.ndarray, np.ndarray]], cur: np.ndarray,
+                pose_of: Any, goal: np.ndarray, T_base_cam: np.ndarray) -> None:
+    """The sample's geometry tokens (the bird's-eye grid of its frames' points) and state tokens (its past
+    poses and the goal), all in the current chassis frame."""
+    g, D = run.cfg.geometry, run.D
+    pts = [frame_points(window[o][1], run.rays, T_base_cam, g) for o in g.bev_offsets]
+    rel = relative_poses(cur, np.stack([pose_of(o) for o in g.bev_offsets]))
+    D["bev"].append(bev_grid(pts, rel, g).astype(np.float16))
+    state = relative_poses(cur, np.stack([pose_of(o) for o in g.pose_offsets]))
+    D["poses"].append(pose_token_features(state))
+    D["goal"].append(relative_poses(cur, np.array([goal[0], goal[1], 0.0]))[:2].astype(np.float32))
+
+
+def _add_candidates(run: _Run, sc: _Scene, cur: np.ndarray, target: np.ndarray) -> None:
+    """The sample's target, the next ``horizon`` tokens (``stride`` frames each, held at the end), with
+    rotated negatives beside it and each candidate's clearance label."""
+    h, D = run.cfg.head, run.D
+    sel = np.minimum(np.arange(h.horizon + 1) * h.stride, len(target) - 1)
+    fut = relative_poses(cur, target[sel])
+    fut[0] = 0.0
+    acts = poses_to_actions(fut)
+    negs = rotated_negatives(acts, sc.rng, run.cfg.negatives)
+    cands = np.concatenate([acts[None], negs])  # (M+1, K, 3)
+    wps = actions_to_poses(cands)  # (M+1, K+1, 3) current frame
+    mid = 0.5 * (wps[:, 1:, :2] + wps[:, :-1, :2])
+    xy = np.concatenate([wps[:, 1:, :2], mid], 1)
+    clear = sc.raw.clearance_at(xytheta_act(cur, xy)).min(axis=1)
+    D["cands"].append(cands.astype(np.float32))
+    D["labels"].append(clearance_label(clear).astype(np.float32))
+    D["actions"].append(acts.astype(np.float32))
+
+
+def _add_windows(bb: _Backbone, mem: tuple[int, ...], sc: _Scene, window: dict[int, tuple[np.ndarray, np.ndarray]],
+                 cur: np.ndarray, pose_of: Any) -> None:
+    """The sample's backbone windows, one ending each ``mem`` frames back, at the backbone's size, and
+    where their chassis is in the current frame."""
+    from localizers.implicit.preprocess import resize_rgbd
+
+    bcfg = bb.model.config
+    for m in mem:
+        ims = [resize_rgbd(window[m + o][0], window[m + o][1], bcfg.width, bcfg.height) for o in bb.offsets]
+        sc.windows.append((np.stack([q[0] for q in ims]), np.stack([q[1] for q in ims])))
+    sc.rels.append(relative_poses(cur, np.stack([pose_of(m) for m in mem])))
+
+
+def _backbone_features(bb: _Backbone, mem: tuple[int, ...], sc: _Scene, B: dict[str, list[Any]]) -> None:
+    """The backbone's features of the scene's windows (32 at a time): per sample the pose features of its
+    current window, the point features of all its windows, and their patch points moved into the current
+    chassis frame."""
+    from planners.logoplanner import backbone_features, move_planar
+
+    M = len(mem)
+    with torch.inference_mode():
+        feats: dict[str, list[np.ndarray]] = {k: [] for k in B}
+        for s in range(0, len(sc.windows), 32):
+            chunk = sc.windows[s:s + 32]
+            r = torch.from_numpy(np.stack([c[0] for c in chunk])).float().div_(255.0)
+            d = torch.from_numpy(np.stack([c[1] for c in chunk]))
+            f = backbone_features(bb.model, r, d, bb.rays, bb.odometry)
+            for k in B:
+                feats[k].append(f[k].numpy())
+    f = {k: np.concatenate(v) for k, v in feats.items()}
+    n_s = len(sc.windows) // M
+    rel = np.stack(sc.rels[-n_s:])  # (S, M, 3)
+    B["pose_features"].append(f["pose_features"].reshape(n_s, M, *f["pose_features"].shape[1:])[:, 0]
+                              .astype(np.float16))
+    B["point_features"].append(f["point_features"].reshape(n_s, M, *f["point_features"].shape[1:])
+                               .astype(np.float16))
+    B["patch_points"].append(move_planar(f["patch_points"].reshape(n_s, M, -1, 3), rel).astype(np.float16))
