@@ -36,6 +36,9 @@ from typing import Any
 import numpy as np
 import torch
 
+from logogeo._curves import plot_curves
+from logogeo._resume_check import check_resume
+
 __all__ = ["resolve_device", "ddp_backend", "Env", "setup", "barrier", "teardown", "WarmupCosine", "warmup_cosine",
            "Budget", "LoopState", "fit", "plot_curves", "autocast", "git_commit", "estimate_text"]
 
@@ -200,43 +203,6 @@ def estimate_text(per_step: float, total: int, step: int = 0, minutes: float = 0
     return text
 
 
-def _flat(d: Any, prefix: str = "") -> dict[str, Any]:
-    if isinstance(d, dict):
-        out: dict[str, Any] = {}
-        for k, v in d.items():
-            out.update(_flat(v, f"{prefix}{k}."))
-        return out
-    return {prefix[:-1]: d}
-
-
-def _check_resume(saved: dict[str, Any], last_pt: Path, seed: int, signature: dict[str, Any] | None,
-                  data_digest: str | None) -> None:
-    """ConfigError unless ``last.pt`` is a state of this run: same seed, data digest and config signature."""
-    from logogeo.config import ConfigError
-
-    where = f"{last_pt} (resume state of --out {last_pt.parent})"
-    if "seed" in saved and int(saved["seed"]) != int(seed):
-        raise ConfigError(f"{where} was trained with seed {int(saved['seed'])}, this run has seed {seed}: "
-                          "choose another --out (or --no-resume to start over)")
-    if data_digest is not None and saved.get("data_digest") != data_digest:
-        have = saved.get("data_digest")
-        raise ConfigError(f"{where} was trained on other data (digest {have or 'not recorded'}, this data "
-                          f"{data_digest}): point --data at the run's cache (copy it along with --out), or choose "
-                          "another --out (or --no-resume to start over)")
-    if signature is not None:
-        have_sig = json.loads(saved["signature"]) if saved.get("signature") else None
-        want = json.loads(json.dumps(signature, sort_keys=True, default=str))
-        if have_sig != want:
-            if have_sig is None:
-                raise ConfigError(f"{where} records no config (written by an older version): choose another --out "
-                                  "(or --no-resume to start over)")
-            a, b = _flat(have_sig), _flat(want)
-            diff = sorted(k for k in set(a) | set(b) if a.get(k, "<absent>") != b.get(k, "<absent>"))
-            shown = ", ".join(f"{k}: {a.get(k, '<absent>')!r} -> {b.get(k, '<absent>')!r}" for k in diff[:8])
-            raise ConfigError(f"{where} is a run of another config ({shown}{', ...' if len(diff) > 8 else ''}): "
-                              "resume with the run's options, or choose another --out (or --no-resume)")
-
-
 def _dry_speed(env: Env, model: torch.nn.Module, module: torch.nn.Module | None, optimizer: torch.optim.Optimizer,
                params: Sequence[torch.nn.Parameter], sample: Callable[[np.random.Generator], Any],
                loss: Callable[..., Any], seed: int, probe: tuple[int, int], clip: float) -> float:
@@ -310,64 +276,25 @@ def fit(*, env: Env, model: torch.nn.Module, optimizer: torch.optim.Optimizer,
     validation): a rerun with the same ``--out`` goes on, bit for bit as if never stopped. ``echo``
     (default: print on rank 0) gets the speed and wall-time estimate.
     """
-    from logogeo.config import ConfigError
-
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     st = LoopState(total=int(budget.steps), rank=env.rank, world=env.world)
-    params = list(params) if params is not None else list(model.parameters())
     fn = scheduler.lr_lambdas[0]
-    last_pt = out / "last.pt"
-    say = echo if echo is not None else print
-    resumed = False
-    if resume and last_pt.exists():
-        saved = torch.load(last_pt, map_location="cpu", weights_only=True)
-        _check_resume(saved, last_pt, seed, signature, data_digest)
-        model.load_state_dict(saved["model"])
-        optimizer.load_state_dict(saved["optimizer"])
-        if "scheduler" in saved:
-            scheduler.load_state_dict(saved["scheduler"])
-        st.step, st.total = int(saved["step"]), int(saved["total_steps"])
-        st.history, st.vals = list(saved["history"]), list(saved["vals"])
-        st.train_seconds = float(saved.get("train_seconds", 0.0))
-        st.seconds_per_step = float(saved.get("seconds_per_step", 0.0))
-        st.estimated = bool(saved.get("estimated", False))
-        st.commits = list(saved.get("commits", []))
-        if "torch_rng" in saved:
-            torch.set_rng_state(saved["torch_rng"])
-        cuda_rng = saved.get("cuda_rng")
-        if env.device.type == "cuda" and cuda_rng and len(cuda_rng) == torch.cuda.device_count():
-            torch.cuda.set_rng_state_all(cuda_rng)
-        if budget.steps and int(budget.steps) != st.total:  # an explicit step count wins (extends a finished run)
-            if env.rank == 0:
-                say(f"{desc}: --steps {budget.steps} replaces the run's {st.total} steps from step {st.step} on "
-                    "(the learning-rate schedule re-spans)")
-            st.total = int(budget.steps)
-            st.estimated = False
-        resumed = True
+    run = _Run(env, model, optimizer, scheduler, out, seed, sample, loss, validate, export, plot,
+               list(params) if params is not None else list(model.parameters()), clip, signature, data_digest,
+               json.dumps(signature, sort_keys=True, default=str) if signature is not None else "", desc,
+               echo if echo is not None else print)
+    resumed = bool(resume and run.last_pt.exists())
+    if resumed:
+        _resume(run, st, budget)
     commit = git_commit()
     if not st.commits or st.commits[-1] != commit:
         st.commits.append(commit)
     if not st.total:  # only --minutes: fix the step count now, from the speed of dry steps
-        if not budget.minutes > 0:
-            raise ConfigError("give the run's length: --steps N (or --minutes M to run the steps estimated to fit)")
-        per = _dry_speed(env, model, module, optimizer, params, sample, loss, seed, budget.probe, clip)
-        st.total = max(1, int(budget.minutes * 60.0 / (per * budget.margin)))
-        if env.world > 1:  # every rank must agree on the schedule
-            st.total = _broadcast_int(st.total, env)
-        st.seconds_per_step, st.estimated = per, True
-        if env.rank == 0:
-            say(f"{desc}: --minutes {budget.minutes:g} -> the run is {st.total} steps (fixed now, recorded in "
-                f"last.pt; measured {per:.4f} s/step on {budget.probe[0] - budget.probe[1]} dry steps, margin "
-                f"{budget.margin:g})")
+        _fix_total(run, st, budget, module)
     fn.total = st.total
     _sync_lr(scheduler, st.step)
-    ddp: Any = module if module is not None else model
-    if env.world > 1:
-        from torch.nn.parallel import DistributedDataParallel
-
-        ids = [env.device.index] if env.device.type == "cuda" else None
-        ddp = DistributedDataParallel(ddp, device_ids=ids, find_unused_parameters=find_unused_parameters)
+    ddp = _wrap(env, module if module is not None else model, find_unused_parameters)
     stop = st.total if not stop_at else min(st.total, int(stop_at))
     bar = None
     if progress and env.rank == 0:
@@ -375,113 +302,182 @@ def fit(*, env: Env, model: torch.nn.Module, optimizer: torch.optim.Optimizer,
 
         bar = tqdm(total=st.total, initial=st.step, desc=desc, unit="step", dynamic_ncols=True)
     if bar is not None:
-        say = echo if echo is not None else bar.write
+        run.say = echo if echo is not None else bar.write
     if resumed and env.rank == 0 and st.step < stop:
-        say(f"{desc}: resumed {last_pt} at step {st.step} of {st.total}")
+        run.say(f"{desc}: resumed {run.last_pt} at step {st.step} of {st.total}")
+    _loop(run, st, ddp, stop, bar, budget, eval_every, checkpoint_every_s, postfix)
+    if bar is not None:
+        bar.close()
+    if env.rank == 0 and run.saved_at != st.step:
+        _save(run, st)
+    if env.rank == 0 and st.step < st.total:
+        run.say(f"{desc}: stopped at step {st.step} of {st.total} (--stop-at); rerun with the same --out to go on")
+    return st
+
+
+@dataclass
+class _Run:
+    """What the parts of :func:`fit` share: the process, the model with its optimizer and schedule, where the
+    run writes, the model's callables, what ``last.pt`` records beside the state, and where lines go."""
+
+    env: Env
+    model: torch.nn.Module
+    optimizer: torch.optim.Optimizer
+    scheduler: torch.optim.lr_scheduler.LambdaLR
+    out: Path
+    seed: int
+    sample: Callable[[np.random.Generator], Any]
+    loss: Callable[..., Any]
+    validate: Callable[[], dict[str, float]]
+    export: Callable[[LoopState], None]
+    plot: Callable[[LoopState, Path], None]
+    params: list[torch.nn.Parameter]
+    clip: float
+    signature: dict[str, Any] | None
+    data_digest: str | None
+    sig_text: str
+    desc: str
+    say: Callable[[str], Any]
+    saved_at: int = -1  # the step of the last ``last.pt``
+
+    @property
+    def last_pt(self) -> Path:
+        return self.out / "last.pt"
+
+
+def _resume(run: _Run, st: LoopState, budget: Budget) -> None:
+    """Load ``last.pt``, once :func:`~logogeo._resume_check.check_resume` finds it a state of this run, into the
+    model, optimizer, scheduler, ``st`` and torch's RNG; an explicit ``budget.steps`` other than the recorded
+    count wins."""
+    saved = torch.load(run.last_pt, map_location="cpu", weights_only=True)
+    check_resume(saved, run.last_pt, run.seed, run.signature, run.data_digest)
+    run.model.load_state_dict(saved["model"])
+    run.optimizer.load_state_dict(saved["optimizer"])
+    if "scheduler" in saved:
+        run.scheduler.load_state_dict(saved["scheduler"])
+    st.step, st.total = int(saved["step"]), int(saved["total_steps"])
+    st.history, st.vals = list(saved["history"]), list(saved["vals"])
+    st.train_seconds = float(saved.get("train_seconds", 0.0))
+    st.seconds_per_step = float(saved.get("seconds_per_step", 0.0))
+    st.estimated = bool(saved.get("estimated", False))
+    st.commits = list(saved.get("commits", []))
+    if "torch_rng" in saved:
+        torch.set_rng_state(saved["torch_rng"])
+    cuda_rng = saved.get("cuda_rng")
+    if run.env.device.type == "cuda" and cuda_rng and len(cuda_rng) == torch.cuda.device_count():
+        torch.cuda.set_rng_state_all(cuda_rng)
+    if budget.steps and int(budget.steps) != st.total:  # an explicit step count wins (extends a finished run)
+        if run.env.rank == 0:
+            run.say(f"{run.desc}: --steps {budget.steps} replaces the run's {st.total} steps from step {st.step} on "
+                    "(the learning-rate schedule re-spans)")
+        st.total = int(budget.steps)
+        st.estimated = False
+
+
+def _fix_total(run: _Run, st: LoopState, budget: Budget, module: torch.nn.Module | None) -> None:
+    """``--minutes`` alone: the run's step count from the speed of dry steps (every rank agrees on it);
+    ConfigError without ``--minutes`` either."""
+    from logogeo.config import ConfigError
+
+    if not budget.minutes > 0:
+        raise ConfigError("give the run's length: --steps N (or --minutes M to run the steps estimated to fit)")
+    env = run.env
+    per = _dry_speed(env, run.model, module, run.optimizer, run.params, run.sample, run.loss, run.seed,
+                     budget.probe, run.clip)
+    st.total = max(1, int(budget.minutes * 60.0 / (per * budget.margin)))
+    if env.world > 1:  # every rank must agree on the schedule
+        st.total = _broadcast_int(st.total, env)
+    st.seconds_per_step, st.estimated = per, True
+    if env.rank == 0:
+        run.say(f"{run.desc}: --minutes {budget.minutes:g} -> the run is {st.total} steps (fixed now, recorded in "
+                f"last.pt; measured {per:.4f} s/step on {budget.probe[0] - budget.probe[1]} dry steps, margin "
+                f"{budget.margin:g})")
+
+
+def _wrap(env: Env, module: torch.nn.Module, find_unused_parameters: bool) -> Any:
+    """``module`` in DistributedDataParallel under torchrun (more than one process); itself otherwise."""
+    if env.world <= 1:
+        return module
+    from torch.nn.parallel import DistributedDataParallel
+
+    ids = [env.device.index] if env.device.type == "cuda" else None
+    return DistributedDataParallel(module, device_ids=ids, find_unused_parameters=find_unused_parameters)
+
+
+def _loop(run: _Run, st: LoopState, ddp: Any, stop: int, bar: Any, budget: Budget, eval_every: int,
+          checkpoint_every_s: float, postfix: Sequence[str]) -> None:
+    """The steps from ``st.step`` to ``stop``: after the probe steps the speed estimate; on rank 0 a
+    validation every ``eval_every`` steps and at the end, ``last.pt`` every ``checkpoint_every_s`` seconds
+    and at the end or the stop."""
+    env = run.env
     before = st.train_seconds
     t0 = t_ckpt = time.perf_counter()
-    saved_at = -1
-    sig_text = json.dumps(signature, sort_keys=True, default=str) if signature is not None else ""
-
-    def save() -> None:
-        nonlocal saved_at
-        state = {"model": model.state_dict(), "optimizer": optimizer.state_dict(),
-                 "scheduler": scheduler.state_dict(), "step": st.step, "total_steps": st.total,
-                 "history": st.history, "vals": st.vals, "train_seconds": st.train_seconds, "seed": int(seed),
-                 "signature": sig_text, "data_digest": data_digest or "", "commits": list(st.commits),
-                 "seconds_per_step": float(st.seconds_per_step), "estimated": bool(st.estimated),
-                 "torch_rng": torch.get_rng_state()}
-        if env.device.type == "cuda":
-            state["cuda_rng"] = torch.cuda.get_rng_state_all()
-        tmp = last_pt.with_name("last.pt.tmp")
-        torch.save(state, tmp)
-        os.replace(tmp, last_pt)
-        export(st)
-        plot(st, out / "curves.png")
-        saved_at = st.step
-
     timed: list[float] = []
     while st.step < stop:
         ts = time.perf_counter()
-        rng = np.random.default_rng([seed, st.step, env.rank])
-        batch = sample(rng)
-        with autocast(env.device):
-            total, logs = loss(ddp, batch, rng)
-        optimizer.zero_grad(set_to_none=True)
-        total.backward()
-        gn = torch.nn.utils.clip_grad_norm_(params, clip)
-        optimizer.step()
-        st.step += 1
-        rec = {"step": st.step, **{k: float(v.detach()) if torch.is_tensor(v) else float(v) for k, v in logs.items()},
-               "grad_norm": float(gn), "lr": optimizer.param_groups[0]["lr"]}
-        st.history.append(rec)
+        rec = _step(run, st, ddp)
         now = time.perf_counter()
         st.train_seconds = before + (now - t0)
         timed.append(now - ts)
         if len(timed) == budget.probe[0]:  # the estimate: never a stop
             st.seconds_per_step = float(np.median(timed[budget.probe[1]:]))
             if env.rank == 0:
-                say(f"{desc}: " + estimate_text(st.seconds_per_step, st.total, st.step,
-                                                0.0 if st.estimated else budget.minutes))
-        scheduler.step()
+                run.say(f"{run.desc}: " + estimate_text(st.seconds_per_step, st.total, st.step,
+                                                        0.0 if st.estimated else budget.minutes))
+        run.scheduler.step()
         if bar is not None:
             bar.update(1)
             bar.set_postfix({k: f"{rec[k]:.3f}" for k in postfix if k in rec}, refresh=False)
         done = st.step >= st.total
         if env.rank == 0 and (st.step % eval_every == 0 or done):
-            v = {"step": st.step, "seconds": round(st.train_seconds, 1), **validate()}
-            st.vals.append(v)
-            with open(out / "metrics.jsonl", "a") as f:
-                f.write(json.dumps(v) + "\n")
-            plot(st, out / "curves.png")
-            if bar is not None:
-                bar.write(" ".join(f"{k}={x:.4g}" if isinstance(x, float) else f"{k}={x}" for k, x in v.items()))
+            _validation(run, st, bar)
         if env.rank == 0 and (time.perf_counter() - t_ckpt > checkpoint_every_s or done or st.step >= stop):
-            save()
+            _save(run, st)
             t_ckpt = time.perf_counter()
+
+
+def _step(run: _Run, st: LoopState, ddp: Any) -> dict[str, Any]:
+    """One optimizer step on the batch of ``default_rng([seed, step, rank])``; returns its record (also
+    appended to ``st.history``)."""
+    rng = np.random.default_rng([run.seed, st.step, run.env.rank])
+    batch = run.sample(rng)
+    with autocast(run.env.device):
+        total, logs = run.loss(ddp, batch, rng)
+    run.optimizer.zero_grad(set_to_none=True)
+    total.backward()
+    gn = torch.nn.utils.clip_grad_norm_(run.params, run.clip)
+    run.optimizer.step()
+    st.step += 1
+    rec = {"step": st.step, **{k: float(v.detach()) if torch.is_tensor(v) else float(v) for k, v in logs.items()},
+           "grad_norm": float(gn), "lr": run.optimizer.param_groups[0]["lr"]}
+    st.history.append(rec)
+    return rec
+
+
+def _validation(run: _Run, st: LoopState, bar: Any) -> None:
+    """A validation: a line of ``metrics.jsonl``, the curves redrawn, the line under the progress bar."""
+    v = {"step": st.step, "seconds": round(st.train_seconds, 1), **run.validate()}
+    st.vals.append(v)
+    with open(run.out / "metrics.jsonl", "a") as f:
+        f.write(json.dumps(v) + "\n")
+    run.plot(st, run.out / "curves.png")
     if bar is not None:
-        bar.close()
-    if env.rank == 0 and saved_at != st.step:
-        save()
-    if env.rank == 0 and st.step < st.total:
-        say(f"{desc}: stopped at step {st.step} of {st.total} (--stop-at); rerun with the same --out to go on")
-    return st
+        bar.write(" ".join(f"{k}={x:.4g}" if isinstance(x, float) else f"{k}={x}" for k, x in v.items()))
 
 
-def plot_curves(history: list[dict[str, Any]], vals: list[dict[str, Any]], path: Path, losses: Sequence[str],
-                panels: Sequence[tuple[str, Sequence[str], bool]], val_losses: Sequence[str] = (),
-                figsize: tuple[float, float] = (14, 3.8), dpi: int = 90) -> None:
-    """Training curves: smoothed training ``losses`` (and ``val_losses`` of the validations) on a log
-    axis, then one axis per ``(title, validation keys, log scale)`` panel. matplotlib is imported here."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(1, 1 + len(panels), figsize=figsize)
-    steps = np.array([h["step"] for h in history])
-    for k in losses:
-        y = np.array([h.get(k, np.nan) for h in history], float)
-        if np.isfinite(y).any():
-            w = max(1, len(y) // 50)
-            ax[0].plot(steps[w - 1:], np.convolve(np.nan_to_num(y), np.ones(w) / w, mode="valid"), label=f"train {k}")
-    vs = [v["step"] for v in vals]
-    for k in val_losses:
-        ax[0].plot(vs, [v.get(k, np.nan) for v in vals], "o-", ms=3, label=k)
-    ax[0].set_yscale("log")
-    ax[0].set_xlabel("step")
-    ax[0].set_title("training losses (smoothed)")
-    ax[0].legend(fontsize=7)
-    for a, (title, keys, log) in zip(ax[1:], panels):
-        for k in keys:
-            a.plot(vs, [v.get(k, np.nan) for v in vals], marker=".", label=k)
-        if log:
-            a.set_yscale("log")
-        a.set_title(title)
-        a.set_xlabel("step")
-        a.legend(fontsize=7)
-    fig.tight_layout()
-    tmp = path.with_name(path.name + ".tmp.png")
-    fig.savefig(tmp, dpi=dpi)
-    plt.close(fig)
-    os.replace(tmp, path)
+def _save(run: _Run, st: LoopState) -> None:
+    """``last.pt`` (written to a temporary file and renamed), then ``export(state)`` and the curves."""
+    state = {"model": run.model.state_dict(), "optimizer": run.optimizer.state_dict(),
+             "scheduler": run.scheduler.state_dict(), "step": st.step, "total_steps": st.total,
+             "history": st.history, "vals": st.vals, "train_seconds": st.train_seconds, "seed": int(run.seed),
+             "signature": run.sig_text, "data_digest": run.data_digest or "", "commits": list(st.commits),
+             "seconds_per_step": float(st.seconds_per_step), "estimated": bool(st.estimated),
+             "torch_rng": torch.get_rng_state()}
+    if run.env.device.type == "cuda":
+        state["cuda_rng"] = torch.cuda.get_rng_state_all()
+    tmp = run.last_pt.with_name("last.pt.tmp")
+    torch.save(state, tmp)
+    os.replace(tmp, run.last_pt)
+    run.export(st)
+    run.plot(st, run.out / "curves.png")
+    run.saved_at = st.step
