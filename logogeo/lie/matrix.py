@@ -26,6 +26,11 @@ __all__ = [
     "wrap_angle",
     "rigid_inverse",
     "transform_points",
+    "inverse_transform_points",
+    "transform_points_xy",
+    "act_points",
+    "axis_rotation",
+    "yaw_quat_wxyz",
     "rotation_angle",
     "orthonormalize",
     "planar_matrix",
@@ -36,6 +41,7 @@ __all__ = [
     "xytheta_inverse",
     "xytheta_act",
     "xytheta_act_inverse",
+    "xytheta_integrate",
 ]
 
 
@@ -69,8 +75,100 @@ def transform_points(T: Array, points: Array) -> Array:
     return points @ _transpose(T[..., :d, :d]) + T[..., :d, d]
 
 
+def inverse_transform_points(T: Array, points: Array) -> Array:
+    """Points ``(..., N, d)`` moved by the inverse of the rigid transform ``T`` ``(d+1, d+1)``:
+    ``(p - t) R`` (row vectors), i.e. ``R^T (p - t)``.
+
+    The raw-array form of ``SE3.inverse() @ points`` without forming the inverse: points given in
+    a's coordinates, expressed in b's for ``T = T_a_b``; the arithmetic is exactly
+    ``(points - T[:d, d]) @ T[:d, :d]``.
+    """
+    d = T.shape[-1] - 1
+    return (points - T[..., :d, d]) @ T[..., :d, :d]
+
+
+def transform_points_xy(T: Array, points: Array) -> Array:
+    """The ground-plane coordinates ``(..., N, 2)`` of points moved by a 3-D pose ``T`` ``(4, 4)``.
+
+    ``points`` are ``(..., N, 3)``, or ``(..., N, 2)`` on the ground plane (z = 0); the result is the
+    x and y of ``T @ p`` (for a yaw-only chassis pose and 2-D points, the SE(2) action of its planar
+    part). The arithmetic is exactly ``points @ T[:2, :k].T + T[:2, 3]`` with ``k`` the points' width.
+    """
+    d, k = T.shape[-1] - 1, points.shape[-1]
+    return points @ _transpose(T[..., :2, :k]) + T[..., :2, d]
+
+
+def act_points(T: Array, points: Array) -> Array:
+    """Points ``(..., d)`` each moved by its own rigid transform ``T`` ``(..., d+1, d+1)``, the batch
+    shapes broadcast against each other: ``R p + t`` (column vectors).
+
+    The raw-array form of ``SE3.act`` with broadcasting (a pose per frame acting on that frame's
+    pixel grid: ``T`` ``(B, 1, 1, 4, 4)`` against points ``(B, H, W, 3)``), where
+    :func:`transform_points` moves many points by one transform; the arithmetic is exactly
+    ``(T[..., :d, :d] @ points[..., None])[..., 0] + T[..., :d, d]``.
+    """
+    d = T.shape[-1] - 1
+    return (T[..., :d, :d] @ points[..., None])[..., 0] + T[..., :d, d]
+
+
 def _transpose(R: Array) -> Array:
     return np.swapaxes(R, -1, -2) if isinstance(R, np.ndarray) else R.transpose(-1, -2)
+
+
+def _is_scalar(*xs: Any) -> bool:
+    """Python or numpy scalars (not arrays): the helpers take the :mod:`math` path for them."""
+    return all(isinstance(x, (float, int, np.floating, np.integer)) for x in xs)
+
+
+def _matrix(xp: Any, rows: list[list[Array]]) -> Array:
+    """``(..., r, c)`` from a row-major nested list of same-shape component arrays."""
+    if xp is np:
+        return np.stack([np.stack(row, axis=-1) for row in rows], axis=-2)
+    import torch
+
+    return torch.stack([torch.stack(row, dim=-1) for row in rows], dim=-2)
+
+
+def axis_rotation(angle: Any, axis: str) -> Array:
+    """Rotation matrices ``(..., 3, 3)`` by ``angle`` radians about the ``axis`` ``"x"``, ``"y"`` or
+    ``"z"`` (right-handed), from cos and sin of the angle.
+
+    The raw-matrix form of ``SO3.from_x_radians`` (and ``_y_``, ``_z_``), for per-frame loops: a
+    Python float gives a float64 ``(3, 3)`` numpy array built with :mod:`math`; arrays (numpy or
+    torch) give a batch of the angle's shape. E.g. ``axis_rotation(a, "x")`` is
+    ``[[1, 0, 0], [0, cos a, -sin a], [0, sin a, cos a]]``.
+    """
+    if axis not in ("x", "y", "z"):
+        raise ValueError(f"axis must be 'x', 'y' or 'z', got {axis!r}")
+    if _is_scalar(angle):
+        xp, c, s = np, np.float64(math.cos(angle)), np.float64(math.sin(angle))
+    else:
+        xp = namespace(angle)
+        c, s = xp.cos(angle), xp.sin(angle)
+    o, z = xp.ones_like(c), xp.zeros_like(c)
+    if axis == "x":
+        rows = [[o, z, z], [z, c, -s], [z, s, c]]
+    elif axis == "y":
+        rows = [[c, z, s], [z, o, z], [-s, z, c]]
+    else:
+        rows = [[c, -s, z], [s, c, z], [z, z, o]]
+    return _matrix(xp, rows)
+
+
+def yaw_quat_wxyz(theta: Any) -> Array:
+    """The unit quaternions ``(..., 4)`` (w, x, y, z) of rotations by ``theta`` about z (a chassis
+    yaw): ``(cos(theta/2), 0, 0, sin(theta/2))``.
+
+    The raw form of ``SO3.from_z_radians(theta).quat_wxyz`` for per-step loops (writing a body's
+    pose into a simulator): a Python float gives a float64 ``(4,)`` numpy array built with
+    :mod:`math`; arrays (numpy or torch) give a batch of the angle's shape.
+    """
+    if _is_scalar(theta):
+        return np.array([math.cos(theta / 2), 0.0, 0.0, math.sin(theta / 2)])
+    xp = namespace(theta)
+    c, s = xp.cos(theta / 2), xp.sin(theta / 2)
+    z = xp.zeros_like(c)
+    return _stack(xp, [c, z, z, s])
 
 
 def rotation_angle(R: Array) -> Array:
@@ -218,3 +316,37 @@ def xytheta_act_inverse(pose: Array, xy: Array) -> Array:
     c, s = xp.cos(pt), xp.sin(pt)
     dx, dy = xy[..., 0] - px, xy[..., 1] - py
     return _stack(xp, [c * dx + s * dy, -s * dx + c * dy])
+
+
+def xytheta_integrate(pose: Array, v: Any, w: Any, dt: Any) -> Array:
+    """Planar poses ``(..., 3)`` after driving at forward speed ``v`` and turn rate ``w`` for ``dt``
+    (the unicycle, integrated exactly): ``pose ⊕ exp(v dt, 0, w dt)``, the SE(2) exponential of the
+    twist composed on the right.
+
+    The arc ``x + r (sin θ' - sin θ)``, ``y - r (cos θ' - cos θ)`` with ``r = v / w`` and
+    ``θ' = θ + w dt`` (wrapped); for ``|w| < 1e-9`` the straight line ``x + v dt cos θ``,
+    ``y + v dt sin θ`` with the heading unchanged (not re-wrapped). A ``(3,)`` pose with Python
+    scalars ``v, w, dt`` is computed with :mod:`math` and returned as a float64 ``(3,)`` array;
+    arrays (numpy or torch) broadcast.
+    """
+    if _is_scalar(v, w, dt) and isinstance(pose, (np.ndarray, list, tuple)) and np.ndim(pose) == 1:
+        x, y, th = (float(p) for p in pose)
+        if abs(w) < 1e-9:
+            return np.array([x + v * dt * math.cos(th), y + v * dt * math.sin(th), th])
+        th2 = th + w * dt
+        r = v / w
+        return np.array([x + r * (math.sin(th2) - math.sin(th)), y - r * (math.cos(th2) - math.cos(th)),
+                         wrap_angle(th2)])
+    xp = namespace(pose, v, w, dt)
+    x, y, th = _split(pose)
+    c, s = xp.cos(th), xp.sin(th)
+    line = [x + v * dt * c, y + v * dt * s, th]
+    if _is_scalar(w) and abs(w) < 1e-9:
+        return _stack(xp, line)
+    straight = abs(w) < 1e-9 if _is_scalar(w) else xp.abs(w) < 1e-9
+    th2 = th + w * dt
+    r = v / (w if _is_scalar(w) else xp.where(straight, 1.0, w))
+    arc = [x + r * (xp.sin(th2) - s), y - r * (xp.cos(th2) - c), wrap_angle(th2)]
+    if _is_scalar(w):
+        return _stack(xp, arc)
+    return _stack(xp, [xp.where(straight, a, b) for a, b in zip(line, arc)])
