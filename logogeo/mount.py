@@ -46,23 +46,63 @@ __all__ = [
     "decompose",
     "fit_ground_plane",
     "goal_in_current",
+    "mount_rotation",
+    "mount_matrix",
 ]
 
 # Pitch at which the camera looks straight down/up; the decomposition is singular there.
 _MAX_ABS_PITCH = math.pi / 2
 
 
-def _rotation_base_cam(pitch: float) -> NDArray[np.float64]:
-    """R_base_cam for a camera pitched down by ``pitch`` (columns: camera axes in the chassis frame)."""
-    c, s = math.cos(pitch), math.sin(pitch)
-    return np.array(
-        [
-            [0.0, -s, c],
-            [-1.0, 0.0, 0.0],
-            [0.0, -c, -s],
-        ],
-        dtype=np.float64,
-    )
+def mount_rotation(pitch: Any) -> Any:
+    """``R_base_cam`` ``(..., 3, 3)`` of yaw-free mounts pitched down by ``pitch`` radians: its columns
+    are the camera axes in the chassis frame, ``x_c = (0, -1, 0)``, ``y_c = (-sin, 0, -cos)``,
+    ``z_c = (cos, 0, -sin)`` (see the module docstring).
+
+    The one definition of the mount rotation: :class:`CameraMount` and the implicit model's training
+    targets and camera-head start use it. A Python float gives a float64 ``(3, 3)`` numpy array (cos
+    and sin from :mod:`math`); numpy arrays and torch tensors give a batch of the pitch's shape, in
+    its array library, dtype and device.
+    """
+    if isinstance(pitch, (float, int)):
+        c, s = math.cos(pitch), math.sin(pitch)
+        return np.array([[0.0, -s, c], [-1.0, 0.0, 0.0], [0.0, -c, -s]], dtype=np.float64)
+    M = mount_matrix(0.0, pitch)
+    return M[..., :3, :3]
+
+
+def mount_matrix(height: Any, pitch: Any, forward: Any = 0.0) -> Any:
+    """``T_base_cam`` ``(..., 4, 4)`` of yaw-free mounts ``(height, pitch, forward)`` (broadcast): the
+    rotation :func:`mount_rotation` and the camera centre ``(forward, 0, height)``.
+
+    Python floats give a float64 ``(4, 4)`` numpy array (``CameraMount.matrix_base_cam``); numpy
+    arrays (float64) and torch tensors give a batch in their array library.
+    """
+    if all(isinstance(v, (float, int)) for v in (height, pitch, forward)):
+        M = np.zeros((4, 4))
+        M[:3, :3] = mount_rotation(pitch)
+        M[:3, 3] = (forward, 0.0, height)
+        M[3, 3] = 1.0
+        return M
+    if _is_torch(height) or _is_torch(pitch) or _is_torch(forward):
+        import torch  # only reached when the caller handed in tensors
+
+        ref = next(v for v in (pitch, height, forward) if _is_torch(v))
+        height, pitch, forward = torch.broadcast_tensors(
+            *(torch.as_tensor(v, dtype=ref.dtype, device=ref.device) for v in (height, pitch, forward)))
+        sp, cp = torch.sin(pitch), torch.cos(pitch)
+        M = torch.zeros((*pitch.shape, 4, 4), dtype=ref.dtype, device=ref.device)
+    else:
+        sp, cp = np.sin(pitch), np.cos(pitch)
+        M = np.zeros(np.broadcast_shapes(np.shape(height), np.shape(pitch), np.shape(forward)) + (4, 4))
+    # columns: x_c = (0,-1,0), y_c = (-sin, 0, -cos), z_c = (cos, 0, -sin)
+    M[..., 1, 0] = -1.0
+    M[..., 0, 1], M[..., 2, 1] = -sp, -cp
+    M[..., 0, 2], M[..., 2, 2] = cp, -sp
+    M[..., 0, 3] = forward
+    M[..., 2, 3] = height
+    M[..., 3, 3] = 1.0
+    return M
 
 
 def _is_torch(x: object) -> bool:
@@ -128,15 +168,12 @@ class CameraMount:
     @property
     def R_base_cam(self) -> NDArray[np.float64]:
         """Rotation matrix (3, 3) whose columns are the camera axes in chassis coordinates."""
-        return _rotation_base_cam(self.pitch)
+        return mount_rotation(self.pitch)
 
     @property
     def matrix_base_cam(self) -> NDArray[np.float64]:
         """``T_base_cam`` as a float64 (4, 4) homogeneous matrix."""
-        M = np.eye(4)
-        M[:3, :3] = self.R_base_cam
-        M[:3, 3] = (self.forward, 0.0, self.height)
-        return M
+        return mount_matrix(self.height, self.pitch, self.forward)
 
     @property
     def matrix_cam_base(self) -> NDArray[np.float64]:

@@ -18,6 +18,8 @@ from logogeo.mount import (
     decompose,
     fit_ground_plane,
     goal_in_current,
+    mount_matrix,
+    mount_rotation,
 )
 
 FAST = settings(max_examples=30, deadline=None)
@@ -73,6 +75,30 @@ def test_mount_axes_and_translation(m: CameraMount) -> None:
     # a point 2 m along the optical axis, in the chassis frame
     p = m.T_base_cam @ np.array([0.0, 0.0, 2.0])
     np.testing.assert_allclose(p, [m.forward + 2 * c, 0.0, m.height - 2 * s], atol=1e-12)
+
+
+@FAST
+@given(m=mounts, seed=st.integers(0, 2**31 - 1))
+def test_mount_matrix_is_the_one_mount_rotation(m: CameraMount, seed: int) -> None:
+    """``mount_matrix``/``mount_rotation``: the same numbers as ``CameraMount`` for a float (bit for bit), a
+    rotation (orthonormal, det 1) for batches of numpy arrays and torch tensors, each element the mount's."""
+    assert np.array_equal(mount_matrix(m.height, m.pitch, m.forward), m.matrix_base_cam)
+    assert np.array_equal(mount_rotation(m.pitch), m.R_base_cam)
+    rng = np.random.default_rng(seed)
+    h, p = rng.uniform(0.1, 2.0, 6), rng.uniform(-1.2, 1.2, 6)
+    batch = mount_matrix(h, p)
+    assert batch.shape == (6, 4, 4)
+    R = batch[:, :3, :3]
+    np.testing.assert_allclose(R @ np.swapaxes(R, -1, -2), np.broadcast_to(np.eye(3), (6, 3, 3)), atol=1e-12)
+    np.testing.assert_allclose(np.linalg.det(R), 1.0, atol=1e-12)
+    for k in range(6):
+        np.testing.assert_allclose(batch[k], CameraMount(float(h[k]), float(p[k])).matrix_base_cam, atol=1e-15)
+    np.testing.assert_allclose(mount_rotation(p), R, atol=0)
+    torch = pytest.importorskip("torch")
+    tb = mount_matrix(torch.as_tensor(h), torch.as_tensor(p), 0.2)
+    assert isinstance(tb, torch.Tensor) and tb.dtype == torch.float64
+    np.testing.assert_allclose(tb.numpy(), mount_matrix(h, p, np.full(6, 0.2)), atol=1e-15)
+    np.testing.assert_allclose(mount_rotation(torch.as_tensor(p, dtype=torch.float32)).numpy(), R, atol=1e-6)
 
 
 def test_positive_pitch_looks_down() -> None:

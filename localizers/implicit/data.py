@@ -40,7 +40,8 @@ from typing import Any
 import numpy as np
 
 from localizers.implicit.preprocess import ray_grid, resize_rgbd
-from logogeo.lie.matrix import planar_matrix, xytheta_between
+from logogeo.lie.matrix import act_points, planar_matrix, xytheta_between
+from logogeo.mount import mount_matrix
 from logogeo.sim.sensor import DEFAULT_SENSOR
 
 __all__ = ["DataConfig", "WindowCache", "build_cache", "make_batch", "mount_matrix", "TRAIN_SEED", "CACHE_FORMAT",
@@ -253,20 +254,6 @@ def build_cache(folder: str | os.PathLike[str], cfg: DataConfig = DataConfig(), 
     return folder
 
 
-# ------------------------------------------------------------------------------ geometry helpers
-def mount_matrix(height: np.ndarray, pitch: np.ndarray) -> np.ndarray:
-    """``T_base_cam`` ``(..., 4, 4)`` of yaw-free mounts (see ``logogeo.mount``)."""
-    sp, cp = np.sin(pitch), np.cos(pitch)
-    M = np.zeros(np.shape(height) + (4, 4))
-    # columns: x_c = (0,-1,0), y_c = (-sin, 0, -cos), z_c = (cos, 0, -sin)
-    M[..., 1, 0] = -1.0
-    M[..., 0, 1], M[..., 2, 1] = -sp, -cp
-    M[..., 0, 2], M[..., 2, 2] = cp, -sp
-    M[..., 2, 3] = height
-    M[..., 3, 3] = 1.0
-    return M
-
-
 # ------------------------------------------------------------------------------ the cache
 def cache_digest(folder: str | os.PathLike[str]) -> str:
     """A cheap fingerprint of a window cache: SHA-1 of its ``meta.json`` (without the timing), the shape and
@@ -396,8 +383,7 @@ def make_batch(cache: WindowCache, starts: np.ndarray, rng: np.random.Generator 
         rgb = np.clip(rgb * gain + bias, 0.0, 1.0)
     rays = cache.rays  # symmetric about the centre: a mirrored image has the same rays
     local = np.concatenate([tdepth[..., None] * rays, tdepth[..., None]], axis=-1)  # (B,N,H,W,3)
-    R, t = T_L_cam[:, :, None, None, :3, :3], T_L_cam[:, :, None, None, :3, 3]
-    world = (R @ local[..., None])[..., 0] + t
+    world = act_points(T_L_cam[:, :, None, None], local)
     out.update({"rgb": np.ascontiguousarray(rgb), "depth": np.ascontiguousarray(depth), "rays": rays,
                 "target_depth": np.ascontiguousarray(tdepth),
                 "local_points": local.astype(np.float32), "world_points": world.astype(np.float32),

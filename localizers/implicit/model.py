@@ -45,6 +45,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from logogeo.config import check_min
+from logogeo.mount import mount_rotation
 
 __all__ = ["ModelConfig", "ImplicitGeometryModel", "rotation_6d_to_matrix", "world_point_transform",
            "inverse_world_point_transform"]
@@ -280,8 +281,8 @@ class ImplicitGeometryModel(nn.Module):
         nn.init.trunc_normal_(self.pose_token, std=0.02)
         nn.init.trunc_normal_(self.patch_pos, std=0.02)
         with torch.no_grad():  # start the camera head at a mid-range mount (pitched down 15 degrees)
-            sp, cp = math.sin(math.radians(15.0)), math.cos(math.radians(15.0))
-            self.camera_head[-1].bias[3:9] = torch.tensor([0.0, -1.0, 0.0, -sp, 0.0, -cp])
+            R = mount_rotation(math.radians(15.0))  # its first two columns are the 6-D rotation
+            self.camera_head[-1].bias[3:9] = torch.as_tensor(R[:, :2].T.reshape(6))
 
     # -- input --------------------------------------------------------------------------
     def _patchify(self, x: torch.Tensor) -> torch.Tensor:
