@@ -25,7 +25,7 @@ from scipy import ndimage
 from scipy.sparse.csgraph import dijkstra
 
 from logogeo.config import check_min
-from logogeo.lie.matrix import wrap_angle, xytheta_act, xytheta_act_inverse
+from logogeo.lie.matrix import transform_points, wrap_angle, xytheta_act, xytheta_act_inverse
 from logogeo.sim.grid import OccupancyGrid
 from logogeo.sim.lattice import GridLattice, trace_path
 from logogeo.sim.planning import shortcut, smooth
@@ -311,7 +311,7 @@ class AStarPlanner(BasePlanner):
             pts, ok = frame.camera.unproject(np.asarray(frame.depth, np.float32))
             s, T = self.config.pixel_stride, np.asarray(mount.matrix_base_cam, np.float64)
             pts = pts[::s, ::s][ok[::s, ::s]].astype(np.float64)
-            self.map.update(pts @ T[:3, :3].T + T[:3, 3], T[:3, 3], pose)
+            self.map.update(transform_points(T, pts), T[:3, 3], pose)
         self.map.clear(pose[:2], 0.8 * self.config.robot_radius, "footprint")
         return pose
 

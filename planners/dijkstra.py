@@ -59,7 +59,7 @@ from scipy import ndimage
 from scipy.sparse.csgraph import dijkstra
 
 from logogeo.config import check_min
-from logogeo.lie.matrix import rigid_inverse
+from logogeo.lie.matrix import rigid_inverse, transform_points, transform_points_xy
 from logogeo.sim.lattice import GridLattice, clearance_factor, trace_path
 from planners.base import BasePlanner, ConfigError, Plan, PlannerConfig, PlanStatus
 
@@ -174,12 +174,12 @@ class LocalMap:
         d = np.asarray(depth, dtype=np.float32)[::s, ::s]
         r = rays[::s, ::s]
         ok = np.isfinite(d) & (d > 0) & (d < c.max_range)
-        p_base = (r * d[..., None]) @ T_base_cam[:3, :3].T + T_base_cam[:3, 3]  # (h, w, 3)
+        p_base = transform_points(T_base_cam, r * d[..., None])  # (h, w, 3)
         z = p_base[..., 2]
         obst = ok & (z > c.z_min) & (z < c.z_max)
         ground = ok & (np.abs(z) <= c.z_min)
         T_world_base = T_world_cam @ rigid_inverse(T_base_cam)
-        p_world = p_base[obst] @ T_world_base[:3, :3].T + T_world_base[:3, 3]
+        p_world = transform_points(T_world_base, p_base[obst])
         p_world = self._thin(p_world, 0.5 * c.resolution)
         self.frames.append(p_world.astype(np.float64))
         # seen free space: per column, from the camera to the nearest obstacle (or the furthest ground point)
@@ -195,7 +195,7 @@ class LocalMap:
         keep = t[None, :] < reach[:, None] - c.resolution
         pts = np.stack([cam[0] + np.cos(bearing)[:, None] * t[None, :], cam[1] + np.sin(bearing)[:, None] * t[None, :]],
                        axis=-1)[keep]
-        pw = np.concatenate([pts, np.zeros((len(pts), 1))], axis=1) @ T_world_base[:3, :3].T + T_world_base[:3, 3]
+        pw = transform_points(T_world_base, np.concatenate([pts, np.zeros((len(pts), 1))], axis=1))
         self.seen.append(self._thin(pw, step))
         return len(p_world)
 
@@ -210,7 +210,7 @@ class LocalMap:
         n = int(round(2 * c.half_size / c.resolution))
         if len(P) == 0:
             return np.zeros((n, n), dtype=np.int64)
-        xy = P @ T_base_world[:2, :3].T + T_base_world[:2, 3]
+        xy = transform_points_xy(T_base_world, P)
         ij = np.floor((xy + c.half_size) / c.resolution).astype(np.int64)
         ij = ij[(ij >= 0).all(axis=1) & (ij < n).all(axis=1)]
         return np.bincount(ij[:, 1] * n + ij[:, 0], minlength=n * n).reshape(n, n)
@@ -350,7 +350,7 @@ class DijkstraPlanner(BasePlanner):
         info["kept_previous"] = kept is not None
         if kept is not None:
             xy = kept
-        self._prev_world = xy @ poses[2][:2, :2].T + poses[2][:2, 3]
+        self._prev_world = transform_points_xy(poses[2], xy)
         wp = np.concatenate([xy, _headings(xy)[:, None]], axis=1)
         info["goal_inside"] = goal_inside
         info["target_to_goal_m"] = float(to_goal.flat[target])
@@ -365,7 +365,7 @@ class DijkstraPlanner(BasePlanner):
         if prev is None or len(prev) < 2 or c.commit_margin <= 0:
             return None
         T = rigid_inverse(T_world_base)
-        xy = prev @ T[:2, :2].T + T[:2, 3]
+        xy = transform_points_xy(T, prev)
         d = np.hypot(xy[:, 0], xy[:, 1])
         i = int(np.argmin(d))
         if d[i] > c.commit_deviation:

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from logogeo.lie.matrix import inverse_transform_points
+
 __all__ = ["inter_frame_flow", "warp"]
 
 
@@ -22,8 +24,7 @@ def inter_frame_flow(depth: np.ndarray, K: np.ndarray, T_cur_prev: np.ndarray) -
     v, u = np.mgrid[0:H, 0:W].astype(np.float64)
     z = np.asarray(depth, dtype=np.float64)
     X = np.stack([(u - cx) / fx * z, (v - cy) / fy * z, z], axis=-1)
-    R, t = T_cur_prev[:3, :3], T_cur_prev[:3, 3]
-    Xp = (X - t) @ R  # R^T (X - t)
+    Xp = inverse_transform_points(T_cur_prev, X)  # R^T (X - t)
     zp = Xp[..., 2]
     ok = (z > 0) & (zp > 1e-3)
     with np.errstate(divide="ignore", invalid="ignore"):

@@ -27,7 +27,7 @@ from scipy import sparse
 from scipy.interpolate import CubicSpline
 from scipy.sparse.csgraph import dijkstra
 
-from logogeo.lie.matrix import wrap_angle, xytheta_act_inverse
+from logogeo.lie.matrix import wrap_angle, xytheta_act_inverse, xytheta_integrate
 from logogeo.sim.config import Limits
 from logogeo.sim.grid import OccupancyGrid
 from logogeo.sim.lattice import GridLattice, clearance_factor, trace_path
@@ -84,14 +84,9 @@ class TimedPath:
 
 
 def unicycle(pose: np.ndarray, v: float, w: float, dt: float) -> np.ndarray:
-    """Exact unicycle integration of ``(v, w)`` over ``dt`` from ``(x, y, theta)``."""
-    x, y, th = (float(p) for p in pose)
-    if abs(w) < 1e-9:
-        return np.array([x + v * dt * math.cos(th), y + v * dt * math.sin(th), th])
-    th2 = th + w * dt
-    r = v / w
-    return np.array([x + r * (math.sin(th2) - math.sin(th)), y - r * (math.cos(th2) - math.cos(th)),
-                     wrap_angle(th2)])
+    """Exact unicycle integration of ``(v, w)`` over ``dt`` from ``(x, y, theta)``: the SE(2) exponential
+    step :func:`logogeo.lie.matrix.xytheta_integrate`."""
+    return xytheta_integrate(pose, v, w, dt)
 
 
 # ============================================================================ graph search

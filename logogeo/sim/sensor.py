@@ -39,6 +39,7 @@ from typing import Any
 import numpy as np
 
 from logogeo.config import ConfigError
+from logogeo.lie.matrix import axis_rotation, rigid_inverse
 from logogeo.sim.config import WheelSpec
 from logogeo.sim.image_motion import inter_frame_flow, warp
 
@@ -371,10 +372,7 @@ class SensorModel:
         a = math.radians(p.shake_deg)
         pitch = a * math.sin(2 * math.pi * p.shake_hz * t + self._phase[0])
         roll = a * math.sin(2 * math.pi * 1.37 * p.shake_hz * t + self._phase[1])
-        cp, sp, cr, sr = math.cos(pitch), math.sin(pitch), math.cos(roll), math.sin(roll)
-        Rx = np.array([[1, 0, 0], [0, cp, -sp], [0, sp, cp]])
-        Rz = np.array([[cr, -sr, 0], [sr, cr, 0], [0, 0, 1]])
-        return Rx @ Rz
+        return axis_rotation(pitch, "x") @ axis_rotation(roll, "z")
 
     def apply(self, rgb: np.ndarray, depth: np.ndarray, T_world_cam: np.ndarray, rng: np.random.Generator
               ) -> tuple[np.ndarray, np.ndarray]:
@@ -388,7 +386,7 @@ class SensorModel:
         prev, self._prev = self._prev, np.asarray(T_world_cam, dtype=np.float64)
         self._n += 1
         if prev is not None and (p.exposure_s > 0 or p.readout_s > 0 or p.rgb_depth_offset_s > 0):
-            T_cur_prev = np.linalg.inv(self._prev) @ prev
+            T_cur_prev = rigid_inverse(self._prev) @ prev
             flow = inter_frame_flow(z, cam.K, T_cur_prev)
             rows = (np.arange(H) / max(H - 1, 1) - 0.5) * p.readout_s / self.dt
             n = 5 if p.exposure_s > 0 else 1

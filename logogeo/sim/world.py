@@ -32,6 +32,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
+from logogeo.lie.matrix import yaw_quat_wxyz  # noqa: E402
 from logogeo.sim.config import Limits, NoiseSpec, RobotSpec  # noqa: E402
 from logogeo.sim.noise import add_depth_noise, add_rgb_noise, noisy_odometry  # noqa: E402
 from logogeo.sim.planning import unicycle  # noqa: E402
@@ -65,10 +66,6 @@ def compile_scene(scene: Scene, robot: RobotSpec | None = RobotSpec(), fovy_deg:
     if robot is not None:
         xml = xml.replace("    <!-- robot -->\n", robot_mjcf(robot, fovy_deg))
     return mujoco.MjModel.from_xml_string(xml)
-
-
-def _yaw_quat_wxyz(theta: float) -> np.ndarray:
-    return np.array([math.cos(theta / 2), 0.0, 0.0, math.sin(theta / 2)])
 
 
 class World:
@@ -232,7 +229,7 @@ class World:
 
     def _write_pose(self, data: mujoco.MjData, pose: np.ndarray) -> None:
         data.qpos[0:3] = (pose[0], pose[1], 0.0)
-        data.qpos[3:7] = _yaw_quat_wxyz(pose[2])
+        data.qpos[3:7] = yaw_quat_wxyz(pose[2])
 
     def _update_kinematics(self, data: mujoco.MjData) -> None:
         mujoco.mj_kinematics(self.model, data)
