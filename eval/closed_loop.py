@@ -47,6 +47,7 @@ from eval.episodes import (
 from eval.nav_metrics import judge, shortest_to_region, spl, start_outcome
 from eval.stop_rule import SUCCESS_RULES, StopRule, plan_horizon, stop_fields
 from logogeo.lie.matrix import xytheta_act, xytheta_act_inverse
+from logogeo.sim.config import FOV_Y_DEG
 from logogeo.sim.geodesic import sight_grid
 from logogeo.sim.sensor import DEFAULT_SENSOR
 from planners.base import PlanStatus
@@ -246,7 +247,7 @@ class WorldSlot:
             self.close()
             self.scene = make_scene(spec.family, split_scene_seed(spec.split, spec.seed, spec.scene))
             s = self.settings
-            cam = PinholeCamera.from_fov(s.width, s.height, math.radians(58.0))
+            cam = PinholeCamera.from_fov(s.width, s.height, math.radians(FOV_Y_DEG))
             self.world = World(self.scene, camera=cam, sensor=s.sensor)
             self.key = key
         return self.scene, self.world

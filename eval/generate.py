@@ -10,6 +10,7 @@ from pathlib import Path
 
 import typer
 
+from logogeo.sim.config import FOV_Y_DEG
 from logogeo.sim.sensor import DEFAULT_SENSOR
 
 
@@ -39,7 +40,7 @@ def generate(
                                "(default: drawn per scene)."),
     max_frames: int = typer.Option(None, min=1, help="Cap on frames per sequence (default: the whole "
                                    "expert episode, 4-10 m at 10 Hz)."),
-    fovy: float = typer.Option(58.0, help="Vertical field of view in degrees, in (0, 180)."),
+    fovy: float = typer.Option(FOV_Y_DEG, help="Vertical field of view in degrees, in (0, 180)."),
     rate: float = typer.Option(10.0, help="Frame rate in Hz (> 0)."),
     previews: bool = typer.Option(True, "--previews/--no-previews", help="Write contact_sheet.png and "
                                   "map.png into each sequence folder."),

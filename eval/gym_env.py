@@ -97,7 +97,7 @@ from eval.episodes import (
 from eval.nav_metrics import judge
 from eval.stop_rule import StopRule, stop_fields
 from logogeo.config import ConfigError
-from logogeo.sim.config import Limits
+from logogeo.sim.config import FOV_Y_DEG, Limits
 from logogeo.sim.geodesic import sight_grid
 
 __all__ = ["ENV_ID", "NavEnv", "make_vector_env"]
@@ -163,7 +163,7 @@ class NavEnv(gymnasium.Env):
         from logogeo.camera import PinholeCamera
 
         h, w = self.settings.height, self.settings.width
-        cam = PinholeCamera.from_fov(w, h, math.radians(58.0))  # as EpisodeRunner.world_for makes it
+        cam = PinholeCamera.from_fov(w, h, math.radians(FOV_Y_DEG))  # as EpisodeRunner.world_for makes it
         self._intrinsics = np.array([cam.fx, cam.fy, cam.cx, cam.cy], dtype=np.float32)
         self.observation_space = spaces.Dict({
             "rgb": spaces.Box(0, 255, (h, w, 3), np.uint8),

@@ -15,6 +15,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from logogeo.sim.config import FOV_Y_DEG
 from logogeo.sim.sensor import DEFAULT_SENSOR
 
 if TYPE_CHECKING:  # the head and geometry configs live with their (torch) models
@@ -71,7 +72,7 @@ class DataConfig:
     negatives: int = _opt(5, "Rotated negatives per target (the critic's candidates).")
     width: int = 160
     height: int = 120
-    fovy_deg: float = 58.0
+    fovy_deg: float = FOV_Y_DEG
     sensor: str = _opt(DEFAULT_SENSOR, "Base sensor profile of the training data; each scene draws its own profile "
                                     "around it.")
     sensor_spread: float = _opt(0.5, "Per-scene sensor draw: each noise, hole, timing, calibration and shake "

@@ -42,6 +42,7 @@ import numpy as np
 from localizers.implicit.preprocess import ray_grid, resize_rgbd
 from logogeo.lie.matrix import act_points, planar_matrix, xytheta_between
 from logogeo.mount import mount_matrix
+from logogeo.sim.config import FOV_Y_DEG
 from logogeo.sim.sensor import DEFAULT_SENSOR
 
 __all__ = ["DataConfig", "WindowCache", "build_cache", "make_batch", "mount_matrix", "TRAIN_SEED", "CACHE_FORMAT",
@@ -96,7 +97,7 @@ class DataConfig:
     height: int = 60
     render_width: int = 160
     render_height: int = 120
-    fovy_deg: float = 58.0
+    fovy_deg: float = FOV_Y_DEG
     sensor: str = field(default=DEFAULT_SENSOR, metadata={
         "help": "Base sensor profile of the training data; each scene draws its own profile around it."})
     sensor_spread: float = field(default=0.5, metadata={

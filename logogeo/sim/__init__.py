@@ -5,7 +5,7 @@ The project's default data source, on CPU and with no download (see ``docs/world
     from logogeo.sim import make_scene, World, sample_episode, generate
     scene = make_scene("home", seed=0)                   # or "commercial"
     ep = sample_episode(scene, np.random.default_rng(0)) # start/goal 4-10 m apart, expert poses at 10 Hz
-    world = World(scene, mount=CameraMount(0.6, 0.2))    # 160x120, fovy 58 degrees
+    world = World(scene, mount=CameraMount(0.6, 0.2))    # 160x120, vertical field of view FOV_Y_DEG
     world.reset(ep.start); rgb, depth = world.render(); hit = world.step(0.3, 0.1)
     generate("out/sequences", family="home", scenes=3, episodes=2, seed=0)  # TUM layout + sidecar
 

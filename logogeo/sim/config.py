@@ -8,7 +8,11 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["RobotSpec", "Limits", "NoiseSpec", "WheelSpec", "MountRange", "sample_mount"]
+__all__ = ["FOV_Y_DEG", "RobotSpec", "Limits", "NoiseSpec", "WheelSpec", "MountRange", "sample_mount"]
+
+FOV_Y_DEG = 58.0
+"""Vertical field of view of the embedded world's camera, degrees: the default of every world, data set,
+training set and benchmark camera (``PinholeCamera.from_fov(width, height, math.radians(FOV_Y_DEG))``)."""
 
 
 @dataclass(frozen=True)

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from logogeo.sim.config import Limits, MountRange, NoiseSpec, RobotSpec, sample_mount
+from logogeo.sim.config import FOV_Y_DEG, Limits, MountRange, NoiseSpec, RobotSpec, sample_mount
 from logogeo.sim.episode import Episode, EpisodeError, navigation_grid, sample_episode
 from logogeo.sim.noise import noisy_odometry
 from logogeo.sim.scene import FAMILIES, LAYOUTS, Scene, make_scene
@@ -52,7 +52,7 @@ class GenerateConfig:
     seed: int = 0
     width: int = 160
     height: int = 120
-    fovy_deg: float = 58.0
+    fovy_deg: float = FOV_Y_DEG
     noise: bool = False
     loop: bool = False
     low_texture: bool = False
@@ -197,7 +197,7 @@ def _frame_indices(n: int, k: int = 8) -> list[int]:
 def generate(out: str | Path, family: str = "home", scenes: int = 3, episodes: int = 2, seed: int = 0, *,
              width: int = 160, height: int = 120, noise: bool = False, loop: bool = False,
              low_texture: bool = False, layout: str | None = None, max_frames: int | None = None,
-             fovy_deg: float = 58.0, robot: RobotSpec = RobotSpec(), limits: Limits = Limits(),
+             fovy_deg: float = FOV_Y_DEG, robot: RobotSpec = RobotSpec(), limits: Limits = Limits(),
              mount_range: MountRange = MountRange(), noise_spec: NoiseSpec | None = None, previews: bool = True,
              overwrite: bool = False, progress: bool = True,
              sensor: str | SensorProfile = DEFAULT_SENSOR) -> list[Path]:

@@ -33,7 +33,7 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 from logogeo.lie.matrix import yaw_quat_wxyz  # noqa: E402
-from logogeo.sim.config import Limits, NoiseSpec, RobotSpec  # noqa: E402
+from logogeo.sim.config import FOV_Y_DEG, Limits, NoiseSpec, RobotSpec  # noqa: E402
 from logogeo.sim.noise import add_depth_noise, add_rgb_noise, noisy_odometry  # noqa: E402
 from logogeo.sim.planning import unicycle  # noqa: E402
 from logogeo.sim.scene import Scene  # noqa: E402
@@ -47,7 +47,7 @@ CV_FROM_MJ = np.diag([1.0, -1.0, -1.0])
 _ROBOT_GROUP = 3  # geom group of the robot body, hidden from the camera
 
 
-def robot_mjcf(robot: RobotSpec, fovy_deg: float = 58.0) -> str:
+def robot_mjcf(robot: RobotSpec, fovy_deg: float = FOV_Y_DEG) -> str:
     """MJCF of the robot body (free joint, cylinder, camera ``rgbd``)."""
     r, h = robot.radius, robot.height
     return (
@@ -60,7 +60,7 @@ def robot_mjcf(robot: RobotSpec, fovy_deg: float = 58.0) -> str:
     )
 
 
-def compile_scene(scene: Scene, robot: RobotSpec | None = RobotSpec(), fovy_deg: float = 58.0) -> mujoco.MjModel:
+def compile_scene(scene: Scene, robot: RobotSpec | None = RobotSpec(), fovy_deg: float = FOV_Y_DEG) -> mujoco.MjModel:
     """Compile the scene's MJCF (with the robot body unless ``robot`` is None) into an ``MjModel``."""
     xml = scene.mjcf
     if robot is not None:
@@ -75,7 +75,7 @@ class World:
         scene: the generated scene (:func:`logogeo.sim.make_scene`).
         mount: the camera mount (``logogeo.mount.CameraMount``); default height 0.6 m, pitch 10 degrees.
         camera: the intrinsics (``logogeo.camera.PinholeCamera``) with square pixels and a centred principal
-            point; default ``PinholeCamera.from_fov(width, height, radians(58))``.
+            point; default ``PinholeCamera.from_fov(width, height, radians(FOV_Y_DEG))``.
         robot: the robot cylinder.
         limits: unicycle limits applied by :meth:`step`.
         width, height: image size used when ``camera`` is None.
@@ -117,7 +117,7 @@ class World:
         from logogeo.mount import CameraMount
 
         if camera is None:
-            camera = PinholeCamera.from_fov(width, height, math.radians(58.0))
+            camera = PinholeCamera.from_fov(width, height, math.radians(FOV_Y_DEG))
         if abs(camera.fx - camera.fy) > 1e-6 * camera.fy:
             raise ValueError(f"MuJoCo renders square pixels only: fx={camera.fx} != fy={camera.fy}")
         if abs(camera.cx - (camera.width - 1) / 2) > 1e-6 or abs(camera.cy - (camera.height - 1) / 2) > 1e-6:
