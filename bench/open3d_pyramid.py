@@ -29,7 +29,7 @@ if str(ROOT) not in sys.path:
 
 def main(argv: list[str] | None = None) -> None:
     import localizers
-    from localizers.open3d_rgbd import _open3d
+    from localizers.open3d_common import load_open3d
     from logogeo.io import read_sequence
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -38,7 +38,7 @@ def main(argv: list[str] | None = None) -> None:
     a = p.parse_args(argv)
     shared = Path(os.environ.get("LOGOGEO_SHARED_DATA", ROOT.parent / "shared" / "data"))
     seq = read_sequence(shared / "7scenes_500")
-    o3d = _open3d()
+    o3d = load_open3d()
     loc = localizers.create("open3d-rgbd", keyframe_translation=0, keyframe_rotation=0)
     loc.reset(seq.camera, None)
     cfg = loc.config

@@ -26,7 +26,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from localizers.base import NO_FLOOR_PRIOR, ConfigError, LocalizerConfig, RegistrationFailed, TrackingLocalizer
-from localizers.open3d_rgbd import _open3d, open3d_setup, sample_depth
+from localizers.open3d_common import load_open3d, open3d_setup, sample_depth
 from logogeo.config import check_min
 
 __all__ = ["Open3DModelConfig", "Open3DModelLocalizer", "MAX_BLOCK_SIZE"]
@@ -131,7 +131,7 @@ class Open3DModelLocalizer(TrackingLocalizer):
         self._last: dict[str, Any] = {}
 
     def _set_input(self, frame: Any, depth: np.ndarray) -> None:
-        o3d = _open3d()
+        o3d = load_open3d()
         cfg = self.config
         H, W = self._cam.height, self._cam.width
         d = sample_depth(depth, self._n, H, W)
@@ -143,7 +143,7 @@ class Open3DModelLocalizer(TrackingLocalizer):
         self._input.set_data_from_image("color", o3d.t.geometry.Image(self._buffers[1]))
 
     def _fuse(self, T_odom_cam: np.ndarray) -> None:
-        o3d = _open3d()
+        o3d = load_open3d()
         cfg = self.config
         self._model.update_frame_pose(self._fused, o3d.core.Tensor(np.ascontiguousarray(T_odom_cam)))
         self._model.integrate(self._input, 1.0, cfg.depth_max, cfg.trunc_voxels)
@@ -152,7 +152,7 @@ class Open3DModelLocalizer(TrackingLocalizer):
             self._raycast_at(T_odom_cam)
 
     def _raycast_at(self, T_odom_cam: np.ndarray) -> None:
-        o3d = _open3d()
+        o3d = load_open3d()
         cfg = self.config
         T = np.array(T_odom_cam, dtype=np.float64)
         T[:3, 3] += cfg.grid_shift * cfg.voxel_size  # see Open3DModelConfig.grid_shift
@@ -161,7 +161,7 @@ class Open3DModelLocalizer(TrackingLocalizer):
         self._T_odom_ray = np.array(T_odom_cam, dtype=np.float64)
 
     def _start(self, frame: Any, depth: np.ndarray | None) -> None:
-        o3d = _open3d()
+        o3d = load_open3d()
         cfg = self.config
         self._model = o3d.t.pipelines.slam.Model(cfg.voxel_size, cfg.block_resolution, cfg.block_count,
                                                  o3d.core.Tensor(np.eye(4)), self._device)
@@ -171,7 +171,7 @@ class Open3DModelLocalizer(TrackingLocalizer):
 
     def _track(self, frame: Any, depth: np.ndarray | None, guess: np.ndarray) -> np.ndarray:
         cfg = self.config
-        o3d = _open3d()
+        o3d = load_open3d()
         self._set_input(frame, depth)
         if cfg.predict:
             self._raycast_at(guess)

@@ -17,8 +17,8 @@ with ``depth_scale = 1`` and an explicit ``depth_max``; colour is converted to f
 The initial guess is the constant-velocity prediction, which the frame-to-frame photometric
 methods need once the camera turns more than a few degrees per frame.
 
-This is the only module that imports open3d (:func:`_open3d`, which ``localizers.open3d_model``
-shares); :func:`make_cloud` and :func:`icp` serve the pose graph's loop-closure verification.
+Open3D itself is imported by :mod:`localizers.open3d_common`, the helpers shared with
+``localizers.open3d_model`` and the pose graph.
 """
 
 from __future__ import annotations
@@ -38,30 +38,17 @@ from localizers.base import (
     TrackingLocalizer,
     depth_consistency,
 )
+from localizers.open3d_common import block_mean, check_device, load_open3d, open3d_setup, sample_depth
 from localizers.rgbd_pyramid import build_pyramid
 from localizers.stream_sync import StreamSync
 from logogeo.config import check_min
 from logogeo.lie.matrix import orthonormalize, rigid_inverse, rotation_angle
 
-__all__ = ["Open3DRGBDConfig", "Open3DRGBDLocalizer", "METHODS", "make_cloud", "icp", "sample_depth", "open3d_setup",
-           "check_device", "block_mean"]
+__all__ = ["Open3DRGBDConfig", "Open3DRGBDLocalizer", "METHODS"]
 
 METHODS = ("intensity", "hybrid", "point-to-plane", "legacy-color", "legacy-hybrid")
 
 _LEVEL_FIELDS = ("depth", "intensity", "vertex", "depth_dx", "depth_dy", "intensity_dx", "intensity_dy", "normal")
-
-_o3d: Any = None
-
-
-def _open3d() -> Any:
-    global _o3d
-    if _o3d is None:
-        import open3d as o3d
-
-        o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
-        _o3d = o3d
-    return _o3d
-
 
 @dataclass
 class Open3DRGBDConfig(LocalizerConfig):
@@ -157,21 +144,6 @@ class Open3DRGBDConfig(LocalizerConfig):
             raise ConfigError(f"device must be Open3D's 'CPU:0' or 'CUDA:<n>', got {self.device!r}")
 
 
-def check_device(o3d: Any, device: str) -> Any:
-    """The Open3D device ``device``, or a ConfigError where this machine or this Open3D build has none
-    (a setup error, raised by ``reset``: otherwise every frame would fail and read as tracking loss)."""
-    kind, _, index = str(device).upper().partition(":")
-    if kind == "CUDA":
-        n = o3d.core.cuda.device_count() if o3d.core.cuda.is_available() else 0
-        if int(index) >= n:
-            raise ConfigError(f"device {device!r}: this Open3D build sees {n} CUDA device(s) on this machine; "
-                              "use device 'CPU:0'")
-    elif kind == "SYCL":
-        if not getattr(o3d.core, "sycl", None) or not o3d.core.sycl.is_available():
-            raise ConfigError(f"device {device!r}: this Open3D build has no SYCL device; use device 'CPU:0'")
-    return o3d.core.Device(str(device).upper())
-
-
 class Open3DRGBDLocalizer(TrackingLocalizer):
     """Open3D RGB-D odometry (tensor or legacy API) behind the Localizer protocol."""
 
@@ -214,7 +186,7 @@ class Open3DRGBDLocalizer(TrackingLocalizer):
 
     def _image(self, frame: Any, depth: np.ndarray) -> tuple[Any, tuple[np.ndarray, ...]]:
         """The Open3D RGB-D image of a frame, with the numpy buffers it may share."""
-        o3d = _open3d()
+        o3d = load_open3d()
         cfg = self.config
         d = depth
         rgb = np.asarray(frame.rgb)
@@ -240,7 +212,7 @@ class Open3DRGBDLocalizer(TrackingLocalizer):
         """The registration image of float32 colour in [0, 1] and depth in metres at the registration
         size: its pyramid (:func:`~localizers.rgbd_pyramid.build_pyramid`) as Open3D tensors per
         level, with the numpy buffers they share."""
-        o3d = _open3d()
+        o3d = load_open3d()
         cfg = self.config
         pyramid = build_pyramid(color, depth, self._cam.K, len(cfg.iterations), cfg.depth_max, cfg.depth_outlier_trunc,
                                 normals=cfg.method == "point-to-plane")
@@ -261,7 +233,7 @@ class Open3DRGBDLocalizer(TrackingLocalizer):
         For the legacy API the fitness is the :func:`~localizers.base.depth_consistency` of the
         result (0.0 when Open3D reports a failure) and rmse is NaN.
         """
-        o3d = _open3d()
+        o3d = load_open3d()
         init = np.ascontiguousarray(init_target_source, dtype=np.float64)
         if self._legacy:
             ok, T, _ = o3d.pipelines.odometry.compute_rgbd_odometry(
@@ -279,7 +251,7 @@ class Open3DRGBDLocalizer(TrackingLocalizer):
         ``T <- delta @ T`` and its early exit on relative fitness and rmse change) over the
         pyramids of :mod:`localizers.rgbd_pyramid`, one ``compute_odometry_result_*`` call per
         iteration (Open3D's kernel, which repeats bit for bit)."""
-        o3d = _open3d()
+        o3d = load_open3d()
         odo = o3d.t.pipelines.odometry
         cfg = self.config
         T = o3d.core.Tensor(init)
@@ -375,66 +347,3 @@ class Open3DRGBDLocalizer(TrackingLocalizer):
 
     def _info(self) -> dict[str, Any]:
         return dict(self._last)
-
-
-def open3d_setup(camera: Any, threads: int, downsample: int) -> tuple[Any, int, Any]:
-    """Open3D with its CPU thread limit set (``threads``; 0 leaves Open3D's default), the
-    registration's downsampling factor (``downsample``, 0 = automatic ``max(1, width // 320)``) and
-    the camera at that size (``camera.resized``): ``(open3d, n, camera)``."""
-    o3d = _open3d()
-    if threads:
-        o3d.utility.set_max_threads(threads)
-    n = downsample or max(1, camera.width // 320)
-    return o3d, n, camera if n == 1 else camera.resized(camera.width // n, camera.height // n)
-
-
-def block_mean(image: np.ndarray, n: int, height: int, width: int) -> np.ndarray:
-    """The float32 mean of each ``n`` x ``n`` block of an H x W x C image, cropped to ``height`` x
-    ``width`` blocks: the blocks' pixels added one shifted slice at a time in a fixed order (a
-    numpy reduction over the block axes was 10x slower and its summation order is numpy's choice)."""
-    img = np.asarray(image)[: height * n, : width * n]
-    acc = np.zeros((height, width) + img.shape[2:], np.float32)
-    for dy in range(n):
-        for dx in range(n):
-            acc = acc + img[dy::n, dx::n].astype(np.float32)
-    return acc / np.float32(n * n)
-
-
-def sample_depth(depth: np.ndarray, n: int, height: int, width: int) -> np.ndarray:
-    """Depth ``n`` times smaller, sampled at the centres of ``n`` x ``n`` blocks (no mixing across
-    depth edges), cropped to ``height`` x ``width`` (the intrinsics of ``camera.resized``)."""
-    return depth if n == 1 else depth[n // 2 :: n, n // 2 :: n][:height, :width]
-
-
-# ---------------------------------------------------------------------------------- ICP helpers
-def make_cloud(points: np.ndarray, voxel: float, normal_radius: float | None = None) -> Any:
-    """An Open3D point cloud (legacy) from (N, 3) points, voxel-downsampled, with normals."""
-    o3d = _open3d()
-    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, dtype=np.float64)))
-    if voxel > 0:
-        pc = pc.voxel_down_sample(voxel)
-    r = normal_radius if normal_radius is not None else max(3 * voxel, 0.05)
-    pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=r, max_nn=30))
-    return pc
-
-
-def cloud_size(cloud: Any) -> int:
-    """Number of points of a cloud made by :func:`make_cloud`."""
-    return len(cloud.points)
-
-
-def icp(source: Any, target: Any, init_target_source: np.ndarray, max_distance: float,
-        iterations: int = 30, point_to_plane: bool = True) -> tuple[np.ndarray, float, float]:
-    """Point-to-plane (or point-to-point) ICP: returns ``(T_target_source, fitness, inlier_rmse)``.
-
-    ``fitness`` is the fraction of source points with a target point within ``max_distance``.
-    """
-    o3d = _open3d()
-    reg = o3d.pipelines.registration
-    est = (reg.TransformationEstimationPointToPlane() if point_to_plane
-           else reg.TransformationEstimationPointToPoint())
-    res = reg.registration_icp(
-        source, target, max_distance, np.ascontiguousarray(init_target_source, dtype=np.float64), est,
-        reg.ICPConvergenceCriteria(max_iteration=int(iterations)),
-    )
-    return np.asarray(res.transformation, dtype=np.float64), float(res.fitness), float(res.inlier_rmse)

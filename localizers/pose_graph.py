@@ -32,7 +32,7 @@ Pipeline per frame (reads top to bottom, like KISS-ICP):
    front-end motion since that keyframe. :meth:`PoseGraphLocalizer.trajectory` gives the whole
    run re-expressed with the final optimised keyframes (a smoothed, after-the-fact trajectory).
 
-This is the only module that imports gtsam; the ICP comes from :mod:`localizers.open3d_rgbd`.
+This is the only module that imports gtsam; the ICP comes from :mod:`localizers.open3d_common`.
 """
 
 from __future__ import annotations
@@ -260,7 +260,7 @@ class PoseGraphLocalizer(TrackingLocalizer):
 
     # ------------------------------------------------------------------ keyframes
     def _cloud(self, depth: np.ndarray) -> Any:
-        from localizers.open3d_rgbd import make_cloud
+        from localizers.open3d_common import make_cloud
 
         s = self._stride
         pts, valid = self.camera.unproject(depth, min_depth=0.1, max_depth=self.config.cloud_depth_max)
@@ -300,7 +300,7 @@ class PoseGraphLocalizer(TrackingLocalizer):
 
     def _keyframe_edges(self, k: int, depth: np.ndarray | None, graph: Any) -> None:
         """Factors from keyframe ``k`` to ``k-2 ... k-1-keyframe_edges`` (see the config)."""
-        from localizers.open3d_rgbd import icp
+        from localizers.open3d_common import icp
 
         c = self.config
         if c.keyframe_edges <= 0:
@@ -330,7 +330,7 @@ class PoseGraphLocalizer(TrackingLocalizer):
             self._n_kf_edges += 1
 
     def _close_loops(self, k: int, graph: Any) -> int:
-        from localizers.open3d_rgbd import cloud_size, icp
+        from localizers.open3d_common import cloud_size, icp
 
         c = self.config
         if k < c.loop_min_gap or self._kf_cloud[k] is None or cloud_size(self._kf_cloud[k]) < 50:
