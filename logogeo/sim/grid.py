@@ -20,7 +20,7 @@ import numpy as np
 from scipy import ndimage
 
 if TYPE_CHECKING:  # pragma: no cover
-    from logogeo.sim.scene import Primitive
+    from logogeo.sim.scene_types import Primitive
 
 __all__ = ["OccupancyGrid", "footprint_mask"]
 
