@@ -3,7 +3,8 @@
 The layering (eval > planners > localizers > logogeo, imports flow downward only) and the rule that
 each heavy optional library is imported by the one module that wraps it are import-linter
 contracts in pyproject.toml (``[tool.importlinter]``), checked over every subpackage, lazy
-function-level imports included. ``make lint`` runs the same check.
+function-level imports included. ``make lint`` runs the same check. The rules on the code itself (module
+size, pose maths through the core, the named constants) are tests/test_house_rules.py.
 """
 
 from __future__ import annotations
@@ -57,17 +58,3 @@ def test_import_logogeo_loads_numpy_only() -> None:
         "assert not bad, f'imported by the core: {bad}'\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True, env=_env(), cwd=ROOT)
-
-
-def test_modules_do_one_thing_and_stay_small() -> None:
-    """No module of logogeo/, localizers/, planners/ or eval/ above 500 lines, except the Lie
-    group kernels (logogeo/lie/) and the procedural scene generator (logogeo/sim/scene.py)."""
-    exempt = ("logogeo/lie/", "logogeo/sim/scene.py")
-    big = {}
-    for top in ("logogeo", "localizers", "planners", "eval"):
-        for path in (ROOT / top).rglob("*.py"):
-            rel = path.relative_to(ROOT).as_posix()
-            n = len(path.read_text().splitlines())
-            if n > 500 and not rel.startswith(exempt):
-                big[rel] = n
-    assert not big, f"modules over 500 lines: {big}"
