@@ -1,42 +1,77 @@
-"""typer commands built from config dataclasses (the options of ``logogeo train localizer|planner``).
+"""typer commands built from config dataclasses (``logogeo drift``, ``generate``, ``ablate``, ``train``).
 
 :func:`dataclass_command` turns a function taking config objects into a typer command with one
 option per field that carries a ``help`` string (see :mod:`logogeo.dataclass_fields`): the option
-is ``--kebab-case`` of the field name, with the field's type, default and help; bools are
-``--x/--no-x``; dict fields take JSON text. A ``ValueError`` raised by the library while building
-or running becomes a ``typer.BadParameter`` here, in the CLI layer.
+is ``--kebab-case`` of the field name (or its ``flag``), with its ``short`` flag, the field's type,
+default and help; bools are ``--x/--no-x`` (or a ``switch``); dict fields take JSON text, tuple
+fields comma-separated text (of paths: the option repeated). A ``min`` is shown as typer shows a
+range (``<int range> [x>=1]``) and checked by the config's ``validate()``, not by typer, so each
+constraint is checked in one place. A ``ValueError`` raised by the library while building or running
+becomes a ``typer.BadParameter`` here, in the CLI layer.
 """
 
 from __future__ import annotations
 
 import functools
 import inspect
+import json
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any, Optional
 
 import typer
 
-from logogeo.dataclass_fields import build, option_fields
+from logogeo.dataclass_fields import OptionField, build, option_fields
 
 __all__ = ["dataclass_command"]
 
 
-def dataclass_command(fn: Callable[..., Any], *classes: type) -> Callable[..., None]:
-    """A typer command function: parses the options of ``classes`` and calls ``fn(*configs)``."""
+def _parameter(o: OptionField, default: Any) -> inspect.Parameter:
+    """The typer parameter of one option (``default``: the field's, or the command's own)."""
+    tp: Any = o.type
+    if o.type is bool and o.meta.get("switch"):
+        default = False  # the flag's presence; the command flips the field's default
+    elif o.type is dict or "parse" in o.meta:
+        tp, default = str, None if "parse" in o.meta or default is None else json.dumps(default)
+    elif o.type is tuple and o.item is str:
+        tp, default = str, None if default is None else ",".join(default)
+    elif o.type is tuple:
+        tp, default = list[o.item], None  # type: ignore[name-defined]
+    tp = Optional[tp] if default is None else tp  # noqa: UP045 - typer reads it at runtime
+    metavar = f"<{o.type.__name__} range> [x>={o.meta['min']}]" if "min" in o.meta else None
+    show = o.meta.get("show_default", not (o.type is bool and o.meta.get("switch")))
+    option = typer.Option(default, *o.flags, help=o.help, show_default=show, hidden=o.meta.get("hidden", False),
+                          metavar=metavar)
+    return inspect.Parameter(o.name, inspect.Parameter.KEYWORD_ONLY, default=option, annotation=tp)
+
+
+def _value(o: OptionField, given: Any) -> Any:
+    """The field value of what typer parsed (a switch's presence flips the field's default)."""
+    if o.type is bool and o.meta.get("switch"):
+        return (not o.default) if given else o.default
+    if o.type is tuple and o.item is Path:
+        return o.default if not given else tuple(given)
+    return given
+
+
+def dataclass_command(fn: Callable[..., Any], *classes: type,
+                      defaults: dict[str, Any] | None = None) -> Callable[..., None]:
+    """A typer command function: parses the options of ``classes`` and calls ``fn(*configs)``.
+
+    ``defaults`` replace fields' defaults in this command (by option name: ``{"out": Path("out/x")}``).
+    """
     fields = option_fields(*classes)
-    params = []
-    annotations: dict[str, Any] = {}
-    for o in fields:
-        decl = f"{o.flag}/--no-{o.flag[2:]}" if o.type is bool else o.flag
-        tp: Any = str if o.type is dict else o.type
-        tp = Optional[tp] if o.optional else tp  # noqa: UP045 - typer reads it at runtime
-        default = str(o.default).replace("'", '"') if o.type is dict else o.default
-        option = typer.Option(default, decl, help=o.help, show_default=True)
-        params.append(inspect.Parameter(o.name, inspect.Parameter.KEYWORD_ONLY, default=option, annotation=tp))
-        annotations[o.name] = tp
+    defaults = dict(defaults or {})
+    unknown = set(defaults) - {o.name for o in fields}
+    if unknown:
+        raise TypeError(f"defaults for options that {fn.__name__} does not have: {sorted(unknown)}")
+    params = [_parameter(o, defaults.get(o.name, o.default)) for o in fields]
 
     @functools.wraps(fn)
-    def command(**values: Any) -> None:
+    def command(**given: Any) -> None:
+        # None: not given (an optional field's None is its value); the field keeps its default
+        values = {o.name: _value(o, given[o.name]) for o in fields
+                  if o.name in given and (given[o.name] is not None or o.optional)}
         try:
             configs = build(classes, values)
         except (ValueError, TypeError) as exc:
@@ -47,7 +82,6 @@ def dataclass_command(fn: Callable[..., Any], *classes: type) -> Callable[..., N
             raise typer.BadParameter(str(exc)) from None
 
     command.__signature__ = inspect.Signature(params)  # type: ignore[attr-defined]
-    command.__annotations__ = annotations
+    command.__annotations__ = {p.name: p.annotation for p in params}
     del command.__wrapped__  # typer must read the signature above, not fn's
     return command
-
