@@ -10,6 +10,7 @@ import json
 import os
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -17,8 +18,8 @@ import typer
 
 from logogeo.config import ConfigError
 
-__all__ = ["split_names", "require_names", "load_name_configs", "check_configs", "output_folder", "bad_parameter",
-           "check_config_names", "report_failures", "check_output_entries"]
+__all__ = ["split_names", "require_names", "check_nonempty", "load_name_configs", "NamedConfig", "check_configs",
+           "output_folder", "bad_parameter", "check_config_names", "report_failures", "check_output_entries"]
 
 
 def split_names(text: str | None) -> list[str]:
@@ -32,9 +33,14 @@ _EXAMPLE = {"localizer": "oracle", "planner": "astar", "scene family": "home"}
 def require_names(text: str | None, option: str, what: str) -> list[str]:
     """:func:`split_names`, or ConfigError when the list is empty (``-l ""`` would run nothing)."""
     names = split_names(text)
+    check_nonempty(names, option, what)
+    return names
+
+
+def check_nonempty(names: Sequence[str], option: str, what: str) -> None:
+    """ConfigError when the list of names an option gives is empty (``-l ""`` would run nothing)."""
     if not names:
         raise ConfigError(f"{option} is empty: give at least one {what} name, e.g. {option} {_EXAMPLE.get(what, 'x')}")
-    return names
 
 
 
@@ -75,17 +81,28 @@ def output_folder(path: Path, folders: Sequence[str] = (), files: Sequence[str] 
     return path
 
 
-def check_configs(registry: Any, configs: dict[str, dict[str, Any]], used: Sequence[str]) -> None:
-    """ConfigError for options of a name this run does not use, or an unknown or bad key (checked before running).
+@dataclass(frozen=True)
+class NamedConfig:
+    """One name's ``--config`` options, parsed once: ``given``, what the user wrote (its JSON form: it wins
+    over platform defaults and is part of resume keys), and ``config``, the config object it makes."""
+
+    name: str
+    given: dict[str, Any]
+    config: Any
+
+
+def check_configs(registry: Any, configs: dict[str, dict[str, Any]], used: Sequence[str]) -> dict[str, NamedConfig]:
+    """The config object of each name in ``used`` that ``configs`` (``--config``'s) gives options, checked
+    before running: ConfigError for an unknown or bad key or value.
 
     ``registry`` is :mod:`localizers` or :mod:`planners` (with ``config_class``); ``used`` are the
-    names of that kind in this run.
+    names of that kind in this run (see :func:`check_config_names` for options of a name it does not use).
     """
     from logogeo.config import make_config
 
-    for name in used:
-        if name in configs:
-            make_config(registry.config_class(name), configs[name], owner=name)
+    return {name: NamedConfig(name, dict(configs[name]),
+                              make_config(registry.config_class(name), configs[name], owner=name))
+            for name in used if name in configs}
 
 
 def check_config_names(configs: dict[str, dict[str, Any]], used: Sequence[str]) -> None:
