@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
@@ -46,7 +46,7 @@ class Limits:
     w_max: float = 0.6
     turn_per_frame: float = math.radians(3.0)
     a_max: float = 0.5
-    rate: float = 10.0
+    rate: float = field(default=10.0, metadata={"help": "Frame rate in Hz (> 0)."})  # `logogeo generate --rate`
 
     @property
     def w_eff(self) -> float:

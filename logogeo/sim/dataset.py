@@ -11,25 +11,27 @@ of it draws its mount, path and wheel slip from ``numpy.random.default_rng(SeedS
 (``f`` = 0 for home, 1 for commercial) and its image noise and camera shake from
 ``SeedSequence([s, i, j, f, 1])``.
 
-The sensor (:class:`logogeo.sim.sensor.SensorProfile`, default ``kinect-v1``) is applied by the world when
-rendering; its ``wheel`` corrupts the recorded odometry. The sidecar records the profile (``sensor``).
+The sensor (:class:`logogeo.sim.sensor.SensorProfile`, default :data:`~logogeo.sim.sensor.DEFAULT_SENSOR`) is
+applied by the world when rendering; its ``wheel`` corrupts the recorded odometry. The sidecar records the
+profile (``sensor``).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from logogeo.sim.config import Limits, MountRange, NoiseSpec, RobotSpec, sample_mount
+from logogeo.sim.config import RobotSpec, sample_mount
 from logogeo.sim.episode import Episode, EpisodeError, navigation_grid, sample_episode
+from logogeo.sim.generate_config import GenerateConfig
 from logogeo.sim.noise import noisy_odometry
-from logogeo.sim.scene import FAMILIES, LAYOUTS, Scene, make_scene
-from logogeo.sim.sensor import DEFAULT_SENSOR, SensorProfile, get_profile
+from logogeo.sim.scene import FAMILIES, Scene, make_scene
+from logogeo.sim.sensor import get_profile
 
 __all__ = ["GenerateConfig", "generate", "scene_seed", "render_episode", "episode_meta", "contact_sheet",
            "plot_episode_map"]
@@ -40,57 +42,6 @@ GENERATOR_VERSION = 3
 def scene_seed(seed: int, index: int) -> int:
     """Seed of scene ``index`` of a run with ``seed`` (a 31-bit int)."""
     return int(np.random.SeedSequence([int(seed), int(index)]).generate_state(1)[0] >> 1)
-
-
-@dataclass(frozen=True)
-class GenerateConfig:
-    """Everything :func:`generate` needs besides the output folder (see its arguments)."""
-
-    family: str = "home"
-    scenes: int = 3
-    episodes: int = 2
-    seed: int = 0
-    width: int = 160
-    height: int = 120
-    fovy_deg: float = 58.0
-    noise: bool = False
-    loop: bool = False
-    low_texture: bool = False
-    layout: str | None = None
-    max_frames: int | None = None
-    robot: RobotSpec = RobotSpec()
-    limits: Limits = Limits()
-    mount_range: MountRange = MountRange()
-    noise_spec: NoiseSpec = field(default_factory=NoiseSpec)
-    sensor: SensorProfile = field(default_factory=lambda: get_profile(DEFAULT_SENSOR))
-    znear: float = 0.05
-    zfar: float = 30.0
-    previews: bool = True
-
-    def __post_init__(self) -> None:
-        self.validate()
-
-    def validate(self) -> None:
-        """ConfigError naming the first option out of range (checked before anything is rendered)."""
-        from logogeo.config import ConfigError, check_min
-
-        if self.family not in FAMILIES:
-            raise ConfigError(f"unknown scene family {self.family!r}; expected one of {FAMILIES}")
-        if self.layout is not None and self.layout not in LAYOUTS[self.family]:
-            raise ConfigError(f"unknown {self.family} layout {self.layout!r}; expected one of "
-                              f"{', '.join(LAYOUTS[self.family])}")
-        check_min(self, 1, "scenes", "episodes")
-        check_min(self, 0, "seed")
-        check_min(self, 8, "width", "height")
-        if self.max_frames is not None:
-            check_min(self, 1, "max_frames")
-        if not (0.0 < self.fovy_deg < 180.0):
-            raise ConfigError(f"fovy_deg must be in (0, 180) degrees, got {self.fovy_deg}")
-        rate = self.limits.rate
-        if not (math.isfinite(rate) and rate > 0):
-            raise ConfigError(f"limits.rate (the frame rate) must be > 0 Hz, got {rate}")
-        if not (0 < self.znear < self.zfar):
-            raise ConfigError(f"need 0 < znear < zfar, got znear={self.znear}, zfar={self.zfar}")
 
 
 def render_episode(world: Any, episode: Episode, max_frames: int | None = None) -> Iterator[Any]:
@@ -194,109 +145,112 @@ def _frame_indices(n: int, k: int = 8) -> list[int]:
     return sorted({int(round(x)) for x in np.linspace(0, n - 1, min(k, n))})
 
 
-def generate(out: str | Path, family: str = "home", scenes: int = 3, episodes: int = 2, seed: int = 0, *,
-             width: int = 160, height: int = 120, noise: bool = False, loop: bool = False,
-             low_texture: bool = False, layout: str | None = None, max_frames: int | None = None,
-             fovy_deg: float = 58.0, robot: RobotSpec = RobotSpec(), limits: Limits = Limits(),
-             mount_range: MountRange = MountRange(), noise_spec: NoiseSpec | None = None, previews: bool = True,
-             overwrite: bool = False, progress: bool = True,
-             sensor: str | SensorProfile = DEFAULT_SENSOR) -> list[Path]:
-    """Generate ``scenes`` x ``episodes`` sequences under ``out`` and return their folders.
+def generate(out: str | Path, config: GenerateConfig | None = None, *, overwrite: bool = False,
+             progress: bool = True, **fields: Any) -> list[Path]:
+    """Generate ``scenes`` x ``episodes`` sequences under ``out`` (created) and return their folders.
 
-    Args:
-        out: output folder (created).
-        family: ``"home"`` or ``"commercial"``.
-        scenes, episodes: number of scenes, episodes per scene.
-        seed: run seed (scene seeds derive from it, see :func:`scene_seed`).
-        width, height: image size; fovy_deg: vertical field of view (square pixels, centred principal point).
-        noise: legacy: also add the old :class:`NoiseSpec` depth and RGB noise (on top of ``sensor``).
-        loop: loop episodes (back to the start through two waypoints) instead of start-goal episodes.
-        low_texture: flat, unmarked textures.
-        layout: commercial layout (office, supermarket, hospital, library); None draws one per scene.
-        max_frames: cap on frames per sequence (None: the whole expert episode).
-        robot, limits, mount_range: robot size, motion limits and frame rate, camera mount ranges.
-        noise_spec: the legacy noise model used with ``noise`` (default :class:`NoiseSpec`).
-        sensor: the sensor profile or its name (``kinect-v1``, the default, or ``clean``: exact images and
-            exact wheel odometry); its ``wheel`` corrupts the recorded odometry (sidecar ``odometry``).
-        previews: also write ``contact_sheet.png`` and ``map.png`` in each sequence folder.
-        overwrite: replace existing sequence folders.
-        progress: show a tqdm progress bar.
+    ``config`` (default :class:`GenerateConfig`'s defaults) says what to render; keyword ``fields`` replace
+    its fields (``generate(out, family="commercial", scenes=1)``; ``sensor`` may be a profile name,
+    ``noise_spec=None`` is the default one). ``overwrite`` replaces existing sequence folders (else
+    FileExistsError, before anything is rendered); ``progress`` shows a tqdm progress bar.
     """
-    from logogeo.camera import PinholeCamera
-    from logogeo.io import write_sequence
-    from logogeo.sim.world import World
-
-    cfg = GenerateConfig(family=family, scenes=scenes, episodes=episodes, seed=seed, width=width, height=height,
-                         fovy_deg=fovy_deg, noise=noise, loop=loop, low_texture=low_texture, layout=layout,
-                         max_frames=max_frames, robot=robot, limits=limits, mount_range=mount_range,
-                         noise_spec=noise_spec or NoiseSpec(), previews=previews, sensor=get_profile(sensor))
-    fam = FAMILIES.index(family)
+    if "sensor" in fields:
+        fields["sensor"] = get_profile(fields["sensor"])
+    if "noise_spec" in fields and fields["noise_spec"] is None:
+        del fields["noise_spec"]
+    cfg = replace(config or GenerateConfig(), **fields)  # checks every field (GenerateConfig.validate)
     out = Path(out)
     if not overwrite:  # before rendering anything, not after the first scene
-        existing = [out / f"{family}_s{i:03d}_e{j:02d}" for i in range(scenes) for j in range(episodes)]
-        existing = [p for p in existing if p.exists()]
-        if existing:
-            more = f" and {len(existing) - 1} more" if len(existing) > 1 else ""
-            raise FileExistsError(f"{existing[0]}{more} already exist(s): pass overwrite=True (--overwrite) "
-                                  "to replace, or choose another output folder")
+        _check_free(out, cfg)
     out.mkdir(parents=True, exist_ok=True)
-    camera = PinholeCamera.from_fov(width, height, math.radians(fovy_deg))
     bar = None
     if progress:
         from tqdm.auto import tqdm
 
-        bar = tqdm(total=scenes * episodes, desc=f"generate {family}", unit="seq")
+        bar = tqdm(total=cfg.scenes * cfg.episodes, desc=f"generate {cfg.family}", unit="seq")
     written: list[Path] = []
     try:
-        for i in range(scenes):
-            scene = make_scene(family, scene_seed(seed, i), low_texture=low_texture, layout=layout)
-            world = World(scene, camera=camera, robot=robot, limits=limits, znear=cfg.znear, zfar=cfg.zfar,
-                          noise=cfg.noise_spec if noise else None, sensor=cfg.sensor)
-            grid = navigation_grid(scene, robot)
-            try:
-                for j in range(episodes):
-                    rng = np.random.default_rng(np.random.SeedSequence([int(seed), i, j, fam]))
-                    mount = sample_mount(rng, mount_range)
-                    world.set_mount(mount)
-                    world.rng = np.random.default_rng(np.random.SeedSequence([int(seed), i, j, fam, 1]))
-                    ep = None
-                    for _ in range(10):  # expert poses must be collision free in MuJoCo too
-                        cand = sample_episode(grid, rng, kind="loop" if loop else "goal", robot=robot,
-                                              limits=limits)
-                        if not any(world.collides(p) for p in cand.poses):
-                            ep = cand
-                            break
-                    if ep is None:
-                        raise EpisodeError(f"scene {i}: every sampled expert path collides in MuJoCo")
-                    K = len(ep) if max_frames is None else min(len(ep), max_frames)
-                    odo = noisy_odometry(ep.increments, rng, cfg.sensor.wheel)
-                    name = f"{family}_s{i:03d}_e{j:02d}"
-                    meta = episode_meta(scene, ep, mount, cfg, name=name, scene_index=i, episode_index=j,
-                                        odometry=odo, n_frames=K)
-                    world.reset(ep.poses[0])
-                    keep = set(_frame_indices(K)) if previews else set()
-                    kept: list[Any] = []
-
-                    def frames() -> Iterator[Any]:
-                        for f in render_episode(world, ep, K):
-                            if f.index in keep:
-                                kept.append(f)
-                            yield f
-
-                    seq = write_sequence(out / name, frames(), meta, depth_scale=5000.0, overwrite=overwrite,
-                                         depth_overflow="invalid")
-                    if previews:
-                        lay = scene.layout
-                        info = (f"{name}: {family}/{lay} seed {scene.seed}, {ep.kind}, {ep.geodesic:.1f} m, "
-                                f"{K} frames, cam h={mount.height:.2f} m pitch={math.degrees(mount.pitch):.0f} deg")
-                        contact_sheet(kept, seq / "contact_sheet.png", title=info)
-                        plot_episode_map(scene, ep, seq / "map.png", robot=robot, title=info, n_frames=K)
-                    written.append(Path(seq))
-                    if bar is not None:
-                        bar.update(1)
-            finally:
-                world.close()
+        for i in range(cfg.scenes):
+            written += _write_scene(out, cfg, i, overwrite, bar)
     finally:
         if bar is not None:
             bar.close()
     return written
+
+
+def _check_free(out: Path, cfg: GenerateConfig) -> None:
+    """FileExistsError naming the sequence folders of this run that already exist under ``out``."""
+    existing = [out / _name(cfg.family, i, j) for i in range(cfg.scenes) for j in range(cfg.episodes)]
+    existing = [p for p in existing if p.exists()]
+    if existing:
+        more = f" and {len(existing) - 1} more" if len(existing) > 1 else ""
+        raise FileExistsError(f"{existing[0]}{more} already exist(s): pass overwrite=True (--overwrite) "
+                              "to replace, or choose another output folder")
+
+
+def _name(family: str, scene: int, episode: int) -> str:
+    return f"{family}_s{scene:03d}_e{episode:02d}"
+
+
+def _write_scene(out: Path, cfg: GenerateConfig, i: int, overwrite: bool, bar: Any) -> list[Path]:
+    """Make scene ``i`` and write its episodes; returns their folders."""
+    from logogeo.camera import PinholeCamera
+    from logogeo.sim.world import World
+
+    camera = PinholeCamera.from_fov(cfg.width, cfg.height, math.radians(cfg.fovy_deg))
+    scene = make_scene(cfg.family, scene_seed(cfg.seed, i), low_texture=cfg.low_texture, layout=cfg.layout)
+    world = World(scene, camera=camera, robot=cfg.robot, limits=cfg.limits, znear=cfg.znear, zfar=cfg.zfar,
+                  noise=cfg.noise_spec if cfg.noise else None, sensor=cfg.sensor)
+    grid = navigation_grid(scene, cfg.robot)
+    written: list[Path] = []
+    try:
+        for j in range(cfg.episodes):
+            written.append(_write_episode(out, cfg, scene, world, grid, i, j, overwrite))
+            if bar is not None:
+                bar.update(1)
+    finally:
+        world.close()
+    return written
+
+
+def _expert_episode(world: Any, grid: Any, rng: np.random.Generator, cfg: GenerateConfig, i: int) -> Episode:
+    """An expert episode whose poses are collision free in MuJoCo too (EpisodeError after 10 draws)."""
+    for _ in range(10):
+        cand = sample_episode(grid, rng, kind="loop" if cfg.loop else "goal", robot=cfg.robot, limits=cfg.limits)
+        if not any(world.collides(p) for p in cand.poses):
+            return cand
+    raise EpisodeError(f"scene {i}: every sampled expert path collides in MuJoCo")
+
+
+def _write_episode(out: Path, cfg: GenerateConfig, scene: Scene, world: Any, grid: Any, i: int, j: int,
+                   overwrite: bool) -> Path:
+    """Draw episode ``j`` of scene ``i`` (mount, expert path, odometry), render and write it, with previews."""
+    from logogeo.io import write_sequence
+
+    fam = FAMILIES.index(cfg.family)
+    rng = np.random.default_rng(np.random.SeedSequence([int(cfg.seed), i, j, fam]))
+    mount = sample_mount(rng, cfg.mount_range)
+    world.set_mount(mount)
+    world.rng = np.random.default_rng(np.random.SeedSequence([int(cfg.seed), i, j, fam, 1]))
+    ep = _expert_episode(world, grid, rng, cfg, i)
+    K = len(ep) if cfg.max_frames is None else min(len(ep), cfg.max_frames)
+    odo = noisy_odometry(ep.increments, rng, cfg.sensor.wheel)
+    name = _name(cfg.family, i, j)
+    meta = episode_meta(scene, ep, mount, cfg, name=name, scene_index=i, episode_index=j, odometry=odo, n_frames=K)
+    world.reset(ep.poses[0])
+    keep = set(_frame_indices(K)) if cfg.previews else set()
+    kept: list[Any] = []
+
+    def frames() -> Iterator[Any]:
+        for f in render_episode(world, ep, K):
+            if f.index in keep:
+                kept.append(f)
+            yield f
+
+    seq = write_sequence(out / name, frames(), meta, depth_scale=5000.0, overwrite=overwrite, depth_overflow="invalid")
+    if cfg.previews:
+        info = (f"{name}: {cfg.family}/{scene.layout} seed {scene.seed}, {ep.kind}, {ep.geodesic:.1f} m, "
+                f"{K} frames, cam h={mount.height:.2f} m pitch={math.degrees(mount.pitch):.0f} deg")
+        contact_sheet(kept, seq / "contact_sheet.png", title=info)
+        plot_episode_map(scene, ep, seq / "map.png", robot=cfg.robot, title=info, n_frames=K)
+    return Path(seq)
