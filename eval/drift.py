@@ -49,16 +49,17 @@ from __future__ import annotations
 import functools
 import os
 import time
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import typer
 
+from eval.dataclass_cli import dataclass_command
+from eval.drift_config import DEFAULT_LOCALIZERS, HAND_HELD_LOCALIZERS, DriftConfig
 from eval.drift_job import (
     BAD_FRAMES,
-    MOUNT_MODES,
     RESUME_KEY,
     DriftJob,
     effective_config,
@@ -68,22 +69,14 @@ from eval.drift_job import (
     run_job,
     sequence_digest,
 )
-from eval.engines import check_engine, pending, run_jobs
-from eval.options import (
-    bad_parameter,
-    check_config_names,
-    check_configs,
-    load_name_configs,
-    output_folder,
-    report_failures,
-    require_names,
-)
+from eval.engines import pending, run_jobs
+from eval.options import NamedConfig, check_config_names, check_configs, output_folder, report_failures
 from eval.results import FAILED, ResultsTable, failure_row, is_failed, markdown_table
 from logogeo.config import ConfigError
 from logogeo.sim.sensor import DEFAULT_SENSOR
 
-__all__ = ["DriftJob", "run_job", "run_study", "default_sequences", "drift_command", "COLUMNS", "RESUME_KEY",
-           "BAD_FRAMES", "sequence_digest", "default_localizers", "check_odometry", "DEFAULT_LOCALIZERS",
+__all__ = ["DriftJob", "DriftConfig", "run_job", "run_study", "study", "default_sequences", "drift_command", "COLUMNS",
+           "RESUME_KEY", "BAD_FRAMES", "sequence_digest", "default_localizers", "check_odometry", "DEFAULT_LOCALIZERS",
            "HAND_HELD_LOCALIZERS"]
 
 COLUMNS: list[tuple[str, str, str]] = [
@@ -104,16 +97,6 @@ COLUMNS: list[tuple[str, str, str]] = [
     ("warning", "warning", ""),  # eval.drift_job.platform_warning: a localizer off the platform it was trained for
 ]
 _METRICS = [c[0] for c in COLUMNS[4:-2]]  # averaged in the summary's mean rows
-
-
-DEFAULT_LOCALIZERS = ("oracle", "dead-reckoning", "open3d-rgbd", "kiss-icp", "pose-graph", "implicit")
-"""The localizers of a run without ``--localizers`` on ground-robot data (the embedded default)."""
-
-HAND_HELD_LOCALIZERS = ("oracle", "open3d-model", "open3d-rgbd", "kiss-icp", "pose-graph", "implicit")
-"""Without ``--localizers`` on hand-held data (every sequence's platform "hand-held", e.g. 7-Scenes):
-frame-to-model tracking (open3d-model) joins, the way 7-Scenes' own ground truth was made and the
-most accurate classical localizer on every stretch of 7-Scenes measured (docs/handheld.md), at about
-120 ms per frame at 640x480 on one CPU core; dead reckoning leaves (no wheels, no odometry)."""
 
 
 def default_localizers(seqs: Sequence[Any]) -> tuple[list[str], list[str]]:
@@ -198,94 +181,113 @@ def default_sequences(cache: Path | None = None, progress: bool = True, sensor: 
     return paths
 
 
-def run_study(
-    sequences: Sequence[Path],
-    localizer_names: Sequence[str] | None,
-    out: Path,
-    engine: str = "local",
-    workers: int = 1,
-    address: str | None = None,
-    max_frames: int | None = None,
-    plots: bool = True,
-    progress: bool = True,
-    configs: dict[str, dict[str, Any]] | None = None,
-    bad_frames: str = "raise",
-    retry_failed: bool = False,
-    mount: str = "given",
-    start_frame: int = 0,
-) -> list[dict[str, Any]]:
+def run_study(sequences: Sequence[Path], localizer_names: Sequence[str] | None, out: Path,
+              **options: Any) -> list[dict[str, Any]]:
     """Run localizers × sequences, resuming from ``out/results.json``; returns the rows of these jobs.
 
-    What can be checked before running is, and raises :class:`~logogeo.config.ConfigError`: an
-    empty list, an unknown localizer or engine, options of an unused localizer or an unknown key,
-    a missing checkpoint, a sequence that cannot be opened, a non-positive ``max_frames`` or
-    ``workers``, a corrupt ``results.json``. A job that fails while running leaves a failure row
-    (``status`` "failed", see :func:`eval.results.failure_row`), rerun only with ``retry_failed``.
+    ``localizer_names`` None is the default set for the sequences (:func:`default_localizers`);
+    ``options`` are the other fields of :class:`~eval.drift_config.DriftConfig` (``max_frames=30``,
+    ``configs={...}``, ``plots=False``, ...). What can be checked before running is, and raises
+    :class:`~logogeo.config.ConfigError`: no sequence, an option out of range (``DriftConfig.validate``),
+    options of an unused localizer or an unknown key, a missing checkpoint, a sequence that cannot be
+    opened or is shorter than ``start_frame``, a corrupt ``results.json``. A job that fails while running
+    leaves a failure row (``status`` "failed", see :func:`eval.results.failure_row`), rerun only with
+    ``retry_failed``.
     """
-    import localizers
-
-    configs = dict(configs or {})
-    if localizer_names is not None and not localizer_names:
-        raise ConfigError("no localizer to run: name at least one (see `logogeo localizers`)")
     if not sequences:
         raise ConfigError("no sequence to run on")
-    unknown = sorted(set(localizer_names or ()) - set(localizers.available()))
-    if unknown:
-        raise ConfigError(
-            f"unknown localizer(s) {unknown}; available: {', '.join(localizers.available())} "
-            "(see `logogeo localizers`)"
-        )
-    if max_frames is not None and max_frames < 1:
-        raise ConfigError(f"--max-frames must be a positive number of frames, got {max_frames}")
-    if start_frame < 0:
-        raise ConfigError(f"--start-frame must be >= 0, got {start_frame}")
-    if workers < 1:
-        raise ConfigError(f"--workers must be >= 1, got {workers}")
-    check_engine(engine)
-    paths = [Path(p).resolve() for p in sequences]
-    seq_digests, seqs = [], []
-    for p in paths:  # opening reads the lists and the ground truth only, no images
+    names = None if localizer_names is None else tuple(localizer_names)
+    return study(DriftConfig(dataset=tuple(Path(p) for p in sequences), localizers=names, out=Path(out), **options))
+
+
+def study(cfg: DriftConfig) -> list[dict[str, Any]]:
+    """The study of ``cfg`` (its ``dataset``, or the embedded default where it is empty): checks, the jobs, the
+    plots; returns the rows of these jobs (see :func:`run_study`)."""
+    import localizers
+
+    paths = [Path(p).resolve() for p in cfg.dataset or default_sequences(cfg.cache, cfg.progress, cfg.sensor)]
+    names = _unique_names(paths)
+    seqs, digests = _open_sequences(paths, names, cfg)
+    localizer_names = list(cfg.localizers) if cfg.localizers is not None else _default_set(seqs)
+    check_config_names(cfg.configs, localizer_names)
+    named = check_configs(localizers, cfg.configs, localizer_names)  # each --config entry's checked config object
+    weights = {loc: _weights_digest(loc, named.get(loc)) for loc in localizer_names}
+    check_odometry(localizer_names, seqs)
+    out = output_folder(cfg.out, *_output_entries(names, cfg.plots))  # a file named plots/ etc.: before any job
+    table = ResultsTable(out, key=RESUME_KEY)
+    jobs = _jobs(cfg, zip(paths, names, seqs, digests, strict=True), localizer_names, named, weights)
+    _run(cfg, jobs, table, out)
+    wanted = {j.key for j in jobs}
+    rows = [r for r in table.rows if table.key_of(r) in wanted]  # not older runs with other options or weights
+    if cfg.plots:
+        from eval.plots import plot_drift_study
+
+        plot_drift_study([r for r in rows if not is_failed(r)], out)
+    return rows
+
+
+def _open_sequences(paths: Sequence[Path], names: Sequence[str], cfg: DriftConfig) -> tuple[list[Any], list[str]]:
+    """The sequences and their digests (opening reads the lists and the ground truth only, no images);
+    ConfigError for one that cannot be read or has no frame ``cfg.start_frame``."""
+    seqs, digests = [], []
+    for p, n in zip(paths, names, strict=True):
         try:
-            seqs.append(open_sequence(p, bad_frames))
-            seq_digests.append(sequence_digest(seqs[-1]))
+            seqs.append(open_sequence(p, cfg.bad_frames))
+            digests.append(sequence_digest(seqs[-1]))
         except ConfigError:
             raise
         except (ValueError, OSError) as exc:
             raise ConfigError(f"cannot read the sequence {p}: {exc}") from None
-    if localizer_names is None:
-        localizer_names, why = default_localizers(seqs)
-        for line in why:
-            typer.echo(line)
-    check_config_names(configs, localizer_names)
-    check_configs(localizers, configs, localizer_names)
-    digests: dict[str, str | None] = {}
-    for loc in localizer_names:
-        try:
-            digests[loc] = localizers.weights_digest(loc, configs.get(loc, {}))
-        except FileNotFoundError as exc:
-            raise ConfigError(f"{loc}: {exc}: point its 'checkpoint' option at a trained model") from None
-    check_odometry(localizer_names, seqs)
-    names = _unique_names(paths)
-    out = output_folder(out, *_output_entries(names, plots))  # a file named plots/ etc.: before any job runs
-    table = ResultsTable(out, key=RESUME_KEY)
-    all_jobs, said = [], set()
-    for p, n, d, seq in zip(paths, names, seq_digests, seqs, strict=True):
-        if start_frame >= len(seq):
-            raise ConfigError(f"{n}: --start-frame {start_frame} is past its last frame ({len(seq)} frames)")
+        if cfg.start_frame >= len(seqs[-1]):
+            raise ConfigError(f"{n}: --start-frame {cfg.start_frame} is past its last frame ({len(seqs[-1])} frames)")
+    return seqs, digests
+
+
+def _default_set(seqs: Sequence[Any]) -> list[str]:
+    """:func:`default_localizers`, saying why (one line per choice)."""
+    names, why = default_localizers(seqs)
+    for line in why:
+        typer.echo(line)
+    return names
+
+
+def _weights_digest(localizer: str, named: NamedConfig | None) -> str | None:
+    """The digest of the weights ``localizer`` loads with its ``--config`` (ConfigError: a missing checkpoint)."""
+    import dataclasses
+
+    import localizers
+
+    try:
+        return localizers.weights_digest(localizer, dataclasses.asdict(named.config) if named else {})
+    except FileNotFoundError as exc:
+        raise ConfigError(f"{localizer}: {exc}: point its 'checkpoint' option at a trained model") from None
+
+
+def _jobs(cfg: DriftConfig, sequences: Iterable[tuple[Path, str, Any, str]], localizer_names: Sequence[str],
+          named: dict[str, NamedConfig], weights: dict[str, str | None]) -> list[DriftJob]:
+    """One job per sequence (path, name, sequence, digest) and localizer, with its effective options (class <
+    platform < --config); prints once per localizer and platform which platform defaults it applied, and
+    each platform warning."""
+    jobs, said = [], set()
+    for p, n, seq, digest in sequences:
         platform = seq.meta.get("platform")
-        for loc in localizer_names:  # the effective options (class < platform < --config) are the job's
-            given = configs.get(loc, {})
+        for loc in localizer_names:
+            given = named[loc].given if loc in named else {}
             options, applied = effective_config(loc, platform, given)
-            warning = platform_warning(loc, platform, seq.mount if mount == "given" else None)
-            if (loc, platform) not in said:  # once per localizer and platform
+            warning = platform_warning(loc, platform, seq.mount if cfg.mount == "given" else None)
+            if (loc, platform) not in said:
                 said.add((loc, platform))
                 typer.echo(platform_line(loc, platform, n, applied, given))
             if warning and (loc, n, "w") not in said:
                 said.add((loc, n, "w"))
                 typer.echo(f"warning: {loc} on {n}: {warning}", err=True)
-            all_jobs.append(DriftJob(str(p), n, loc, max_frames, tuple(sorted(options.items())), digests[loc],
-                                     d, bad_frames, mount, int(start_frame), warning))
-    wanted = {j.key for j in all_jobs}
+            jobs.append(DriftJob(str(p), n, loc, cfg.max_frames, tuple(sorted(options.items())), weights[loc],
+                                 digest, cfg.bad_frames, cfg.mount, int(cfg.start_frame), warning))
+    return jobs
+
+
+def _run(cfg: DriftConfig, jobs: Sequence[DriftJob], table: ResultsTable, out: Path) -> None:
+    """Run the jobs ``table`` has no row of (or only a failure row, with ``retry_failed``), adding their rows."""
 
     def on_result(job: DriftJob, row: dict[str, Any]) -> str:
         table.add(row)
@@ -294,16 +296,10 @@ def run_study(
     def on_failure(job: DriftJob, exc: BaseException) -> None:
         table.add({**failure_row(job.fields(), exc), "warning": job.warning})
 
-    run_jobs(functools.partial(run_job, out=str(out)), pending(all_jobs, table.done(retry_failed), key=_key),
-             engine=engine, workers=workers, address=address, on_result=on_result, on_failure=on_failure,
-             report=False, label=lambda j: f"{j.name} × {j.localizer}", desc="drift", unit="run",
-             progress=progress)
-    rows = [r for r in table.rows if table.key_of(r) in wanted]  # not older runs with other options or weights
-    if plots:
-        from eval.plots import plot_drift_study
-
-        plot_drift_study([r for r in rows if not is_failed(r)], out)
-    return rows
+    run_jobs(functools.partial(run_job, out=str(out)), pending(jobs, table.done(cfg.retry_failed), key=_key),
+             engine=cfg.engine, workers=cfg.workers, address=cfg.address, on_result=on_result,
+             on_failure=on_failure, report=False, label=lambda j: f"{j.name} × {j.localizer}", desc="drift",
+             unit="run", progress=cfg.progress)
 
 
 def _key(job: DriftJob) -> tuple[Any, ...]:
@@ -364,78 +360,28 @@ def summarize(rows: list[dict[str, Any]]) -> str:
     return text + "\n\n" + markdown_table(means, COLUMNS)
 
 
-def drift_command(
-    dataset: list[Path] = typer.Option(
-        None, "--dataset", "-d", help="Sequence folder(s): TUM RGB-D, 7-Scenes or logogeo. "
-        "Default: the embedded default sequences (generated into the cache on first use)."),
-    localizers_: str = typer.Option(
-        None, "--localizers", "-l",
-        help="Comma-separated localizer names (see `logogeo localizers`). Default: "
-        f"{','.join(DEFAULT_LOCALIZERS)} on ground-robot data; on hand-held data (7-Scenes) "
-        f"{','.join(HAND_HELD_LOCALIZERS)}; the run prints which set it took and why."),
-    out: Path = typer.Option(Path("out/drift"), "--out", "-o", help="Output folder (resumable)."),
-    engine: str = typer.Option("local", help="local (a process pool) or ray (one task per run)."),
-    workers: int = typer.Option(1, min=1, help="Processes for --engine local (1 = in this process, "
-                                "which gives the cleanest per-frame timings)."),
-    address: str = typer.Option(None, help="Ray cluster address for --engine ray (default: a "
-                                "local Ray instance)."),
-    max_frames: int = typer.Option(None, min=1, help="Use only N frames of each sequence (N >= 1), from "
-                                   "--start-frame."),
-    start_frame: int = typer.Option(0, "--start-frame", min=0, help="Start at this frame of each sequence (e.g. "
-                                    "--start-frame 250 --max-frames 250: frames 250-499, a stretch held out "
-                                    "from tuning on 0-249)."),
-    cache: Path = typer.Option(None, help="Cache folder for the embedded default sequences "
-                               "(default: $LOGOGEO_CACHE or ~/.cache/logogeo)."),
-    sensor: str = typer.Option(DEFAULT_SENSOR, "--sensor", help="Sensor profile of the embedded default "
-                               "sequences: kinect-v1 or clean (docs/world.md); not used with --dataset."),
-    no_plots: bool = typer.Option(False, "--no-plots", help="Skip the PNG plots."),
-    config: str = typer.Option(None, "--config", help="JSON (or a JSON file) of per-localizer "
-                               "options, e.g. '{\"open3d-rgbd\": {\"keyframe_translation\": 0}}' "
-                               "(`logogeo localizers` lists each one's options)."),
-    bad_frames: str = typer.Option("raise", "--bad-frames", help="A corrupt or unreadable image: 'raise' "
-                                   "(the run fails, naming the file) or 'lost' (the localizer gets a LOST "
-                                   "frame)."),
-    retry_failed: bool = typer.Option(False, "--retry-failed", help="Rerun the runs that failed in --out "
-                                      "(by default a failure row is kept, like any finished run)."),
-    mount: str = typer.Option("given", "--mount", help="given (each localizer gets the sequence's true mount) or "
-                              "estimated (it gets none and estimates it from the first frame's floor)."),
-) -> None:
+def _drift(cfg: DriftConfig) -> None:
     """Localization drift of each localizer on each sequence: ATE, RPE per metre, timing.
 
     Exit code 2 for bad input (options, paths, --config, a corrupt results.json), 1 when every run
     failed; a partial failure lists the failed runs last.
     """
     t0 = time.perf_counter()
-    if bad_frames not in BAD_FRAMES:
-        raise typer.BadParameter(f"must be one of {', '.join(BAD_FRAMES)}, got {bad_frames!r}",
-                                 param_hint="--bad-frames")
-    if mount not in MOUNT_MODES:
-        raise typer.BadParameter(f"must be one of {', '.join(MOUNT_MODES)}, got {mount!r}", param_hint="--mount")
-    with bad_parameter():
-        names = None if localizers_ is None else require_names(localizers_, "--localizers", "localizer")
-        configs = load_name_configs(config)
-    for p in dataset or []:
-        if not Path(p).exists():
-            raise typer.BadParameter(f"sequence folder {p} does not exist", param_hint="--dataset")
-        if not Path(p).is_dir():
-            raise typer.BadParameter(f"{p} is not a folder: give a sequence folder", param_hint="--dataset")
-    with bad_parameter():
-        from logogeo.sim.sensor import get_profile
-
-        profile = get_profile(sensor)
-    sequences = list(dataset) if dataset else default_sequences(cache, sensor=profile)
-    with bad_parameter():
-        rows = run_study(sequences, names, out, engine=engine, workers=workers, address=address,
-                         max_frames=max_frames, plots=not no_plots, configs=configs, bad_frames=bad_frames,
-                         retry_failed=retry_failed, mount=mount, start_frame=start_frame)
+    rows = study(cfg)
     label = lambda r: f"{r['sequence']} × {r['localizer']}"  # noqa: E731
     if rows and all(is_failed(r) for r in rows):
         report_failures(rows, label, "runs")  # exits 1
     typer.echo(summarize(rows))
+    out = cfg.out
     typer.echo(f"\nresults: {out / 'results.json'}, {out / 'results.csv'}; "
                f"trajectories: {out / 'trajectories'}; plots: {out / 'plots'} "
                f"({time.perf_counter() - t0:.0f} s)")
     report_failures(rows, label, "runs")
+
+
+drift_command = dataclass_command(_drift, DriftConfig)
+"""The ``logogeo drift`` command: one option per :class:`~eval.drift_config.DriftConfig` field."""
+
 
 if __name__ == "__main__":  # pragma: no cover
     typer.run(drift_command)

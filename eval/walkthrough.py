@@ -111,4 +111,4 @@ def demo(
     from eval.drift import DEFAULT_LOCALIZERS, drift_command
     from eval.options import call_command
 
-    call_command(drift_command, dataset=[], localizers_=",".join(DEFAULT_LOCALIZERS), out=out)
+    call_command(drift_command, dataset=[], localizers=",".join(DEFAULT_LOCALIZERS), out=out)
