@@ -70,12 +70,11 @@ class DriftJob:
 def open_sequence(path: str | os.PathLike[str], bad_frames: str = "raise") -> RGBDSequence:
     """``logogeo.read_sequence(path)``, with the reader's skip mode for ``bad_frames="lost"``.
 
-    Raises ConfigError for an unknown ``bad_frames`` or a reader without the skip mode.
+    Raises ConfigError for a reader without the skip mode (the mode itself is an option of
+    :class:`eval.drift_config.DriftConfig`, checked there).
     """
     from logogeo import read_sequence
 
-    if bad_frames not in BAD_FRAMES:
-        raise ConfigError(f"--bad-frames must be one of {', '.join(BAD_FRAMES)}, got {bad_frames!r}")
     if bad_frames == "raise":
         return read_sequence(path)
     try:
@@ -190,15 +189,7 @@ def run_job(job: DriftJob, out: str | os.PathLike[str]) -> dict[str, Any]:
     from logogeo import SE3, Trajectory, metrics
     from logogeo.trajectory import write_tum
 
-    if job.max_frames is not None and job.max_frames < 1:
-        raise ConfigError(f"max_frames must be >= 1, got {job.max_frames}")
-    if job.mount_mode not in MOUNT_MODES:
-        raise ConfigError(f"--mount must be one of {', '.join(MOUNT_MODES)}, got {job.mount_mode!r}")
     seq: RGBDSequence = open_sequence(job.sequence, job.bad_frames)
-    if job.first_frame < 0:
-        raise ConfigError(f"first_frame must be >= 0, got {job.first_frame}")
-    if job.first_frame >= len(seq):
-        raise ConfigError(f"{job.name}: --start-frame {job.first_frame} is past its last frame ({len(seq)} frames)")
     end = None if job.max_frames is None else job.first_frame + job.max_frames
     frames = seq if (job.first_frame, end) == (0, None) else seq[job.first_frame:end]
     if len(frames) == 0:
