@@ -36,10 +36,15 @@ from typing import Any
 
 import typer
 
+from eval.closed_loop import NavSettings
+from eval.dataclass_cli import dataclass_command
+from localizers.implicit.data import DataConfig as BackboneData
 from logogeo.config import ConfigError
+from logogeo.dataclass_fields import check_options, option
 from logogeo.sim.sensor import DEFAULT_SENSOR
 
-__all__ = ["Row", "TABLES", "Recipe", "run_ablation", "ablate_app", "FEATURES_HELP", "finished_run"]
+__all__ = ["Row", "TABLES", "Recipe", "Evaluation", "run_ablation", "ablate", "ablate_app", "FEATURES_HELP",
+           "finished_run"]
 
 
 @dataclass(frozen=True)
@@ -83,23 +88,51 @@ FEATURES_HELP = (
 
 @dataclass(frozen=True)
 class Recipe:
-    """Everything a row's training and evaluation depend on besides the row itself.
+    """Everything a row's training depends on besides the row itself (the fields with a help are options).
 
     ``backbone_data`` / ``planner_data``: the two trainers' data configs (None: their defaults, with
     ``planner_scenes`` training scenes for stage 2); ``backbone_model``: ModelConfig overrides of every
-    row (a row's own overrides win); ``settings``: the closed loop's :class:`eval.closed_loop.NavSettings`.
+    row (a row's own overrides win).
     """
 
-    backbone_steps: int = 1200
-    planner_steps: int = 3000
-    planner_scenes: int = 40
-    backbone_model: dict[str, Any] = field(default_factory=dict)
+    backbone_steps: int = option(1200, "Stage-1 (backbone) training steps per row and seed.", min=1)
+    planner_steps: int = option(3000, "Stage-2 (logoplanner) training steps per row and seed.", min=1)
+    planner_scenes: int = option(40, "Training scenes of the stage-2 data.", min=1)
+    backbone_model: dict[str, Any] = option(help="ModelConfig overrides of every row as JSON, e.g. '{\"dim\": 64}' "
+                                            "(a row's own window/depth_input win).", default_factory=dict)
     backbone_data: Any = None
     planner_data: Any = None
     backbone_batch: int = 16
     planner_batch: int = 64
-    device: str = "auto"
+    device: str = option("auto", "Training device: auto (CUDA when available), cpu or cuda.",
+                         choices=("auto", "cpu", "cuda"))
     threads: int = 1
+
+    def __post_init__(self) -> None:
+        check_options(self)
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """How the rows are evaluated and where the run writes (the options of ``logogeo ablate`` besides the
+    :class:`Recipe`'s); ``sensor`` and ``max_seconds`` are the closed loop's
+    (:class:`eval.closed_loop.NavSettings`, which checks them)."""
+
+    out: Path = option(Path("out/ablate"), "Output folder (resumable).", short="-o")
+    seeds: int = option(3, "Training seeds per row (0 .. N-1).", min=1)
+    episodes: int = option(40, "Test-split episodes per family and seed.", short="-n", min=1)
+    families: tuple[str, ...] = option(("home", "commercial"), "Scene families.")
+    sensor: str = option(NavSettings.sensor, f"Sensor and base profile of the evaluation ({DEFAULT_SENSOR} or "
+                                             "clean).")
+    max_seconds: float = option(NavSettings.max_seconds, "Timeout per episode, simulated seconds.")
+    workers: int | None = option(None, "Navigation workers.", min=1, show_default="the CPUs")
+    quiet: bool = option(False, "No progress bars.", switch=True)
+
+    def __post_init__(self) -> None:
+        from eval.options import check_nonempty
+
+        check_options(self)  # seeds, episodes, workers
+        check_nonempty(self.families, "--families", "scene family")
 
 
 # ------------------------------------------------------------------------------------------ training
@@ -128,7 +161,6 @@ def finished_run(model_file: Path, train_config: dict[str, Any], steps_key: Call
 
 def _stage1(row: Row, seed: int, r: Recipe, folder: Path, progress: bool) -> tuple[Path, bool]:
     """Train (or resume, or skip) the row's backbone; returns ``(model.safetensors, trained now)``."""
-    from localizers.implicit.data import DataConfig as BackboneData
     from localizers.implicit.train_config import TrainConfig as BackboneConfig
 
     cfg = BackboneConfig(steps=r.backbone_steps, seed=seed, batch=r.backbone_batch, device=r.device,
@@ -174,128 +206,94 @@ def _check_models(rows: tuple[Row, ...], r: Recipe) -> None:
 
 
 # ------------------------------------------------------------------------------------------ the run
-def run_ablation(table: str, out: Path, *, seeds: int = 3, recipe: Recipe | None = None, episodes: int = 40,
-                 families: tuple[str, ...] = ("home", "commercial"), sensor: str = DEFAULT_SENSOR,
-                 settings: Any = None, workers: int = 1, progress: bool = True,
-                 echo: Callable[[str], Any] = print) -> dict[str, Any]:
-    """Train and evaluate every row of ``table`` for seeds ``0 .. seeds-1`` (see the module docstring).
+def run_ablation(table: str, out: Path, *, recipe: Recipe | None = None, settings: Any = None, progress: bool = True,
+                 echo: Callable[[str], Any] = print, **options: Any) -> dict[str, Any]:
+    """:func:`ablate` with the :class:`Evaluation` of ``out`` and ``options`` (its other fields: ``seeds=1``,
+    ``episodes=1``, ``families=("home",)``, ...); ``progress=False`` is ``quiet``."""
+    return ablate(table, Evaluation(out=Path(out), quiet=not progress, **options), recipe or Recipe(), settings, echo)
 
+
+def ablate(table: str, ev: Evaluation, recipe: Recipe, settings: Any = None,
+           echo: Callable[[str], Any] = print) -> dict[str, Any]:
+    """Train and evaluate every row of ``table`` for seeds ``0 .. ev.seeds-1`` (see the module docstring).
+
+    ``settings`` (default: ``NavSettings`` with ``ev.max_seconds``) are the closed loop's, with ``ev.sensor``.
     Returns ``{"rows": the pooled rows, "table": markdown, "trained": [(row, seed, stage), ...] trained by
-    this call, "files": {...}}``. ConfigError for an unknown table, ``seeds < 1``, ``episodes < 1`` or an
-    ``out`` that holds another recipe's runs.
+    this call, "files": {...}}``. ConfigError, before anything is written, for an unknown table, ModelConfig
+    overrides that make no model, a bad ``--sensor`` or ``--max-seconds``; while running, for an ``out``
+    that holds another recipe's runs.
     """
     from eval.ablate_report import summarize_rows, write_report
-    from eval.closed_loop import NavSettings
-    from eval.episodes import NO_LOCALIZER
-    from eval.navigate import run_navigation
     from eval.options import output_folder
 
     if table not in TABLES:
         raise ConfigError(f"unknown ablation table {table!r}: choose one of {', '.join(TABLES)}")
-    for what, n in (("--seeds", seeds), ("--episodes", episodes), ("--workers", workers)):
-        if int(n) < 1:
-            raise ConfigError(f"{what} must be >= 1, got {n}")
-    r = recipe or Recipe()
-    for what, n in (("--backbone-steps", r.backbone_steps), ("--planner-steps", r.planner_steps),
-                    ("--planner-scenes", r.planner_scenes)):
-        if int(n) < 1:
-            raise ConfigError(f"{what} must be >= 1, got {n}")
-    _check_models(TABLES[table], r)
-    if r.device not in ("auto", "cpu", "cuda"):
-        raise ConfigError(f"--device must be auto, cpu or cuda, got {r.device!r}")
-    from logogeo.sim.sensor import PROFILES
-
-    if sensor not in PROFILES:
-        raise ConfigError(f"--sensor must be one of {', '.join(PROFILES)}, got {sensor!r}")
-    out = output_folder(Path(out))
-    settings = settings if settings is not None else NavSettings(sensor=sensor)
-    if settings.sensor != sensor:
-        settings = replace(settings, sensor=sensor)
+    _check_models(TABLES[table], recipe)
+    settings = replace(settings or NavSettings(max_seconds=ev.max_seconds), sensor=ev.sensor)  # checks both
+    out = output_folder(ev.out)
     trained: list[tuple[str, int, str]] = []
     episodes_of: dict[tuple[str, int], list[dict[str, Any]]] = {}
     t0 = time.perf_counter()
     for row in TABLES[table]:
-        for seed in range(int(seeds)):
-            base = out / row.name / f"seed{seed}"
-            echo(f"[{row.name} seed {seed}] stage 1: backbone, {r.backbone_steps} steps, heads "
-                 f"{ {**{'points': True, 'goal': True, 'odometry': True}, **row.heads} }, model {row.model or '{}'}")
-            bb, did = _stage1(row, seed, r, base / "stage1", progress)
-            if did:
-                trained.append((row.name, seed, "stage1"))
-            echo(f"[{row.name} seed {seed}] stage 2: logoplanner, {r.planner_steps} steps")
-            planner, did = _stage2(row, seed, r, bb, base / "planner", progress)
-            if did:
-                trained.append((row.name, seed, "stage2"))
-            echo(f"[{row.name} seed {seed}] navigation: {episodes} episodes per family, {', '.join(families)}, "
-                 f"sensor {sensor}")
-            rows, _ = run_navigation(["logoplanner"], [], base / "navigate", families=list(families),
-                                     episodes=int(episodes), split="test", settings=settings,
-                                     configs={"logoplanner": {"checkpoint": str(planner)}}, workers=int(workers),
-                                     gif=False, progress=progress)
-            # logoplanner runs beside no localizer: its rows are labelled NO_LOCALIZER
-            episodes_of[row.name, seed] = [x for x in rows if x.get("planner") == "logoplanner"
-                                           and x.get("localizer") == NO_LOCALIZER]
-    pooled = summarize_rows(TABLES[table], episodes_of, int(seeds))
-    files, text = write_report(table, pooled, out, r, episodes=int(episodes), families=families, sensor=sensor,
-                               seeds=int(seeds), seconds=time.perf_counter() - t0)
+        for seed in range(ev.seeds):
+            episodes_of[row.name, seed] = _row_seed(row, seed, ev, recipe, settings, out / row.name / f"seed{seed}",
+                                                    trained, echo)
+    pooled = summarize_rows(TABLES[table], episodes_of, ev.seeds)
+    files, text = write_report(table, pooled, out, recipe, episodes=ev.episodes, families=ev.families,
+                               sensor=ev.sensor, seeds=ev.seeds, seconds=time.perf_counter() - t0)
     return {"rows": pooled, "table": text, "trained": trained, "files": files}
+
+
+def _row_seed(row: Row, seed: int, ev: Evaluation, r: Recipe, settings: Any, base: Path,
+              trained: list[tuple[str, int, str]], echo: Callable[[str], Any]) -> list[dict[str, Any]]:
+    """One row and seed: stage 1, stage 2 (each trained, resumed or skipped; ``trained`` gets what was trained
+    now), then logoplanner's navigation; returns its episode rows."""
+    from eval.engines import default_workers
+    from eval.episodes import NO_LOCALIZER
+    from eval.navigate import run_navigation
+
+    progress = not ev.quiet
+    echo(f"[{row.name} seed {seed}] stage 1: backbone, {r.backbone_steps} steps, heads "
+         f"{ {**{'points': True, 'goal': True, 'odometry': True}, **row.heads} }, model {row.model or '{}'}")
+    bb, did = _stage1(row, seed, r, base / "stage1", progress)
+    if did:
+        trained.append((row.name, seed, "stage1"))
+    echo(f"[{row.name} seed {seed}] stage 2: logoplanner, {r.planner_steps} steps")
+    planner, did = _stage2(row, seed, r, bb, base / "planner", progress)
+    if did:
+        trained.append((row.name, seed, "stage2"))
+    echo(f"[{row.name} seed {seed}] navigation: {ev.episodes} episodes per family, {', '.join(ev.families)}, "
+         f"sensor {ev.sensor}")
+    rows, _ = run_navigation(["logoplanner"], [], base / "navigate", families=list(ev.families),
+                             episodes=ev.episodes, split="test", settings=settings,
+                             configs={"logoplanner": {"checkpoint": str(planner)}},
+                             workers=ev.workers or default_workers(), gif=False, progress=progress)
+    # logoplanner runs beside no localizer: its rows are labelled NO_LOCALIZER
+    return [x for x in rows if x.get("planner") == "logoplanner" and x.get("localizer") == NO_LOCALIZER]
 
 
 # ------------------------------------------------------------------------------------------ the commands
 ablate_app = typer.Typer(help="The paper's ablations as commands: train each row's backbone and logoplanner, "
                               "evaluate them in closed loop, write the table.", no_args_is_help=True)
 
-_RECIPE = ("Recipe (the defaults): stage 1 1200 steps of batch 16 on the implicit trainer's default data (36 "
-           "scenes, rendered once and shared by every row), stage 2 3000 steps of batch 64 on 40 training scenes "
-           "(rendered per row and seed: the backbone features differ), seeds 0, 1, 2, then 40 test-split episodes "
-           "per family with the kinect-v1 sensor. At the shipped models' training speeds that is about 8 min "
+_RECIPE = (f"Recipe (the defaults): stage 1 {Recipe.backbone_steps} steps of batch {Recipe.backbone_batch} on the "
+           f"implicit trainer's default data ({BackboneData.scenes} scenes, rendered once and shared by every row), "
+           f"stage 2 {Recipe.planner_steps} steps of batch {Recipe.planner_batch} on {Recipe.planner_scenes} "
+           "training scenes (rendered per row and seed: the backbone features differ), seeds "
+           f"{', '.join(map(str, range(Evaluation.seeds)))}, then {Evaluation.episodes} test-split episodes per "
+           f"family with the {Evaluation.sensor} sensor. At the shipped models' training speeds that is about 8 min "
            "(stage 1) + 6 min (stage 2) + 8 min (stage-2 data) of one CPU core per row and seed, before the "
            "navigation; half the shipped models' steps (2400 and 6000-8000).")
 
 
 def _command(table: str, doc: str) -> Callable[..., None]:
-    def command(
-        out: Path = typer.Option(Path(f"out/ablate/{table}"), "--out", "-o", help="Output folder (resumable)."),
-        seeds: int = typer.Option(3, min=1, help="Training seeds per row (0 .. N-1)."),
-        backbone_steps: int = typer.Option(1200, min=1, help="Stage-1 (backbone) training steps per row and seed."),
-        planner_steps: int = typer.Option(3000, min=1, help="Stage-2 (logoplanner) training steps per row and seed."),
-        planner_scenes: int = typer.Option(40, min=1, help="Training scenes of the stage-2 data."),
-        backbone_model: str = typer.Option("", help="ModelConfig overrides of every row as JSON, e.g. "
-                                           "'{\"dim\": 64}' (a row's own window/depth_input win)."),
-        episodes: int = typer.Option(40, "--episodes", "-n", min=1, help="Test-split episodes per family and seed."),
-        families: str = typer.Option("home,commercial", help="Scene families."),
-        sensor: str = typer.Option(DEFAULT_SENSOR, help="Sensor and base profile of the evaluation (kinect-v1 or "
-                                   "clean)."),
-        max_seconds: float = typer.Option(120.0, min=0.1, help="Timeout per episode, simulated seconds."),
-        device: str = typer.Option("auto", help="Training device: auto (CUDA when available), cpu or cuda."),
-        workers: int = typer.Option(None, min=1, show_default=False, help="Navigation workers [default: the CPUs]."),
-        quiet: bool = typer.Option(False, "--quiet", help="No progress bars."),
-    ) -> None:
-        from eval.closed_loop import NavSettings
-        from eval.engines import default_workers
-        from eval.options import bad_parameter, split_names
-
-        with bad_parameter():
-            try:
-                model = json.loads(backbone_model) if backbone_model.strip() else {}
-            except ValueError as exc:
-                raise ConfigError(f"--backbone-model is not JSON: {exc}") from None
-            if not isinstance(model, dict):
-                raise ConfigError("--backbone-model must be a JSON object of ModelConfig fields")
-            fams = tuple(split_names(families))
-            if not fams:
-                raise ConfigError("--families is empty: give at least one scene family, e.g. --families home")
-            recipe = Recipe(backbone_steps=backbone_steps, planner_steps=planner_steps, planner_scenes=planner_scenes,
-                            backbone_model=model, device=device)
-            res = run_ablation(table, out, seeds=seeds, recipe=recipe,
-                               episodes=episodes, families=fams, sensor=sensor,
-                               settings=NavSettings(sensor=sensor, max_seconds=max_seconds),
-                               workers=workers or default_workers(), progress=not quiet, echo=typer.echo)
+    def command(ev: Evaluation, recipe: Recipe) -> None:
+        res = ablate(table, ev, recipe, echo=typer.echo)
         typer.echo(res["table"])
         typer.echo("files: " + ", ".join(str(p) for p in res["files"].values()))
 
     command.__doc__ = f"{doc}\n\n{FEATURES_HELP}\n\n{_RECIPE}"
-    return command
+    return dataclass_command(command, Evaluation, Recipe, defaults={"out": Path(f"out/ablate/{table}")})
 
 
 _ROWS = {t: "; ".join(f"{r.name}: {r.what}" for r in rows) for t, rows in TABLES.items()}
