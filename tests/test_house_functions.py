@@ -21,8 +21,6 @@ MAX_LINES = 80
 # is split (or renamed, or removed): then take it off this list.
 PENDING = {
     ("eval/navigate.py", "navigate_command"),
-    ("eval/drift.py", "run_study"),
-    ("logogeo/sim/dataset.py", "generate"),
 }
 
 
