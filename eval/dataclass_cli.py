@@ -55,10 +55,12 @@ def _value(o: OptionField, given: Any) -> Any:
 
 
 def dataclass_command(fn: Callable[..., Any], *classes: type,
-                      defaults: dict[str, Any] | None = None) -> Callable[..., None]:
+                      defaults: dict[str, Any] | None = None, given: bool = False) -> Callable[..., None]:
     """A typer command function: parses the options of ``classes`` and calls ``fn(*configs)``.
 
-    ``defaults`` replace fields' defaults in this command (by option name: ``{"out": Path("out/x")}``).
+    ``defaults`` replace fields' defaults in this command (by option name: ``{"out": Path("out/x")}``);
+    ``given``: also pass ``given=`` the names of the options the command line (or the environment) set, for a
+    command that compares them with a saved run's (``logogeo navigate --manifest``).
     """
     fields = option_fields(*classes)
     defaults = dict(defaults or {})
@@ -67,17 +69,25 @@ def dataclass_command(fn: Callable[..., Any], *classes: type,
         raise TypeError(f"defaults for options that {fn.__name__} does not have: {sorted(unknown)}")
     params = [_parameter(o, defaults.get(o.name, o.default)) for o in fields]
 
+    if given:  # typer hands a Context-annotated parameter the click context
+        params.insert(0, inspect.Parameter("ctx", inspect.Parameter.KEYWORD_ONLY, annotation=typer.Context))
+    named = {o.name for o in fields}
+
     @functools.wraps(fn)
-    def command(**given: Any) -> None:
+    def command(ctx: typer.Context | None = None, **parsed: Any) -> None:
         # None: not given (an optional field's None is its value); the field keeps its default
-        values = {o.name: _value(o, given[o.name]) for o in fields
-                  if o.name in given and (given[o.name] is not None or o.optional)}
+        values = {o.name: _value(o, parsed[o.name]) for o in fields
+                  if o.name in parsed and (parsed[o.name] is not None or o.optional)}
         try:
             configs = build(classes, values)
         except (ValueError, TypeError) as exc:
             raise typer.BadParameter(str(exc)) from None
+        extra: dict[str, Any] = {}
+        if given and ctx is not None:
+            extra["given"] = {k for k in named if getattr(ctx.get_parameter_source(k), "name", None)
+                              in ("COMMANDLINE", "ENVIRONMENT")}
         try:
-            fn(*configs)
+            fn(*configs, **extra)
         except ValueError as exc:  # library errors (incl. ConfigError) are the user's input
             raise typer.BadParameter(str(exc)) from None
 

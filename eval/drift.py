@@ -14,6 +14,9 @@ Per sequence and localizer it reports (``results.json`` / ``results.csv`` rows):
 - ``ate_planar_m``: ATE RMSE of the planar chassis poses (SE2 alignment), where a mount exists;
 - ``rpe_trans_pct`` and ``rpe_rot_deg_per_m``: the RPE over 1 m segments of travelled path, in
   percent of the distance and degrees per metre (:func:`logogeo.metrics.drift`);
+  ``rpe_planar_pct`` and ``rpe_planar_deg_per_m``: the same of the planar chassis trajectories (each
+  through its own mount), where a mount exists; ``mount_est``: the mount the localizer used, height
+  (m) and pitch (deg);
 - ``final_drift_m`` / ``final_drift_pct``: the end-point error with the first poses coinciding;
 - ``ms_per_frame`` (mean update time), ``realtime_factor`` (frame period / update time),
   ``lost_frames`` (frames whose estimate is not ``ok``: LOST, or any low-confidence status);

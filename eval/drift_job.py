@@ -271,6 +271,7 @@ class _Measured:
     origin: Any
     length: float
     ate_planar: float | None
+    drift_planar: Any = None  # RPE of the planar chassis trajectories over 1 m (None without a mount)
 
 
 def _measure(seq: RGBDSequence, loc: Any, run: _Tracked) -> _Measured:
@@ -291,13 +292,15 @@ def _measure(seq: RGBDSequence, loc: Any, run: _Tracked) -> _Measured:
         ate, ate_align = metrics.ate(gt, est_traj, align="origin", associate=False), "origin"
     dr = _safe(metrics.drift, gt, est_traj, 1.0, associate=False)
     origin = metrics.ate(gt, est_traj, align="origin", associate=False)
-    ate_planar = None
+    ate_planar = dr_planar = None
     if seq.mount is not None and run.est_mount is not None:
         # each side through its own mount: the localizer's may be estimated (or learned)
         gt_planar = Trajectory(ts, seq.mount.base_from_camera(gt.poses).to_planar())
         est_planar = Trajectory(ts, run.est_mount.base_from_camera(est_traj.poses).to_planar())
         ate_planar = metrics.ate(gt_planar, est_planar, align=ate_align, associate=False).rmse
-    return _Measured(ts, gt, online, est_traj, smoothed, ate, ate_align, dr, origin, gt.path_length(), ate_planar)
+        dr_planar = _safe(metrics.drift, gt_planar, est_planar, 1.0, associate=False)
+    return _Measured(ts, gt, online, est_traj, smoothed, ate, ate_align, dr, origin, gt.path_length(), ate_planar,
+                     dr_planar)
 
 
 def _trajectory_stem(job: DriftJob) -> str:
@@ -346,6 +349,8 @@ def _row(job: DriftJob, run: _Tracked, m: _Measured, stem: str) -> dict[str, Any
         "ate_planar_m": m.ate_planar,
         "rpe_trans_pct": None if m.drift is None else m.drift.trans_pct,
         "rpe_rot_deg_per_m": None if m.drift is None else m.drift.rot_deg_per_m,
+        "rpe_planar_pct": None if m.drift_planar is None else m.drift_planar.trans_pct,
+        "rpe_planar_deg_per_m": None if m.drift_planar is None else m.drift_planar.rot_deg_per_m,
         "final_drift_m": float(m.origin.errors[-1]),
         "final_drift_pct": 100.0 * float(m.origin.errors[-1]) / m.length if m.length > 0 else None,
         "ms_per_frame": 1000.0 * mean_s,
@@ -354,5 +359,7 @@ def _row(job: DriftJob, run: _Tracked, m: _Measured, stem: str) -> dict[str, Any
         "lost_frames": run.lost,
         "mount_estimated": run.mount_estimated,
         "mount": run.used,
+        "mount_est": None if run.est_mount is None else [float(run.est_mount.height),
+                                                          math.degrees(float(run.est_mount.pitch))],
         "warning": job.warning,
     }

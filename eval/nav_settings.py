@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from eval.controller import PurePursuitConfig
+from logogeo.dataclass_fields import option
 from logogeo.sim.sensor import DEFAULT_SENSOR
 
 __all__ = ["NavSettings", "SUCCESS_RULES"]
@@ -70,17 +71,27 @@ class NavSettings:
     """
 
     success_radius: float = 1.0
-    success_rule: str = "stop"
+    success_rule: str = option("stop", "Success rule: stop (the robot must stop, by its planner's REACHED or a "
+                               "standstill, within the radius with the goal in sight) or oracle-stop (the old rule: "
+                               "success on entering the region; for comparison).", flag="success")
     standstill_v: float = 0.02
     standstill_w: float = 0.05
     standstill_steps: int = 10
-    max_seconds: float = 120.0
+    max_seconds: float = option(120.0, "Timeout per episode, simulated seconds (>= 0.1: one step).")
     stuck_window: int = 30
     stuck_distance: float = 0.1
-    stuck_turn: float = 0.5
-    allow_contacts: bool = False
-    sensor: str = DEFAULT_SENSOR
-    mount: str = "estimated"
+    stuck_turn: float = option(0.5, "A robot that moved < 0.1 m over 30 steps is not stuck while it turned more "
+                                    "than this (radians) on the spot, for up to 120 steps; 0: plain rule (>= 0).")
+    allow_contacts: bool = option(False, "Count collisions and go on (default: a collision ends the episode as a "
+                                         "failure).", switch=True)
+    sensor: str = option(DEFAULT_SENSOR, f"Sensor and base profile: {DEFAULT_SENSOR} (Kinect v1 depth/colour, "
+                                         "calibration error, shake, an uncalibrated wheel base; docs/world.md) or "
+                                         "clean (exact images and wheel odometry).")
+    mount: str = option("estimated", "estimated (no method gets the true mount: classical localizers and the "
+                                     "oracle estimate it from the first frame's floor, the learned ones learn it, "
+                                     "planners use their localizer's; every row on the same information) or given "
+                                     "(localizers and planners get the episode's true mount: a calibrated robot); "
+                                     "the rows' mount columns say what each method used.")
     width: int = 160
     height: int = 120
     controller: PurePursuitConfig = field(default_factory=PurePursuitConfig)

@@ -62,6 +62,7 @@ import typer
 
 from eval.batched import DEFAULT_BATCH, run_episodes
 from eval.closed_loop import EpisodeRunner, NavSettings
+from eval.dataclass_cli import dataclass_command
 from eval.engines import default_workers, pending
 from eval.episodes import (
     DEFAULT_SPLIT,
@@ -95,13 +96,13 @@ from eval.nav_plan import (
     make_jobs,
     resolve_run,
 )
+from eval.navigate_options import NavigateOptions
 from eval.options import (
     bad_parameter,
     load_name_configs,
     output_folder,
     report_failures,
     require_names,
-    split_names,
 )
 from eval.results import FAILED, ResultsTable, failure_row, is_failed, lock_folder
 from eval.stop_rule import settings_caption
@@ -239,64 +240,7 @@ def write_reports(rows: list[dict[str, Any]], run: NavRun, out: Path) -> list[di
     return summary
 
 
-def navigate_command(
-    ctx: typer.Context,
-    planners_: str = typer.Option("astar,diffusion,logoplanner", "--planners", "-p", help="Comma-separated "
-                                  "planner names (see `logogeo planners`; learned ones plug in by name; an "
-                                  "end-to-end one runs once, without a localizer)."),
-    localizers_: str = typer.Option("oracle,open3d-rgbd,implicit", "--localizers", "-l", help="Comma-separated "
-                                    "localizer names (see `logogeo localizers`; kiss-icp and pose-graph on "
-                                    "request); 'drifted@S' is the oracle with S % per metre of random-walk drift."),
-    episodes: int = typer.Option(None, "--episodes", "-n", min=1, show_default=False, help="Episodes per family "
-                                 "and cell: the first N start/goal pairs of scenes 0, 1, ... (--pairs per scene). "
-                                 "[default: 40]"),
-    scenes: int = typer.Option(None, min=1, show_default=False, help="Instead of --episodes: every pair of this "
-                               "many scenes per family."),
-    pairs: int = typer.Option(2, min=1, help="Start/goal pairs per scene."),
-    families: str = typer.Option("home,commercial", help="Scene families."),
-    seed: int = typer.Option(0, min=0, help="Run seed (scenes, mounts, start/goal pairs, noise)."),
-    split: str = typer.Option(DEFAULT_SPLIT, "--split", help="Scene split: test (fresh held-out scenes, the "
-                              "reported figures), dev (the former test scenes) or val (tuning, model selection)."),
-    manifest: Path = typer.Option(None, "--manifest", help="Rerun exactly the episodes and settings of a run's "
-                                  "manifest.json (its planners, localizers and --config unless given); an "
-                                  "episode or settings option that differs from it is a usage error."),
-    out: Path = typer.Option(Path("out/navigate"), "--out", "-o", help="Output folder (resumable)."),
-    engine: str = typer.Option("local", help="local (in this process, or a process pool with --workers) or ray "
-                               "(one actor per worker, planners loaded once per actor)."),
-    workers: int = typer.Option(None, min=1, show_default=False, help="Parallel workers (processes for local, "
-                                "actors for ray). [default: the CPUs this process may use]"),
-    batch: int = typer.Option(DEFAULT_BATCH, "--batch", min=1, help="Episodes stepped in lockstep per worker (the "
-                              "learned planners plan them in one forward); 1: one episode at a time."),
-    address: str = typer.Option(None, help="Ray cluster address for --engine ray (default: a local instance)."),
-    drift_sweep: str = typer.Option("", "--drift-sweep", help="Comma-separated drift strengths in % per metre "
-                                    "(e.g. 0,1,2,5,10): adds the 'drifted' localizer at each and plots SR "
-                                    "against drift."),
-    success_rule: str = typer.Option("stop", "--success", help="Success rule: stop (the robot must stop, by its "
-                                "planner's REACHED or a standstill, within the radius with the goal in sight) or "
-                                "oracle-stop (the old rule: success on entering the region; for comparison)."),
-    allow_contacts: bool = typer.Option(False, "--allow-contacts", help="Count collisions and go on "
-                                        "(default: a collision ends the episode as a failure)."),
-    sensor: str = typer.Option(DEFAULT_SENSOR, "--sensor", help="Sensor and base profile: kinect-v1 (Kinect v1 "
-                               "depth/colour, calibration error, shake, an uncalibrated wheel base; docs/world.md) "
-                               "or clean (exact images and wheel odometry)."),
-    mount: str = typer.Option(NavSettings().mount, "--mount", help="estimated (no method gets the true mount: "
-                              "classical localizers and the oracle estimate it from the first frame's floor, the "
-                              "learned ones learn it, planners use their localizer's; every row on the same "
-                              "information) or given (localizers and planners get the episode's true mount: a "
-                              "calibrated robot); the rows' mount columns say what each method used."),
-    noise: bool = typer.Option(False, "--noise", hidden=True, help="Deprecated alias of --sensor kinect-v1."),
-    max_seconds: float = typer.Option(120.0, help="Timeout per episode, simulated seconds (>= 0.1: one step)."),
-    stuck_turn: float = typer.Option(0.5, help="A robot that moved < 0.1 m over 30 steps is not stuck "
-                                     "while it turned more than this (radians) on the spot, for up to 120 steps; "
-                                     "0: plain rule (>= 0)."),
-    config: str = typer.Option(None, "--config", help="JSON (or a JSON file) of per-name options, e.g. "
-                               "'{\"astar\": {\"history\": 30}, \"kiss-icp\": {\"voxel_size\": 0.05}}' "
-                               "(`logogeo planners` and `logogeo localizers` list the keys)."),
-    gif: bool = typer.Option(True, "--gif/--no-gif", help="Write episode.gif for the first episode run."),
-    fresh: bool = typer.Option(False, "--fresh", help="Discard the episodes already in --out."),
-    retry_failed: bool = typer.Option(False, "--retry-failed", help="Rerun the episodes that failed (raised) in "
-                                      "--out (by default a failure row is kept and counts as a failed episode)."),
-) -> None:
+def _navigate(opts: NavigateOptions, flags: NavSettings, given: set[str] | frozenset[str] = frozenset()) -> None:
     """Closed-loop navigation benchmark: SR, SPL, NE, PE, collisions, ms/step per planner × localizer × family.
 
     `logogeo planners` and `logogeo localizers` list the names, their options (for --config) and
@@ -304,22 +248,47 @@ def navigate_command(
     results file), 1 when every episode failed (raised); a partial failure lists the failed ones last.
     """
     t0 = time.perf_counter()
-    source = {k: getattr(ctx.get_parameter_source(k), "name", None) for k in ctx.params}  # typer's own click
-    given = {k for k, v in source.items() if v in ("COMMANDLINE", "ENVIRONMENT")}
-    workers = default_workers() if workers is None else workers
-    if episodes is not None and scenes is not None:
+    if opts.episodes is not None and opts.scenes is not None:
         raise typer.BadParameter("give --episodes or --scenes, not both", param_hint="--episodes")
-    m = None
-    if manifest is not None:
-        if episodes is not None:
+    planner_names, localizer_names, config, m = opts.planners, opts.localizers, opts.config, None
+    if opts.manifest is not None:
+        if opts.episodes is not None:
             raise typer.BadParameter("the manifest fixes the episodes: leave --episodes out", param_hint="--episodes")
         with bad_parameter():
-            m = read_manifest(manifest)
-        planners_ = planners_ if "planners_" in given else ",".join(m.planners) or planners_
-        localizers_ = localizers_ if "localizers_" in given else ",".join(m.localizers)
+            m = read_manifest(opts.manifest)
+        planner_names = planner_names if "planners" in given else tuple(m.planners) or planner_names
+        localizer_names = localizer_names if "localizers" in given else tuple(m.localizers)
         config = config if "config" in given else json.dumps(m.configs)
-    locs = split_names(localizers_)
-    for s in split_names(drift_sweep):
+    with bad_parameter():
+        names = require_names(",".join(planner_names), "--planners", "planner")
+        fams = require_names(",".join(opts.families), "--families", "scene family")
+    locs = _localizer_labels(names, localizer_names, opts.drift_sweep)
+    if opts.noise:
+        typer.echo(f"warning: --noise is deprecated: it means --sensor {DEFAULT_SENSOR} (the default)", err=True)
+        flags, given = dataclasses.replace(flags, sensor=DEFAULT_SENSOR), set(given) | {"sensor"}
+    settings = _settings(m, flags, given, families=fams, scenes=opts.scenes, pairs=opts.pairs, seed=opts.seed,
+                         split=opts.split)
+    mine = {} if m else {"families": fams, "episodes": opts.episodes, "scenes": opts.scenes, "pairs": opts.pairs,
+                         "seed": opts.seed, "split": opts.split}
+    with bad_parameter():
+        rows, summary = run_navigation(names, locs, opts.out, **mine, settings=settings, manifest=m,
+                                       configs=load_name_configs(config), engine=opts.engine,
+                                       workers=default_workers() if opts.workers is None else opts.workers,
+                                       address=opts.address, gif=opts.gif, fresh=opts.fresh,
+                                       retry_failed=opts.retry_failed, batch=opts.batch)
+    _report(rows, summary, opts.out, m.split if m is not None else opts.split, time.perf_counter() - t0)
+
+
+navigate_command = dataclass_command(_navigate, NavigateOptions, NavSettings, given=True)
+
+
+def _localizer_labels(names: list[str], localizer_names: Sequence[str], drift_sweep: Sequence[str]) -> list[str]:
+    """The localizer labels of ``--localizers`` and ``--drift-sweep`` (``drifted@S``), in order, without repeats;
+    BadParameter for a bad strength or none where a planner reads a localizer."""
+    import planners
+
+    locs = [n.strip() for n in localizer_names if n.strip()]
+    for s in drift_sweep:
         try:
             v = float(s)
         except ValueError:
@@ -327,47 +296,41 @@ def navigate_command(
         if not (math.isfinite(v) and v >= 0):
             raise typer.BadParameter(f"--drift-sweep strengths must be finite and >= 0, got {s!r}")
         locs.append(f"drifted@{v:g}")
-    with bad_parameter():
-        names = require_names(planners_, "--planners", "planner")
-        fams = require_names(families, "--families", "scene family")
-    import planners
-
     if not locs and any(planners.uses_localizer(n) for n in names if n in planners.available()):
         raise typer.BadParameter("--localizers is empty: need one localizer for each planner that reads one, "
                                  "e.g. --localizers oracle")
-    if noise:
-        typer.echo("warning: --noise is deprecated: it means --sensor kinect-v1 (the default)", err=True)
-        sensor, given = DEFAULT_SENSOR, given | {"sensor"}
-    # --sensor, --mount, --max-seconds, --stuck-turn, --success: checked by NavSettings.validate (as a manifest's)
-    flags = {"allow_contacts": allow_contacts, "sensor": sensor, "max_seconds": max_seconds,
-             "stuck_turn": stuck_turn, "mount": mount, "success_rule": success_rule}
+    return list(dict.fromkeys(locs))
+
+
+_FLAGS = ("allow_contacts", "sensor", "max_seconds", "stuck_turn", "mount", "success_rule")
+"""The closed-loop settings that are ``logogeo navigate`` options (fields of NavSettings with a help)."""
+
+
+def _settings(m: Any, flags: NavSettings, given: set[str] | frozenset[str], **episode_options: Any
+              ) -> NavSettings | None:
+    """The run's closed-loop settings: the options' (already checked by NavSettings.validate), or with a manifest:
+    only what the command line names is compared with it (BadParameter on a difference; None: the manifest's)."""
     if m is None:
-        with bad_parameter():
-            settings: NavSettings | None = NavSettings(**flags)
-    else:  # only what the command line names is compared with the manifest; the rest comes from it
-        mine = {k: v for k, v in flags.items() if k in given}
-        with bad_parameter():
-            settings = dataclasses.replace(NavSettings.from_dict(m.settings), **mine) if mine else None
-            check_against_manifest(m, families=fams if "families" in given else None,
-                                    scenes=scenes if "scenes" in given else None,
-                                    pairs=pairs if "pairs" in given else None, seed=seed if "seed" in given else None,
-                                    split=split if "split" in given else None, settings=settings)
+        return flags
+    mine = {k: getattr(flags, k) for k in _FLAGS if k in given}
+    opts = {k: v for k, v in episode_options.items() if k in given}
     with bad_parameter():
-        rows, summary = run_navigation(names, list(dict.fromkeys(locs)), out, families=None if m else fams,
-                                       episodes=None if m else episodes, scenes=None if m else scenes,
-                                       pairs=None if m else pairs,
-                                       seed=None if m else seed, split=None if m else split, settings=settings,
-                                       manifest=m, configs=load_name_configs(config), engine=engine,
-                                       workers=workers, address=address, gif=gif, fresh=fresh,
-                                       retry_failed=retry_failed, batch=batch)
+        settings = dataclasses.replace(NavSettings.from_dict(m.settings), **mine) if mine else None
+        check_against_manifest(m, **{k: opts.get(k) for k in ("families", "scenes", "pairs", "seed", "split")},
+                                settings=settings)
+    return settings
+
+
+def _report(rows: list[dict[str, Any]], summary: list[dict[str, Any]], out: Path, split: str, seconds: float) -> None:
+    """Print the tables and where the files are; exit 1 when every episode failed (raised), and list the failed
+    ones last."""
     label = lambda r: f"{r['planner']}/{r['localizer']}/{r['family']} s{r['scene']} p{r['pair']}"  # noqa: E731
-    run_split = m.split if m is not None else split
     if rows and all(is_failed(r) for r in rows):
         report_failures(rows, label, "episodes")  # exits 1
     typer.echo("\n".join(report_tables(summary, paired_differences(rows))))
-    typer.echo(f"\n{len(rows)} episodes ({run_split} split); results: {out / 'results.json'}, {out / 'table.md'}, "
+    typer.echo(f"\n{len(rows)} episodes ({split} split); results: {out / 'results.json'}, {out / 'table.md'}, "
                f"episodes: {out / 'episodes'}, manifest: {out / 'manifest.json'}, paths: {out / 'paths'} "
-               f"({time.perf_counter() - t0:.0f} s)")
+               f"({seconds:.0f} s)")
     report_failures(rows, label, "episodes")
 
 

@@ -6,7 +6,8 @@ The command functions are registered by ``eval.cli``. :data:`train_localizer` an
 ``planners.train_config``; :func:`eval.dataclass_cli.dataclass_command`), so their options are
 the same as those of ``python -m localizers.implicit.train`` and ``python -m planners.train``
 (and ``torchrun ... -m ...``). torch is imported inside the commands only.
-:func:`reconstruction` makes ``docs/figures/implicit_points.png`` (:func:`reconstruction_study`).
+:func:`mounts` (``logogeo train mounts``) prints the three-mount evaluation; :func:`reconstruction` makes
+``docs/figures/implicit_points.png`` (:func:`reconstruction_study`).
 
 :func:`evaluate_implicit` is the study behind docs/implicit.md: held-out embedded sequences at
 three mounts, the implicit localizer beside the classical ones, drift of the planar chassis
@@ -31,8 +32,8 @@ from localizers.implicit.train_config import TrainConfig as LocalizerTrainConfig
 from planners.train_config import RunOptions as PlannerRunOptions
 from planners.train_config import TrainConfig as PlannerTrainConfig
 
-__all__ = ["train_localizer", "train_planner", "reconstruction", "evaluate_implicit", "reconstruction_study",
-           "EVAL_MOUNTS", "EVAL_SEED"]
+__all__ = ["train_localizer", "train_planner", "reconstruction", "mounts", "mount_summary", "evaluate_implicit",
+           "reconstruction_study", "EVAL_MOUNTS", "EVAL_SEED"]
 
 EVAL_SEED = 60_606
 """Run seed of the held-out evaluation sequences (training scenes use 50505, validation 50506)."""
@@ -94,6 +95,58 @@ def reconstruction(
     typer.echo(", ".join(f"{k} {v:.4g}" for k, v in r.items()) + f"; figure: {out}")
 
 
+def mounts(
+    checkpoint: str = typer.Option("", help="Implicit checkpoint (default: the shipped one)."),
+    out: Path = typer.Option(Path("runs/implicit_eval"), "--out", "-o", help="Output folder: rows.json, table.md "
+                             "and the held-out sequences (generated once into out/sequences)."),
+    localizers_: str = typer.Option("implicit,open3d-rgbd,kiss-icp,dead-reckoning", "--localizers", "-l",
+                                    help="Comma-separated localizer names."),
+) -> None:
+    """The three-mount evaluation of the implicit localizer (docs/implicit.md): held-out embedded sequences at a
+    low, middle and high mount, each localizer's chassis and camera drift, ATE and cost, and the low and high
+    mounts' chassis drift as a ratio of the middle one's (the cross-mount bar)."""
+    from eval.options import split_names
+    from eval.results import markdown_table
+    from logogeo.atomic import atomic_write
+
+    names = tuple(split_names(localizers_))
+    if not names:
+        raise typer.BadParameter("--localizers is empty", param_hint="--localizers")
+    rows = evaluate_implicit(out, checkpoint, names, out / "sequences")
+    table = markdown_table(mount_summary(rows), MOUNT_COLUMNS)
+    atomic_write(out / "table.md", "# Implicit localizer at three mounts\n\n" + table + "\n")
+    typer.echo(table + f"\nrows: {out / 'rows.json'}, table: {out / 'table.md'}")
+
+
+MOUNT_COLUMNS = [("localizer", "localizer", ""), ("mount", "mount", ""), ("sequences", "sequences", "d"),
+                 ("failed", "failed", "d"), ("drift_pct", "drift (%)", ".2f"),
+                 ("drift_deg_per_m", "drift (deg/m)", ".2f"), ("cam_drift_pct", "camera drift (%)", ".2f"),
+                 ("cam_drift_deg_per_m", "camera (deg/m)", ".2f"), ("ate_m", "ATE (m)", ".3f"),
+                 ("ms_per_frame", "ms/frame", ".1f"), ("ratio", "drift / mid", ".2f")]
+"""The columns of :func:`mount_summary`'s table (means over a mount's sequences)."""
+
+
+def mount_summary(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per localizer and mount (in :data:`EVAL_MOUNTS` order): the means of the rows' figures, the failed runs
+    (a row with an ``error``: counted, never dropped silently) and the chassis drift over the middle mount's."""
+    out: list[dict[str, Any]] = []
+    for loc in dict.fromkeys(r["localizer"] for r in rows):
+        mean: dict[str, dict[str, Any]] = {}
+        for mount in EVAL_MOUNTS:
+            rs = [r for r in rows if r["localizer"] == loc and r.get("mount") == mount]
+            ok = [r for r in rs if "error" not in r]
+            m: dict[str, Any] = {"localizer": loc, "mount": mount, "sequences": len(rs), "failed": len(rs) - len(ok)}
+            for k in ("drift_pct", "drift_deg_per_m", "cam_drift_pct", "cam_drift_deg_per_m", "ate_m", "ms_per_frame"):
+                v = [float(r[k]) for r in ok if r.get(k) is not None]
+                m[k] = float(np.mean(v)) if v else None
+            mean[mount] = m
+        mid = mean.get("mid", {}).get("drift_pct")
+        for m in mean.values():
+            m["ratio"] = None if not mid or m["drift_pct"] is None else m["drift_pct"] / mid
+            out.append(m)
+    return out
+
+
 # ----------------------------------------------------------------------------------- evaluation
 def eval_sequences(folder: Path, scenes: int = 2, max_frames: int = 200) -> dict[str, list[Path]]:
     """Held-out sequences per mount (same scenes and paths at every mount), generated once."""
@@ -115,53 +168,24 @@ def eval_sequences(folder: Path, scenes: int = 2, max_frames: int = 200) -> dict
     return out
 
 
-def _ate(gt: Any, est: Any) -> float | None:
-    """SE3-aligned ATE RMSE; None where the alignment is degenerate (a straight path leaves the roll
-    about it unobservable), so that the drift figures of such a sequence are still reported."""
-    from logogeo import metrics
-    from logogeo.trajectory import AlignmentError
+def run_localizer(name: str, seq_path: Path, out: Path | None = None, **config: Any) -> dict[str, Any]:
+    """One localizer over one sequence through the drift engine (:func:`eval.drift_job.run_job`, frames fed
+    without ground truth, the sequence's true mount given): ATE and drift of the camera and of the planar
+    chassis trajectory, in this study's keys (``drift_pct``: the chassis RPE, ``cam_drift_pct``: the camera's).
+    ``out``: where the trajectories go (default: a temporary folder)."""
+    import tempfile
 
-    try:
-        return metrics.ate(gt, est, align="se3", associate=False).rmse
-    except AlignmentError:
-        return None
+    from eval.drift_job import DriftJob, run_job
 
-
-def run_localizer(name: str, seq_path: Path, **config: Any) -> dict[str, Any]:
-    """One localizer over one sequence: ATE and drift of the camera and of the planar chassis trajectory."""
-    import localizers
-    from localizers.base import register
-    from logogeo import SE2, SE3, Trajectory, metrics, read_sequence
-
-    register("implicit", "localizers.implicit:ImplicitLocalizer", ("torch", "safetensors"))
-    seq = read_sequence(seq_path)
-    loc = localizers.create(name, **config)
-    loc.reset(seq.camera, seq.mount)
-    ts, est_c, gt_c, est_p, secs, lost = [], [], [], [], [], 0
-    for fr in seq:
-        e = loc.update(fr)
-        secs.append(e.seconds)
-        lost += int(e.status.name == "LOST")
-        ts.append(fr.timestamp)
-        est_c.append(e.T_world_cam)
-        gt_c.append(fr.T_world_cam)
-        est_p.append(e.planar if e.planar is not None else seq.mount.planar_from_camera(e.T_world_cam))
-    t = np.asarray(ts)
-    gt = Trajectory(t, SE3.stack(gt_c))
-    est = Trajectory(t, SE3.stack(est_c))
-    gtp = Trajectory(t, seq.mount.base_from_camera(gt.poses).to_planar())
-    estp = Trajectory(t, SE2.stack(est_p))
-    dc = metrics.drift(gt, est, 1.0, associate=False)
-    dp = metrics.drift(gtp, estp, 1.0, associate=False)
-    return {"sequence": f"{Path(seq_path).parent.name}/{Path(seq_path).name}", "localizer": name, "frames": len(t),
-            "path_m": gt.path_length(),
-            "ate_m": _ate(gt, est),
-            "ate_planar_m": _ate(gtp, estp),
-            "drift_pct": dp.trans_pct, "drift_deg_per_m": dp.rot_deg_per_m,
-            "cam_drift_pct": dc.trans_pct, "cam_drift_deg_per_m": dc.rot_deg_per_m,
-            "ms_per_frame": 1000 * float(np.mean(secs[1:] if len(secs) > 1 else secs)), "lost": lost,
-            "mount_est": None if getattr(loc, "mount", None) is None else
-            [float(loc.mount.height), float(math.degrees(loc.mount.pitch))]}
+    seq = f"{Path(seq_path).parent.name}/{Path(seq_path).name}"
+    job = DriftJob(str(seq_path), seq.replace("/", "__"), name, config=tuple(sorted(config.items())))
+    with tempfile.TemporaryDirectory() as tmp:
+        r = run_job(job, out if out is not None else tmp)
+    return {"sequence": seq, "localizer": name, "frames": r["frames"], "path_m": r["path_length_m"],
+            "ate_m": r["ate_rmse_m"], "ate_planar_m": r["ate_planar_m"],
+            "drift_pct": r["rpe_planar_pct"], "drift_deg_per_m": r["rpe_planar_deg_per_m"],
+            "cam_drift_pct": r["rpe_trans_pct"], "cam_drift_deg_per_m": r["rpe_rot_deg_per_m"],
+            "ms_per_frame": r["ms_per_frame"], "lost": r["lost_frames"], "mount_est": r["mount_est"]}
 
 
 def evaluate_implicit(out: Path = Path("runs/implicit_eval"), checkpoint: str = "",

@@ -20,7 +20,6 @@ MAX_LINES = 80
 # test_no_function_runs_over_80_lines until then. test_pending_functions_are_still_long fails once one of them
 # is split (or renamed, or removed): then take it off this list.
 PENDING = {
-    ("eval/navigate.py", "navigate_command"),
 }
 
 
