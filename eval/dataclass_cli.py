@@ -59,8 +59,8 @@ def dataclass_command(fn: Callable[..., Any], *classes: type,
     """A typer command function: parses the options of ``classes`` and calls ``fn(*configs)``.
 
     ``defaults`` replace fields' defaults in this command (by option name: ``{"out": Path("out/x")}``);
-    ``given``: also pass ``given=`` the names of the options the command line (or the environment) set, for a
-    command that compares them with a saved run's (``logogeo navigate --manifest``).
+    ``given``: also pass ``given=`` the field names of the options the command line (or the environment) set,
+    for a command that compares them with a saved run's (``logogeo navigate --manifest``).
     """
     fields = option_fields(*classes)
     defaults = dict(defaults or {})
@@ -71,7 +71,7 @@ def dataclass_command(fn: Callable[..., Any], *classes: type,
 
     if given:  # typer hands a Context-annotated parameter the click context
         params.insert(0, inspect.Parameter("ctx", inspect.Parameter.KEYWORD_ONLY, annotation=typer.Context))
-    named = {o.name for o in fields}
+    field_of = {o.name: o.path[-1] for o in fields}  # option name -> field name (a ``flag`` renames the option)
 
     @functools.wraps(fn)
     def command(ctx: typer.Context | None = None, **parsed: Any) -> None:
@@ -84,7 +84,7 @@ def dataclass_command(fn: Callable[..., Any], *classes: type,
             raise typer.BadParameter(str(exc)) from None
         extra: dict[str, Any] = {}
         if given and ctx is not None:
-            extra["given"] = {k for k in named if getattr(ctx.get_parameter_source(k), "name", None)
+            extra["given"] = {f for k, f in field_of.items() if getattr(ctx.get_parameter_source(k), "name", None)
                               in ("COMMANDLINE", "ENVIRONMENT")}
         try:
             fn(*configs, **extra)

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from eval.batched import DEFAULT_BATCH
-from eval.episodes import DEFAULT_FAMILIES, DEFAULT_SPLIT, SPLITS
+from eval.episodes import DEFAULT_FAMILIES, DEFAULT_SPLIT
 from eval.nav_plan import DEFAULT_EPISODES
 from logogeo.dataclass_fields import check_options, option
 
@@ -38,8 +38,9 @@ class NavigateOptions:
     pairs: int = option(2, "Start/goal pairs per scene.", min=1)
     families: tuple[str, ...] = option(DEFAULT_FAMILIES, "Scene families.")
     seed: int = option(0, "Run seed (scenes, mounts, start/goal pairs, noise).", min=0)
+    # the split is checked by eval.episodes.check_split (its message lists the splits and what each is for)
     split: str = option(DEFAULT_SPLIT, "Scene split: test (fresh held-out scenes, the reported figures), dev (the "
-                                       "former test scenes) or val (tuning, model selection).", choices=SPLITS)
+                                       "former test scenes) or val (tuning, model selection).")
     manifest: Path | None = option(None, "Rerun exactly the episodes and settings of a run's manifest.json (its "
                                          "planners, localizers and --config unless given); an episode or settings "
                                          "option that differs from it is a usage error.")
