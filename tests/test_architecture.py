@@ -58,3 +58,14 @@ def test_import_logogeo_loads_numpy_only() -> None:
         "assert not bad, f'imported by the core: {bad}'\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True, env=_env(), cwd=ROOT)
+
+
+def test_ruff_is_clean() -> None:
+    """`ruff check .` (the style of pyproject.toml's [tool.ruff]) finds nothing: part of the house check."""
+    import shutil
+
+    exe = shutil.which("ruff") or str(Path(sys.executable).with_name("ruff"))
+    if not Path(exe).exists():
+        pytest.skip("ruff is not installed (pip install 'logogeo[dev]'); style not checked")
+    proc = subprocess.run([exe, "check", "."], cwd=ROOT, capture_output=True, text=True)
+    assert proc.returncode == 0, f"ruff check . failed:\n{proc.stdout}\n{proc.stderr}"
