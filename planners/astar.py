@@ -206,8 +206,9 @@ class AStarPlanner(BasePlanner):
         if self.mode != "navigate":  # a behaviour ended: the progress checks start afresh
             self.mode, self._hist = "navigate", deque([pose], maxlen=c.progress_steps + 1)
         kept = self._between_plans(pose)
-        if kept is not None:
-            return self._follow(kept, pose, self._cost(kept)[0], {**info, "replanned": False})
+        if kept is not None:  # the path itself is the committed one (what _follow's commitment would keep)
+            info.update(replanned=False, kept_previous=c.commit_margin > 0)
+            return self._emit(*kept, pose, info)
         for _ in range(len(c.recoveries) + 1):
             path, cost = self._global_plan(pose)
             if path is not None and not self._stalled():
@@ -339,10 +340,10 @@ class AStarPlanner(BasePlanner):
         rest = np.concatenate([pose[None, :2], prev[i + 1:]])
         return rest if np.hypot(*(prev[i] - pose[:2])) <= 0.3 and len(rest) > 1 else None
 
-    def _between_plans(self, pose: np.ndarray) -> np.ndarray | None:
-        """The followed path from the robot on, kept without a new A* (start frame), or None to plan now: kept for
-        ``replan_steps - 1`` steps after a plan while the robot is on it, making progress, and the path is passable
-        on the freshly inflated window (Nav2's replanning rate with a path-validity check)."""
+    def _between_plans(self, pose: np.ndarray) -> tuple[np.ndarray, float] | None:
+        """The followed path from the robot on (start frame) and its cost, kept without a new A*, or None to plan
+        now: kept for ``replan_steps - 1`` steps after a plan while the robot is on it, making progress, and the
+        path is passable on the freshly inflated window (Nav2's replanning rate with a path-validity check)."""
         self._since_plan += 1
         if self.config.replan_steps <= 1 or self._since_plan >= self.config.replan_steps or self._stalled():
             return None
@@ -351,7 +352,8 @@ class AStarPlanner(BasePlanner):
             return None
         self._inflated_window(pose)
         self.window.update(goal_inside=self._goal_inside, settled=0)
-        return rest if self._cost(rest)[1] else None
+        cost, ok = self._cost(rest)
+        return (rest, cost) if ok else None
 
     def _follow(self, path: np.ndarray, pose: np.ndarray, cost: float, info: dict[str, Any]) -> Plan:
         """Commit (the previous path while passable and not much costlier); the waypoints in the current frame."""
@@ -360,6 +362,10 @@ class AStarPlanner(BasePlanner):
             old, ok = self._cost(rest)
             if ok and old <= self._cost(path)[0] + self.config.commit_margin:
                 path, info["kept_previous"] = rest, True
+        return self._emit(path, cost, pose, info)
+
+    def _emit(self, path: np.ndarray, cost: float, pose: np.ndarray, info: dict[str, Any]) -> Plan:
+        """Follow ``path`` (start frame, resampled and kept for the next step): the waypoints in the current frame."""
         self._path = path = _resample(path, self.config.waypoint_spacing)
         xy = np.asarray(xytheta_act_inverse(pose, path), float)
         info.update(cost=cost, settled=self.window["settled"], goal_inside=self.window["goal_inside"])
