@@ -22,6 +22,7 @@ from logogeo.sim.sensor import (
     projector_shadow,
     quantize_depth,
     warp,
+    warp_mean,
 )
 
 CAM = PinholeCamera.from_fov(160, 120, math.radians(58.0))
@@ -166,6 +167,39 @@ def test_flow_warp_motion_blur_rolling_shutter_and_offset() -> None:
     edge_now = np.argmax(d[60] == 1.0)
     edge_then = np.argmax(shifted[60] == 1.0)
     assert edge_then != edge_now  # depth is from an earlier instant
+
+
+def _textbook_warp(img: np.ndarray, flow: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Bilinear sampling at ``q + s f(q)`` written out per pixel corner (the reference form)."""
+    H, W = img.shape[:2]
+    v, u = np.mgrid[0:H, 0:W].astype(np.float64)
+    sr = np.asarray(s, dtype=np.float64).reshape(-1, 1)
+    us, vs = np.clip(u + sr * flow[..., 0], 0, W - 1), np.clip(v + sr * flow[..., 1], 0, H - 1)
+    u0, v0 = np.floor(us).astype(int), np.floor(vs).astype(int)
+    u1, v1 = np.minimum(u0 + 1, W - 1), np.minimum(v0 + 1, H - 1)
+    a, b = (us - u0)[..., None], (vs - v0)[..., None]
+    f = img.astype(np.float64).reshape(H, W, -1)
+    out = f[v0, u0] * (1 - a) * (1 - b)
+    out += f[v0, u1] * a * (1 - b)
+    out += f[v1, u0] * (1 - a) * b
+    out += f[v1, u1] * a * b
+    return out.reshape(img.shape)
+
+
+@pytest.mark.parametrize("dtype", [np.uint8, np.float64])
+def test_warp_mean_is_the_mean_of_per_offset_warps_number_for_number(dtype: type) -> None:
+    rng = np.random.default_rng(3)
+    img = rng.integers(0, 256, (30, 40, 3)).astype(dtype)
+    flow = rng.normal(0.0, 3.0, (30, 40, 2))
+    rows = np.linspace(-0.15, 0.15, 30)
+    offs = [rows + o for o in np.linspace(-0.075, 0.075, 5)]
+    ref = sum(_textbook_warp(img, flow, s) for s in offs) / len(offs)
+    assert np.array_equal(warp_mean(img, flow, offs), ref)  # the same products in the same order
+    assert np.array_equal(warp(img, flow, rows), _textbook_warp(img, flow, rows))
+    gray = img[..., 0]
+    assert np.array_equal(warp_mean(gray, flow, offs[:2]), sum(_textbook_warp(gray, flow, s) for s in offs[:2]) / 2)
+    with pytest.raises(ValueError, match="at least one time offset"):
+        warp_mean(img, flow, [])
 
 
 def test_calibration_error_changes_rendered_not_nominal_intrinsics() -> None:

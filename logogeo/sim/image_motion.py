@@ -6,11 +6,13 @@ time offset (images warped along the camera's own inter-frame flow, linearly in 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from logogeo.lie.matrix import inverse_transform_points
 
-__all__ = ["inter_frame_flow", "warp"]
+__all__ = ["inter_frame_flow", "warp", "warp_mean"]
 
 
 def inter_frame_flow(depth: np.ndarray, K: np.ndarray, T_cur_prev: np.ndarray) -> np.ndarray:
@@ -52,24 +54,64 @@ def warp(img: np.ndarray, flow: np.ndarray, s: np.ndarray | float, nearest: bool
     Bilinear (``nearest=False``) for colour, nearest for depth (no mixing across edges). Samples outside the
     image are clamped to the border.
     """
+    if not nearest:
+        return warp_mean(img, flow, [s])
     H, W = img.shape[:2]
-    s = np.broadcast_to(np.asarray(s, dtype=np.float64).reshape(-1, 1) if np.ndim(s) else s, (H, W))
+    us, vs = _sample_points(H, W, flow, s, np.empty((H, W)), np.empty((H, W)))
+    return img.reshape(H * W, *img.shape[2:])[np.rint(vs).astype(np.intp) * W + np.rint(us).astype(np.intp)]
+
+
+def _sample_points(H: int, W: int, flow: np.ndarray, s: np.ndarray | float, us: np.ndarray, vs: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """``q + s f(q)`` clamped to the image, written into ``us`` and ``vs`` (``(H, W)`` float64)."""
     v, u = _grid(H, W)
-    us = np.clip(u + s * flow[..., 0], 0, W - 1)
-    vs = np.clip(v + s * flow[..., 1], 0, H - 1)
-    if nearest:
-        return img.reshape(H * W, *img.shape[2:])[np.rint(vs).astype(np.intp) * W + np.rint(us).astype(np.intp)]
-    u0, v0 = np.floor(us).astype(np.intp), np.floor(vs).astype(np.intp)
-    u1, v1 = np.minimum(u0 + 1, W - 1), np.minimum(v0 + 1, H - 1)
-    a, b = (us - u0).ravel(), (vs - v0).ravel()
-    a1, b1 = 1 - a, 1 - b
-    r0, r1 = (v0 * W).ravel(), (v1 * W).ravel()
-    u0, u1 = u0.ravel(), u1.ravel()
-    # channel planes (C, H*W) and flat indices: one contiguous gather per corner and channel; the same
-    # products in the same order as the textbook form f00 (1-a)(1-b) + f01 a (1-b) + f10 (1-a) b + f11 a b
-    f = np.ascontiguousarray(img.reshape(H * W, -1).T, dtype=np.float64)
-    out = np.take(f, r0 + u0, axis=1) * a1 * b1
-    out += np.take(f, r0 + u1, axis=1) * a * b1
-    out += np.take(f, r1 + u0, axis=1) * a1 * b
-    out += np.take(f, r1 + u1, axis=1) * a * b
-    return out.T.reshape(img.shape)
+    s = np.asarray(s, dtype=np.float64)
+    s = s.reshape(-1, 1) if s.ndim else s
+    np.multiply(s, flow[..., 0], out=us)
+    us += u
+    np.clip(us, 0, W - 1, out=us)
+    np.multiply(s, flow[..., 1], out=vs)
+    vs += v
+    np.clip(vs, 0, H - 1, out=vs)
+    return us, vs
+
+
+def warp_mean(img: np.ndarray, flow: np.ndarray, offsets: Sequence[np.ndarray | float]) -> np.ndarray:
+    """The mean of the bilinear :func:`warp` of ``img`` at each time offset (motion blur over an exposure).
+
+    Float64; the same products in the same order as the textbook form
+    ``f00 (1-a)(1-b) + f01 a (1-b) + f10 (1-a) b + f11 a b`` summed over the offsets in order and divided by
+    their number, so the result is the same number for number as ``sum(warp(img, flow, s) for s in offsets) / n``.
+    The channel planes are gathered in ``img``'s own dtype (uint8 products promote exactly) and the
+    temporaries are reused across offsets: about twice as fast as warping offset by offset.
+    """
+    H, W = img.shape[:2]
+    f = np.ascontiguousarray(img.reshape(H * W, -1).T)  # channel planes (C, H*W): one gather per corner
+    g = np.empty(f.shape, dtype=f.dtype)
+    t = np.empty(f.shape)
+    us, vs = np.empty((H, W)), np.empty((H, W))
+    acc: np.ndarray | None = None
+    for s in offsets:
+        _sample_points(H, W, flow, s, us, vs)
+        fu0, fv0 = np.floor(us), np.floor(vs)
+        u0, v0 = fu0.astype(np.intp).ravel(), fv0.astype(np.intp).ravel()
+        a, b = (us - fu0).ravel(), (vs - fv0).ravel()
+        a1, b1 = 1 - a, 1 - b
+        u1, v1 = np.minimum(u0 + 1, W - 1), np.minimum(v0 + 1, H - 1)
+        r0, r1 = v0 * W, v1 * W
+        np.take(f, r0 + u0, axis=1, out=g)
+        out = np.multiply(g, a1)
+        out *= b1
+        for idx, wu, wv in ((r0 + u1, a, b1), (r1 + u0, a1, b), (r1 + u1, a, b)):
+            np.take(f, idx, axis=1, out=g)
+            np.multiply(g, wu, out=t)
+            t *= wv
+            out += t
+        if acc is None:
+            acc = out
+        else:
+            acc += out
+    if acc is None:
+        raise ValueError("warp_mean needs at least one time offset")
+    acc /= len(offsets)
+    return acc.T.reshape(img.shape)

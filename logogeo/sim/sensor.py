@@ -41,10 +41,10 @@ import numpy as np
 from logogeo.config import ConfigError
 from logogeo.lie.matrix import axis_rotation, rigid_inverse
 from logogeo.sim.config import WheelSpec
-from logogeo.sim.image_motion import inter_frame_flow, warp
+from logogeo.sim.image_motion import inter_frame_flow, warp, warp_mean
 
 __all__ = ["SensorProfile", "SensorModel", "PROFILES", "DEFAULT_SENSOR", "get_profile", "disparity_step",
-           "quantize_depth", "edge_mask", "projector_shadow", "inter_frame_flow", "warp", "profile_label"]
+           "quantize_depth", "edge_mask", "projector_shadow", "inter_frame_flow", "warp", "warp_mean", "profile_label"]
 
 DEFAULT_SENSOR = "kinect-v1"
 
@@ -391,7 +391,7 @@ class SensorModel:
             rows = (np.arange(H) / max(H - 1, 1) - 0.5) * p.readout_s / self.dt
             n = 5 if p.exposure_s > 0 else 1
             offs = np.linspace(-0.5, 0.5, n) * p.exposure_s / self.dt if n > 1 else np.zeros(1)
-            col = sum(warp(rgb, flow, rows + o) for o in offs) / n
+            col = warp_mean(rgb, flow, [rows + o for o in offs])
             z = warp(z, flow, rows - p.rgb_depth_offset_s / self.dt, nearest=True)
         valid = z > 0
         if p.projector_shadow:
