@@ -305,6 +305,35 @@ def test_planner_data_is_rendered_through_per_scene_sensor_draws_and_resumes_els
 
 
 @pytest.mark.slow
+def test_a_stopped_data_render_goes_on_at_the_next_scene_and_gives_the_same_arrays(tmp_path, monkeypatch):
+    from planners import train_data as TD
+    from planners.train import DataConfig
+
+    data = DataConfig(scenes=2, val_scenes=1, episodes=1, sample_every=8)
+    ref = TD.build_data(tmp_path / "ref", data, progress=False)
+    assert not (tmp_path / "ref" / "parts").exists()  # the parts go once the arrays are written
+    real, calls = TD._render_scene, []
+
+    def stop_at_the_third(run, cam, split, i):  # type: ignore[no-untyped-def]
+        calls.append((split, i))
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return real(run, cam, split, i)
+
+    monkeypatch.setattr(TD, "_render_scene", stop_at_the_third)
+    with pytest.raises(KeyboardInterrupt):
+        TD.build_data(tmp_path / "d", data, progress=False)
+    assert sorted(p.name for p in (tmp_path / "d" / "parts").iterdir()) == ["0_0.pkl", "0_1.pkl"]
+    calls.clear()
+    files = TD.build_data(tmp_path / "d", data, progress=False)
+    assert calls == [(1, 0)]  # only the scene the stopped build had not finished is rendered
+    with np.load(ref["geometry"]) as a, np.load(files["geometry"]) as b:
+        assert a.files == b.files and all(np.array_equal(a[k], b[k]) for k in a.files)
+    assert TD.data_digest(files) == TD.data_digest(ref)
+    assert not (tmp_path / "d" / "parts").exists()
+
+
+@pytest.mark.slow
 def test_tiny_logoplanner_stage2_bundles_the_backbone(tmp_path):
     from planners.train import DataConfig, TrainConfig, train
 
