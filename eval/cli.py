@@ -40,6 +40,7 @@ def _register() -> None:
     train_app.command("planner", help=train.train_planner.__doc__)(train.train_planner)
     train_app.command("reconstruction", help=train.reconstruction.__doc__)(train.reconstruction)
     train_app.command("mounts", help=train.mounts.__doc__)(train.mounts)
+    train_app.command("validate", help=train.validate.__doc__)(train.validate)
     train_app.command("scaling", help=scaling.scaling_command.__doc__)(scaling.scaling_command)
 
 

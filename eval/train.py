@@ -32,8 +32,8 @@ from localizers.implicit.train_config import TrainConfig as LocalizerTrainConfig
 from planners.train_config import RunOptions as PlannerRunOptions
 from planners.train_config import TrainConfig as PlannerTrainConfig
 
-__all__ = ["train_localizer", "train_planner", "reconstruction", "mounts", "mount_summary", "evaluate_implicit",
-           "reconstruction_study", "EVAL_MOUNTS", "EVAL_SEED"]
+__all__ = ["train_localizer", "train_planner", "reconstruction", "validate", "mounts", "mount_summary",
+           "evaluate_implicit", "reconstruction_study", "EVAL_MOUNTS", "EVAL_SEED"]
 
 EVAL_SEED = 60_606
 """Run seed of the held-out evaluation sequences (training scenes use 50505, validation 50506)."""
@@ -93,6 +93,38 @@ def reconstruction(
         raise typer.BadParameter(f"{data} is not a window cache (no meta.json)")
     r = reconstruction_study(checkpoint, data, out, windows)
     typer.echo(", ".join(f"{k} {v:.4g}" for k, v in r.items()) + f"; figure: {out}")
+
+
+def validate(
+    checkpoints: str = typer.Option(..., "--checkpoints", "-c", help="Comma-separated implicit checkpoints "
+                                    "(.safetensors; 'shipped' = the one in the package)."),
+    data: Path = typer.Option(..., help="Window cache folder (built by `logogeo train localizer`); its "
+                              "validation split is used, never test."),
+    windows: int = typer.Option(192, min=1, help="Validation windows (evenly spaced, as a training run picks them)."),
+) -> None:
+    """Validation figures of implicit checkpoints on the same held-out windows, side by side: what a choice
+    between checkpoints, variants or seeds reads (docs/implicit.md)."""
+    from eval.options import split_names
+    from eval.results import markdown_table
+    from localizers.implicit.train import validate_checkpoint
+
+    if not (data / "meta.json").exists():
+        raise typer.BadParameter(f"{data} is not a window cache (no meta.json)", param_hint="--data")
+    rows = []
+    for name in split_names(checkpoints):
+        path = "" if name == "shipped" else name
+        if path and not Path(path).is_file():
+            raise typer.BadParameter(f"no checkpoint file at {path}", param_hint="--checkpoints")
+        rows.append({"checkpoint": name, **validate_checkpoint(path, data, windows)})
+    typer.echo(markdown_table(rows, VALIDATE_COLUMNS))
+
+
+VALIDATE_COLUMNS = [("checkpoint", "checkpoint", ""), ("val_loss", "val loss", ".4f"),
+                    ("inc_trans_mm", "step error (mm)", ".2f"), ("inc_yaw_deg", "step yaw (deg)", ".3f"),
+                    ("inc_scale_pct", "step scale (%)", ".2f"), ("window_trans_mm", "window (mm)", ".2f"),
+                    ("mount_height_cm", "mount height (cm)", ".2f"), ("mount_pitch_deg", "mount pitch (deg)", ".2f"),
+                    ("world_points_median_m", "points median (m)", ".3f"), ("goal_m", "goal (m)", ".3f")]
+"""The columns of ``logogeo train validate``."""
 
 
 def mounts(

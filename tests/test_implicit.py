@@ -289,6 +289,27 @@ def test_a_resume_refuses_other_data_or_config(tmp_path: Path, cache_dir: Path) 
     assert _tiny_train(tmp_path / "r", cache_dir, 4, eval_every=500)["step"] == 4  # a run-only change is fine
 
 
+def test_validate_checkpoint_gives_the_runs_own_validation_and_the_command_prints_it(tmp_path: Path,
+                                                                                    cache_dir: Path) -> None:
+    from typer.testing import CliRunner
+
+    from eval.cli import app
+    from localizers.implicit.train import validate_checkpoint
+
+    r = _tiny_train(tmp_path / "v", cache_dir, 4, eval_every=4)  # validated at its last step, then exported
+    ckpt = tmp_path / "v" / "model.safetensors"
+    v = validate_checkpoint(ckpt, cache_dir, eval_windows=8)
+    own = {k: r["validation"][k] for k in v}  # the run's line also holds its step and seconds
+    assert v == pytest.approx(own, rel=1e-6, abs=1e-9)  # the same windows, weights and loss weights
+    res = CliRunner().invoke(app, ["train", "validate", "-c", f"{ckpt},{ckpt}", "--data", str(cache_dir),
+                                   "--windows", "8"])
+    assert res.exit_code == 0, res.output
+    assert res.output.count(f"| {ckpt} | {v['val_loss']:.4f} |") == 2
+    bad = CliRunner().invoke(app, ["train", "validate", "-c", str(tmp_path / "none.safetensors"), "--data",
+                                   str(cache_dir)])
+    assert bad.exit_code != 0 and "no checkpoint file" in bad.output
+
+
 def test_ablation_switches(tmp_path: Path, cache_dir: Path) -> None:
     from localizers.implicit.checkpoint import read_metadata
 

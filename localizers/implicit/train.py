@@ -33,6 +33,7 @@ are down-weighted (``point_weight``, ``goal_weight``) so that they do not drown 
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -44,7 +45,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from localizers.implicit.checkpoint import save_weights
+from localizers.implicit.checkpoint import load_model, save_weights
 from localizers.implicit.data import WindowCache, build_cache, default_cache_dir, make_batch
 from localizers.implicit.model import ImplicitGeometryModel, inverse_world_point_transform
 from localizers.implicit.train_config import RunOptions, TrainConfig, resume_signature
@@ -52,7 +53,7 @@ from logogeo import training
 from logogeo.dataclass_fields import parse_args
 from logogeo.lie.matrix import planar_of, rigid_inverse, xytheta_between
 
-__all__ = ["TrainConfig", "RunOptions", "train", "run", "losses", "evaluate", "main"]
+__all__ = ["TrainConfig", "RunOptions", "train", "run", "losses", "evaluate", "validate_checkpoint", "main"]
 
 
 # ------------------------------------------------------------------------------- losses
@@ -276,6 +277,25 @@ def train(cfg: TrainConfig, out: str | os.PathLike[str], data_dir: str | os.Path
     (out / f"rank{env.rank}.json").write_text(json.dumps(result, indent=1))
     training.teardown(env)
     return result
+
+
+def validate_checkpoint(checkpoint: str | os.PathLike[str] | None, data_dir: str | os.PathLike[str],
+                        eval_windows: int = TrainConfig.eval_windows, device: str = "cpu") -> dict[str, float]:
+    """The validation figures of :func:`evaluate` for a saved checkpoint on the held-out split of a window
+    cache: the same windows a training run on that cache validates on (evenly spaced, ``eval_windows``), and
+    the loss weights of the checkpoint's own training config. What selection on val reads (never test)."""
+    model, meta = load_model(checkpoint or None, device=device)
+    tc = meta.get("train_config") or {}
+    tc = json.loads(tc) if isinstance(tc, str) else tc
+    known = {f.name for f in dataclasses.fields(TrainConfig)} - {"data", "model"}
+    cfg = TrainConfig(**{k: v for k, v in tc.items() if k in known})
+    cache = WindowCache(Path(data_dir), model.config.window)
+    val_all = cache.windows(1)
+    if not len(val_all):
+        raise ValueError(f"the window cache at {data_dir} has no validation windows")
+    starts = val_all[np.linspace(0, len(val_all) - 1, min(eval_windows, len(val_all))).astype(int)]
+    with torch.no_grad():
+        return evaluate(model, cache, starts, cfg, torch.device(device))
 
 
 def run(cfg: TrainConfig, opts: RunOptions | None = None) -> dict[str, Any]:
