@@ -15,6 +15,10 @@ Each :meth:`ImplicitLocalizer.update`:
    ``T_world_cam = T_world_base @ T_base_cam``, the planar chassis pose, the goal in the current
    chassis frame and the model's features (``Estimate.info``).
 
+With ``pose_head="solver"`` steps 2-4 are replaced by the solver head (:mod:`localizers.implicit.solver_head`):
+the increment from the previous good frame to this one from learned-weight correspondences and a closed-form
+solve, the mount fitted to the first frame's floor; the backbone is neither loaded nor run.
+
 World frame: the start chassis frame (x forward, y left, z up, the ground z = 0), as for every
 localizer with a mount. The mount passed to :meth:`reset` is ignored unless ``use_given_mount``.
 
@@ -36,11 +40,14 @@ import numpy as np
 
 from localizers.base import ConfigError, Estimate, LocalizerConfig, Status, depth_consistency, make_config
 from localizers.implicit.odometry import FrameWindow, PlanarOdometry, previous_chassis
-from localizers.implicit.paths import DEFAULT_CHECKPOINT
+from localizers.implicit.paths import DEFAULT_CHECKPOINT, DEFAULT_SOLVER
 from logogeo.lie import SE2
-from logogeo.lie.matrix import planar_matrix, rigid_inverse
+from logogeo.lie.matrix import planar_matrix, rigid_inverse, xytheta_inverse
 
-__all__ = ["ImplicitConfig", "ImplicitLocalizer", "ModelOutputError"]
+__all__ = ["ImplicitConfig", "ImplicitLocalizer", "ModelOutputError", "POSE_HEADS"]
+
+POSE_HEADS = ("regression", "solver")
+"""The values of ``ImplicitConfig.pose_head``."""
 
 
 class ModelOutputError(RuntimeError):
@@ -56,6 +63,16 @@ class ImplicitConfig(LocalizerConfig):
 
     Attributes:
         checkpoint: path of a ``.safetensors`` checkpoint; empty = the one shipped in the package.
+        pose_head: where each frame's chassis increment comes from: ``"regression"`` (the model's chassis
+            head over the frame window) or ``"solver"`` (:mod:`localizers.implicit.solver_head`: dense optical
+            flow between the previous and the current frame lifted by depth, learned per-correspondence
+            weights and a closed-form weighted planar Procrustes refined by a few Gauss-Newton steps). With
+            ``"solver"`` the backbone is not run (nor loaded): the mount comes from the first frame's floor
+            (``CameraMount.estimate_from_depth``, as the classical trackers do; a frame without a floor is LOST
+            until one has it) unless ``use_given_mount``, and ``Estimate.info`` has no model features nor goal
+            head. ``"regression"``.
+        solver_weights: the solver head's weights (``.safetensors``); empty = the shipped
+            ``localizers/implicit/solver.safetensors``. Used with ``pose_head="solver"`` only.
         threads: torch CPU threads (0 = leave torch's setting; 1 is fastest on a busy 2-core machine).
         device: where the model runs: ``"auto"`` (the first CUDA device when torch sees one, else the
             CPU), ``"cpu"``, ``"cuda"`` or ``"cuda:N"``. The frames are resampled on the CPU, the
@@ -79,13 +96,15 @@ class ImplicitConfig(LocalizerConfig):
             localizer chains planar chassis increments, so its poses are planar by construction, with
             the mount it estimates from the model as much as with a given one: both are True and
             setting either to False is a :class:`ConfigError`.
-        estimate_mount: (from :class:`~localizers.base.LocalizerConfig`) the classical trackers'
-            ground-plane mount estimate does not apply: the mount is always read off the model's
-            camera head, unless ``use_given_mount``. True (the default) is what it does; False
+        estimate_mount: (from :class:`~localizers.base.LocalizerConfig`) the mount is always estimated
+            unless ``use_given_mount``: read off the model's camera head (``pose_head="regression"``) or
+            fitted to the first frame's floor (``pose_head="solver"``). True (the default) is what it does; False
             cannot be honoured and is a :class:`ConfigError`.
     """
 
     checkpoint: str = ""
+    pose_head: str = "regression"
+    solver_weights: str = ""
     threads: int = 1
     device: str = "auto"
     use_given_mount: bool = False
@@ -102,12 +121,14 @@ class ImplicitConfig(LocalizerConfig):
             raise ConfigError(f"depth_consistency_tolerance must be > 0, got {self.depth_consistency_tolerance}")
         if self.threads < 0:
             raise ConfigError(f"threads must be >= 0, got {self.threads}")
+        if self.pose_head not in POSE_HEADS:
+            raise ConfigError(f"implicit: pose_head must be one of {POSE_HEADS}, got {self.pose_head!r}")
         from logogeo.device import check_device
 
         check_device(self.device, "implicit")
         if not self.estimate_mount:
-            raise ConfigError("implicit: estimate_mount=False cannot be honoured: the mount is always read off "
-                              "the model's camera head (use_given_mount=True uses the mount given to reset)")
+            raise ConfigError("implicit: estimate_mount=False cannot be honoured: the mount is always estimated "
+                              "(from the model or the floor; use_given_mount=True uses the mount given to reset)")
         for key in ("planar", "planar_with_estimated_mount"):
             if not getattr(self, key):
                 raise ConfigError(f"implicit: {key}=False cannot be honoured: the localizer chains the "
@@ -124,16 +145,29 @@ class ImplicitLocalizer:
 
     @classmethod
     def weights_file(cls, config: dict[str, Any]) -> Path:
-        """The checkpoint that ``config`` loads (read without importing torch)."""
+        """The checkpoint that ``config`` loads (read without importing torch): the solver head's weights
+        with ``pose_head="solver"``."""
+        if config.get("pose_head") == "solver":
+            return Path(config.get("solver_weights") or DEFAULT_SOLVER)
         return Path(config.get("checkpoint") or DEFAULT_CHECKPOINT)
 
     def __init__(self, config: ImplicitConfig | dict[str, Any] | None = None, **overrides: Any) -> None:
+        self.config: ImplicitConfig = make_config(ImplicitConfig, config, overrides, owner=self.name)  # type: ignore[assignment]
+        self.camera = None
+        self.mount = None
+        self._goal_start: np.ndarray | None = None
+        if self.config.pose_head == "solver":  # no backbone: numpy and OpenCV per frame
+            from localizers.implicit.solver_head import SolverHead
+
+            self.solver = SolverHead(self.config.solver_weights or None, self.config.threads)
+            self.model, self.meta = None, self.solver.meta
+            self._size = (self.solver.width, self.solver.height)
+            return
         import torch
 
         from localizers.implicit.checkpoint import load_model
         from logogeo.device import resolve_device
 
-        self.config: ImplicitConfig = make_config(ImplicitConfig, config, overrides, owner=self.name)  # type: ignore[assignment]
         if self.config.threads > 0:
             torch.set_num_threads(self.config.threads)
         self.device = resolve_device(self.config.device, self.name)
@@ -143,13 +177,14 @@ class ImplicitLocalizer:
                               "single-frame backbone (window 1, a `logogeo ablate backbone` row): it gives no "
                               "odometry, so it cannot localize")
         self.odometry_head = bool(self.meta.get("heads", {}).get("odometry", True))
-        self.camera = None
-        self.mount = None
-        self._goal_start: np.ndarray | None = None
+        self._size = (self.model.config.width, self.model.config.height)
 
     # -- protocol -------------------------------------------------------------------------
     def reset(self, camera: Any, mount: Any = None) -> None:
         """Start a run; ``mount`` is ignored unless ``use_given_mount`` (no calibration is needed)."""
+        if self.model is None:
+            self._reset_solver(camera, mount)
+            return
         import torch
 
         from localizers.implicit.preprocess import ray_grid
@@ -179,8 +214,9 @@ class ImplicitLocalizer:
         t0 = time.perf_counter()
         if self.camera is None:
             raise RuntimeError("ImplicitLocalizer.update() called before reset(camera, mount)")
+        if self.model is None:
+            return self._update_solver(frame, t0)
         info: dict[str, Any] = {}
-        status = Status.TRACKING
         pushed = False
         try:
             rgb, depth = self._prepare(frame)
@@ -209,7 +245,8 @@ class ImplicitLocalizer:
                 if not self._odometry.plausible(inc):
                     raise ValueError(f"implausible increment {inc}")
                 if self.config.min_depth_consistency > 0:
-                    self._check_consistency(previous, T_L_cam[-1], info)
+                    self._check_consistency(previous, T_L_cam[-1], self._window.frames[-2][1],
+                                            self._window.frames[-1][1], info)
             self._odometry.advance(inc)
             self._update_mount(T_L_cam[-1])
             if goal_in is not None:
@@ -220,18 +257,30 @@ class ImplicitLocalizer:
                 info["goal_features"] = out["goal_features"][0].cpu().numpy()
             info["T_L_cam"] = T_L_cam
             info["increment"] = inc
-            if self._lost:
-                status = Status.RECOVERED
-            self._lost = False
+            status = self._tracked()
         except ModelOutputError:
             raise
         except Exception as exc:  # a bad frame never stops the run: constant velocity
             if pushed:  # a rejected frame is not the reference of the next one
                 self._window.pop()
-            status = Status.LOST
-            info["reason"] = f"{type(exc).__name__}: {exc}"
-            self._odometry.coast()
-            self._lost = True
+            status = self._lose(exc, info)
+        return self._finish(frame, status, t0, info)
+
+    def _tracked(self) -> Status:
+        """The status of a frame that gave an increment: RECOVERED after LOST frames, else TRACKING."""
+        status = Status.RECOVERED if self._lost else Status.TRACKING
+        self._lost = False
+        return status
+
+    def _lose(self, exc: Exception, info: dict[str, Any]) -> Status:
+        """A frame without an increment: LOST, the pose moves on at constant velocity."""
+        info["reason"] = f"{type(exc).__name__}: {exc}"
+        self._odometry.coast()
+        self._lost = True
+        return Status.LOST
+
+    def _finish(self, frame: Any, status: Status, t0: float, info: dict[str, Any]) -> Estimate:
+        """Record the frame's chained pose and make its :class:`Estimate`."""
         self._poses.append(self._odometry.pose.copy())
         if self._goal_start is not None:
             info["goal_current_geometric"] = self._odometry.goal_in(self._goal_start)
@@ -250,11 +299,11 @@ class ImplicitLocalizer:
                 "checkpoint)")
         self._outputs_checked = True
 
-    def _check_consistency(self, previous: np.ndarray, T_base_cam: np.ndarray, info: dict[str, Any]) -> None:
-        """Raise ValueError when the predicted motion does not move the previous frame's depth onto
-        the current one (see ``ImplicitConfig.min_depth_consistency``)."""
+    def _check_consistency(self, previous: np.ndarray, T_base_cam: np.ndarray, d_prev: np.ndarray,
+                           d_cur: np.ndarray, info: dict[str, Any]) -> None:
+        """Raise ValueError when the predicted motion (``previous``: ``T_k_{k-1}``) does not move the previous
+        frame's depth ``d_prev`` onto the current one ``d_cur`` (see ``ImplicitConfig.min_depth_consistency``)."""
         T_cur_prev = rigid_inverse(T_base_cam) @ planar_matrix(previous) @ T_base_cam
-        d_prev, d_cur = self._window.frames[-2][1], self._window.frames[-1][1]
         c = depth_consistency(self._small, d_prev, d_cur, T_cur_prev, self.config.depth_consistency_tolerance)
         info["depth_consistency"] = c
         if not c >= self.config.min_depth_consistency:
@@ -271,8 +320,62 @@ class ImplicitLocalizer:
         good = np.isfinite(depth) & (depth > 0)
         if good.mean() < max(self.config.min_valid_fraction, 1e-9):
             raise ValueError(f"only {int(good.sum())} valid depth pixels")
-        cfg = self.model.config
-        return resize_rgbd(rgb, depth, cfg.width, cfg.height)
+        return resize_rgbd(rgb, depth, *self._size)
+
+    # -- the solver head (pose_head="solver") ---------------------------------------------
+    def _reset_solver(self, camera: Any, mount: Any) -> None:
+        from localizers.implicit.solver_head import FloorMount
+
+        self.camera = camera
+        self.given_mount = mount
+        self._small = camera.resized(*self._size)
+        self._odometry = PlanarOdometry(self.config.max_step_translation, self.config.max_step_rotation)
+        self._poses = []
+        self._lost = False
+        self._previous: tuple[np.ndarray, ...] | None = None  # the last good frame's solver inputs
+        self._warmup: list[tuple[np.ndarray, ...]] = []  # the frames seen before the mount was confirmed
+        self._floor = FloorMount(camera)
+        self.mount = mount if (self.config.use_given_mount and mount is not None) else None
+
+    def _update_solver(self, frame: Any, t0: float) -> Estimate:
+        """:meth:`update` with the solver head: the increment from the previous good frame to this one.
+
+        Until the floor of the first frames confirms a mount (:class:`~localizers.implicit.solver_head.FloorMount`)
+        the frames are LOST at the start pose; the frame that confirms it is placed by chaining the increments
+        over those frames (so the motion made meanwhile is not lost)."""
+        info: dict[str, Any] = {}
+        try:
+            rgb, depth = self._prepare(frame)
+            current = self.solver.inputs(rgb, depth)
+            inc = np.zeros(3)
+            if self.mount is None:
+                self._warmup.append(current)
+                self.mount = self._floor.add(frame.depth)
+                if self.mount is None:
+                    raise ValueError(f"no mount yet: the floor fits of the last {len(self._floor.fits)} frames "
+                                     "do not agree")
+                inc, last = self.solver.chain(self._warmup, self._small, self.mount.matrix_base_cam)
+                info["warmup_frames"] = len(self._warmup)
+                self._warmup = []
+            elif self._previous is not None:
+                T_base_cam = self.mount.matrix_base_cam
+                inc, solved = self.solver.increment(self._previous, current, self._small, T_base_cam)
+                info.update(solved)
+                if not self._odometry.plausible(inc):
+                    raise ValueError(f"implausible increment {inc}")
+                if self.config.min_depth_consistency > 0:
+                    self._check_consistency(xytheta_inverse(inc), T_base_cam, self._previous[1], current[1], info)
+                last = inc
+            else:
+                last = inc
+            self._odometry.advance(inc)
+            self._odometry.velocity = last
+            self._previous = current
+            info["increment"] = inc
+            status = self._tracked()
+        except Exception as exc:  # a bad frame never stops the run: constant velocity
+            status = self._lose(exc, info)
+        return self._finish(frame, status, t0, info)
 
     def _update_mount(self, T_base_cam: np.ndarray) -> None:
         if self.config.use_given_mount and self.given_mount is not None:
