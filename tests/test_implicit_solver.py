@@ -229,3 +229,14 @@ def test_pose_head_option_is_checked(tmp_path) -> None:
         from localizers.implicit.paths import DEFAULT_CHECKPOINT
 
         localizers.create("implicit", pose_head="solver", solver_weights=str(DEFAULT_CHECKPOINT))
+
+
+def test_shipped_solver_weights_are_small_and_say_how_they_were_made() -> None:
+    from localizers.implicit.paths import DEFAULT_SOLVER
+    from localizers.implicit.solver import load_solver
+
+    assert DEFAULT_SOLVER.stat().st_size < 200_000
+    _, settings, meta = load_solver(DEFAULT_SOLVER)
+    assert meta["command"].startswith("python -m localizers.implicit.solver_train")
+    assert {"seed", "data_digest", "val", "mount"} <= set(meta)
+    assert meta["size"] == [80, 60] and settings.iterations >= 1

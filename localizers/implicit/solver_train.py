@@ -228,20 +228,28 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", default="", help="write the weights here (.safetensors); empty: evaluate only")
     p.add_argument("--settings", default="{}", help="JSON of SolverSettings fields")
     p.add_argument("--train-pairs", type=int, default=12000)
-    p.add_argument("--val-pairs", type=int, default=1000)
+    p.add_argument("--val-pairs", type=int, default=1000, help="0 = every consecutive pair of the split")
     p.add_argument("--max-points", type=int, default=384, help="correspondences kept per training pair")
     p.add_argument("--gaps", default="1,2", help="frame gaps of the training pairs")
     p.add_argument("--steps", type=int, default=1500)
     p.add_argument("--batch", type=int, default=32)
     p.add_argument("--lr", type=float, default=3e-3)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--eval", default="", help="evaluate this weights file on the validation pairs (no training)")
     a = p.parse_args(argv)
     torch.set_num_threads(1)
     settings = SolverSettings.from_json(a.settings)
+    if a.eval:
+        from localizers.implicit.solver import load_solver
+
+        weights, settings, _ = load_solver(a.eval)
     t0 = time.perf_counter()
     val = build_pairs(a.data, 1, settings, (1,), a.val_pairs, 0, a.seed)
     print(f"val: {len(val['truth'])} pairs ({time.perf_counter() - t0:.0f} s); uniform weights:",
           json.dumps(evaluate(val, uniform, settings)))
+    if a.eval:
+        print(f"{a.eval}:", json.dumps(evaluate(val, weights, settings)))
+        return 0
     if a.steps <= 0:
         return 0
     gaps = tuple(int(g) for g in a.gaps.split(","))
