@@ -352,11 +352,13 @@ class ImplicitLocalizer:
                 self._warmup.append(current)
                 self.mount = self._floor.add(frame.depth)
                 if self.mount is None:
+                    self._provisional_step()
                     raise ValueError(f"no mount yet: the floor fits of the last {len(self._floor.fits)} frames "
-                                     "do not agree")
+                                     "do not agree (a provisional pose from the last fit)")
                 inc, last = self.solver.chain(self._warmup, self._small, self.mount.matrix_base_cam)
                 info["warmup_frames"] = len(self._warmup)
                 self._warmup = []
+                self._odometry.pose = np.zeros(3)  # the chain replaces the provisional poses
             elif self._previous is not None:
                 T_base_cam = self.mount.matrix_base_cam
                 inc, solved = self.solver.increment(self._previous, current, self._small, T_base_cam)
@@ -376,6 +378,21 @@ class ImplicitLocalizer:
         except Exception as exc:  # a bad frame never stops the run: constant velocity
             status = self._lose(exc, info)
         return self._finish(frame, status, t0, info)
+
+    def _provisional_step(self) -> None:
+        """Before the mount is confirmed: the velocity that the LOST frame coasts on is the increment under the
+        last floor fit (zero without one or when it cannot be solved), so the provisional poses follow the
+        motion; the confirmed mount's chain over these frames replaces them."""
+        fit = self._floor.latest
+        self._odometry.velocity = np.zeros(3)
+        if fit is None or len(self._warmup) < 2:
+            return
+        try:
+            inc, _ = self.solver.increment(self._warmup[-2], self._warmup[-1], self._small, fit.matrix_base_cam)
+        except ValueError:
+            return
+        if self._odometry.plausible(inc):
+            self._odometry.velocity = inc
 
     def _update_mount(self, T_base_cam: np.ndarray) -> None:
         if self.config.use_given_mount and self.given_mount is not None:
@@ -399,7 +416,9 @@ class ImplicitLocalizer:
 
         planar = SE2.from_xytheta(*self._odometry.pose)  # T_world_base (x, y, yaw)
         T_world_base = SE3.from_planar(planar)
-        mount = self.mount if self.mount is not None else CameraMount(0.5, 0.0)
+        mount = self.mount
+        if mount is None:  # before the solver head's mount is confirmed: its last floor fit, if any
+            mount = getattr(getattr(self, "_floor", None), "latest", None) or CameraMount(0.5, 0.0)
         return Estimate(
             T_world_cam=mount.camera_from_base(T_world_base),
             status=status,

@@ -5,7 +5,7 @@
 into the solver's inputs (grey image, depth, gradient) and :meth:`SolverHead.increment` solves the increment
 ``T_{k-1}_k`` (x, y, yaw) from the previous frame's inputs to the current ones
 (:func:`~localizers.implicit.solver.solve`), raising ValueError for a pair it cannot solve (too few
-correspondences, too little weight, a non-finite or diverged state) so that the localizer makes the frame LOST;
+correspondences, too few of them carrying the weight, a non-finite or diverged state) so that the localizer makes the frame LOST;
 :meth:`SolverHead.chain` chains the increments over a list of frames. :class:`FloorMount` is the mount from the
 floor of the first frames. :class:`~localizers.implicit.ImplicitLocalizer` runs both with ``pose_head="solver"``.
 """
@@ -64,14 +64,16 @@ class SolverHead:
                  "target": corr.target, "static": corr.static, "mask": np.ones(len(corr))}
         states, w = solve(batch, rigid_inverse(T_base_cam), self.weights, s, float(camera.fx))
         x = states[-1]
-        total = float(w.sum())
-        if not np.all(np.isfinite(x)):
+        if not np.all(np.isfinite(x)) or not np.all(np.isfinite(w)):
             raise ValueError("the solve gave a non-finite increment")
-        if total < s.min_points / 4:
-            raise ValueError(f"correspondence weight {total:.1f} < {s.min_points / 4:.1f}: no reliable match")
+        total = float(w.sum())
+        n_eff = total**2 / max(float((w * w).sum()), 1e-300)  # the weights' scale does not matter to the solve
+        if n_eff < s.min_points / 3:
+            raise ValueError(f"{n_eff:.1f} effective correspondences < {s.min_points / 3:.1f}: no reliable match")
         if np.max(np.abs(x[3:])) > 0.1:  # a camera shake of more than 6 degrees: the solve diverged
             raise ValueError(f"the solve diverged (camera pitch/roll {np.degrees(x[3:])} deg)")
-        info = {"correspondences": len(corr), "weight_sum": total, "shake_deg": np.degrees(x[3:]).copy()}
+        info = {"correspondences": len(corr), "weight_sum": total, "effective_correspondences": n_eff,
+                "shake_deg": np.degrees(x[3:]).copy()}
         return np.asarray(x[:3], dtype=np.float64).copy(), info
 
     def chain(self, frames: list[tuple[np.ndarray, ...]], camera: Any,
@@ -105,6 +107,7 @@ class FloorMount:
         self.camera, self.agree = camera, int(agree)
         self.height_tol, self.pitch_tol, self.max_tilt = float(height_tol), float(pitch_tol), float(max_tilt)
         self.fits: list[Any] = []
+        self.latest: Any = None  # the last frame's fit (None before one): a provisional mount
 
     def add(self, depth: np.ndarray) -> Any:
         """Fit this frame's floor; the confirmed :class:`~logogeo.mount.CameraMount`, or None (not yet)."""
@@ -118,6 +121,7 @@ class FloorMount:
         except ValueError:
             fit = None
         self.fits = [*self.fits, fit][-self.agree:]
+        self.latest = fit or self.latest
         if len(self.fits) < self.agree or any(f is None for f in self.fits):
             return None
         h = np.array([f.height for f in self.fits])
