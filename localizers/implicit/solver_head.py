@@ -5,9 +5,10 @@
 into the solver's inputs (grey image, depth, gradient) and :meth:`SolverHead.increment` solves the increment
 ``T_{k-1}_k`` (x, y, yaw) from the previous frame's inputs to the current ones
 (:func:`~localizers.implicit.solver.solve`), raising ValueError for a pair it cannot solve (too few
-correspondences, too few of them carrying the weight, a non-finite or diverged state) so that the localizer makes the frame LOST;
-:meth:`SolverHead.chain` chains the increments over a list of frames. :class:`FloorMount` is the mount from the
-floor of the first frames. :class:`~localizers.implicit.ImplicitLocalizer` runs both with ``pose_head="solver"``.
+correspondences, too few of them carrying the weight, a non-finite or diverged state) so that the localizer
+makes the frame LOST; :meth:`SolverHead.chain` chains the increments over a list of frames. :class:`FloorMount`
+is the mount from the floor of the first frames. :class:`~localizers.implicit.ImplicitLocalizer` runs both with
+``pose_head="solver"``.
 """
 
 from __future__ import annotations
