@@ -241,6 +241,7 @@ class CameraMount:
         max_tilt: float = math.radians(60.0),
         max_points: int = 20000,
         min_inliers: int = 100,
+        min_inlier_fraction: float = 0.0,
     ) -> CameraMount:
         """Estimate height and pitch from the ground plane seen in one depth image (no calibration).
 
@@ -253,7 +254,7 @@ class CameraMount:
         ``forward`` is not observable from the ground plane and is passed through.
 
         Raises :class:`GroundPlaneNotFoundError` (a ValueError) when no such plane has at least
-        ``min_inliers`` inliers.
+        ``min_inliers`` inliers and ``min_inlier_fraction`` of the points fitted.
         """
         if not isinstance(camera, PinholeCamera):
             raise TypeError(f"camera must be a PinholeCamera, got {type(camera).__name__}")
@@ -274,6 +275,7 @@ class CameraMount:
             max_tilt=max_tilt,
             max_points=max_points,
             min_inliers=min_inliers,
+            min_inlier_fraction=min_inlier_fraction,
         )
         return plane.mount(forward=forward)
 
@@ -421,13 +423,15 @@ def fit_ground_plane(
     max_points: int = 20000,
     min_inliers: int = 100,
     score_points: int = 4000,
+    min_inlier_fraction: float = 0.0,
 ) -> GroundPlane:
     """RANSAC fit of the ground plane to camera-frame points (N, 3) (OpenCV frame, metres).
 
     Candidate planes from random point triples are kept only when the camera centre lies above
     them and their upward normal is within ``max_tilt`` radians of ``-y_c`` (camera up); the one
     with most points within ``threshold`` metres wins and is refined by least squares on its
-    inliers (twice). Deterministic for a given ``rng`` seed.
+    inliers (twice). Deterministic for a given ``rng`` seed. A plane with fewer than
+    ``min_inliers`` inliers, or fewer than ``min_inlier_fraction`` of the points, is not found.
     """
     P = np.asarray(points, dtype=np.float64)
     if P.ndim != 2 or P.shape[1] != 3:
@@ -470,9 +474,10 @@ def fit_ground_plane(
         n, d = _fit_plane_lsq(P[inl])
     inl = np.abs(P @ n + d) < threshold
     count = int(inl.sum())
-    if count < min_inliers or d <= 0 or -n[1] < math.cos(max_tilt):
+    need = max(min_inliers, math.ceil(min_inlier_fraction * n_pts))
+    if count < need or d <= 0 or -n[1] < math.cos(max_tilt):
         raise GroundPlaneNotFoundError(
-            f"ground plane: best plane has {count} inliers of {n_pts} points (need {min_inliers}),"
+            f"ground plane: best plane has {count} inliers of {n_pts} points (need {need}),"
             f" offset {d:.3f} m, tilt {math.degrees(math.acos(min(1.0, max(-1.0, -n[1])))):.1f} deg"
         )
     return GroundPlane(normal=n, offset=d, inliers=count, num_points=n_pts)

@@ -24,6 +24,7 @@ import numpy as np
 import torch
 
 from logogeo.lie.matrix import xytheta_act, xytheta_compose
+from logogeo.scene_parts import SceneParts, group_lengths
 from planners._learned import (
     actions_to_poses,
     clearance_label,
@@ -114,7 +115,7 @@ def build_data(folder: str | os.PathLike[str], cfg: DataConfig | None = None, ba
     offsets = sorted(set(cfg.geometry.bev_offsets) | {m + o for m in (mem if want_bb else (0,))
                                                       for o in BACKBONE_OFFSETS})
     run = _Run(cfg, cam.rays, offsets, mem, bb)
-    parts = _Parts(folder / "parts", {"config": asdict(cfg), "format": DATA_FORMAT, "backbone":
+    parts = SceneParts(folder / "parts", {"config": asdict(cfg), "format": DATA_FORMAT, "backbone":
                                       None if bb is None else file_hash(files["backbone_weights"])})
     scenes_meta = _render_scenes(run, cam, progress, parts)
     arrays = {k: np.stack(v) if k not in ("split", "scene", "family") else np.asarray(v) for k, v in run.D.items()}
@@ -202,48 +203,7 @@ class _Run:
         "pose_features", "point_features", "patch_points")})
 
 
-class _Parts:
-    """Each finished scene's samples, kept in ``folder`` until the build's arrays are written, so that a
-    stopped build goes on at the next scene (a part is used only under the same ``key``: config, data
-    format and backbone weights). Scenes are rendered independently (each from its own seeds), so a
-    resumed build gives the same arrays as one in a single sitting."""
-
-    def __init__(self, folder: Path, key: dict[str, Any]) -> None:
-        self.folder, self.key = folder, json.dumps(key, sort_keys=True)
-
-    def load(self, run: _Run, split: int, i: int) -> dict[str, Any] | None:
-        """The record of scene ``(split, i)`` with its samples appended to ``run``, or None if not kept."""
-        import pickle
-
-        path = self.folder / f"{split}_{i}.pkl"
-        if not path.exists():
-            return None
-        with path.open("rb") as f:
-            part = pickle.load(f)
-        if part.get("key") != self.key:
-            return None
-        for name, store in (("D", run.D), ("B", run.B)):
-            for k, v in part[name].items():
-                store[k].extend(v)
-        return part["record"]
-
-    def save(self, run: _Run, split: int, i: int, record: dict[str, Any] | None, start: tuple[int, int]) -> None:
-        """Keep scene ``(split, i)``: its record and the samples it appended to ``run`` after ``start``."""
-        import pickle
-
-        from logogeo.atomic import atomic_write
-
-        self.folder.mkdir(parents=True, exist_ok=True)
-        part = {"key": self.key, "record": record, "D": {k: v[start[0]:] for k, v in run.D.items()},
-                "B": {k: v[start[1]:] for k, v in run.B.items()}}
-        atomic_write(self.folder / f"{split}_{i}.pkl", pickle.dumps(part))
-
-    def clear(self) -> None:
-        """Drop the parts (the build's arrays are written)."""
-        shutil.rmtree(self.folder, ignore_errors=True)
-
-
-def _render_scenes(run: _Run, cam: Any, progress: bool, parts: _Parts | None = None) -> list[dict[str, Any]]:
+def _render_scenes(run: _Run, cam: Any, progress: bool, parts: SceneParts | None = None) -> list[dict[str, Any]]:
     """Every scene of the run (the training scenes, then the validation ones) under one progress bar;
     returns each rendered scene's record for ``meta.json``. With ``parts``, a scene kept by an earlier,
     stopped build is read back instead of rendered, and each newly rendered scene is kept."""
@@ -256,12 +216,13 @@ def _render_scenes(run: _Run, cam: Any, progress: bool, parts: _Parts | None = N
 
         bar = tqdm(total=len(jobs), desc="render planner samples", unit="scene")
     for split, i in jobs:
-        record = None if parts is None else parts.load(run, split, i)
-        if record is None:
-            start = (len(run.D["split"]), len(run.B["pose_features"]))
+        stores = {"D": run.D, "B": run.B}
+        found, record = (False, None) if parts is None else parts.load(split, i, stores)
+        if not found:
+            start = group_lengths(stores)
             record = _render_scene(run, cam, split, i)
             if parts is not None:
-                parts.save(run, split, i, record, start)
+                parts.save(split, i, record, stores, start)
         if record is None:  # a failed layout: the scene is skipped
             continue
         scenes_meta.append(record)

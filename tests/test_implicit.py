@@ -15,7 +15,14 @@ import pytest
 torch = pytest.importorskip("torch")
 pytest.importorskip("safetensors")
 
-from localizers.implicit.data import DataConfig, WindowCache, build_cache, make_batch, mount_matrix  # noqa: E402
+from localizers.implicit.data import (  # noqa: E402
+    DataConfig,
+    WindowCache,
+    build_cache,
+    cache_digest,
+    make_batch,
+    mount_matrix,
+)
 from localizers.implicit.model import (  # noqa: E402
     ImplicitGeometryModel,
     ModelConfig,
@@ -150,6 +157,32 @@ def test_every_scene_has_its_own_sensor_draw_and_clean_targets(cache_dir: Path, 
     (tmp_path / "old" / "meta.json").write_text(json.dumps({**meta, "format": 1}))
     with pytest.raises(FileExistsError, match="format"):  # a cache of another format is not reused
         build_cache(tmp_path / "old", TINY_DATA, progress=False)
+
+
+@pytest.mark.slow
+def test_a_stopped_cache_render_goes_on_at_the_next_scene_and_gives_the_same_arrays(
+        tmp_path: Path, cache_dir: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from localizers.implicit import data as D
+
+    real, calls = D._render_scene, []
+
+    def stop_at_the_second(cfg, split, i, cam, mount_range, frames):  # type: ignore[no-untyped-def]
+        calls.append((split, i))
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(cfg, split, i, cam, mount_range, frames)
+
+    monkeypatch.setattr(D, "_render_scene", stop_at_the_second)
+    with pytest.raises(KeyboardInterrupt):
+        build_cache(tmp_path / "c", TINY_DATA, progress=False)
+    assert [p.name for p in (tmp_path / "c.parts").iterdir()] == ["0_0.pkl"] and not (tmp_path / "c").exists()
+    calls.clear()
+    build_cache(tmp_path / "c", TINY_DATA, progress=False)
+    assert calls == [(1, 0)]  # only the scene the stopped build had not finished is rendered
+    assert not (tmp_path / "c.parts").exists()  # the parts go once the arrays are written
+    for f in sorted(cache_dir.glob("*.npy")):
+        np.testing.assert_array_equal(np.load(f), np.load(tmp_path / "c" / f.name), err_msg=f.name)
+    assert cache_digest(tmp_path / "c") == cache_digest(cache_dir)
 
 
 # ------------------------------------------------------------------------------ the model
@@ -369,7 +402,7 @@ def test_localizer_protocol(cache_dir: Path) -> None:
     from localizers.base import Localizer, Status, register
 
     register("implicit", "localizers.implicit:ImplicitLocalizer", ("torch", "safetensors"))
-    loc = localizers.create("implicit")
+    loc = localizers.create("implicit", pose_head="regression")
     assert isinstance(loc, Localizer)
     frames, cam = _frames(cache_dir)
     loc.reset(cam, None)

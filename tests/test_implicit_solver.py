@@ -229,6 +229,16 @@ def test_pose_head_option_is_checked(tmp_path) -> None:
         from localizers.implicit.paths import DEFAULT_CHECKPOINT
 
         localizers.create("implicit", pose_head="solver", solver_weights=str(DEFAULT_CHECKPOINT))
+    from localizers.implicit.localizer import ImplicitConfig, ImplicitLocalizer
+    from localizers.implicit.paths import DEFAULT_SOLVER
+
+    assert ImplicitConfig().pose_head == "solver"  # the head chosen on val (docs/implicit.md) is the default
+    assert ImplicitLocalizer.weights_file({}) == DEFAULT_SOLVER
+    assert ImplicitLocalizer.weights_file({"pose_head": "regression"}) == DEFAULT_CHECKPOINT
+    with pytest.raises(localizers.ConfigError, match="only pose_head='regression' runs"):  # never ignored in silence
+        localizers.create("implicit", checkpoint=str(DEFAULT_CHECKPOINT))
+    with pytest.raises(localizers.ConfigError, match="runs on the CPU"):
+        localizers.create("implicit", device="cuda")
 
 
 def test_shipped_solver_weights_are_small_and_say_how_they_were_made() -> None:
@@ -240,3 +250,26 @@ def test_shipped_solver_weights_are_small_and_say_how_they_were_made() -> None:
     assert meta["command"].startswith("python -m localizers.implicit.solver_train")
     assert {"seed", "data_digest", "val", "mount"} <= set(meta)
     assert meta["size"] == [80, 60] and settings.iterations >= 1
+
+
+def test_floor_mount_is_confirmed_by_agreeing_floors_never_by_a_strip() -> None:
+    from localizers.implicit.solver_head import FloorMount
+    from logogeo.camera import PinholeCamera
+    from logogeo.mount import CameraMount
+
+    cam = PinholeCamera.from_fov(160, 120, math.radians(58.0))
+    rays = cam.rays_as(np.float64)  # (H, W, 3), z = 1
+    m = CameraMount(0.8, math.radians(10.0))
+    up = np.array([0.0, -math.cos(m.pitch), -math.sin(m.pitch)])  # camera up of the floor's normal
+    along = rays @ -up
+    floor = np.where(along > 1e-6, m.height / np.maximum(along, 1e-6), 0.0).astype(np.float32)
+    strip = floor.copy()
+    strip[:114] = 1.5  # facing a wall: 6 rows of floor, and the band of the wall along its edge
+    assert FloorMount(cam, min_fraction=0.0).add(strip) is None  # one frame never confirms
+    fm = FloorMount(cam, min_fraction=0.3)  # the strip's fit holds 10-20 % of the fitted lower half
+    assert [fm.add(strip) for _ in range(5)] == [None] * 5 and fm.latest is None
+    loose = FloorMount(cam, min_fraction=0.0)
+    assert [loose.add(strip) for _ in range(3)][2] is not None  # without the rule the strip is taken
+    got = [fm.add(floor) for _ in range(3)]
+    assert got[:2] == [None, None] and got[2] is not None
+    assert got[2].height == pytest.approx(0.8, abs=1e-3) and got[2].pitch == pytest.approx(m.pitch, abs=1e-3)

@@ -287,6 +287,18 @@ def test_estimate_from_depth_errors() -> None:
         fit_ground_plane(np.zeros((10, 2)))
 
 
+def test_a_floor_holding_less_than_min_inlier_fraction_is_not_found() -> None:
+    depth = _render_ground(CAM, CameraMount(0.8, math.radians(10.0))).astype(np.float32)
+    depth[:110] = 1.5  # a wall in front, a strip of floor in the last 10 rows
+    strip = CameraMount.estimate_from_depth(depth, CAM, rng=0)  # found without the rule, and off by 4 cm
+    assert strip.height > 0.0
+    with pytest.raises(GroundPlaneNotFoundError, match="need"):
+        CameraMount.estimate_from_depth(depth, CAM, rng=0, min_inlier_fraction=0.3)  # 10 of 60 rows
+    full = _render_ground(CAM, CameraMount(0.8, math.radians(10.0))).astype(np.float32)
+    est = CameraMount.estimate_from_depth(full, CAM, rng=0, min_inlier_fraction=0.3)  # the whole floor passes
+    assert est.height == pytest.approx(0.8, abs=1e-3) and est.pitch == pytest.approx(math.radians(10.0), abs=1e-3)
+
+
 def test_fit_ground_plane_reports_plane() -> None:
     rng = np.random.default_rng(0)
     xz = rng.uniform(-2, 2, (500, 2)) + (0, 3)

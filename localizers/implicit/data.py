@@ -42,6 +42,7 @@ import numpy as np
 from localizers.implicit.preprocess import ray_grid, resize_rgbd
 from logogeo.lie.matrix import act_points, planar_matrix, xytheta_between
 from logogeo.mount import mount_matrix
+from logogeo.scene_parts import SceneParts
 from logogeo.sim.config import FOV_Y_DEG
 from logogeo.sim.sensor import DEFAULT_SENSOR
 
@@ -157,13 +158,38 @@ def build_cache(folder: str | os.PathLike[str], cfg: DataConfig = DataConfig(), 
 
         bar = tqdm(total=len(jobs), desc="render training scenes", unit="scene")
     mount_range = _mount_range(cfg)
+    parts = SceneParts(folder.with_name(folder.name + ".parts"), {"config": asdict(cfg), "format": CACHE_FORMAT})
     for split, i in jobs:
-        if _render_scene(cfg, split, i, cam, mount_range, frames) and bar is not None:
+        if _scene_frames(cfg, split, i, cam, mount_range, frames, parts) and bar is not None:
             bar.update(1)
     if bar is not None:
         bar.close()
     _write_cache(folder, cfg, frames, cam.resized(cfg.width, cfg.height), t0)
+    parts.clear()
     return folder
+
+
+_LISTS = ("rgbs", "depths", "targets", "poses", "mounts", "goals", "eps", "splits")
+
+
+def _scene_frames(cfg: DataConfig, split: int, i: int, cam: Any, mount_range: Any, frames: _Frames,
+                  parts: SceneParts) -> bool:
+    """Append scene ``i`` of ``split`` to ``frames``: read back from ``parts`` where an earlier, stopped build
+    kept it, else rendered (and kept). Episode indices are kept per scene and offset on the way in, so a
+    resumed build gives the same arrays as one in a single sitting. False where the layout failed."""
+    local = _Frames()
+    stores = {"f": {k: getattr(local, k) for k in _LISTS}}
+    found, record = parts.load(split, i, stores)
+    if not found:
+        record = local.scenes[0] if _render_scene(cfg, split, i, cam, mount_range, local) else None
+        parts.save(split, i, record, stores, {"f": 0})
+    if record is None:
+        return False
+    for k in _LISTS:
+        getattr(frames, k).extend(getattr(local, k) if k != "eps" else [e + frames.episodes for e in local.eps])
+    frames.episodes += len(set(local.eps))
+    frames.scenes.append(record)
+    return True
 
 
 def _cache_present(folder: Path, cfg: DataConfig) -> bool:

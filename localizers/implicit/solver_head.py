@@ -101,12 +101,17 @@ class FloorMount:
     mount is the mean of the first ``agree`` consecutive fits whose heights and pitches lie within ``height_tol``
     (2 cm) and ``pitch_tol`` (1 degree) of each other. A single frame is not trusted: facing a wall, the first
     frames of a default sequence fit planes 0.3 m and 15 degrees off the floor, each of them far from the next.
+    Nor is a thin strip: a fit holding less than ``min_fraction`` (15 %) of the lower image half's points is
+    no floor. Facing a wall with a sliver of floor in a corner (home_s001_e00 of the default sequences), the
+    plane along the walls' bottom edges holds 5-7 % of them and agrees with itself from frame to frame (0.29 m
+    and 16 degrees off); every floor of the default sequences holds 41-100 %.
     """
 
     def __init__(self, camera: Any, agree: int = 3, height_tol: float = 0.02, pitch_tol: float = math.radians(1.0),
-                 max_tilt: float = math.radians(40.0)) -> None:
+                 max_tilt: float = math.radians(40.0), min_fraction: float = 0.15) -> None:
         self.camera, self.agree = camera, int(agree)
         self.height_tol, self.pitch_tol, self.max_tilt = float(height_tol), float(pitch_tol), float(max_tilt)
+        self.min_fraction = float(min_fraction)
         self.fits: list[Any] = []
         self.latest: Any = None  # the last frame's fit (None before one): a provisional mount
 
@@ -118,7 +123,7 @@ class FloorMount:
         depth = np.where(np.isfinite(depth) & (depth > 0), depth, np.float32(0.0)).astype(np.float32)
         try:
             fit = CameraMount.estimate_from_depth(depth, self.camera, rng=np.random.default_rng(0),
-                                                  max_tilt=self.max_tilt)
+                                                  max_tilt=self.max_tilt, min_inlier_fraction=self.min_fraction)
         except ValueError:
             fit = None
         self.fits = [*self.fits, fit][-self.agree:]
