@@ -84,8 +84,8 @@ def run_scaling(out: Path, *, scenes: list[int], dims: list[int], steps: int, ev
             train(cfg, folder, None, progress=progress)
         curve = [json.loads(line) for line in (folder / "metrics.jsonl").read_text().splitlines() if line.strip()]
         ck = str(folder / "model.safetensors")
-        drift = [run_localizer("implicit", p, checkpoint=ck) for p in seqs["mid"]]
-        low = [run_localizer("implicit", p, checkpoint=ck) for p in seqs["low"]]
+        drift = [run_localizer("implicit", p, checkpoint=ck, pose_head="regression") for p in seqs["mid"]]
+        low = [run_localizer("implicit", p, checkpoint=ck, pose_head="regression") for p in seqs["low"]]
         last = curve[-1]
         mid_pct = float(np.mean([d["drift_pct"] for d in drift]))
         low_pct = float(np.mean([d["drift_pct"] for d in low]))

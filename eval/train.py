@@ -128,7 +128,8 @@ VALIDATE_COLUMNS = [("checkpoint", "checkpoint", ""), ("val_loss", "val loss", "
 
 
 def mounts(
-    checkpoint: str = typer.Option("", help="Implicit checkpoint (default: the shipped one)."),
+    checkpoint: str = typer.Option("", help="Implicit backbone checkpoint, run with pose_head='regression' (default: "
+                                   "the default implicit localizer, the solver head)."),
     out: Path = typer.Option(Path("runs/implicit_eval"), "--out", "-o", help="Output folder: rows.json, table.md "
                              "and the held-out sequences (generated once into out/sequences)."),
     localizers_: str = typer.Option("implicit,open3d-rgbd,kiss-icp,dead-reckoning", "--localizers", "-l",
@@ -235,7 +236,7 @@ def evaluate_implicit(out: Path = Path("runs/implicit_eval"), checkpoint: str = 
             for name in localizer_names:
                 if name not in avail:
                     continue
-                cfg = {"checkpoint": checkpoint} if name == "implicit" and checkpoint else {}
+                cfg = {"checkpoint": checkpoint, "pose_head": "regression"} if name == "implicit" and checkpoint else {}
                 try:
                     r = run_localizer(name, p, **cfg)
                 except Exception as exc:  # a failing classical backend is reported, not fatal

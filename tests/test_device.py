@@ -62,7 +62,7 @@ def _frames(n: int = 5):
 
 
 def _localize(**cfg):
-    loc = localizers.create("implicit", **cfg)
+    loc = localizers.create("implicit", pose_head="regression", **cfg)
     cam, mount, frames = _frames()
     loc.reset(cam, mount)
     loc.set_goal([3.0, 1.0])
@@ -101,7 +101,7 @@ def test_device_names_are_checked_without_torch_state() -> None:
 @no_cuda
 def test_auto_is_the_cpu_here() -> None:
     assert resolve_device("auto").type == "cpu"
-    loc = localizers.create("implicit")
+    loc = localizers.create("implicit", pose_head="regression")
     assert loc.device.type == "cpu" and next(loc.model.parameters()).device.type == "cpu"
     for name in ("diffusion", "logoplanner"):
         assert planners.create(name).device.type == "cpu"
@@ -116,7 +116,7 @@ def test_auto_honours_logogeo_cpu(monkeypatch: pytest.MonkeyPatch) -> None:
 @pytest.mark.parametrize("value", ["cuda", "cuda:1"])
 def test_cuda_without_cuda_is_a_clear_config_error(value: str) -> None:
     with pytest.raises(ConfigError, match=r"implicit: device='cuda.*available: cpu"):
-        localizers.create("implicit", device=value)
+        localizers.create("implicit", pose_head="regression", device=value)
     for name in ("diffusion", "logoplanner"):
         with pytest.raises(ConfigError, match=rf"{name}: device='cuda.*torch sees no CUDA device.*available: cpu"):
             planners.create(name, device=value)
@@ -151,7 +151,7 @@ def test_a_single_frame_backbone_cannot_localize(tmp_path) -> None:
 
     path = save_weights(ImplicitGeometryModel(ModelConfig(window=1, dim=32, heads=2, pairs=1)), tmp_path / "one.st")
     with pytest.raises(ConfigError, match="single-frame"):
-        localizers.create("implicit", checkpoint=str(path))
+        localizers.create("implicit", checkpoint=str(path), pose_head="regression")
 
 
 # ------------------------------------------------------------------------------ on CUDA
@@ -210,5 +210,6 @@ def test_a_model_trained_on_cuda_loads_on_the_cpu(tmp_path) -> None:
     assert next(model.parameters()).device.type == "cpu"
     st = torch.load(tmp_path / "run" / "last.pt", map_location="cpu", weights_only=True)
     assert st["step"] == 2
-    loc = localizers.create("implicit", checkpoint=str(tmp_path / "run" / "model.safetensors"), device="cpu")
+    loc = localizers.create("implicit", checkpoint=str(tmp_path / "run" / "model.safetensors"), pose_head="regression",
+                             device="cpu")
     assert loc.device.type == "cpu"

@@ -95,7 +95,8 @@ def test_drift_study_reruns_when_the_weights_change(tmp_path: Path, monkeypatch:
     assert localizers.weights_digest("oracle") is None
     ck = tmp_path / "w.safetensors"
     ck.write_bytes(b"one")
-    assert localizers.weights_digest("implicit", {"checkpoint": str(ck)}) == file_digest(ck)
+    assert localizers.weights_digest("implicit", {"checkpoint": str(ck), "pose_head": "regression"}) == file_digest(ck)
+    assert localizers.weights_digest("implicit", {"solver_weights": str(ck)}) == file_digest(ck)  # the default head
     seq = _straight_sequence(tmp_path / "straight")
     out = tmp_path / "out"
     digest = {"value": "aaaa"}

@@ -27,12 +27,13 @@ from logogeo.io import RGBDFrame
 
 from _shared import require
 
-NAMES = ["open3d-rgbd", "kiss-icp", "pose-graph", "implicit"]
+NAMES = ["open3d-rgbd", "kiss-icp", "pose-graph", "implicit:regression", "implicit:solver"]
+SOLVER_WARMUP = 2  # the solver head's mount needs 3 agreeing floor fits: its first 2 frames are LOST ("no mount yet")
 AVAILABLE = set(localizers.available())
 
 
 def _skip_missing(name: str) -> None:
-    if name not in AVAILABLE:
+    if name.split(":")[0] not in AVAILABLE:
         pytest.skip(f"{name}: its optional dependencies are not installed")
 
 
@@ -45,11 +46,13 @@ def seven() -> Any:
 
 @pytest.fixture(scope="module")
 def frames(seven: Any) -> dict[int, Any]:
-    return {i: seven[i] for i in [*range(15), 382, 383, 400]}
+    return {i: seven[i] for i in [*range(15), 380, 381, 382, 383, 400]}
 
 
 def _run(name: str, camera: PinholeCamera, seq: list[Any], **cfg: Any) -> list[Any]:
-    loc = localizers.create(name, **cfg)
+    """``name`` is a registry name, or ``implicit:HEAD`` for the implicit localizer with ``pose_head=HEAD``."""
+    base, _, head = name.partition(":")
+    loc = localizers.create(base, **cfg, **({"pose_head": head} if head else {}))
     loc.reset(camera, None)
     return [loc.update(f) for f in seq]
 
@@ -59,7 +62,9 @@ def _run(name: str, camera: PinholeCamera, seq: list[Any], **cfg: Any) -> list[A
 def test_jump_from_frame_14_to_400_is_lost(name: str, seven: Any, frames: dict[int, Any]) -> None:
     _skip_missing(name)
     ests = _run(name, seven.camera, [frames[i] for i in range(15)] + [frames[400]])
-    assert all(e.ok for e in ests[:15]), [(e.index, e.status, e.info.get("reason")) for e in ests[:15]]
+    warm = SOLVER_WARMUP if name == "implicit:solver" else 0
+    assert all("no mount yet" in e.info.get("reason", "") for e in ests[:warm])
+    assert all(e.ok for e in ests[warm:15]), [(e.index, e.status, e.info.get("reason")) for e in ests[:15]]
     jump = ests[15]
     assert jump.status is Status.LOST and not jump.ok, (jump.status, {k: v for k, v in jump.info.items()
                                                                       if np.isscalar(v)})
@@ -73,6 +78,10 @@ def test_jump_from_frame_14_to_400_is_lost(name: str, seven: Any, frames: dict[i
 @pytest.mark.parametrize("name", NAMES)
 def test_normal_consecutive_pair_is_not_flagged(name: str, seven: Any, frames: dict[int, Any]) -> None:
     _skip_missing(name)
+    if name == "implicit:solver":  # its mount is confirmed at 382 (fits from 380 on): 382 -> 383 is the pair
+        ests = _run(name, seven.camera, [frames[380], frames[381], frames[382], frames[383]])
+        assert ests[-2].ok and ests[-1].status is Status.TRACKING, ests[-1].info.get("reason")
+        return
     ests = _run(name, seven.camera, [frames[382], frames[383]])
     assert [e.status for e in ests] == [Status.TRACKING, Status.TRACKING], ests[1].info.get("reason")
 
@@ -114,7 +123,7 @@ def test_implicit_model_with_non_finite_outputs_raises_on_the_first_frame() -> N
     _skip_missing("implicit")
     from localizers.implicit.localizer import DEFAULT_CHECKPOINT, ModelOutputError
 
-    loc = localizers.create("implicit")
+    loc = localizers.create("implicit", pose_head="regression")
     forward = loc.model.forward
 
     def nan_forward(*args: Any, **kw: Any) -> dict[str, Any]:
@@ -130,7 +139,7 @@ def test_implicit_model_with_non_finite_outputs_raises_on_the_first_frame() -> N
 def test_implicit_bad_first_frame_is_still_lost_not_an_error() -> None:
     """Only the model's outputs raise: a frame without depth stays a LOST frame."""
     _skip_missing("implicit")
-    loc = localizers.create("implicit")
+    loc = localizers.create("implicit", pose_head="regression")
     loc.reset(SMALL, None)
     bad = _synthetic_frame(0)
     bad = RGBDFrame(timestamp=0.0, rgb=bad.rgb, depth=np.zeros_like(bad.depth), camera=SMALL, index=0)

@@ -1,7 +1,9 @@
 """``localizers.create("implicit")``: the learned geometry model behind the
 :class:`~localizers.base.Localizer` protocol.
 
-Each :meth:`ImplicitLocalizer.update`:
+Two pose heads (``ImplicitConfig.pose_head``). The default, ``"solver"`` (chosen on the val split, see
+:class:`ImplicitConfig`), is described below the regression head's steps. With ``pose_head="regression"`` (the
+paper's head) each :meth:`ImplicitLocalizer.update`:
 
 1. resamples the frame to the model's input size (:func:`~localizers.implicit.preprocess.resize_rgbd`)
    and appends it to the frame history (the first windows repeat the first frame);
@@ -70,12 +72,16 @@ class ImplicitConfig(LocalizerConfig):
             ``"solver"`` the backbone is not run (nor loaded): the mount comes from the first frame's floor
             (``CameraMount.estimate_from_depth``, as the classical trackers do; a frame without a floor is LOST
             until one has it) unless ``use_given_mount``, and ``Estimate.info`` has no model features nor goal
-            head. ``"regression"``.
+            head. ``"solver"``: chosen on the val split (1000 held-out frame pairs of the training data: 3.13 mm,
+            0.057 degrees and 9.1 % per step against the regression head's 6.77 mm, 0.228 degrees and 19.6 %;
+            docs/implicit.md), and cheaper per frame. ``checkpoint`` is the regression head's backbone: giving
+            one without ``pose_head="regression"`` is a :class:`ConfigError`.
         solver_weights: the solver head's weights (``.safetensors``); empty = the shipped
             ``localizers/implicit/solver.safetensors``. Used with ``pose_head="solver"`` only.
         threads: torch CPU threads (0 = leave torch's setting; 1 is fastest on a busy 2-core machine).
-        device: where the model runs: ``"auto"`` (the first CUDA device when torch sees one, else the
-            CPU), ``"cpu"``, ``"cuda"`` or ``"cuda:N"``. The frames are resampled on the CPU, the
+        device: where the backbone runs (``pose_head="regression"``; the solver head runs on the CPU, and a
+            CUDA device with it is a :class:`ConfigError`): ``"auto"`` (the first CUDA device when torch sees
+            one, else the CPU), ``"cpu"``, ``"cuda"`` or ``"cuda:N"``. The frames are resampled on the CPU, the
             window goes to the device, the estimate and ``Estimate.info`` come back as CPU numpy
             arrays. A CUDA device torch does not see is a :class:`ConfigError` (when the localizer
             is made) naming the option and the available devices. ``"auto"``.
@@ -103,7 +109,7 @@ class ImplicitConfig(LocalizerConfig):
     """
 
     checkpoint: str = ""
-    pose_head: str = "regression"
+    pose_head: str = "solver"
     solver_weights: str = ""
     threads: int = 1
     device: str = "auto"
@@ -123,9 +129,16 @@ class ImplicitConfig(LocalizerConfig):
             raise ConfigError(f"threads must be >= 0, got {self.threads}")
         if self.pose_head not in POSE_HEADS:
             raise ConfigError(f"implicit: pose_head must be one of {POSE_HEADS}, got {self.pose_head!r}")
+        if self.checkpoint and self.pose_head != "regression":
+            raise ConfigError(f"implicit: checkpoint={self.checkpoint!r} is a backbone, which only "
+                              f"pose_head='regression' runs; pose_head={self.pose_head!r} would ignore it (pass "
+                              "pose_head='regression' to run the backbone)")
         from logogeo.device import check_device
 
         check_device(self.device, "implicit")
+        if self.pose_head == "solver" and self.device not in ("auto", "cpu"):
+            raise ConfigError(f"implicit: device={self.device!r} applies to pose_head='regression' (the backbone); "
+                              "pose_head='solver' runs on the CPU (numpy and OpenCV)")
         if not self.estimate_mount:
             raise ConfigError("implicit: estimate_mount=False cannot be honoured: the mount is always estimated "
                               "(from the model or the floor; use_given_mount=True uses the mount given to reset)")
@@ -147,7 +160,7 @@ class ImplicitLocalizer:
     def weights_file(cls, config: dict[str, Any]) -> Path:
         """The checkpoint that ``config`` loads (read without importing torch): the solver head's weights
         with ``pose_head="solver"``."""
-        if config.get("pose_head") == "solver":
+        if config.get("pose_head", ImplicitConfig.pose_head) == "solver":
             return Path(config.get("solver_weights") or DEFAULT_SOLVER)
         return Path(config.get("checkpoint") or DEFAULT_CHECKPOINT)
 
@@ -173,7 +186,8 @@ class ImplicitLocalizer:
         self.device = resolve_device(self.config.device, self.name)
         self.model, self.meta = load_model(self.config.checkpoint or None, device=str(self.device))
         if self.model.config.window < 2:
-            raise ConfigError(f"implicit: checkpoint {self.weights_file({'checkpoint': self.config.checkpoint})} is a "
+            ck = self.config.checkpoint or DEFAULT_CHECKPOINT
+            raise ConfigError(f"implicit: checkpoint {ck} is a "
                               "single-frame backbone (window 1, a `logogeo ablate backbone` row): it gives no "
                               "odometry, so it cannot localize")
         self.odometry_head = bool(self.meta.get("heads", {}).get("odometry", True))
