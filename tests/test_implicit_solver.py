@@ -197,6 +197,27 @@ def test_solver_localizer_tracks_a_straight_motion(world_straight: tuple) -> Non
                                (ests[-1].T_world_base @ ests[-1].mount.T_base_cam).as_matrix(), atol=1e-9)
 
 
+def test_before_any_floor_the_provisional_poses_follow_the_motion_under_the_nominal_mount(
+        world_straight: tuple) -> None:
+    """No floor fit yet (a camera facing a wall): the frames are LOST, but they coast on the increment solved under
+    the nominal mount, not at the start pose; the planar increment does not depend on the mount's height, so only
+    the pitch's error (0.25 rad here) distorts it."""
+    import localizers
+    from localizers.implicit.localizer import NOMINAL_MOUNT
+
+    frames, camera = world_straight
+    loc = localizers.create("implicit")
+    loc.reset(camera, None)
+    loc._floor.add = lambda depth: None  # no frame shows a floor
+    ests = [loc.update(f) for f in frames]
+    assert all("no mount yet" in e.info["reason"] for e in ests)
+    assert all(e.mount.height == NOMINAL_MOUNT[0] and e.mount.pitch == NOMINAL_MOUNT[1] for e in ests)
+    xy = np.array([e.planar.xytheta for e in ests])
+    travelled = 0.04 * (len(ests) - 2)  # the first increment is solved at the third frame
+    assert np.all(np.diff(xy[1:, 0]) > 0.02), xy[:, 0]  # forward, frame after frame
+    assert abs(xy[-1, 0] - travelled) < 0.25 * travelled and abs(xy[-1, 1]) < 0.05, xy[-1]
+
+
 def test_solver_localizer_bad_input_is_lost_then_recovered(straight_frames: list) -> None:
     import localizers
     from localizers import Status

@@ -51,6 +51,10 @@ __all__ = ["ImplicitConfig", "ImplicitLocalizer", "ModelOutputError", "POSE_HEAD
 POSE_HEADS = ("regression", "solver")
 """The values of ``ImplicitConfig.pose_head``."""
 
+NOMINAL_MOUNT = (0.5, 0.0)
+"""(height m, pitch rad) that the solver head assumes before it has seen a floor: a prior, not a calibration
+(the middle of the benchmark's height range, level)."""
+
 
 class ModelOutputError(RuntimeError):
     """The model returned non-finite poses on the first frame it ran on: its weights are broken.
@@ -395,11 +399,15 @@ class ImplicitLocalizer:
 
     def _provisional_step(self) -> None:
         """Before the mount is confirmed: the velocity that the LOST frame coasts on is the increment under the
-        last floor fit (zero without one or when it cannot be solved), so the provisional poses follow the
-        motion; the confirmed mount's chain over these frames replaces them."""
-        fit = self._floor.latest
+        last floor fit, or under :data:`NOMINAL_MOUNT` before any floor was seen (zero when it cannot be solved),
+        so the provisional poses follow the motion; the confirmed mount's chain over these frames replaces them.
+        The planar increment does not depend on the mount's height (a shift along the yaw axis), only on its
+        pitch: the nominal mount's error is the pitch's."""
+        from logogeo.mount import CameraMount
+
+        fit = self._floor.latest or CameraMount(*NOMINAL_MOUNT)
         self._odometry.velocity = np.zeros(3)
-        if fit is None or len(self._warmup) < 2:
+        if len(self._warmup) < 2:
             return
         try:
             inc, _ = self.solver.increment(self._warmup[-2], self._warmup[-1], self._small, fit.matrix_base_cam)
@@ -432,7 +440,7 @@ class ImplicitLocalizer:
         T_world_base = SE3.from_planar(planar)
         mount = self.mount
         if mount is None:  # before the solver head's mount is confirmed: its last floor fit, if any
-            mount = getattr(getattr(self, "_floor", None), "latest", None) or CameraMount(0.5, 0.0)
+            mount = getattr(getattr(self, "_floor", None), "latest", None) or CameraMount(*NOMINAL_MOUNT)
         return Estimate(
             T_world_cam=mount.camera_from_base(T_world_base),
             status=status,
