@@ -193,6 +193,15 @@ def test_solver_localizer_tracks_a_straight_motion(world_straight: tuple) -> Non
     assert abs(xy[-1, 0] - travelled) < 0.05 * travelled, xy[-1]
     assert abs(xy[-1, 1]) < 0.02 and abs(math.degrees(xy[-1, 2])) < 1.0, xy[-1]
     assert ests[-1].info["correspondences"] >= 100 and ests[-1].info["increment"].shape == (3,)
+    # the final trajectory re-places the two waiting frames by the confirmed mount's chain (as a smoother would);
+    # every later frame is its online pose
+    final = loc.trajectory()
+    assert len(final) == len(ests)
+    for k, e in enumerate(ests[2:], start=2):
+        np.testing.assert_array_equal(final[k].as_matrix(), e.T_world_cam.as_matrix())
+    base = ests[-1].mount.base_from_camera(final).to_planar().xytheta
+    np.testing.assert_allclose(base[:3, 0], [0.0, 0.04, 0.08], atol=0.01)  # not held at the start pose
+    np.testing.assert_allclose(base[:3, 1:], 0.0, atol=0.01)
     np.testing.assert_allclose(ests[-1].T_world_cam.as_matrix(),
                                (ests[-1].T_world_base @ ests[-1].mount.T_base_cam).as_matrix(), atol=1e-9)
 
@@ -216,6 +225,34 @@ def test_before_any_floor_the_provisional_poses_follow_the_motion_under_the_nomi
     travelled = 0.04 * (len(ests) - 2)  # the first increment is solved at the third frame
     assert np.all(np.diff(xy[1:, 0]) > 0.02), xy[:, 0]  # forward, frame after frame
     assert abs(xy[-1, 0] - travelled) < 0.25 * travelled and abs(xy[-1, 1]) < 0.05, xy[-1]
+
+
+def test_the_final_trajectory_re_places_the_frames_that_waited_for_the_floor(world_straight: tuple) -> None:
+    """The first 8 frames show no floor (returned at the nominal mount's 0.5 m); the floor then confirms the
+    mount (0.6 m): the final trajectory (``trajectory()``, what ``eval.drift`` measures, the online ATE kept
+    beside it) has the waiting frames under the confirmed mount, on the chain, and every later frame as returned."""
+    import localizers
+    from localizers.implicit.localizer import NOMINAL_MOUNT
+
+    frames, camera = world_straight
+    loc = localizers.create("implicit")
+    loc.reset(camera, None)
+    add = loc._floor.add
+    loc._floor.add = lambda depth: None
+    ests = [loc.update(f) for f in frames[:8]]
+    loc._floor.add = add
+    ests += [loc.update(f) for f in frames[8:]]
+    confirmed = next(k for k, e in enumerate(ests) if e.ok)
+    assert confirmed == 10 and ests[confirmed].info["warmup_frames"] == 11
+    final = loc.trajectory()
+    assert len(final) == len(ests) == len(frames)
+    for k in range(8):  # online at the nominal height, finally at the confirmed one
+        assert abs(ests[k].T_world_cam.translation[2] - NOMINAL_MOUNT[0]) < 1e-9
+        assert abs(final[k].translation[2] - 0.6) < 0.02
+    for k in range(confirmed, len(ests)):
+        np.testing.assert_array_equal(final[k].as_matrix(), ests[k].T_world_cam.as_matrix())
+    x = ests[-1].mount.base_from_camera(final).to_planar().xytheta[:, 0]
+    np.testing.assert_allclose(x, 0.04 * np.arange(len(frames)), atol=0.03)  # on the chain from the start
 
 
 def test_solver_localizer_bad_input_is_lost_then_recovered(straight_frames: list) -> None:

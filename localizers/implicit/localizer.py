@@ -179,6 +179,7 @@ class ImplicitLocalizer:
             self.solver = SolverHead(self.config.solver_weights or None, self.config.threads)
             self.model, self.meta = None, self.solver.meta
             self._size = (self.solver.width, self.solver.height)
+            self.trajectory = self._solver_trajectory  # a smoother of its warm-up (eval.drift measures it)
             return
         import torch
 
@@ -302,7 +303,10 @@ class ImplicitLocalizer:
         self._poses.append(self._odometry.pose.copy())
         if self._goal_start is not None:
             info["goal_current_geometric"] = self._odometry.goal_in(self._goal_start)
-        return self._estimate(frame, status, time.perf_counter() - t0, info)
+        est = self._estimate(frame, status, time.perf_counter() - t0, info)
+        if self.model is None:  # the solver head keeps its camera poses for trajectory()
+            self._cameras.append(est.T_world_cam)
+        return est
 
     # -- helpers --------------------------------------------------------------------------
     def _check_outputs(self, out: dict[str, Any]) -> None:
@@ -352,6 +356,8 @@ class ImplicitLocalizer:
         self._lost = False
         self._previous: tuple[np.ndarray, ...] | None = None  # the last good frame's solver inputs
         self._warmup: list[tuple[np.ndarray, ...]] = []  # the frames seen before the mount was confirmed
+        self._warmup_at: list[int] = []  # their indices in self._poses
+        self._cameras: list[Any] = []  # every frame's T_world_cam, the warm-up frames revised (trajectory())
         self._floor = FloorMount(camera)
         self.mount = mount if (self.config.use_given_mount and mount is not None) else None
 
@@ -368,14 +374,17 @@ class ImplicitLocalizer:
             inc = np.zeros(3)
             if self.mount is None:
                 self._warmup.append(current)
+                self._warmup_at.append(len(self._poses))
                 self.mount = self._floor.add(frame.depth)
                 if self.mount is None:
                     self._provisional_step()
                     raise ValueError(f"no mount yet: the floor fits of the last {len(self._floor.fits)} frames "
                                      "do not agree (a provisional pose from the last fit)")
-                inc, last = self.solver.chain(self._warmup, self._small, self.mount.matrix_base_cam)
+                chained, last = self.solver.chain(self._warmup, self._small, self.mount.matrix_base_cam)
+                inc = chained[-1]
                 info["warmup_frames"] = len(self._warmup)
-                self._warmup = []
+                self._revise_warmup(chained)
+                self._warmup, self._warmup_at = [], []
                 self._odometry.pose = np.zeros(3)  # the chain replaces the provisional poses
             elif self._previous is not None:
                 T_base_cam = self.mount.matrix_base_cam
@@ -396,6 +405,31 @@ class ImplicitLocalizer:
         except Exception as exc:  # a bad frame never stops the run: constant velocity
             status = self._lose(exc, info)
         return self._finish(frame, status, t0, info)
+
+    def _revise_warmup(self, chained: np.ndarray) -> None:
+        """The frames that waited for the mount, placed by the confirmed mount's chain (``chained[j]``: warm-up frame
+        ``j`` in the first one's chassis frame, the world) instead of their provisional poses: what
+        :meth:`trajectory` returns for them (a frame between them without inputs, a bad one, takes the pose of the
+        warm-up frame before it)."""
+        from logogeo.lie import SE3
+
+        for j, at in enumerate(self._warmup_at[:-1]):  # the last one is the current frame, not recorded yet
+            cam = self.mount.camera_from_base(SE3.from_planar(SE2.from_xytheta(*chained[j])))
+            for k in range(at, self._warmup_at[j + 1]):
+                self._poses[k] = chained[j].copy()
+                self._cameras[k] = cam
+
+    def _solver_trajectory(self) -> Any:
+        """Every frame's camera pose ``T_world_cam`` so far (an SE3 batch), the warm-up frames revised.
+
+        With the solver head the localizer is a smoother of its warm-up only: the frames that waited for the floor
+        to confirm the mount are returned online at provisional poses (the nominal mount's, see
+        :meth:`_provisional_step`) and are re-placed here by the chain under the confirmed mount, as a pose graph's
+        final trajectory revises earlier frames after a loop closure (``eval.drift`` measures this trajectory and
+        keeps the online one's ATE beside it). Every other frame is its online pose."""
+        from logogeo.lie import SE3
+
+        return SE3.stack(self._cameras)
 
     def _provisional_step(self) -> None:
         """Before the mount is confirmed: the velocity that the LOST frame coasts on is the increment under the

@@ -79,18 +79,21 @@ class SolverHead:
 
     def chain(self, frames: list[tuple[np.ndarray, ...]], camera: Any,
               T_base_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(T_0_n, the last increment)`` (x, y, yaw) over the solver inputs ``frames[0..n]``: each frame is solved
-        against the last one that was solved (a pair that fails is skipped); zeros when none could be."""
+        """``(T_0_i for every frame i as an (n + 1, 3) array, the last increment)`` (x, y, yaw) over the solver
+        inputs ``frames[0..n]``: each frame is solved against the last one that was solved; a frame whose pair
+        fails keeps the pose of that one (zeros when none could be solved)."""
         from logogeo.lie.matrix import xytheta_compose
 
-        total, last, ref = np.zeros(3), np.zeros(3), frames[0]
+        poses, last, ref = [np.zeros(3)], np.zeros(3), frames[0]
         for cur in frames[1:]:
             try:
                 inc, _ = self.increment(ref, cur, camera, T_base_cam)
             except ValueError:
+                poses.append(poses[-1])
                 continue
-            total, last, ref = xytheta_compose(total, inc), inc, cur
-        return total, last
+            poses.append(xytheta_compose(poses[-1], inc))
+            last, ref = inc, cur
+        return np.asarray(poses), last
 
 
 class FloorMount:
