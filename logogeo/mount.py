@@ -267,16 +267,9 @@ class CameraMount:
         pts = points[row0:][valid[row0:]]
         if pts.shape[0] < min_inliers and row0 > 0:
             pts = points[valid]
-        plane = fit_ground_plane(
-            pts,
-            rng,
-            threshold=threshold,
-            iterations=iterations,
-            max_tilt=max_tilt,
-            max_points=max_points,
-            min_inliers=min_inliers,
-            min_inlier_fraction=min_inlier_fraction,
-        )
+        plane = fit_ground_plane(pts, rng, threshold=threshold, iterations=iterations, max_tilt=max_tilt,
+                                 max_points=max_points, min_inliers=min_inliers,
+                                 min_inlier_fraction=min_inlier_fraction)
         return plane.mount(forward=forward)
 
 

@@ -43,17 +43,14 @@ import numpy as np
 from localizers.base import ConfigError, Estimate, LocalizerConfig, Status, depth_consistency, make_config
 from localizers.implicit.odometry import FrameWindow, PlanarOdometry, previous_chassis
 from localizers.implicit.paths import DEFAULT_CHECKPOINT, DEFAULT_SOLVER
+from localizers.implicit.solver_localizer import NOMINAL_MOUNT, SolverHeadMixin
 from logogeo.lie import SE2
-from logogeo.lie.matrix import planar_matrix, rigid_inverse, xytheta_inverse
+from logogeo.lie.matrix import planar_matrix, rigid_inverse
 
-__all__ = ["ImplicitConfig", "ImplicitLocalizer", "ModelOutputError", "POSE_HEADS"]
+__all__ = ["ImplicitConfig", "ImplicitLocalizer", "ModelOutputError", "POSE_HEADS", "NOMINAL_MOUNT"]
 
 POSE_HEADS = ("regression", "solver")
 """The values of ``ImplicitConfig.pose_head``."""
-
-NOMINAL_MOUNT = (0.5, 0.0)
-"""(height m, pitch rad) that the solver head assumes before it has seen a floor: a prior, not a calibration
-(the middle of the benchmark's height range, level)."""
 
 
 class ModelOutputError(RuntimeError):
@@ -102,6 +99,9 @@ class ImplicitConfig(LocalizerConfig):
             0.3: normal frames measured 0.64-1.0 (lowest 0.636 on 7-Scenes 0-499, 0.85 on the
             embedded home/commercial), the 7-Scenes jump from frame 14 to frame 400 0.088.
         depth_consistency_tolerance: metres, see above. 0.1.
+        keyframe_translation, keyframe_rotation: (``pose_head="solver"``) each frame is solved against the
+            keyframe, which moves on to the frame that is at least this far from it (metres, radians; either
+            threshold): fewer increments are chained. 0 and 0: every good frame is the next one's reference.
         planar, planar_with_estimated_mount: (from :class:`~localizers.base.LocalizerConfig`) this
             localizer chains planar chassis increments, so its poses are planar by construction, with
             the mount it estimates from the model as much as with a given one: both are True and
@@ -122,6 +122,8 @@ class ImplicitConfig(LocalizerConfig):
     planar_with_estimated_mount: bool = True
     min_depth_consistency: float = 0.3
     depth_consistency_tolerance: float = 0.1
+    keyframe_translation: float = 0.0
+    keyframe_rotation: float = 0.0
 
     def validate(self) -> None:
         super().validate()
@@ -153,7 +155,7 @@ class ImplicitConfig(LocalizerConfig):
                                   "(with the estimated mount as with a given one)")
 
 
-class ImplicitLocalizer:
+class ImplicitLocalizer(SolverHeadMixin):
     """The learned (LoGoPlanner-style) localizer; see the module docstring."""
 
     name = "implicit"
@@ -343,112 +345,6 @@ class ImplicitLocalizer:
         if good.mean() < max(self.config.min_valid_fraction, 1e-9):
             raise ValueError(f"only {int(good.sum())} valid depth pixels")
         return resize_rgbd(rgb, depth, *self._size)
-
-    # -- the solver head (pose_head="solver") ---------------------------------------------
-    def _reset_solver(self, camera: Any, mount: Any) -> None:
-        from localizers.implicit.solver_head import FloorMount
-
-        self.camera = camera
-        self.given_mount = mount
-        self._small = camera.resized(*self._size)
-        self._odometry = PlanarOdometry(self.config.max_step_translation, self.config.max_step_rotation)
-        self._poses = []
-        self._lost = False
-        self._previous: tuple[np.ndarray, ...] | None = None  # the last good frame's solver inputs
-        self._warmup: list[tuple[np.ndarray, ...]] = []  # the frames seen before the mount was confirmed
-        self._warmup_at: list[int] = []  # their indices in self._poses
-        self._cameras: list[Any] = []  # every frame's T_world_cam, the warm-up frames revised (trajectory())
-        self._floor = FloorMount(camera)
-        self.mount = mount if (self.config.use_given_mount and mount is not None) else None
-
-    def _update_solver(self, frame: Any, t0: float) -> Estimate:
-        """:meth:`update` with the solver head: the increment from the previous good frame to this one.
-
-        Until the floor of the first frames confirms a mount (:class:`~localizers.implicit.solver_head.FloorMount`)
-        the frames are LOST at the start pose; the frame that confirms it is placed by chaining the increments
-        over those frames (so the motion made meanwhile is not lost)."""
-        info: dict[str, Any] = {}
-        try:
-            rgb, depth = self._prepare(frame)
-            current = self.solver.inputs(rgb, depth)
-            inc = np.zeros(3)
-            if self.mount is None:
-                self._warmup.append(current)
-                self._warmup_at.append(len(self._poses))
-                self.mount = self._floor.add(frame.depth)
-                if self.mount is None:
-                    self._provisional_step()
-                    raise ValueError(f"no mount yet: the floor fits of the last {len(self._floor.fits)} frames "
-                                     "do not agree (a provisional pose from the last fit)")
-                chained, last = self.solver.chain(self._warmup, self._small, self.mount.matrix_base_cam)
-                inc = chained[-1]
-                info["warmup_frames"] = len(self._warmup)
-                self._revise_warmup(chained)
-                self._warmup, self._warmup_at = [], []
-                self._odometry.pose = np.zeros(3)  # the chain replaces the provisional poses
-            elif self._previous is not None:
-                T_base_cam = self.mount.matrix_base_cam
-                inc, solved = self.solver.increment(self._previous, current, self._small, T_base_cam)
-                info.update(solved)
-                if not self._odometry.plausible(inc):
-                    raise ValueError(f"implausible increment {inc}")
-                if self.config.min_depth_consistency > 0:
-                    self._check_consistency(xytheta_inverse(inc), T_base_cam, self._previous[1], current[1], info)
-                last = inc
-            else:
-                last = inc
-            self._odometry.advance(inc)
-            self._odometry.velocity = last
-            self._previous = current
-            info["increment"] = inc
-            status = self._tracked()
-        except Exception as exc:  # a bad frame never stops the run: constant velocity
-            status = self._lose(exc, info)
-        return self._finish(frame, status, t0, info)
-
-    def _revise_warmup(self, chained: np.ndarray) -> None:
-        """The frames that waited for the mount, placed by the confirmed mount's chain (``chained[j]``: warm-up frame
-        ``j`` in the first one's chassis frame, the world) instead of their provisional poses: what
-        :meth:`trajectory` returns for them (a frame between them without inputs, a bad one, takes the pose of the
-        warm-up frame before it)."""
-        from logogeo.lie import SE3
-
-        for j, at in enumerate(self._warmup_at[:-1]):  # the last one is the current frame, not recorded yet
-            cam = self.mount.camera_from_base(SE3.from_planar(SE2.from_xytheta(*chained[j])))
-            for k in range(at, self._warmup_at[j + 1]):
-                self._poses[k] = chained[j].copy()
-                self._cameras[k] = cam
-
-    def _solver_trajectory(self) -> Any:
-        """Every frame's camera pose ``T_world_cam`` so far (an SE3 batch), the warm-up frames revised.
-
-        With the solver head the localizer is a smoother of its warm-up only: the frames that waited for the floor
-        to confirm the mount are returned online at provisional poses (the nominal mount's, see
-        :meth:`_provisional_step`) and are re-placed here by the chain under the confirmed mount, as a pose graph's
-        final trajectory revises earlier frames after a loop closure (``eval.drift`` measures this trajectory and
-        keeps the online one's ATE beside it). Every other frame is its online pose."""
-        from logogeo.lie import SE3
-
-        return SE3.stack(self._cameras)
-
-    def _provisional_step(self) -> None:
-        """Before the mount is confirmed: the velocity that the LOST frame coasts on is the increment under the
-        last floor fit, or under :data:`NOMINAL_MOUNT` before any floor was seen (zero when it cannot be solved),
-        so the provisional poses follow the motion; the confirmed mount's chain over these frames replaces them.
-        The planar increment does not depend on the mount's height (a shift along the yaw axis), only on its
-        pitch: the nominal mount's error is the pitch's."""
-        from logogeo.mount import CameraMount
-
-        fit = self._floor.latest or CameraMount(*NOMINAL_MOUNT)
-        self._odometry.velocity = np.zeros(3)
-        if len(self._warmup) < 2:
-            return
-        try:
-            inc, _ = self.solver.increment(self._warmup[-2], self._warmup[-1], self._small, fit.matrix_base_cam)
-        except ValueError:
-            return
-        if self._odometry.plausible(inc):
-            self._odometry.velocity = inc
 
     def _update_mount(self, T_base_cam: np.ndarray) -> None:
         if self.config.use_given_mount and self.given_mount is not None:
