@@ -140,7 +140,7 @@ def run(spec: str, seq: Any, n: int, factor: int, mount: Any, estimate_mount: bo
            "lost": lost, "n": n, "est": est, "gt": gt}
     if hasattr(loc, "trajectory"):
         out["smoothed"] = list(loc.trajectory())
-        out["loops"] = len(loc.loops)
+        out["loops"] = len(getattr(loc, "loops", ()))  # a smoother of its warm-up only (implicit) closes no loops
     return out
 
 

@@ -431,3 +431,19 @@ def test_torch_is_not_imported_by_the_light_modules() -> None:
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
     # the layering itself (no import of planners or eval) is import-linter's contract:
     # tests/test_architecture.py
+
+
+def test_solver_val_drift_runs_the_localizer_over_every_val_episode(cache_dir: Path, tmp_path: Path,
+                                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    from localizers.implicit.solver_val import main, val_drift
+
+    split, episode = np.load(cache_dir / "split.npy"), np.load(cache_dir / "episode.npy")
+    r = val_drift(cache_dir, {"keyframe_translation": 0.1}, progress=False)
+    assert r["episodes"] == len(np.unique(episode[split == 1])) and r["frames"] == int((split == 1).sum())
+    assert r["config"] == {"keyframe_translation": 0.1} and 0 <= r["lost"] <= r["frames"]
+    assert r["measured"] == sum(np.isfinite(x["drift_pct"]) for x in r["rows"])
+    if r["measured"]:
+        assert 0 <= r["drift_pct"] < 100
+    assert main(["--data", str(cache_dir), "--config", "{}"]) == 0 and "lost" in capsys.readouterr().out
+    with pytest.raises(FileNotFoundError, match="no meta.json"):
+        val_drift(tmp_path, {}, progress=False)

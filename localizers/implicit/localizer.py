@@ -102,6 +102,9 @@ class ImplicitConfig(LocalizerConfig):
         keyframe_translation, keyframe_rotation: (``pose_head="solver"``) each frame is solved against the
             keyframe, which moves on to the frame that is at least this far from it (metres, radians; either
             threshold): fewer increments are chained. 0 and 0: every good frame is the next one's reference.
+            0.08 m and 0.05 rad, chosen on the val split (``python -m localizers.implicit.solver_val``: chassis
+            drift 2.39 %/m and 0.433 deg/m against 2.65 and 0.527 frame to frame; 0.1 m / 0.087 rad and beyond
+            lose the track, the flow at 80x60 failing over the wider gaps; docs/implicit.md).
         planar, planar_with_estimated_mount: (from :class:`~localizers.base.LocalizerConfig`) this
             localizer chains planar chassis increments, so its poses are planar by construction, with
             the mount it estimates from the model as much as with a given one: both are True and
@@ -122,11 +125,14 @@ class ImplicitConfig(LocalizerConfig):
     planar_with_estimated_mount: bool = True
     min_depth_consistency: float = 0.3
     depth_consistency_tolerance: float = 0.1
-    keyframe_translation: float = 0.0
-    keyframe_rotation: float = 0.0
+    keyframe_translation: float = 0.08
+    keyframe_rotation: float = 0.05
 
     def validate(self) -> None:
         super().validate()
+        if not (self.keyframe_translation >= 0 and self.keyframe_rotation >= 0):
+            raise ConfigError(f"keyframe_translation and keyframe_rotation must be >= 0, got "
+                              f"{self.keyframe_translation}, {self.keyframe_rotation}")
         if not 0.0 <= self.min_depth_consistency <= 1.0:
             raise ConfigError(f"min_depth_consistency must be in [0, 1], got {self.min_depth_consistency}")
         if not self.depth_consistency_tolerance > 0:
