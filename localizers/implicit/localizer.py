@@ -17,9 +17,10 @@ paper's head) each :meth:`ImplicitLocalizer.update`:
    ``T_world_cam = T_world_base @ T_base_cam``, the planar chassis pose, the goal in the current
    chassis frame and the model's features (``Estimate.info``).
 
-With ``pose_head="solver"`` steps 2-4 are replaced by the solver head (:mod:`localizers.implicit.solver_head`):
-the increment from the previous good frame to this one from learned-weight correspondences and a closed-form
-solve, the mount fitted to the first frame's floor; the backbone is neither loaded nor run.
+With ``pose_head="solver"`` steps 2-4 are replaced by the solver head (:mod:`localizers.implicit.solver_head`,
+:mod:`localizers.implicit.solver_localizer`): each frame's pose from the keyframe's by learned-weight
+correspondences and a closed-form solve, the mount fitted to the floor of the first frames (confirmed by three
+agreeing fits); the backbone is neither loaded nor run.
 
 World frame: the start chassis frame (x forward, y left, z up, the ground z = 0), as for every
 localizer with a mount. The mount passed to :meth:`reset` is ignored unless ``use_given_mount``.

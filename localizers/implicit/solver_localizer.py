@@ -54,11 +54,12 @@ class SolverHeadMixin:
         self.mount = mount if (self.config.use_given_mount and mount is not None) else None
 
     def _update_solver(self, frame: Any, t0: float) -> Estimate:
-        """:meth:`update` with the solver head: the increment from the previous good frame to this one.
+        """:meth:`update` with the solver head: this frame solved against the keyframe (:meth:`_solve_from_key`).
 
         Until the floor of the first frames confirms a mount (:class:`~localizers.implicit.solver_head.FloorMount`)
-        the frames are LOST at the start pose; the frame that confirms it is placed by chaining the increments
-        over those frames (so the motion made meanwhile is not lost)."""
+        the frames are LOST at provisional poses (:meth:`_provisional_step`); the frame that confirms it is placed
+        by chaining the increments over those frames (so the motion made meanwhile is not lost), and they are
+        re-placed on that chain in :meth:`trajectory` (:meth:`_revise_warmup`)."""
         info: dict[str, Any] = {}
         try:
             rgb, depth = self._prepare(frame)
