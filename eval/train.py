@@ -134,6 +134,8 @@ def mounts(
                              "and the held-out sequences (generated once into out/sequences)."),
     localizers_: str = typer.Option("implicit,open3d-rgbd,kiss-icp,dead-reckoning", "--localizers", "-l",
                                     help="Comma-separated localizer names."),
+    solver_weights: str = typer.Option("", help="The solver head's weights (.safetensors) for the implicit rows "
+                                       "(default: the shipped ones); not with --checkpoint."),
 ) -> None:
     """The three-mount evaluation of the implicit localizer (docs/implicit.md): held-out embedded sequences at a
     low, middle and high mount, each localizer's chassis and camera drift, ATE and cost, and the low and high
@@ -145,7 +147,11 @@ def mounts(
     names = tuple(split_names(localizers_))
     if not names:
         raise typer.BadParameter("--localizers is empty", param_hint="--localizers")
-    rows = evaluate_implicit(out, checkpoint, names, out / "sequences")
+    if checkpoint and solver_weights:
+        raise typer.BadParameter("--checkpoint runs the regression head, --solver-weights the solver head: give one",
+                                 param_hint="--solver-weights")
+    rows = evaluate_implicit(out, checkpoint, names, out / "sequences",
+                             {"solver_weights": solver_weights} if solver_weights else None)
     table = markdown_table(mount_summary(rows), MOUNT_COLUMNS)
     atomic_write(out / "table.md", "# Implicit localizer at three mounts\n\n" + table + "\n")
     typer.echo(table + f"\nrows: {out / 'rows.json'}, table: {out / 'table.md'}")
@@ -223,8 +229,10 @@ def run_localizer(name: str, seq_path: Path, out: Path | None = None, **config: 
 
 def evaluate_implicit(out: Path = Path("runs/implicit_eval"), checkpoint: str = "",
                       localizer_names: tuple[str, ...] = ("implicit", "dead-reckoning", "open3d-rgbd", "kiss-icp"),
-                      sequences: Path = Path("runs/implicit_eval/sequences")) -> list[dict[str, Any]]:
-    """The docs/implicit.md study (see the module docstring); rows also go to ``out/rows.json``."""
+                      sequences: Path = Path("runs/implicit_eval/sequences"),
+                      implicit: dict[str, Any] | None = None) -> list[dict[str, Any]]:
+    """The docs/implicit.md study (see the module docstring); rows also go to ``out/rows.json``. ``implicit``:
+    options of the implicit localizer (``checkpoint`` runs a backbone with ``pose_head="regression"``)."""
     import localizers
 
     out.mkdir(parents=True, exist_ok=True)
@@ -236,7 +244,10 @@ def evaluate_implicit(out: Path = Path("runs/implicit_eval"), checkpoint: str = 
             for name in localizer_names:
                 if name not in avail:
                     continue
-                cfg = {"checkpoint": checkpoint, "pose_head": "regression"} if name == "implicit" and checkpoint else {}
+                cfg = {}
+                if name == "implicit":
+                    cfg = dict(implicit or {}) | ({"checkpoint": checkpoint, "pose_head": "regression"}
+                                                  if checkpoint else {})
                 try:
                     r = run_localizer(name, p, **cfg)
                 except Exception as exc:  # a failing classical backend is reported, not fatal

@@ -242,3 +242,14 @@ def test_reconstruction_command_checks_its_cache(tmp_path: Path) -> None:
 
     r = CliRunner().invoke(app, ["train", "reconstruction", "--data", str(tmp_path), "--out", str(tmp_path / "f.png")])
     assert r.exit_code != 0 and "not a window cache" in r.output
+
+
+def test_mounts_command_takes_one_pose_head(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from eval.cli import app
+
+    r = CliRunner().invoke(app, ["train", "mounts", "--out", str(tmp_path), "--checkpoint", "a.safetensors",
+                                 "--solver-weights", "b.safetensors"], env={"COLUMNS": "200"})
+    assert r.exit_code != 0 and "give one" in r.output
+    assert not (tmp_path / "rows.json").exists()
