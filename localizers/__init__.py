@@ -19,7 +19,8 @@ name               what                                                        n
 ``kiss-icp``       KISS-ICP point-to-map ICP on the depth cloud                 kiss-icp
 ``pose-graph``     keyframe pose graph over a front-end, loop closures, iSAM2   gtsam, open3d
 ``drifted``        the oracle plus a seeded random-walk drift per metre         --
-``implicit``       learned: solver head (default) or backbone regression        torch, safetensors
+``implicit``       learned: solver head (default) or backbone regression        opencv, safetensors
+                                                                               (regression: + torch)
 =================  ==========================================================  ==================
 
 World frame: the start chassis frame with a mount (first pose ``mount.T_base_cam``), the first

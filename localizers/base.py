@@ -486,7 +486,7 @@ REGISTRY = Registry("localizer", {
     "kiss-icp": ("localizers.kiss_icp:KissICPLocalizer", ("kiss_icp",)),
     "pose-graph": ("localizers.pose_graph:PoseGraphLocalizer", ("gtsam", "open3d")),
     "drifted": ("localizers.drifted:DriftedLocalizer", ()),
-    "implicit": ("localizers.implicit:ImplicitLocalizer", ("torch", "safetensors")),
+    "implicit": ("localizers.implicit:ImplicitLocalizer", ("safetensors", "cv2")),  # regression head: + torch
 })
 """Every localizer by name: ``create(name, config=None, **overrides)`` makes one (see
 :class:`logogeo.registry.Registry`)."""

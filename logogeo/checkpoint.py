@@ -30,6 +30,7 @@ __all__ = [
     "CheckpointError",
     "save_state_dict",
     "load_state_dict",
+    "load_arrays",
     "read_metadata",
     "tensor_digest",
     "add_tensor_digest",
@@ -166,22 +167,14 @@ def _read(path: str | os.PathLike[str]) -> tuple[Path, bytes, dict[str, Any], di
     return p, data, header, meta, buf
 
 
-def load_state_dict(path: str | os.PathLike[str], device: str = "cpu",
-                    verify: bool = True) -> tuple[dict[str, Any], dict[str, Any]]:
-    """``(tensors by name, metadata with JSON values decoded)`` of a checkpoint, verified.
-
-    Raises FileNotFoundError / IsADirectoryError naming the path; :class:`CheckpointError`
-    (a ValueError) naming the path for a file that is not safetensors, a digest that does not
-    match the tensors (the file was damaged) or a tensor with NaN or infinite values (named).
-    A checkpoint without a digest loads with a warning. ``verify=False`` skips the digest.
-    """
-    from safetensors.torch import load
-
+def _load_verified(path: str | os.PathLike[str], verify: bool, load: Any) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The tensors (read by safetensors' ``load``) and decoded metadata of a checkpoint, checked as
+    :func:`load_state_dict` says."""
     p, data, header, meta, buf = _read(path)
     stored = meta.get(DIGEST_KEY)
     if verify and stored is None:
         warnings.warn(f"checkpoint {p} has no {DIGEST_KEY} (written before digests existed): its weights are not "
-                      "verified; add one with logogeo.checkpoint.add_tensor_digest(path)", stacklevel=2)
+                      "verified; add one with logogeo.checkpoint.add_tensor_digest(path)", stacklevel=3)
     elif verify and stored != _digest(header, buf):
         raise CheckpointError(f"checkpoint {p} is damaged: its tensors do not match the {DIGEST_KEY} stored in it "
                               "(the file was modified or truncated); restore or retrain it")
@@ -193,9 +186,33 @@ def load_state_dict(path: str | os.PathLike[str], device: str = "cpu",
     if bad is not None:
         raise CheckpointError(f"checkpoint {p}: tensor {bad!r} {tuple(header[bad]['shape'])} has non-finite values "
                               "(NaN or inf): corrupt or diverged weights")
+    return tensors, _decode(meta)
+
+
+def load_state_dict(path: str | os.PathLike[str], device: str = "cpu",
+                    verify: bool = True) -> tuple[dict[str, Any], dict[str, Any]]:
+    """``(tensors by name, metadata with JSON values decoded)`` of a checkpoint, verified.
+
+    Raises FileNotFoundError / IsADirectoryError naming the path; :class:`CheckpointError`
+    (a ValueError) naming the path for a file that is not safetensors, a digest that does not
+    match the tensors (the file was damaged) or a tensor with NaN or infinite values (named).
+    A checkpoint without a digest loads with a warning. ``verify=False`` skips the digest.
+    """
+    from safetensors.torch import load
+
+    tensors, meta = _load_verified(path, verify, load)
     if device != "cpu":
         tensors = {k: v.to(device) for k, v in tensors.items()}
-    return tensors, _decode(meta)
+    return tensors, meta
+
+
+def load_arrays(path: str | os.PathLike[str], verify: bool = True) -> tuple[dict[str, Any], dict[str, Any]]:
+    """:func:`load_state_dict` without torch: ``(numpy arrays by name, metadata)``, checked the same way
+    (for weights that run in numpy, such as the implicit localizer's solver head). bf16 tensors, which
+    numpy has no type for, are a :class:`CheckpointError`."""
+    from safetensors.numpy import load
+
+    return _load_verified(path, verify, load)
 
 
 def add_tensor_digest(path: str | os.PathLike[str]) -> str:

@@ -331,3 +331,35 @@ def test_floor_mount_is_confirmed_by_agreeing_floors_never_by_a_strip() -> None:
     got = [fm.add(floor) for _ in range(3)]
     assert got[:2] == [None, None] and got[2] is not None
     assert got[2].height == pytest.approx(0.8, abs=1e-3) and got[2].pitch == pytest.approx(m.pitch, abs=1e-3)
+
+
+def test_the_solver_head_runs_without_torch() -> None:
+    """The default head needs numpy and OpenCV only (its weights load through safetensors' numpy reader);
+    without torch the regression head is a ConfigError that says what to install."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    code = (
+        "import sys\n"
+        "sys.modules['torch'] = None  # any import of torch raises ImportError\n"
+        "import localizers\n"
+        "from localizers import Status\n"
+        "from tests.test_localizers import CAM, MOUNT, make_sequence, planar_T\n"
+        "assert 'implicit' in localizers.available()\n"
+        "loc = localizers.create('implicit', use_given_mount=True)\n"
+        "loc.reset(CAM, MOUNT)\n"
+        "ests = [loc.update(f) for f in make_sequence([planar_T(-0.8 + 0.04 * k, -0.3, 0.1) for k in range(4)])]\n"
+        "assert all(e.status is not Status.LOST for e in ests), [e.info for e in ests]\n"
+        "try:\n"
+        "    localizers.create('implicit', pose_head='regression')\n"
+        "except localizers.ConfigError as exc:\n"
+        "    assert 'needs torch' in str(exc), exc\n"
+        "else:\n"
+        "    raise AssertionError('the regression head loaded without torch')\n"
+    )
+    env = {**os.environ, "PYTHONPATH": str(root) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    proc = subprocess.run([sys.executable, "-c", code], cwd=root, env=env, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[-3000:]

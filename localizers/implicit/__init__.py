@@ -9,7 +9,8 @@
   ``logoplanner``);
 - :mod:`~localizers.implicit.checkpoint`: safetensors checkpoints; ``default.safetensors`` is shipped.
 
-torch is imported by this package only (never by ``logogeo`` or the other localizers).
+torch is imported by this package only (never by ``logogeo`` or the other localizers), and only for the
+regression head and training: the default solver head runs on numpy and OpenCV.
 See docs/implicit.md.
 """
 

@@ -190,7 +190,11 @@ class ImplicitLocalizer(SolverHeadMixin):
             self._size = (self.solver.width, self.solver.height)
             self.trajectory = self._solver_trajectory  # a smoother of its warm-up (eval.drift measures it)
             return
-        import torch
+        try:
+            import torch
+        except ImportError:
+            raise ConfigError("implicit: pose_head='regression' runs the backbone, which needs torch (pip install "
+                              "'logogeo[torch]'); the default pose_head='solver' needs only numpy and OpenCV") from None
 
         from localizers.implicit.checkpoint import load_model
         from logogeo.device import resolve_device
@@ -237,13 +241,13 @@ class ImplicitLocalizer(SolverHeadMixin):
 
     def update(self, frame: Any) -> Estimate:
         """Localize one frame (never raises on bad frame data: a LOST status instead)."""
-        import torch
-
         t0 = time.perf_counter()
         if self.camera is None:
             raise RuntimeError("ImplicitLocalizer.update() called before reset(camera, mount)")
         if self.model is None:
             return self._update_solver(frame, t0)
+        import torch
+
         info: dict[str, Any] = {}
         pushed = False
         try:

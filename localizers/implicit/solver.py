@@ -402,7 +402,7 @@ class NumpyWeights:
 
 def load_solver(path: str | Path) -> tuple[NumpyWeights, SolverSettings, dict[str, Any]]:
     """``(weights, settings, metadata)`` of a solver weights file (a :data:`FORMAT` safetensors file)."""
-    from logogeo.checkpoint import load_state_dict, read_metadata
+    from logogeo.checkpoint import load_arrays, read_metadata
 
     path = Path(path)
     if not path.exists():
@@ -411,6 +411,6 @@ def load_solver(path: str | Path) -> tuple[NumpyWeights, SolverSettings, dict[st
     meta = read_metadata(path)
     if meta.get("format") != FORMAT:
         raise ValueError(f"{path} is not a logogeo solver weights file (format {meta.get('format')!r})")
-    tensors, meta = load_state_dict(path, device="cpu")
-    return NumpyWeights({k: v.double().numpy() for k, v in tensors.items()}), \
+    arrays, meta = load_arrays(path)  # numpy only: the solver head runs without torch
+    return NumpyWeights({k: v.astype(np.float64) for k, v in arrays.items()}), \
         SolverSettings.from_json(meta["settings"]), meta
