@@ -444,6 +444,13 @@ def test_solver_val_drift_runs_the_localizer_over_every_val_episode(cache_dir: P
     assert r["measured"] == sum(np.isfinite(x["drift_pct"]) for x in r["rows"])
     if r["measured"]:
         assert 0 <= r["drift_pct"] < 100
-    assert main(["--data", str(cache_dir), "--config", "{}"]) == 0 and "lost" in capsys.readouterr().out
+    mount = np.load(cache_dir / "mount.npy")
+    for row in r["rows"]:  # each row carries its episode's true mount, and the bands partition the measured rows
+        first = np.nonzero(episode == row["episode"])[0][0]
+        assert row["mount_height_m"] == pytest.approx(mount[first, 0])
+    assert sum(b["episodes"] for b in r["by_mount"].values()) == r["measured"]
+    assert main(["--data", str(cache_dir), "--config", "{}", "--rows"]) == 0
+    out = capsys.readouterr().out
+    assert "lost" in out and "by mount: low" in out and "mount_height_m" in out
     with pytest.raises(FileNotFoundError, match="no meta.json"):
         val_drift(tmp_path, {}, progress=False)

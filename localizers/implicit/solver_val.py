@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["val_drift"]
+__all__ = ["val_drift", "by_mount", "MOUNT_BANDS"]
 
 
 def _episode_frames(folder: Path, idx: np.ndarray, camera: Any) -> list[Any]:
@@ -53,7 +53,7 @@ def val_drift(folder: str | Path, config: dict[str, Any] | None = None, progress
     c = meta["camera"]
     camera = PinholeCamera(c["fx"], c["fy"], c["cx"], c["cy"], c["width"], c["height"])
     episode, split = np.load(folder / "episode.npy"), np.load(folder / "split.npy")
-    pose = np.load(folder / "pose.npy")
+    pose, mount = np.load(folder / "pose.npy"), np.load(folder / "mount.npy")  # (height m, pitch rad) per frame
     eps = np.unique(episode[split == 1])
     bar = None
     if progress:
@@ -76,6 +76,7 @@ def val_drift(folder: str | Path, config: dict[str, Any] | None = None, progress
         except ValueError:  # a path under 1 m: no segment to measure
             pct = deg = float("nan")
         rows.append({"episode": int(e), "frames": len(idx), "lost": sum(not x.ok for x in ests),
+                     "mount_height_m": float(mount[idx[0], 0]), "mount_pitch_deg": float(np.degrees(mount[idx[0], 1])),
                      "drift_pct": pct, "drift_deg_per_m": deg})
         if bar is not None:
             bar.update(1)
@@ -85,7 +86,23 @@ def val_drift(folder: str | Path, config: dict[str, Any] | None = None, progress
     mean = {k: float(np.mean([r[k] for r in measured])) if measured else float("nan")
             for k in ("drift_pct", "drift_deg_per_m")}
     return {"config": config or {}, "episodes": len(rows), "measured": len(measured),
-            "frames": sum(r["frames"] for r in rows), "lost": sum(r["lost"] for r in rows), **mean, "rows": rows}
+            "frames": sum(r["frames"] for r in rows), "lost": sum(r["lost"] for r in rows), **mean,
+            "by_mount": by_mount(measured), "rows": rows}
+
+
+MOUNT_BANDS: tuple[tuple[str, float, float], ...] = (("low", 0.0, 0.58), ("mid", 0.58, 0.92), ("high", 0.92, 9.0))
+"""Mount height bands (m) of :func:`by_mount`: the benchmark's range 0.25-1.25 m in thirds."""
+
+
+def by_mount(rows: list[dict[str, Any]]) -> dict[str, dict[str, float]]:
+    """Mean chassis drift of the measured val rows per mount height band (:data:`MOUNT_BANDS`): the val-split
+    reading of the cross-mount question (are low or high mounts harder?), with the episodes per band."""
+    out = {}
+    for name, lo, hi in MOUNT_BANDS:
+        band = [r for r in rows if lo <= r["mount_height_m"] < hi]
+        out[name] = {"episodes": len(band), **{k: float(np.mean([r[k] for r in band])) if band else float("nan")
+                                                 for k in ("drift_pct", "drift_deg_per_m")}}
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -93,11 +110,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--data", required=True, type=Path, help="the frame cache (its validation split is used)")
     p.add_argument("--config", action="append", default=[],
                    help="JSON options of the implicit localizer (repeat for a table of several)")
+    p.add_argument("--rows", action="store_true", help="print every episode (its mount, frames, lost, drift)")
     a = p.parse_args(argv)
     for text in a.config or ["{}"]:
         r = val_drift(a.data, json.loads(text), progress=False)
         print(f"{text}: drift {r['drift_pct']:.3f} %/m, {r['drift_deg_per_m']:.4f} deg/m, "
-              f"lost {r['lost']} of {r['frames']} frames ({r['episodes']} episodes)")
+              f"lost {r['lost']} of {r['frames']} frames ({r['episodes']} episodes); by mount: "
+              + ", ".join(f"{k} {b['drift_pct']:.2f} %/m ({b['episodes']})" for k, b in r["by_mount"].items()))
+        for row in r["rows"] if a.rows else []:
+            print("  " + ", ".join(f"{k} {v:.3f}" if isinstance(v, float) else f"{k} {v}" for k, v in row.items()))
     return 0
 
 
