@@ -363,3 +363,14 @@ def test_the_solver_head_runs_without_torch() -> None:
     env = {**os.environ, "PYTHONPATH": str(root) + os.pathsep + os.environ.get("PYTHONPATH", "")}
     proc = subprocess.run([sys.executable, "-c", code], cwd=root, env=env, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr[-3000:]
+
+
+def test_the_flow_pyramid_level_is_a_setting_and_old_files_keep_the_presets() -> None:
+    from localizers.implicit.solver import flow_engine
+
+    assert SolverSettings().finest_scale == -1 and flow_engine("fast").getFinestScale() == 2
+    assert SolverSettings.from_json('{"stride": 3}').finest_scale == -1  # a file written before the field
+    s = SolverSettings(finest_scale=0)
+    assert SolverSettings.from_json(s.to_json()) == s and flow_engine("fast", s.finest_scale).getFinestScale() == 0
+    with pytest.raises(ValueError, match="finest_scale"):
+        SolverSettings(finest_scale=-2)

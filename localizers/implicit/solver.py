@@ -77,6 +77,9 @@ class SolverSettings:
     Attributes:
         stride: grid step of the previous frame's pixels, pixels. 2.
         preset: DIS preset, one of :data:`PRESETS`. "fast".
+        finest_scale: the DIS pyramid level the flow is computed down to (0: full resolution; each level halves
+            it); -1 = the preset's own (2 for "fast": the flow of an 80x60 pair is solved at 20x15 and refined
+            up). -1.
         fb_max: forward-backward flow error beyond which a correspondence is dropped, pixels. 1.0.
         backward: compute the backward flow for that check (and the ``fb_error`` feature, 0 without it). True.
         iterations: Gauss-Newton steps after the Procrustes start. 4.
@@ -88,6 +91,7 @@ class SolverSettings:
 
     stride: int = 2
     preset: str = "fast"
+    finest_scale: int = -1
     fb_max: float = 1.0
     backward: bool = True
     iterations: int = 4
@@ -99,8 +103,9 @@ class SolverSettings:
     def __post_init__(self) -> None:
         if self.preset not in PRESETS:
             raise ValueError(f"preset must be one of {PRESETS}, got {self.preset!r}")
-        if self.stride < 1 or self.iterations < 0 or self.min_points < 3 or self.hidden < 1:
-            raise ValueError(f"need stride >= 1, iterations >= 0, min_points >= 3 and hidden >= 1, got {self}")
+        if self.stride < 1 or self.iterations < 0 or self.min_points < 3 or self.hidden < 1 or self.finest_scale < -1:
+            raise ValueError(f"need stride >= 1, iterations >= 0, min_points >= 3, hidden >= 1 and finest_scale >= -1, "
+                             f"got {self}")
         if not (self.fb_max > 0 and self.shake_prior >= 0):
             raise ValueError(f"need fb_max > 0 and shake_prior >= 0, got {self}")
 
@@ -147,12 +152,16 @@ def load_cv2() -> Any:
     return cv2
 
 
-def flow_engine(preset: str) -> Any:
-    """A DIS optical-flow object for ``preset`` (one of :data:`PRESETS`)."""
+def flow_engine(preset: str, finest_scale: int = -1) -> Any:
+    """A DIS optical-flow object for ``preset`` (one of :data:`PRESETS`), computing the flow down to pyramid level
+    ``finest_scale`` (-1: the preset's own)."""
     cv2 = load_cv2()
     code = {"ultrafast": cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST, "fast": cv2.DISOPTICAL_FLOW_PRESET_FAST,
             "medium": cv2.DISOPTICAL_FLOW_PRESET_MEDIUM}[preset]
-    return cv2.DISOpticalFlow_create(code)
+    engine = cv2.DISOpticalFlow_create(code)
+    if finest_scale >= 0:
+        engine.setFinestScale(int(finest_scale))
+    return engine
 
 
 def grey(rgb: np.ndarray) -> np.ndarray:
@@ -181,12 +190,12 @@ def correspondences(frame0: Inputs, frame1: Inputs, camera: Any, T_base_cam: np.
         camera: the :class:`~logogeo.camera.PinholeCamera` of the images.
         T_base_cam: the mount, 4x4.
         settings: grid, flow preset and forward-backward limit.
-        engine: a :func:`flow_engine` to reuse (made from ``settings.preset`` when None).
+        engine: a :func:`flow_engine` to reuse (made from ``settings`` when None).
     """
     cv2 = load_cv2()
     (g0, d0, grad0), (g1, d1, _) = frame0, frame1
     H, W = d0.shape
-    engine = engine or flow_engine(settings.preset)
+    engine = engine or flow_engine(settings.preset, settings.finest_scale)
     fwd = engine.calc(g0, g1, None)
     bwd = engine.calc(g1, g0, None) if settings.backward else None
     s = settings.stride

@@ -41,7 +41,7 @@ class SolverHead:
         self.width, self.height = int(size[0]), int(size[1])
         if threads > 0:
             load_cv2().setNumThreads(int(threads))
-        self.engine = flow_engine(self.settings.preset)
+        self.engine = flow_engine(self.settings.preset, self.settings.finest_scale)
 
     @staticmethod
     def inputs(rgb: np.ndarray, depth: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

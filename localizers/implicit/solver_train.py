@@ -112,7 +112,7 @@ def build_pairs(folder: str | Path, which: int, settings: SolverSettings, gaps: 
     rng = np.random.default_rng(seed)
     if limit and len(pairs) > limit:
         pairs = pairs[np.sort(rng.choice(len(pairs), limit, replace=False))]
-    engine = flow_engine(settings.preset)
+    engine = flow_engine(settings.preset, settings.finest_scale)
     items, Tcb = [], []
     for i, j in pairs:
         T_base_cam = mount_matrix(float(mount[i, 0]), float(mount[i, 1]))
