@@ -78,8 +78,9 @@ class SolverSettings:
         stride: grid step of the previous frame's pixels, pixels. 2.
         preset: DIS preset, one of :data:`PRESETS`. "fast".
         finest_scale: the DIS pyramid level the flow is computed down to (0: full resolution; each level halves
-            it); -1 = the preset's own (2 for "fast": the flow of an 80x60 pair is solved at 20x15 and refined
-            up). -1.
+            it); -1 = the preset's own. OpenCV lowers "fast"'s level 2 to 0 for images as small as 80x60, but
+            only after the first pair, which it solves at level 2 (0.18 px apart at most on a val pair); 1 on
+            the shipped weights: val drift 6.08 %/m against 2.39. -1.
         fb_max: forward-backward flow error beyond which a correspondence is dropped, pixels. 1.0.
         backward: compute the backward flow for that check (and the ``fb_error`` feature, 0 without it). True.
         iterations: Gauss-Newton steps after the Procrustes start. 4.
