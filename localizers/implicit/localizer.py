@@ -75,8 +75,9 @@ class ImplicitConfig(LocalizerConfig):
             (``CameraMount.estimate_from_depth``, as the classical trackers do; a frame without a floor is LOST
             until one has it) unless ``use_given_mount``, and ``Estimate.info`` has no model features nor goal
             head. ``"solver"``: chosen on the val split (1000 held-out frame pairs of the training data: 3.13 mm,
-            0.057 degrees and 9.1 % per step against the regression head's 6.77 mm, 0.228 degrees and 19.6 %;
-            docs/implicit.md), and cheaper per frame. ``checkpoint`` is the regression head's backbone: giving
+            0.057 degrees and 9.1 % per step against the regression head's 6.77 mm, 0.228 degrees and 19.6 % on
+            backbone v4; the v5 backbone shipped since gives 1.66 mm, 0.061 degrees, 4.8 %, docs/implicit.md),
+            and cheaper per frame, which keeps it the default. ``checkpoint`` is the regression head's backbone: giving
             one without ``pose_head="regression"`` is a :class:`ConfigError`.
         solver_weights: the solver head's weights (``.safetensors``); empty = the shipped
             ``localizers/implicit/solver.safetensors``. Used with ``pose_head="solver"`` only.
