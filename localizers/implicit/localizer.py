@@ -376,13 +376,12 @@ class ImplicitLocalizer(SolverHeadMixin):
 
     def _estimate(self, frame: Any, status: Status, seconds: float, info: dict[str, Any]) -> Estimate:
         from logogeo.lie import SE3
-        from logogeo.mount import CameraMount
 
         planar = SE2.from_xytheta(*self._odometry.pose)  # T_world_base (x, y, yaw)
         T_world_base = SE3.from_planar(planar)
         mount = self.mount
         if mount is None:  # before the solver head's mount is confirmed: its last floor fit, if any
-            mount = getattr(getattr(self, "_floor", None), "latest", None) or CameraMount(*NOMINAL_MOUNT)
+            mount = self._provisional_mount()
         return Estimate(
             T_world_cam=mount.camera_from_base(T_world_base),
             status=status,

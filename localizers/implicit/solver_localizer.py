@@ -144,9 +144,7 @@ class SolverHeadMixin:
         so the provisional poses follow the motion; the confirmed mount's chain over these frames replaces them.
         The planar increment does not depend on the mount's height (a shift along the yaw axis), only on its
         pitch: the nominal mount's error is the pitch's."""
-        from logogeo.mount import CameraMount
-
-        fit = self._floor.latest or CameraMount(*NOMINAL_MOUNT)
+        fit = self._provisional_mount()
         self._odometry.velocity = np.zeros(3)
         if len(self._warmup) < 2:
             return
@@ -156,3 +154,10 @@ class SolverHeadMixin:
             return
         if self._odometry.plausible(inc):
             self._odometry.velocity = inc
+
+    def _provisional_mount(self) -> Any:
+        """The mount of a pose before the solver head's mount is confirmed: its last floor fit, else
+        :data:`NOMINAL_MOUNT` (also the regression head's before its first estimate, which has no floor fits)."""
+        from logogeo.mount import CameraMount
+
+        return getattr(getattr(self, "_floor", None), "latest", None) or CameraMount(*NOMINAL_MOUNT)

@@ -35,7 +35,7 @@ def _episode_frames(folder: Path, idx: np.ndarray, camera: Any) -> list[Any]:
 def _planar(xytheta: np.ndarray) -> Any:
     from logogeo.lie import SE2, SE3
 
-    return SE3.stack([SE3.from_planar(SE2.from_xytheta(*p)) for p in xytheta])
+    return SE3.from_planar(SE2.from_xytheta(np.asarray(xytheta, dtype=np.float64)))
 
 
 def val_drift(folder: str | Path, config: dict[str, Any] | None = None, progress: bool = True) -> dict[str, Any]:

@@ -222,8 +222,7 @@ def train(cfg: TrainConfig, out: str | os.PathLike[str], data_dir: str | os.Path
     train_starts, val_all = cache.windows(0), cache.windows(1)
     if len(train_starts) == 0:
         raise RuntimeError(f"the cache at {data_dir} has no training windows")
-    val_starts = val_all[np.linspace(0, len(val_all) - 1, min(cfg.eval_windows, len(val_all))).astype(int)] \
-        if len(val_all) else train_starts[:cfg.eval_windows]
+    val_starts = evenly_spaced(val_all, cfg.eval_windows) if len(val_all) else train_starts[:cfg.eval_windows]
 
     draw_p = window_weights(cache, train_starts, cfg.turn_weight)
     torch.manual_seed(cfg.seed)
@@ -293,9 +292,14 @@ def validate_checkpoint(checkpoint: str | os.PathLike[str] | None, data_dir: str
     val_all = cache.windows(1)
     if not len(val_all):
         raise ValueError(f"the window cache at {data_dir} has no validation windows")
-    starts = val_all[np.linspace(0, len(val_all) - 1, min(eval_windows, len(val_all))).astype(int)]
     with torch.no_grad():
-        return evaluate(model, cache, starts, cfg, torch.device(device))
+        return evaluate(model, cache, evenly_spaced(val_all, eval_windows), cfg, torch.device(device))
+
+
+def evenly_spaced(starts: np.ndarray, n: int) -> np.ndarray:
+    """At most ``n`` of the window ``starts``, evenly spaced from the first to the last: the validation windows
+    of a training run and of :func:`validate_checkpoint`."""
+    return starts[np.linspace(0, len(starts) - 1, min(n, len(starts))).astype(int)]
 
 
 def run(cfg: TrainConfig, opts: RunOptions | None = None) -> dict[str, Any]:
