@@ -14,7 +14,9 @@ under ``backbone.``; stage 1 of the training), so the planner is self-contained.
    given **once in the start chassis frame and never updated** (the official evaluation), is moved
    into the current chassis frame with it. The ``estimate`` handed to :meth:`plan` is ignored;
 4. **state queries** cross-attend to the pose features, **geometry queries** to the last frame's point
-   features (each with an embedding of its patch's mean predicted 3-D point), and with the goal
+   features (each with an embedding of its patch's geometry: the mean predicted 3-D point over the
+   patch's valid pixels, their fraction and the smallest valid depth; a patch without depth has no
+   point, only its valid fraction 0), and with the goal
    embedding they form the planning context of the same diffusion head and critic as ``diffusion``
    (:mod:`planners._learned`): 16 DDIM samples, ranked by the critic, turn in place below ``min_score``.
 
@@ -52,26 +54,44 @@ from planners._learned import (
 )
 from planners.base import Plan, PlanStatus
 
-__all__ = ["LoGoConfig", "LoGoPlanner", "LoGoModel", "backbone_features", "patch_points", "move_planar"]
+__all__ = ["LoGoConfig", "LoGoPlanner", "LoGoModel", "backbone_features", "patch_points", "move_planar",
+           "PATCH_CHANNELS"]
+
+
+PATCH_CHANNELS = 5
+"""Channels of a patch token's geometry (:func:`patch_points`): the mean predicted point ``(x, y, z)``, the
+valid fraction and the minimum depth."""
 
 
 def move_planar(points: np.ndarray, rel: np.ndarray) -> np.ndarray:
-    """Points ``(..., P, 3)`` given in the chassis frames ``rel (..., 3)`` (their x, y, yaw in a target
-    frame) expressed in the target frame (z unchanged): how the geometry memory's patch points
-    reach the current chassis frame."""
-    xy = SE2.from_xytheta(np.asarray(rel, np.float64)[..., None, :]).act(points[..., :2])
-    return np.concatenate([xy, points[..., 2:3]], axis=-1)
+    """Patch geometry ``(..., P, C)`` (``C`` = 3, or :data:`PATCH_CHANNELS`) given in the chassis frames
+    ``rel (..., 3)`` (their x, y, yaw in a target frame) expressed in the target frame: the points' x, y move,
+    every other channel is kept. How the geometry memory's patches reach the current chassis frame. With
+    the valid fraction (channel 3), a patch without valid depth keeps its zero point (it has none to move)."""
+    pts = np.asarray(points)
+    xy = SE2.from_xytheta(np.asarray(rel, np.float64)[..., None, :]).act(pts[..., :2])
+    if pts.shape[-1] > 3:
+        xy = np.where(pts[..., 3:4] > 0, xy, 0.0)
+    return np.concatenate([xy, pts[..., 2:]], axis=-1)
 
 
 def patch_points(world_points: torch.Tensor, depth: torch.Tensor, patch: int) -> torch.Tensor:
-    """Mean predicted 3-D point of every patch over its valid pixels: ``(B, H, W, 3)``, ``(B, H, W)`` ->
-    ``(B, P, 3)``."""
+    """Every patch's geometry over its valid pixels (depth > 0): ``(B, H, W, 3)``, ``(B, H, W)`` ->
+    ``(B, P, 5)``: the mean predicted 3-D point (metres), the fraction of valid pixels and the smallest
+    valid depth (metres). A patch without valid depth is all zeros with valid fraction 0: no point is
+    made up for it (a mean over no pixels would be a phantom point at the chassis origin)."""
     B, H, W, _ = world_points.shape
     r, c = H // patch, W // patch
-    v = (depth > 0).to(world_points.dtype)[..., None]
+    valid = depth > 0
+    v = valid.to(world_points.dtype)[..., None]
     s = (world_points * v).view(B, r, patch, c, patch, 3).sum(dim=(2, 4))
-    n = v.view(B, r, patch, c, patch, 1).sum(dim=(2, 4)).clamp(min=1.0)
-    return (s / n).reshape(B, r * c, 3)
+    n = v.view(B, r, patch, c, patch, 1).sum(dim=(2, 4))
+    mean = s / n.clamp(min=1.0)
+    frac = n / float(patch * patch)
+    big = torch.finfo(depth.dtype).max
+    dmin = torch.where(valid, depth, torch.full_like(depth, big)).view(B, r, patch, c, patch).amin(dim=(2, 4))
+    dmin = torch.where(dmin < big, dmin, torch.zeros_like(dmin))[..., None].to(world_points.dtype)
+    return torch.cat([mean, frac, dmin], -1).reshape(B, r * c, PATCH_CHANNELS)
 
 
 def backbone_features(backbone: nn.Module, rgb: torch.Tensor, depth: torch.Tensor, rays: torch.Tensor,
@@ -80,7 +100,7 @@ def backbone_features(backbone: nn.Module, rgb: torch.Tensor, depth: torch.Tenso
     ``depth (B, N, H, W)``.
 
     Returns ``pose_features (B, N, C_b)``, ``point_features (B, P, C_b)`` (last frame),
-    ``patch_points (B, P, 3)`` (last frame, metres, current chassis frame) and ``previous (B, 3)``:
+    ``patch_points (B, P, 5)`` (last frame: :func:`patch_points` in the current chassis frame) and ``previous (B, 3)``:
     the previous frame's chassis pose ``(x, y, yaw)`` in the current chassis frame
     (:func:`localizers.implicit.odometry.previous_chassis`; absent for a single-frame backbone).
     """
@@ -98,11 +118,19 @@ class LoGoModel(nn.Module):
     """Backbone + query encoders + the shared :class:`PlanningHead`.
 
     :meth:`context` takes cached backbone features (training: the backbone is frozen, its features
-    are computed once); :meth:`features` runs the backbone.
+    are computed once); :meth:`features` runs the backbone. ``patch_channels`` is what a patch token's
+    geometry embedding reads: :data:`PATCH_CHANNELS` (point, valid fraction, minimum depth), or 3 for the
+    checkpoints made before those channels (their ``patch_channels`` metadata is absent), which read the
+    point only.
     """
 
-    def __init__(self, head: HeadConfig, backbone_config: Any, memory: tuple[int, ...] = (0,)) -> None:
+    def __init__(self, head: HeadConfig, backbone_config: Any, memory: tuple[int, ...] = (0,),
+                 patch_channels: int = PATCH_CHANNELS) -> None:
         super().__init__()
+        if patch_channels not in (3, PATCH_CHANNELS):
+            raise ValueError(f"patch_channels must be 3 (points only: checkpoints before the validity channels) "
+                             f"or {PATCH_CHANNELS}, got {patch_channels}")
+        self.patch_channels = int(patch_channels)
         from localizers.implicit.model import ImplicitGeometryModel
 
         if not memory or memory[0] != 0 or list(memory) != sorted(set(memory)):
@@ -113,7 +141,7 @@ class LoGoModel(nn.Module):
         self.pose_in = nn.Sequential(nn.LayerNorm(Cb), nn.Linear(Cb, C))
         self.pose_pos = nn.Parameter(torch.randn(backbone_config.window, C) * 0.02)
         self.point_in = nn.Sequential(nn.LayerNorm(Cb), nn.Linear(Cb, C))
-        self.xyz_in = nn.Sequential(nn.Linear(3, C), nn.GELU(), nn.Linear(C, C))
+        self.xyz_in = nn.Sequential(nn.Linear(self.patch_channels, C), nn.GELU(), nn.Linear(C, C))
         self.point_pos = nn.Parameter(torch.randn(backbone_config.patches, C) * 0.02)
         if len(self.memory) > 1:  # which window of the geometry memory a token comes from
             self.memory_pos = nn.Parameter(torch.randn(len(self.memory), C) * 0.02)
@@ -122,9 +150,9 @@ class LoGoModel(nn.Module):
     def context(self, pose_features: torch.Tensor, point_features: torch.Tensor, patch_xyz: torch.Tensor,
                 goal: torch.Tensor) -> torch.Tensor:
         """Planning context from the current window's pose features ``(B, N, C_b)``, the geometry memory's
-        point features ``(B, M, P, C_b)`` and patch points ``(B, M, P, 3)`` (metres, in the *current*
-        chassis frame; ``M = len(memory)``, or ``(B, P, ...)`` for a memory of the current window only)
-        and the goal features ``(B, 5)``."""
+        point features ``(B, M, P, C_b)`` and patch geometry ``(B, M, P, 5)`` (:func:`patch_points`: points
+        in metres in the *current* chassis frame, valid fraction, minimum depth; ``M = len(memory)``, or
+        ``(B, P, ...)`` for a memory of the current window only) and the goal features ``(B, 5)``."""
         if point_features.dim() == 3:
             point_features, patch_xyz = point_features[:, None], patch_xyz[:, None]
         B, M, P, _ = point_features.shape
@@ -132,8 +160,15 @@ class LoGoModel(nn.Module):
             raise ValueError(f"geometry memory of {M} windows, the model was built for {len(self.memory)} "
                              f"(offsets {self.memory})")
         state = self.pose_in(pose_features) + self.pose_pos
-        geom = self.point_in(point_features.float()) + self.xyz_in(patch_xyz.float().clamp(-10.0, 10.0) / 3.0) \
-            + self.point_pos
+        if patch_xyz.shape[-1] < self.patch_channels:
+            raise ValueError(f"patch geometry of {patch_xyz.shape[-1]} channels, the model takes "
+                             f"{self.patch_channels} (x, y, z, valid fraction, minimum depth): data of an older format")
+        xyz = patch_xyz.float()
+        parts = [xyz[..., :3].clamp(-10.0, 10.0) / 3.0]
+        if self.patch_channels == PATCH_CHANNELS:
+            parts += [xyz[..., 3:4], xyz[..., 4:5].clamp(0.0, 10.0) / 3.0]
+        xyz = torch.cat(parts, -1)
+        geom = self.point_in(point_features.float()) + self.xyz_in(xyz) + self.point_pos
         if M > 1:
             geom = geom + self.memory_pos[:, None]
         return self.head.context(state, geom.reshape(B, M * P, -1), goal)
@@ -167,7 +202,8 @@ class LoGoPlanner(LearnedPlanner):
         super().__init__(config, **overrides)
         self._load_model(lambda meta: LoGoModel(HeadConfig.from_dict(meta["head"]),
                                                 ModelConfig(**meta["backbone_config"]),
-                                                memory=tuple(meta.get("memory", (0,)))))
+                                                memory=tuple(meta.get("memory", (0,))),
+                                                patch_channels=int(meta.get("patch_channels", 3))))
         self.odometry_head = bool(self.meta.get("backbone_heads", {}).get("odometry", True))
         self._reset()
 

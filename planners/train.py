@@ -71,8 +71,9 @@ from logogeo.dataclass_fields import parse_args
 from planners._learned import CHECKPOINTS, save_checkpoint
 from planners.train_config import TRAIN_SEED, VARIANTS, DataConfig, RunOptions, TrainConfig, resume_signature
 from planners.train_data import build_data, data_digest
-from planners.train_dataset import PlannerData, draw_batch
-from planners.train_model import TrainStep, checkpoint_metadata, make_model, plot, validate
+from planners.train_dataset import PlannerData, draw_batch, goal_noise_rate
+from planners.train_model import TrainStep, checkpoint_metadata, make_model, plot, policy_context, validate
+from planners.train_policy import PolicyNegatives
 
 __all__ = ["DataConfig", "TrainConfig", "RunOptions", "build_data", "train", "run", "main", "TRAIN_SEED", "VARIANTS"]
 
@@ -110,6 +111,19 @@ def train(cfg: TrainConfig, out: str | os.PathLike[str], data_dir: str | os.Path
     opt = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
     sched = training.warmup_cosine(opt, cfg.warmup, cfg.steps, floor=0.0, unknown_total=10**6)
     per_rank = max(cfg.batch // env.world, 1)
+    noise = goal_noise_rate(data, cfg.goal_noise) if cfg.variant == "logoplanner" else 0.0
+    policy = PolicyNegatives(data, cfg.data.seed, cfg.policy_negatives, cfg.policy_every, cfg.policy_start,
+                             cfg.policy_refresh, out / "policy_bank.npz")
+    first = [True]
+
+    def sample(rng: Any) -> dict[str, torch.Tensor]:
+        step = int(sched.last_epoch)  # fit has put the schedule at the (resumed) step
+        if first[0] and resume:
+            policy.resume(step)  # the bank of a stopped run, where it is not newer than this step
+        first[0] = False
+        if policy.due(step):
+            policy.update(step, model, cfg.variant, lambda m, b: policy_context(m, cfg.variant, b))
+        return draw_batch(data, cfg.variant, per_rank, rng, noise, policy)
 
     def loss(ddp: Any, b: dict[str, torch.Tensor], rng: Any) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         gen = torch.Generator().manual_seed(int(rng.integers(2**31)))
@@ -121,7 +135,9 @@ def train(cfg: TrainConfig, out: str | os.PathLike[str], data_dir: str | os.Path
                 "data_seconds": data_seconds, "world_size": env.world, "data_dir": str(data_dir),
                 "samples": int(len(data.train_idx)), "val_samples": int(len(data.val_idx)),
                 "validation": st.vals[-1] if st.vals else {}, "device": str(env.device), "data_digest": digest,
-                "commit": commit, "seconds_per_step": st.seconds_per_step, "steps_from_minutes": st.estimated}
+                "commit": commit, "seconds_per_step": st.seconds_per_step, "steps_from_minutes": st.estimated,
+                **({"goal_noise_per_metre": noise, "odometry_error": data.odometry_error}
+                   if cfg.variant == "logoplanner" else {})}
 
     def export(st: training.LoopState) -> None:
         meta = checkpoint_metadata(cfg, model, files, summary(st), backbone_heads)
@@ -133,7 +149,7 @@ def train(cfg: TrainConfig, out: str | os.PathLike[str], data_dir: str | os.Path
         model.backbone.eval()
     st = training.fit(env=env, model=model, optimizer=opt, scheduler=sched,
                       budget=training.Budget(cfg.minutes, cfg.steps, probe=(30, 5), margin=1.12), seed=cfg.seed,
-                      out=out, sample=lambda rng: draw_batch(data, cfg.variant, per_rank, rng, cfg.goal_noise),
+                      out=out, sample=sample,
                       loss=loss, validate=lambda: validate(step_mod, data, cfg.seed), export=export, plot=plot,
                       module=step_mod, params=params, clip=1.0, eval_every=cfg.eval_every,
                       checkpoint_every_s=cfg.checkpoint_every_s, resume=resume, progress=progress,

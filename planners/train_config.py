@@ -25,10 +25,11 @@ if TYPE_CHECKING:  # the head and geometry configs live with their (torch) model
 __all__ = ["DataConfig", "TrainConfig", "RunOptions", "TRAIN_SEED", "VARIANTS", "BACKBONE_OFFSETS", "LOGO_MEMORY",
            "DATA_FORMAT", "RESUME_FREE", "resume_signature"]
 
-DATA_FORMAT = 2
+DATA_FORMAT = 3
 """Version of the planner data's content rule, part of :meth:`DataConfig.key` and of ``meta.json`` (1: exact
 images; 2: every scene through a sensor profile drawn around ``DataConfig.sensor``, frames rendered in time
-order so the motion effects apply)."""
+order so the motion effects apply; 3: logoplanner's memory and goal moved by the backbone's own chained
+odometry, patch tokens with their valid fraction and minimum depth, 256 training scenes)."""
 
 TRAIN_SEED = 70_707
 """Run seed of the planners' training scenes (validation: 70708); held-out benchmark scenes use >= 2**20."""
@@ -64,8 +65,8 @@ class DataConfig:
     bird's-eye grid, the backbone's windows) are those images, the targets (expert actions, clearance labels)
     come from the true poses and the true occupancy."""
 
-    scenes: int = _opt(80, "Training scenes (families alternate).")
-    val_scenes: int = _opt(6, "Validation scenes.")
+    scenes: int = _opt(256, "Training scenes (families alternate).")
+    val_scenes: int = _opt(12, "Validation scenes.")
     episodes: int = _opt(3, "Expert episodes per scene.")
     sample_every: int = _opt(4, "Every N-th frame of an episode is a sample.")
     perturb: float = _opt(0.5, "Probability that a sample is taken off the expert path (recovery targets).")
@@ -122,13 +123,24 @@ class TrainConfig:
     threads: int = _opt(1, "torch CPU threads per process.")
     eval_every: int = _opt(250, "Validate every N steps.")
     checkpoint_every_s: float = _opt(60.0, "Write last.pt and model.safetensors every this many seconds.")
-    goal_noise: float = _opt(0.05, "logoplanner: relative goal noise (odometry drift) at training.")
+    goal_noise: float = _opt(-1.0, "logoplanner: extra goal noise at training, metres per axis per metre travelled, "
+                                   "on top of the own odometry's error the data's goal already carries (-1: that "
+                                   "odometry's measured error per metre on the training samples).")
+    policy_negatives: int = _opt(2, "Critic negatives from the policy's own samples: each training sample's last N "
+                                    "rotated negatives give way to N plans drawn from the model being trained, "
+                                    "labelled by their true clearance (planners.train_policy; 0: off).")
+    policy_every: int = _opt(1000, "Redraw the policy negatives every N steps.")
+    policy_start: int = _opt(2000, "The first step that draws policy negatives.")
+    policy_refresh: int = _opt(8192, "Training samples whose policy negatives each redraw renews.")
     device: str = _opt("auto", "auto (CUDA when available), cpu or cuda; bf16 autocast on CUDA.")
     data: DataConfig = field(default_factory=DataConfig)
 
     def validate(self) -> None:
         if self.variant not in VARIANTS:
             raise ValueError(f"variant must be one of {', '.join(VARIANTS)}, got {self.variant!r}")
+        if not 0 <= self.policy_negatives <= self.data.negatives:
+            raise ValueError(f"policy_negatives {self.policy_negatives}: expected 0 to the data's "
+                             f"{self.data.negatives} rotated negatives (they replace the last ones)")
 
 
 RESUME_FREE = ("minutes", "steps", "device", "threads", "checkpoint_every_s", "eval_every")

@@ -14,14 +14,12 @@ import hashlib
 import json
 import math
 import os
-import shutil
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
 from logogeo.lie.matrix import xytheta_act, xytheta_compose
 from logogeo.scene_parts import SceneParts, group_lengths
@@ -33,9 +31,10 @@ from planners._learned import (
     rotated_negatives,
 )
 from planners.diffusion import bev_grid, frame_points, relative_poses
+from planners.train_backbone import FEATURES, Backbone, EpisodeChain, load_backbone, odometry_error
 from planners.train_config import BACKBONE_OFFSETS, DATA_FORMAT, DataConfig
 
-__all__ = ["build_data", "file_hash", "scene_profile", "data_digest"]
+__all__ = ["build_data", "file_hash", "scene_profile", "data_digest", "candidate_labels"]
 
 
 def scene_profile(cfg: DataConfig, split: int, index: int) -> Any:
@@ -93,9 +92,15 @@ def file_hash(path: Path) -> str:
 
 
 def build_data(folder: str | os.PathLike[str], cfg: DataConfig | None = None, backbone: str | None = None,
-               progress: bool = True) -> dict[str, Path]:
+               progress: bool = True, shard: tuple[int, int] | None = None) -> dict[str, Path]:
     """Render the samples into ``folder`` (skipped when present). With ``backbone`` (a path to an
-    implicit checkpoint) the backbone features are computed too. Returns the files."""
+    implicit checkpoint) the backbone features are computed too. Returns the files.
+
+    The samples do not depend on whether a backbone is given (the frames rendered and the random draws are
+    the same), so ``geometry.npz`` is one file for both planners. ``shard = (k, n)`` renders only the scenes
+    ``k, k + n, ...`` (of the training, then the validation scenes) into the folder's per-scene parts and
+    writes no arrays: ``n`` processes with ``k = 0 .. n - 1`` share a build, and a last call without
+    ``shard`` reads their parts and writes the arrays."""
     from logogeo.camera import PinholeCamera
 
     cfg = cfg or DataConfig()
@@ -110,14 +115,15 @@ def build_data(folder: str | os.PathLike[str], cfg: DataConfig | None = None, ba
         return files
     t0 = time.perf_counter()
     cam = PinholeCamera.from_fov(cfg.width, cfg.height, math.radians(cfg.fovy_deg))
-    bb = _load_backbone(backbone, files["backbone_weights"], cam) if want_bb else None
+    bb = load_backbone(backbone, files["backbone_weights"], cam) if want_bb else None
     mem = tuple(cfg.memory)
-    offsets = sorted(set(cfg.geometry.bev_offsets) | {m + o for m in (mem if want_bb else (0,))
-                                                      for o in BACKBONE_OFFSETS})
+    offsets = sorted(set(cfg.geometry.bev_offsets) | {m + o for m in mem for o in BACKBONE_OFFSETS})
     run = _Run(cfg, cam.rays, offsets, mem, bb)
     parts = SceneParts(folder / "parts", {"config": asdict(cfg), "format": DATA_FORMAT, "backbone":
                                       None if bb is None else file_hash(files["backbone_weights"])})
-    scenes_meta = _render_scenes(run, cam, progress, parts)
+    scenes_meta = _render_scenes(run, cam, progress, parts, shard)
+    if shard is not None:
+        return files
     arrays = {k: np.stack(v) if k not in ("split", "scene", "family") else np.asarray(v) for k, v in run.D.items()}
     meta = {"config": asdict(cfg), "format": DATA_FORMAT, "samples": int(len(arrays["split"])),
             "seconds": time.perf_counter() - t0, "val_samples": int((arrays["split"] == 1).sum()),
@@ -126,8 +132,11 @@ def build_data(folder: str | os.PathLike[str], cfg: DataConfig | None = None, ba
         _save_npz(folder, "geometry", arrays)
         (folder / "meta.json").write_text(json.dumps(meta, indent=1))
     if want_bb:
-        _save_npz(folder, "backbone", {**{k: np.concatenate(v) for k, v in run.B.items()}, "split": arrays["split"]})
-        (folder / "backbone.json").write_text(json.dumps({**meta, "backbone": str(backbone),
+        feats = {k: np.stack(v) for k, v in run.B.items()}
+        _save_npz(folder, "backbone", {**feats, "split": arrays["split"]})
+        train = arrays["split"] == 0
+        err = odometry_error(feats["goal_own"][train], arrays["goal"][train], feats["travelled"][train])
+        (folder / "backbone.json").write_text(json.dumps({**meta, "backbone": str(backbone), "odometry_error": err,
                                                           "backbone_sha": file_hash(files["backbone_weights"])}))
     parts.clear()
     return files
@@ -158,34 +167,6 @@ def _save_npz(folder: Path, name: str, arrays: dict[str, np.ndarray]) -> None:
     os.replace(tmp, folder / f"{name}.npz")
 
 
-@dataclass(frozen=True)
-class _Backbone:
-    """The frozen implicit backbone whose features the data caches: the model, its ray grid, whether it has
-    an odometry head, and the frame offsets of its window (the last ``window`` of :data:`BACKBONE_OFFSETS`)."""
-
-    model: Any
-    rays: torch.Tensor
-    odometry: bool
-    offsets: tuple[int, ...]
-
-
-def _load_backbone(backbone: str | os.PathLike[str], weights: Path, cam: Any) -> _Backbone:
-    """Copy the checkpoint ``backbone`` to ``weights`` and load it; ValueError for a window the data cannot
-    render."""
-    from localizers.implicit.checkpoint import load_model
-    from localizers.implicit.preprocess import ray_grid
-
-    shutil.copyfile(backbone, weights)
-    model, meta = load_model(weights)
-    bcfg = model.config
-    rays = torch.from_numpy(ray_grid(cam.resized(bcfg.width, bcfg.height)))
-    odometry = bool(meta.get("heads", {}).get("odometry", True))
-    if not 1 <= bcfg.window <= len(BACKBONE_OFFSETS):
-        raise ValueError(f"backbone window {bcfg.window}: the planner data renders windows of 1 to "
-                         f"{len(BACKBONE_OFFSETS)} frames")
-    return _Backbone(model, rays, odometry, BACKBONE_OFFSETS[len(BACKBONE_OFFSETS) - bcfg.window:])
-
-
 @dataclass
 class _Run:
     """What every scene of a build shares: the config, the camera's rays, the frame offsets a sample reads
@@ -196,19 +177,25 @@ class _Run:
     rays: np.ndarray
     offsets: list[int]
     mem: tuple[int, ...]
-    bb: _Backbone | None
+    bb: Backbone | None
     D: dict[str, list[Any]] = field(default_factory=lambda: {k: [] for k in (
-        "bev", "poses", "goal", "actions", "cands", "labels", "split", "scene", "family")})
-    B: dict[str, list[Any]] = field(default_factory=lambda: {k: [] for k in (
-        "pose_features", "point_features", "patch_points")})
+        "bev", "poses", "goal", "actions", "cands", "labels", "split", "scene", "family", "pose_world")})
+    B: dict[str, list[Any]] = field(default_factory=lambda: {k: [] for k in FEATURES})
 
 
-def _render_scenes(run: _Run, cam: Any, progress: bool, parts: SceneParts | None = None) -> list[dict[str, Any]]:
-    """Every scene of the run (the training scenes, then the validation ones) under one progress bar;
-    returns each rendered scene's record for ``meta.json``. With ``parts``, a scene kept by an earlier,
-    stopped build is read back instead of rendered, and each newly rendered scene is kept."""
+def _render_scenes(run: _Run, cam: Any, progress: bool, parts: SceneParts | None = None,
+                   shard: tuple[int, int] | None = None) -> list[dict[str, Any]]:
+    """Every scene of the run (the training scenes, then the validation ones; with ``shard = (k, n)`` every
+    ``n``-th from the ``k``-th) under one progress bar; returns each rendered scene's record for
+    ``meta.json``. With ``parts``, a scene kept by an earlier, stopped build is read back instead of
+    rendered, and each newly rendered scene is kept."""
     cfg = run.cfg
     jobs = [(0, i) for i in range(cfg.scenes)] + [(1, i) for i in range(cfg.val_scenes)]
+    if shard is not None:
+        k, n = shard
+        if not 0 <= k < n:
+            raise ValueError(f"shard {k}/{n}: expected 0 <= k < n")
+        jobs = jobs[k::n]
     scenes_meta: list[dict[str, Any]] = []
     bar = None
     if progress:
@@ -237,8 +224,7 @@ def _render_scenes(run: _Run, cam: Any, progress: bool, parts: SceneParts | None
 @dataclass
 class _Scene:
     """One scene being rendered: its split and index, the two worlds (``world`` renders the expert paths in
-    time order, ``side`` the off-path windows), its navigation and raw grids, its random stream, and the
-    backbone windows of its samples with where their chassis is now."""
+    time order, ``side`` the off-path windows), its navigation and raw grids and its random stream."""
 
     split: int
     index: int
@@ -247,8 +233,6 @@ class _Scene:
     nav: Any
     raw: Any
     rng: np.random.Generator
-    windows: list[tuple[np.ndarray, np.ndarray]] = field(default_factory=list)
-    rels: list[np.ndarray] = field(default_factory=list)
 
 
 def _render_scene(run: _Run, cam: Any, split: int, i: int) -> dict[str, Any] | None:
@@ -280,8 +264,6 @@ def _render_scene(run: _Run, cam: Any, split: int, i: int) -> dict[str, Any] | N
         except Exception:
             continue
         _episode_samples(run, sc, ep, np.asarray(mount.matrix_base_cam))
-    if run.bb is not None and sc.windows:
-        _backbone_features(run.bb, run.mem, sc, run.B)
     world.close()
     side.close()
     return {"split": split, "index": i, "family": family, "samples": len(run.D["split"]) - n_before,
@@ -289,11 +271,12 @@ def _render_scene(run: _Run, cam: Any, split: int, i: int) -> dict[str, Any] | N
 
 
 class _EpisodeFrames:
-    """The frames of an episode's expert path ``P``: rendered in order, each once (:meth:`expert`), or
-    shifted off the path by ``delta`` (:meth:`offset`)."""
+    """The frames of an episode's expert path ``P``: rendered in order, each once (:meth:`expert`; each new
+    one also goes to ``on_frame(j, rgb, depth)`` where given), or shifted off the path by ``delta``
+    (:meth:`offset`)."""
 
-    def __init__(self, world: Any, side: Any, P: np.ndarray) -> None:
-        self.world, self.side, self.P = world, side, P
+    def __init__(self, world: Any, side: Any, P: np.ndarray, on_frame: Any = None) -> None:
+        self.world, self.side, self.P, self.on_frame = world, side, P, on_frame
         self.cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self.rendered = -1  # the last expert frame rendered
 
@@ -306,6 +289,8 @@ class _EpisodeFrames:
             else:
                 self.world.set_pose(self.P[k])
             self.cache[k] = self.world.render()
+            if self.on_frame is not None:
+                self.on_frame(k, *self.cache[k])
         return self.cache[j]
 
     def forget_before(self, j: int) -> None:
@@ -330,10 +315,14 @@ class _EpisodeFrames:
 
 def _episode_samples(run: _Run, sc: _Scene, ep: Any, T_base_cam: np.ndarray) -> None:
     """A sample every ``sample_every`` frames of the episode's expert path, some of them off the path (then
-    the target is a path planned back to the goal); their geometry, targets and backbone windows."""
+    the target is a path planned back to the goal); their geometry and targets, and with a backbone its
+    features along the episode and its own odometry (:class:`planners.train_backbone.EpisodeChain`)."""
     cfg, offsets, P = run.cfg, run.offsets, ep.poses
-    frames = _EpisodeFrames(sc.world, sc.side, P)
-    for t in range(0, len(P) - 1, cfg.sample_every):
+    chain = None if run.bb is None else EpisodeChain(run.bb, run.mem, P, np.asarray(ep.goal, float))
+    # the same frames and draws with or without a backbone: geometry.npz does not depend on it
+    frames = _EpisodeFrames(sc.world, sc.side, P, None if chain is None else chain.frame)
+    ts = list(range(0, len(P) - 1, cfg.sample_every))
+    for t in ts:
         idx = [max(t - o, 0) for o in offsets]
         delta, target = _perturbation(run, sc, ep, t, idx)
         cur = xytheta_compose(P[t], delta)
@@ -349,8 +338,13 @@ def _episode_samples(run: _Run, sc: _Scene, ep: Any, T_base_cam: np.ndarray) -> 
         run.D["split"].append(sc.split)
         run.D["scene"].append(sc.index)
         run.D["family"].append(sc.index % 2)
-        if run.bb is not None:  # the windows ending mem[k] frames back, and where their chassis is now
-            _add_windows(run.bb, run.mem, sc, window, cur, pose_of)
+        run.D["pose_world"].append(cur.astype(np.float64))  # where the sample is: its candidates' clearance
+        if chain is not None:
+            chain.sample(t, delta, window if delta.any() else None)
+    if ts:
+        frames.expert(ts[-1])  # every path frame up to the last sample: the own odometry runs through them
+    if chain is not None:
+        chain.finish(run.B)
 
 
 def _perturbation(run: _Run, sc: _Scene, ep: Any, t: int, idx: list[int]) -> tuple[np.ndarray, np.ndarray]:
@@ -390,6 +384,17 @@ def _add_tokens(run: _Run, window: dict[int, tuple[np.ndarray, np.ndarray]], cur
     D["goal"].append(relative_poses(cur, np.array([goal[0], goal[1], 0.0]))[:2].astype(np.float32))
 
 
+def candidate_labels(raw: Any, cur: np.ndarray, cands: np.ndarray) -> np.ndarray:
+    """The critic's labels ``(..., M)`` of candidate plans ``(..., M, K, 3)`` (actions in the chassis frame
+    ``cur (..., 3)``, world x, y, yaw): :func:`planners._learned.clearance_label` of the smallest clearance
+    in the true occupancy ``raw`` at their waypoints and the midpoints between them."""
+    wps = actions_to_poses(cands)  # (..., M, K+1, 3) current frame
+    mid = 0.5 * (wps[..., 1:, :2] + wps[..., :-1, :2])
+    xy = np.concatenate([wps[..., 1:, :2], mid], -2)
+    c = np.asarray(cur, np.float64)[..., None, None, :]
+    return clearance_label(raw.clearance_at(xytheta_act(c, xy)).min(axis=-1))
+
+
 def _add_candidates(run: _Run, sc: _Scene, cur: np.ndarray, target: np.ndarray) -> None:
     """The sample's target, the next ``horizon`` tokens (``stride`` frames each, held at the end), with
     rotated negatives beside it and each candidate's clearance label."""
@@ -400,49 +405,6 @@ def _add_candidates(run: _Run, sc: _Scene, cur: np.ndarray, target: np.ndarray) 
     acts = poses_to_actions(fut)
     negs = rotated_negatives(acts, sc.rng, run.cfg.negatives)
     cands = np.concatenate([acts[None], negs])  # (M+1, K, 3)
-    wps = actions_to_poses(cands)  # (M+1, K+1, 3) current frame
-    mid = 0.5 * (wps[:, 1:, :2] + wps[:, :-1, :2])
-    xy = np.concatenate([wps[:, 1:, :2], mid], 1)
-    clear = sc.raw.clearance_at(xytheta_act(cur, xy)).min(axis=1)
     D["cands"].append(cands.astype(np.float32))
-    D["labels"].append(clearance_label(clear).astype(np.float32))
+    D["labels"].append(candidate_labels(sc.raw, cur, cands).astype(np.float32))
     D["actions"].append(acts.astype(np.float32))
-
-
-def _add_windows(bb: _Backbone, mem: tuple[int, ...], sc: _Scene, window: dict[int, tuple[np.ndarray, np.ndarray]],
-                 cur: np.ndarray, pose_of: Any) -> None:
-    """The sample's backbone windows, one ending each ``mem`` frames back, at the backbone's size, and
-    where their chassis is in the current frame."""
-    from localizers.implicit.preprocess import resize_rgbd
-
-    bcfg = bb.model.config
-    for m in mem:
-        ims = [resize_rgbd(window[m + o][0], window[m + o][1], bcfg.width, bcfg.height) for o in bb.offsets]
-        sc.windows.append((np.stack([q[0] for q in ims]), np.stack([q[1] for q in ims])))
-    sc.rels.append(relative_poses(cur, np.stack([pose_of(m) for m in mem])))
-
-
-def _backbone_features(bb: _Backbone, mem: tuple[int, ...], sc: _Scene, B: dict[str, list[Any]]) -> None:
-    """The backbone's features of the scene's windows (32 at a time): per sample the pose features of its
-    current window, the point features of all its windows, and their patch points moved into the current
-    chassis frame."""
-    from planners.logoplanner import backbone_features, move_planar
-
-    M = len(mem)
-    with torch.inference_mode():
-        feats: dict[str, list[np.ndarray]] = {k: [] for k in B}
-        for s in range(0, len(sc.windows), 32):
-            chunk = sc.windows[s:s + 32]
-            r = torch.from_numpy(np.stack([c[0] for c in chunk])).float().div_(255.0)
-            d = torch.from_numpy(np.stack([c[1] for c in chunk]))
-            f = backbone_features(bb.model, r, d, bb.rays, bb.odometry)
-            for k in B:
-                feats[k].append(f[k].numpy())
-    f = {k: np.concatenate(v) for k, v in feats.items()}
-    n_s = len(sc.windows) // M
-    rel = np.stack(sc.rels[-n_s:])  # (S, M, 3)
-    B["pose_features"].append(f["pose_features"].reshape(n_s, M, *f["pose_features"].shape[1:])[:, 0]
-                              .astype(np.float16))
-    B["point_features"].append(f["point_features"].reshape(n_s, M, *f["point_features"].shape[1:])
-                               .astype(np.float16))
-    B["patch_points"].append(move_planar(f["patch_points"].reshape(n_s, M, -1, 3), rel).astype(np.float16))

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
 
-__all__ = ["PlannerData", "mirror", "draw_batch"]
+__all__ = ["PlannerData", "mirror", "draw_batch", "goal_noise_rate"]
 
 
 class PlannerData:
@@ -21,12 +23,26 @@ class PlannerData:
         self.arrays: dict[str, torch.Tensor] = {}
         for k in ("bev", "poses", "goal", "actions", "cands", "labels"):
             self.arrays[k] = torch.from_numpy(z[k].astype(np.float32))
+        if "pose_world" in z:  # where each sample is (the policy negatives' labels)
+            self.arrays["pose_world"] = torch.from_numpy(z["pose_world"].astype(np.float64))
+        self.split, self.scene = np.asarray(split), np.asarray(z["scene"])
+        self.odometry_error: dict[str, float] = {}
         if variant == "logoplanner":
             b = np.load(files["backbone"])
             if not np.array_equal(b["split"], split):
                 raise ValueError("backbone features do not match the geometry cache; delete the --data folder")
+            missing = [k for k in ("goal_own", "travelled") if k not in b]
+            if missing or b["patch_points"].shape[-1] != 5:
+                raise ValueError(f"{files['backbone']} is logoplanner data of an older format (no own-odometry "
+                                 "goal, or patches without validity); delete the --data folder and rebuild")
             for k in ("pose_features", "point_features", "patch_points"):  # float16 in memory, float32 per batch
                 self.arrays[k] = torch.from_numpy(np.ascontiguousarray(b[k]))
+            # the goal as the planner sees it: moved by its own chained odometry (planners.train_backbone)
+            self.arrays["goal"] = torch.from_numpy(b["goal_own"].astype(np.float32))
+            self.arrays["travelled"] = torch.from_numpy(b["travelled"].astype(np.float32))
+            side = Path(files["backbone"]).with_suffix(".json")
+            if side.exists():
+                self.odometry_error = json.loads(side.read_text()).get("odometry_error", {})
         self.train_idx = np.flatnonzero(split == 0)
         self.val_idx = np.flatnonzero(split == 1)
         if len(self.val_idx) == 0:
@@ -34,7 +50,7 @@ class PlannerData:
 
     def batch(self, idx: np.ndarray) -> dict[str, torch.Tensor]:
         t = torch.from_numpy(idx)
-        return {k: v[t].float().to(self.device) for k, v in self.arrays.items()}
+        return {k: (v[t] if k == "pose_world" else v[t].float()).to(self.device) for k, v in self.arrays.items()}
 
 
 def mirror(b: dict[str, torch.Tensor], m: torch.Tensor) -> dict[str, torch.Tensor]:
@@ -52,15 +68,30 @@ def mirror(b: dict[str, torch.Tensor], m: torch.Tensor) -> dict[str, torch.Tenso
     return b
 
 
+def goal_noise_rate(data: PlannerData, goal_noise: float) -> float:
+    """logoplanner's extra goal noise, per axis and metre travelled: ``goal_noise`` where it is >= 0, else
+    the own odometry's measured error on the training samples (``per_metre_axis_std`` of
+    :func:`planners.train_backbone.odometry_error`, in ``backbone.json``)."""
+    if goal_noise >= 0:
+        return float(goal_noise)
+    if "per_metre_axis_std" not in data.odometry_error:
+        raise ValueError("--goal-noise -1 needs the own odometry's measured error (backbone.json of a data folder "
+                         "of the current format); give the rate per metre instead")
+    return float(data.odometry_error["per_metre_axis_std"])
+
+
 def draw_batch(data: PlannerData, variant: str, n: int, rng: np.random.Generator,
-               goal_noise: float) -> dict[str, torch.Tensor]:
-    """``n`` training samples drawn with ``rng``: the diffusion planner's are mirrored half of the
-    time; logoplanner's goal gets noise in proportion to its distance (its own odometry drifts)."""
+               goal_noise: float, policy: Any = None) -> dict[str, torch.Tensor]:
+    """``n`` training samples drawn with ``rng``: with ``policy`` (a
+    :class:`planners.train_policy.PolicyNegatives`) their negatives include the policy's own plans; the
+    diffusion planner's are mirrored half of the time; logoplanner's goal (already moved by its own odometry)
+    gets extra Gaussian noise of ``goal_noise`` metres per axis per metre travelled (:func:`goal_noise_rate`)."""
     idx = rng.choice(data.train_idx, n, replace=len(data.train_idx) < n)
     b = data.batch(idx)
+    if policy is not None:
+        b = policy.apply(b, idx)
     if variant == "diffusion":
         return mirror(b, torch.from_numpy(rng.random(n) < 0.5))
-    d = b["goal"].norm(dim=-1, keepdim=True)
-    noise = torch.from_numpy(rng.normal(0, 1, (n, 2)).astype(np.float32)).to(d.device)
-    b["goal"] = b["goal"] + noise * d * goal_noise
+    noise = torch.from_numpy(rng.normal(0, 1, (n, 2)).astype(np.float32)).to(b["goal"].device)
+    b["goal"] = b["goal"] + noise * b["travelled"][:, None] * goal_noise
     return b

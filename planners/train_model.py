@@ -16,7 +16,7 @@ from planners.train_config import LOGO_MEMORY, TrainConfig
 from planners.train_data import file_hash
 from planners.train_dataset import PlannerData
 
-__all__ = ["TrainStep", "make_model", "validate", "plot", "checkpoint_metadata"]
+__all__ = ["TrainStep", "make_model", "validate", "plot", "checkpoint_metadata", "policy_context"]
 
 
 def _goal_features(b: dict[str, torch.Tensor], goal_scale: float) -> torch.Tensor:
@@ -29,6 +29,11 @@ def _context(m: torch.nn.Module, variant: str, b: dict[str, torch.Tensor], gf: t
     if variant == "diffusion":
         return m.context(b["bev"][sub], b["poses"][sub], gf[sub])
     return m.context(b["pose_features"][sub], b["point_features"][sub], b["patch_points"][sub], gf[sub])
+
+
+def policy_context(m: torch.nn.Module, variant: str, b: dict[str, torch.Tensor]) -> torch.Tensor:
+    """The planning context of batch ``b`` (the goal as the variant sees it, no extra noise)."""
+    return _context(m, variant, b, _goal_features(b, m.head.cfg.goal_scale))
 
 
 class TrainStep(torch.nn.Module):
@@ -120,6 +125,7 @@ def checkpoint_metadata(cfg: TrainConfig, model: torch.nn.Module, files: dict[st
 
         meta["backbone_config"] = asdict(model.backbone.config)
         meta["memory"] = list(cfg.data.memory)
+        meta["patch_channels"] = int(model.patch_channels)
         heads = backbone_metadata(files["backbone_weights"]).get("heads") or backbone_heads
         meta["backbone_heads"] = heads or {"odometry": True, "goal": True, "points": True}
         meta["backbone_sha"] = file_hash(files["backbone_weights"])

@@ -273,17 +273,24 @@ def test_planner_data_is_rendered_through_per_scene_sensor_draws_and_resumes_els
     from planners.train_data import data_digest, scene_profile
 
     data = DataConfig(scenes=1, val_scenes=1, episodes=1, sample_every=8)
-    cfg = TrainConfig(variant="diffusion", steps=5, eval_every=100, batch=8, warmup=2, data=data)
+    from planners.train_config import DATA_FORMAT
+
+    # policy negatives redrawn at steps 2 and 4 (planners.train_policy): the resume below reads the bank back
+    cfg = TrainConfig(variant="diffusion", steps=5, eval_every=100, batch=8, warmup=2, data=data,
+                      policy_start=2, policy_every=2, policy_refresh=16)
     a = train(cfg, tmp_path / "a", tmp_path / "data", progress=False)
+    bank = np.load(tmp_path / "a" / "policy_bank.npz")
+    assert int(bank["step"]) == 4 and 0 < bank["have"].sum() <= 32
+    assert ((bank["labels"] >= 0) & (bank["labels"] <= 1)).all() and np.abs(bank["cands"][bank["have"]]).sum() > 0
     meta = json.loads((tmp_path / "data" / "meta.json").read_text())
-    assert meta["format"] == 2 and meta["sensor"] == {"base": "kinect-v1", "spread": 0.5, "per": "scene"}
+    assert meta["format"] == DATA_FORMAT and meta["sensor"] == {"base": "kinect-v1", "spread": 0.5, "per": "scene"}
     assert [(m["split"], m["index"]) for m in meta["scenes"]] == [(0, 0), (1, 0)]
     for m in meta["scenes"]:
         assert m["sensor"] == scene_profile(data, m["split"], m["index"]).to_dict()
         assert m["sensor"]["name"].startswith("kinect-v1~")
-    # stopped at step 2, the out folder and the data copied elsewhere, resumed to 5: the same weights
-    b = train(cfg, tmp_path / "b", tmp_path / "data", progress=False, stop_at=2)
-    assert b["step"] == 2 and b["total_steps"] == 5
+    # stopped at step 3, the out folder and the data copied elsewhere, resumed to 5: the same weights
+    b = train(cfg, tmp_path / "b", tmp_path / "data", progress=False, stop_at=3)
+    assert b["step"] == 3 and b["total_steps"] == 5
     shutil.copytree(tmp_path / "b", tmp_path / "moved" / "run")
     shutil.copytree(tmp_path / "data", tmp_path / "moved" / "data")
     c = train(cfg, tmp_path / "moved" / "run", tmp_path / "moved" / "data", progress=False)
@@ -334,6 +341,34 @@ def test_a_stopped_data_render_goes_on_at_the_next_scene_and_gives_the_same_arra
 
 
 @pytest.mark.slow
+def test_sharded_renders_with_a_backbone_give_the_geometry_of_one_render_without(tmp_path):
+    """Two shards render their scenes into the parts; the last call writes the arrays. The geometry equals
+    a build without a backbone (the backbone changes no frame and no draw)."""
+    from localizers.implicit.checkpoint import DEFAULT_CHECKPOINT
+    from planners import train_data as TD
+    from planners.train import DataConfig
+
+    data = DataConfig(scenes=2, val_scenes=1, episodes=1, sample_every=8)
+    ref = TD.build_data(tmp_path / "ref", data, progress=False)
+    for k in range(2):
+        TD.build_data(tmp_path / "d", data, str(DEFAULT_CHECKPOINT), progress=False, shard=(k, 2))
+    assert not (tmp_path / "d" / "geometry.npz").exists()
+    assert len(list((tmp_path / "d" / "parts").iterdir())) == 3
+    files = TD.build_data(tmp_path / "d", data, str(DEFAULT_CHECKPOINT), progress=False)
+    with np.load(ref["geometry"]) as a, np.load(files["geometry"]) as b:
+        assert a.files == b.files and all(np.array_equal(a[k], b[k]) for k in a.files)
+    with np.load(files["backbone"]) as z, np.load(files["geometry"]) as g:
+        assert len(z["split"]) == len(g["split"])
+        err = np.linalg.norm(z["goal_own"] - g["goal"], axis=1)
+        assert np.all(err[z["travelled"] == 0] < 1e-5)  # at an episode's start the own goal is the true one
+        assert 0 < np.median(err[z["travelled"] > 2]) < 1.0  # then the own odometry drifts, boundedly
+    import json
+
+    err = json.loads((tmp_path / "d" / "backbone.json").read_text())["odometry_error"]
+    assert 0 < err["per_metre_median"] < 0.2
+
+
+@pytest.mark.slow
 def test_tiny_logoplanner_stage2_bundles_the_backbone(tmp_path):
     from planners.train import DataConfig, TrainConfig, train
 
@@ -344,7 +379,9 @@ def test_tiny_logoplanner_stage2_bundles_the_backbone(tmp_path):
     assert meta["variant"] == "logoplanner" and meta["backbone_config"]["window"] == 4
     assert meta["memory"] == [0, 4, 8]
     z = np.load(tmp_path / "data" / "backbone.npz")
-    assert z["point_features"].shape[1:3] == (3, 48) and z["patch_points"].shape[1:] == (3, 48, 3)
+    assert z["point_features"].shape[1:3] == (3, 48) and z["patch_points"].shape[1:] == (3, 48, 5)
+    assert z["goal_own"].shape == (len(z["split"]), 2) and (z["travelled"] >= 0).all()
+    assert meta["patch_channels"] == 5 and meta["summary"]["goal_noise_per_metre"] > 0
     p = planners.create("logoplanner", checkpoint=str(tmp_path / "run" / "model.safetensors"))
     cam, mount = _camera(), _mount()
     p.reset(cam, mount, np.array([4.0, 0.0]))
@@ -352,7 +389,7 @@ def test_tiny_logoplanner_stage2_bundles_the_backbone(tmp_path):
     for _ in range(3):
         assert p.plan(f, e).candidates.shape[0] == 16
     pf, xyz = p._geometry_memory()
-    assert pf.shape == (1, 3, 48, 128) and xyz.shape == (1, 3, 48, 3)
+    assert pf.shape == (1, 3, 48, 128) and xyz.shape == (1, 3, 48, 5)
     bb = p.model.backbone.state_dict()
     from localizers.implicit.checkpoint import load_model
 
@@ -377,23 +414,93 @@ def test_geometry_memory_moves_points_with_the_own_odometry():
     from planners.logoplanner import move_planar
 
     rng = np.random.default_rng(0)
-    pts = rng.normal(size=(2, 3, 5, 3))
+    pts = np.concatenate([rng.normal(size=(2, 3, 5, 3)), rng.uniform(0, 1, (2, 3, 5, 1)),
+                          rng.uniform(0.3, 4, (2, 3, 5, 1))], -1)
+    pts[0, 1, 2] = 0.0  # a patch without valid depth: no point to move
     rel = rng.uniform(-1, 1, size=(2, 3, 3))
     got = move_planar(pts, rel)
     for i in range(2):
         for m in range(3):
             T = SE2.from_xytheta(rel[i, m])
-            np.testing.assert_allclose(got[i, m, :, :2], T.act(pts[i, m, :, :2]), atol=1e-12)
-            np.testing.assert_allclose(got[i, m, :, 2], pts[i, m, :, 2])
+            want = np.where(pts[i, m, :, 3:4] > 0, T.act(pts[i, m, :, :2]), 0.0)
+            np.testing.assert_allclose(got[i, m, :, :2], want, atol=1e-12)
+            np.testing.assert_allclose(got[i, m, :, 2:], pts[i, m, :, 2:])
+    np.testing.assert_array_equal(got[0, 1, 2], 0.0)
     p = planners.create("logoplanner")
     cam, mount = _camera(), _mount()
     p.reset(cam, mount, np.array([4.0, 0.0]))
     f = torch.zeros(48, 128)
-    xyz = np.array([[1.0, 0.0, 0.5]] * 48)
+    xyz = np.array([[1.0, 0.0, 0.5, 1.0, 1.2]] * 48)
     p._memory.append((f, xyz, np.array([0.0, 0.0, 0.0])))
     p.pose = np.array([1.0, 0.0, math.pi / 2])  # moved 1 m forward, turned left
     _, moved = p._geometry_memory()
-    np.testing.assert_allclose(moved[0, 0].numpy(), [[0.0, 0.0, 0.5]] * 48, atol=1e-6)
+    np.testing.assert_allclose(moved[0, 0].numpy(), [[0.0, 0.0, 0.5, 1.0, 1.2]] * 48, atol=1e-6)
+
+
+def test_a_patch_without_depth_is_no_point_and_tokens_carry_validity():
+    """patch_points: the mean over valid pixels, their fraction and the smallest depth; a patch with no
+    valid pixel is all zeros (no phantom point at the chassis origin)."""
+    from planners.logoplanner import patch_points
+
+    rng = np.random.default_rng(1)
+    wp = torch.from_numpy(rng.normal(size=(1, 4, 8, 3)))
+    depth = torch.from_numpy(rng.uniform(0.5, 3.0, (1, 4, 8)))
+    depth[0, :, 4:] = 0.0  # the right patch has no depth
+    depth[0, 0, 0] = 0.0  # one hole in the left one
+    got = patch_points(wp, depth, 4)[0].numpy()
+    assert got.shape == (2, 5)
+    ok = depth[0, :, :4].numpy() > 0
+    np.testing.assert_allclose(got[0, :3], wp[0, :, :4].numpy()[ok].mean(0), atol=1e-12)
+    np.testing.assert_allclose(got[0, 3], 15 / 16)
+    np.testing.assert_allclose(got[0, 4], depth[0, :, :4].numpy()[ok].min())
+    np.testing.assert_array_equal(got[1], 0.0)
+
+
+def test_the_own_chain_follows_the_backbone_and_coasts_over_an_implausible_step():
+    """EpisodeChain.own_trajectory chains the backbone's previous-frame poses with the planner's rule: an
+    increment beyond the step limits is replaced by the last good one."""
+    from logogeo.lie import SE2
+    from planners.train_backbone import EpisodeChain
+
+    inc = [np.array([0.1, 0.0, 0.05]), np.array([0.12, 0.01, -0.02]), np.array([5.0, 0.0, 0.0])]
+    prev = np.stack([np.zeros(3)] + [SE2.from_xytheta(i).inverse().xytheta for i in inc])
+    chain = EpisodeChain(None, (0,), np.zeros((4, 3)), np.zeros(2))  # type: ignore[arg-type]
+    est = chain.own_trajectory(prev)
+    want = [SE2.from_xytheta(np.zeros(3))]
+    for i in [inc[0], inc[1], inc[1]]:  # the 5 m step is implausible: the velocity repeats
+        want.append(want[-1] @ SE2.from_xytheta(i))
+    np.testing.assert_allclose(est, np.stack([w.xytheta for w in want]), atol=1e-12)
+
+
+def test_policy_negatives_replace_the_last_rotated_negatives_only_where_drawn():
+    from planners.train_policy import PolicyNegatives
+
+    class _Data:
+        arrays = {"actions": torch.zeros(4, 8, 3), "pose_world": torch.zeros(4, 3)}
+        train_idx = np.arange(4)
+
+    bank = PolicyNegatives(_Data(), 0, 2, every=10, start=20, refresh=4)
+    assert not bank.due(10) and bank.due(20) and bank.due(30) and not bank.due(25)
+    bank.cands[1] = 7.0
+    bank.labels[1] = 0.25
+    bank.have[1] = True
+    b = {"cands": torch.zeros(2, 6, 8, 3), "labels": torch.ones(2, 6)}
+    got = bank.apply(b, np.array([0, 1]))
+    assert torch.equal(got["cands"][0], b["cands"][0]) and torch.equal(got["labels"][0], b["labels"][0])
+    assert (got["cands"][1, 4:] == 7.0).all() and (got["cands"][1, :4] == 0.0).all()
+    assert torch.equal(got["labels"][1], torch.tensor([1, 1, 1, 1, 0.25, 0.25]))
+    assert (b["cands"] == 0).all()  # the cached batch is not changed in place
+
+
+def test_the_own_odometry_error_is_per_metre_travelled():
+    from planners.train_backbone import odometry_error
+
+    own = np.array([[1.0, 0.0], [2.0, 0.3], [0.0, 0.0]])
+    true = np.array([[1.0, 0.1], [2.0, 0.0], [0.0, 0.5]])
+    e = odometry_error(own, true, np.array([2.0, 3.0, 0.2]))
+    assert e["samples"] == 2  # the sample 0.2 m into its episode is left out
+    np.testing.assert_allclose(e["per_metre_median"], 0.075)
+    np.testing.assert_allclose(e["per_metre_rms"], np.sqrt((0.05 ** 2 + 0.1 ** 2) / 2))
 
 
 def test_a_damaged_planner_checkpoint_is_refused_naming_its_path(tmp_path: Path) -> None:
