@@ -218,6 +218,7 @@ class LoGoPlanner(LearnedPlanner):
         self._memory: deque[tuple[torch.Tensor, np.ndarray, np.ndarray]] = deque(maxlen=self.model.memory[-1] + 1)
         self._rays = None
         self._wheel: np.ndarray | None = None  # the last frame's wheel odometry (single-frame backbone)
+        self.last_inputs: dict[str, Any] | None = None  # the last planning context's inputs (None: none made)
 
     @property
     def pose(self) -> np.ndarray:
@@ -242,6 +243,7 @@ class LoGoPlanner(LearnedPlanner):
             raise RuntimeError("LoGoPlanner.plan() called before reset(camera, mount, goal_start)")
         t0 = time.perf_counter()
         self.steps += 1
+        self.last_inputs = None
         with torch.inference_mode():
             feats = self._features(frame)
         goal = self.goal_current()
@@ -255,6 +257,9 @@ class LoGoPlanner(LearnedPlanner):
                 pf, xyz = self._geometry_memory()
                 gf = torch.from_numpy(goal_token_features(goal, hc.goal_scale))[None].to(self.device)
                 ctx = self.model.context(feats["pose_features"], pf, xyz, gf)
+            # what this step's context was made of (eval.dagger labels the states the policy visits)
+            self.last_inputs = {"pose_features": feats["pose_features"][0], "point_features": pf[0],
+                                "patch_points": xyz[0], "goal": goal.copy()}
             return Pending(self, ctx, goal, {"pose": self.pose.copy()}, time.perf_counter() - t0)
         p.goal = goal
         p.info.setdefault("pose", self.pose.copy())

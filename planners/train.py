@@ -72,10 +72,31 @@ from planners._learned import CHECKPOINTS, save_checkpoint
 from planners.train_config import TRAIN_SEED, VARIANTS, DataConfig, RunOptions, TrainConfig, resume_signature
 from planners.train_data import build_data, data_digest
 from planners.train_dataset import PlannerData, draw_batch, goal_noise_rate
-from planners.train_model import TrainStep, checkpoint_metadata, make_model, plot, policy_context, validate
+from planners.train_model import (
+    TrainStep,
+    checkpoint_metadata,
+    init_weights,
+    make_model,
+    plot,
+    policy_context,
+    validate,
+)
 from planners.train_policy import PolicyNegatives
 
 __all__ = ["DataConfig", "TrainConfig", "RunOptions", "build_data", "train", "run", "main", "TRAIN_SEED", "VARIANTS"]
+
+
+def default_data_dir(cfg: TrainConfig) -> Path:
+    """``$LOGOGEO_CACHE/planners/<data key>`` (default ``~/.cache/logogeo``): where a run without ``--data``
+    keeps its samples."""
+    cache_root = Path(os.environ.get("LOGOGEO_CACHE", Path.home() / ".cache" / "logogeo"))
+    return cache_root / "planners" / cfg.data.key()
+
+
+def _default_backbone() -> Path:
+    from localizers.implicit.checkpoint import DEFAULT_CHECKPOINT
+
+    return Path(DEFAULT_CHECKPOINT)
 
 
 def train(cfg: TrainConfig, out: str | os.PathLike[str], data_dir: str | os.PathLike[str] | None = None,
@@ -87,24 +108,22 @@ def train(cfg: TrainConfig, out: str | os.PathLike[str], data_dir: str | os.Path
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     env = training.setup(cfg.device, cfg.threads)
-    cache_root = Path(os.environ.get("LOGOGEO_CACHE", Path.home() / ".cache" / "logogeo"))
-    data_dir = Path(data_dir) if data_dir else cache_root / "planners" / cfg.data.key()
-    bb_src = None
-    if cfg.variant == "logoplanner":
-        from localizers.implicit.checkpoint import DEFAULT_CHECKPOINT
-
-        bb_src = str(backbone or DEFAULT_CHECKPOINT)
+    data_dir = Path(data_dir) if data_dir else default_data_dir(cfg)
+    bb_src = str(backbone or _default_backbone()) if cfg.variant == "logoplanner" else None
     t_data = time.perf_counter()
     if env.rank == 0:
         build_data(data_dir, cfg.data, bb_src, progress=progress)
     training.barrier(env)
     files = build_data(data_dir, cfg.data, bb_src, progress=False)
     data_seconds = time.perf_counter() - t_data
-    data = PlannerData(files, cfg.variant, env.device)
-    digest = data_digest(files)
+    rounds = [Path(f) for f in cfg.dagger.split(",") if f]
+    data = PlannerData(files, cfg.variant, env.device, extra=rounds)
+    digest = data_digest(files, rounds)
     commit = training.git_commit()
     torch.manual_seed(cfg.seed)
     model = make_model(cfg.variant, cfg.data.head, cfg.data.geometry, files.get("backbone_weights"), cfg.data.memory)
+    if cfg.init:
+        init_weights(model, cfg.init, cfg.variant)
     model.to(env.device)
     step_mod = TrainStep(model, cfg.variant)
     params = [p for p in model.parameters() if p.requires_grad]
@@ -187,6 +206,12 @@ def run(cfg: TrainConfig, opts: RunOptions | None = None,
         train_backbone(s1, out / "stage1", None, progress=not opts.quiet, resume=opts.resume)
         bb = out / "stage1" / "model.safetensors"
         data = data or out / "data"
+    shard = opts.shard_pair()
+    if shard is not None:  # one share of the data build, then stop
+        folder = data or default_data_dir(cfg)
+        bb_src = str(bb or _default_backbone()) if cfg.variant == "logoplanner" else None
+        build_data(folder, cfg.data, bb_src, progress=not opts.quiet, shard=shard)
+        return {"out": str(out), "data_dir": str(folder), "shard": list(shard)}
     res = train(cfg, out, data, bb, heads, progress=not opts.quiet, resume=opts.resume, stop_at=opts.stop_at)
     res["out"] = str(out)
     if opts.ship and int(os.environ.get("RANK", "0")) == 0 and res["step"] >= res["total_steps"]:

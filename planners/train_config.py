@@ -132,12 +132,18 @@ class TrainConfig:
     policy_every: int = _opt(1000, "Redraw the policy negatives every N steps.")
     policy_start: int = _opt(2000, "The first step that draws policy negatives.")
     policy_refresh: int = _opt(8192, "Training samples whose policy negatives each redraw renews.")
+    dagger: str = _opt("", "logoplanner: DAgger rounds (folders of eval.dagger, comma-separated) whose samples "
+                           "join the training split.")
+    init: str = _opt("", "Start from this checkpoint's weights (a DAgger round fine-tunes the previous round's "
+                         "model); '' : a fresh initialisation from --seed.")
     device: str = _opt("auto", "auto (CUDA when available), cpu or cuda; bf16 autocast on CUDA.")
     data: DataConfig = field(default_factory=DataConfig)
 
     def validate(self) -> None:
         if self.variant not in VARIANTS:
             raise ValueError(f"variant must be one of {', '.join(VARIANTS)}, got {self.variant!r}")
+        if self.dagger and self.variant != "logoplanner":
+            raise ValueError("--dagger rounds hold logoplanner's inputs; they apply to --variant logoplanner")
         if not 0 <= self.policy_negatives <= self.data.negatives:
             raise ValueError(f"policy_negatives {self.policy_negatives}: expected 0 to the data's "
                              f"{self.data.negatives} rotated negatives (they replace the last ones)")
@@ -176,6 +182,9 @@ class RunOptions:
                               "the data digest and the config must match).")
     stop_at: int = _opt(0, "Stop this process at step N with last.pt written (0: run to --steps); a rerun with the "
                            "same --out goes on where it stopped.")
+    shard: str = _opt("", "K/N: render only every N-th scene of the data from the K-th into the --data folder's "
+                          "per-scene parts and stop (N processes with K = 0 .. N-1 share a build; a run without "
+                          "--shard then reads their parts).")
     quiet: bool = _opt(False, "No progress bars.")
     ship: bool = _opt(False, "Copy the result to planners/checkpoints/<variant>.safetensors.")
 
@@ -187,6 +196,18 @@ class RunOptions:
     @property
     def ablate(self) -> bool:
         return not (self.odometry and self.goal and self.points)
+
+    def shard_pair(self) -> tuple[int, int] | None:
+        """``--shard K/N`` as ``(K, N)`` (None without it); ValueError for another form."""
+        if not self.shard:
+            return None
+        try:
+            k, n = (int(v) for v in self.shard.split("/"))
+        except ValueError:
+            raise ValueError(f"--shard {self.shard!r}: expected K/N, e.g. 0/2") from None
+        if not 0 <= k < n:
+            raise ValueError(f"--shard {self.shard!r}: expected 0 <= K < N")
+        return k, n
 
     def out_for(self, variant: str) -> Path:
         return Path(self.out) if self.out else Path(f"runs/planner_{variant}")

@@ -34,7 +34,8 @@ from planners.diffusion import bev_grid, frame_points, relative_poses
 from planners.train_backbone import FEATURES, Backbone, EpisodeChain, load_backbone, odometry_error
 from planners.train_config import BACKBONE_OFFSETS, DATA_FORMAT, DataConfig
 
-__all__ = ["build_data", "file_hash", "scene_profile", "data_digest", "candidate_labels"]
+__all__ = ["build_data", "file_hash", "scene_profile", "data_digest", "candidate_labels",
+           "expert_candidates"]
 
 
 def scene_profile(cfg: DataConfig, split: int, index: int) -> Any:
@@ -62,10 +63,16 @@ def _npz_arrays(path: Path) -> list[tuple[str, tuple[int, ...], str]]:
     return out
 
 
-def data_digest(files: dict[str, Path]) -> str:
+def data_digest(files: dict[str, Path], extra: list[Path] | None = None) -> str:
     """A cheap fingerprint of planner data: SHA-1 of ``meta.json`` (and ``backbone.json``) without the timing,
-    the name, shape and dtype of every cached array, and the split/scene arrays' bytes."""
+    the name, shape and dtype of every cached array, and the split/scene arrays' bytes; with ``extra`` (DAgger
+    rounds, :mod:`eval.dagger`) each round's ``summary.json`` (checkpoint digest, counts) and array headers."""
     h = hashlib.sha1()
+    for folder in extra or []:
+        folder = Path(folder)
+        h.update((folder / "summary.json").read_bytes() if (folder / "summary.json").exists() else b"")
+        for name in ("geometry.npz", "backbone.npz"):
+            h.update(repr(_npz_arrays(folder / name)).encode())
     folder = Path(files["geometry"]).parent
     for side in ("meta.json", "backbone.json"):
         if (folder / side).exists() and (side == "meta.json" or "backbone" in files):
@@ -395,16 +402,23 @@ def candidate_labels(raw: Any, cur: np.ndarray, cands: np.ndarray) -> np.ndarray
     return clearance_label(raw.clearance_at(xytheta_act(c, xy)).min(axis=-1))
 
 
-def _add_candidates(run: _Run, sc: _Scene, cur: np.ndarray, target: np.ndarray) -> None:
-    """The sample's target, the next ``horizon`` tokens (``stride`` frames each, held at the end), with
-    rotated negatives beside it and each candidate's clearance label."""
-    h, D = run.cfg.head, run.D
-    sel = np.minimum(np.arange(h.horizon + 1) * h.stride, len(target) - 1)
+def expert_candidates(head: Any, negatives: int, rng: np.random.Generator, raw: Any, cur: np.ndarray,
+                      target: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(actions (K, 3), candidates (M + 1, K, 3), labels (M + 1,))`` of a sample at the world pose ``cur``
+    whose expert continues along the world poses ``target`` (10 Hz): the next ``head.horizon`` tokens
+    (``head.stride`` frames each, held at the end), ``negatives`` rotated copies beside them, and each
+    candidate's clearance label in the true occupancy ``raw`` (:func:`candidate_labels`)."""
+    sel = np.minimum(np.arange(head.horizon + 1) * head.stride, len(target) - 1)
     fut = relative_poses(cur, target[sel])
     fut[0] = 0.0
     acts = poses_to_actions(fut)
-    negs = rotated_negatives(acts, sc.rng, run.cfg.negatives)
-    cands = np.concatenate([acts[None], negs])  # (M+1, K, 3)
-    D["cands"].append(cands.astype(np.float32))
-    D["labels"].append(candidate_labels(sc.raw, cur, cands).astype(np.float32))
-    D["actions"].append(acts.astype(np.float32))
+    cands = np.concatenate([acts[None], rotated_negatives(acts, rng, negatives)])  # (M+1, K, 3)
+    return acts, cands, candidate_labels(raw, cur, cands)
+
+
+def _add_candidates(run: _Run, sc: _Scene, cur: np.ndarray, target: np.ndarray) -> None:
+    """The sample's target, rotated negatives and labels (:func:`expert_candidates`)."""
+    acts, cands, labels = expert_candidates(run.cfg.head, run.cfg.negatives, sc.rng, sc.raw, cur, target)
+    run.D["cands"].append(cands.astype(np.float32))
+    run.D["labels"].append(labels.astype(np.float32))
+    run.D["actions"].append(acts.astype(np.float32))

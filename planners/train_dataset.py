@@ -16,33 +16,21 @@ class PlannerData:
     """The cached arrays as torch tensors (kept on the CPU; batches go to ``device``), split into
     train and validation."""
 
-    def __init__(self, files: dict[str, Path], variant: str, device: torch.device | str = "cpu") -> None:
-        z = np.load(files["geometry"])
-        split = z["split"]
+    def __init__(self, files: dict[str, Path], variant: str, device: torch.device | str = "cpu",
+                 extra: list[Path] | None = None) -> None:
         self.device = torch.device(device)
-        self.arrays: dict[str, torch.Tensor] = {}
-        for k in ("bev", "poses", "goal", "actions", "cands", "labels"):
-            self.arrays[k] = torch.from_numpy(z[k].astype(np.float32))
-        if "pose_world" in z:  # where each sample is (the policy negatives' labels)
-            self.arrays["pose_world"] = torch.from_numpy(z["pose_world"].astype(np.float64))
-        self.split, self.scene = np.asarray(split), np.asarray(z["scene"])
         self.odometry_error: dict[str, float] = {}
+        parts = [_load(files, variant)] + [_load(_extra_files(f), variant) for f in (extra or [])]
         if variant == "logoplanner":
-            b = np.load(files["backbone"])
-            if not np.array_equal(b["split"], split):
-                raise ValueError("backbone features do not match the geometry cache; delete the --data folder")
-            missing = [k for k in ("goal_own", "travelled") if k not in b]
-            if missing or b["patch_points"].shape[-1] != 5:
-                raise ValueError(f"{files['backbone']} is logoplanner data of an older format (no own-odometry "
-                                 "goal, or patches without validity); delete the --data folder and rebuild")
-            for k in ("pose_features", "point_features", "patch_points"):  # float16 in memory, float32 per batch
-                self.arrays[k] = torch.from_numpy(np.ascontiguousarray(b[k]))
-            # the goal as the planner sees it: moved by its own chained odometry (planners.train_backbone)
-            self.arrays["goal"] = torch.from_numpy(b["goal_own"].astype(np.float32))
-            self.arrays["travelled"] = torch.from_numpy(b["travelled"].astype(np.float32))
             side = Path(files["backbone"]).with_suffix(".json")
             if side.exists():
                 self.odometry_error = json.loads(side.read_text()).get("odometry_error", {})
+        self.arrays = {k: torch.cat([p[k] for p in parts]) for k in parts[0]}
+        split = np.concatenate([p["_split"].numpy() for p in parts])
+        self.arrays.pop("_split")
+        self.arrays.pop("_scene")
+        self.split = split
+        self.scene = np.concatenate([p["_scene"].numpy() for p in parts])
         self.train_idx = np.flatnonzero(split == 0)
         self.val_idx = np.flatnonzero(split == 1)
         if len(self.val_idx) == 0:
@@ -51,6 +39,41 @@ class PlannerData:
     def batch(self, idx: np.ndarray) -> dict[str, torch.Tensor]:
         t = torch.from_numpy(idx)
         return {k: (v[t] if k == "pose_world" else v[t].float()).to(self.device) for k, v in self.arrays.items()}
+
+
+def _extra_files(folder: Path) -> dict[str, Path]:
+    folder = Path(folder)
+    return {"geometry": folder / "geometry.npz", "backbone": folder / "backbone.npz"}
+
+
+def _load(files: dict[str, Path], variant: str) -> dict[str, torch.Tensor]:
+    """One data folder's arrays as tensors (``_split`` and ``_scene`` beside them)."""
+    z = np.load(files["geometry"])
+    split = z["split"]
+    out: dict[str, torch.Tensor] = {}
+    keys = ("bev", "poses") if variant == "diffusion" else ()
+    if keys and "bev" not in z:
+        raise ValueError(f"{files['geometry']} holds logoplanner's samples only (a DAgger round), not the diffusion "
+                         "planner's inputs")
+    for k in (*keys, "goal", "actions", "cands", "labels"):
+        out[k] = torch.from_numpy(z[k].astype(np.float32))
+    if "pose_world" in z:  # where each sample is (the policy negatives' labels)
+        out["pose_world"] = torch.from_numpy(z["pose_world"].astype(np.float64))
+    out["_split"], out["_scene"] = torch.from_numpy(np.asarray(split)), torch.from_numpy(np.asarray(z["scene"]))
+    if variant == "logoplanner":
+        b = np.load(files["backbone"])
+        if not np.array_equal(b["split"], split):
+            raise ValueError("backbone features do not match the geometry cache; delete the --data folder")
+        missing = [k for k in ("goal_own", "travelled") if k not in b]
+        if missing or b["patch_points"].shape[-1] != 5:
+            raise ValueError(f"{files['backbone']} is logoplanner data of an older format (no own-odometry "
+                             "goal, or patches without validity); delete the --data folder and rebuild")
+        for k in ("pose_features", "point_features", "patch_points"):  # float16 in memory, float32 per batch
+            out[k] = torch.from_numpy(np.ascontiguousarray(b[k]))
+        # the goal as the planner sees it: moved by its own chained odometry (planners.train_backbone)
+        out["goal"] = torch.from_numpy(b["goal_own"].astype(np.float32))
+        out["travelled"] = torch.from_numpy(b["travelled"].astype(np.float32))
+    return out
 
 
 def mirror(b: dict[str, torch.Tensor], m: torch.Tensor) -> dict[str, torch.Tensor]:

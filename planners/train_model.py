@@ -16,7 +16,8 @@ from planners.train_config import LOGO_MEMORY, TrainConfig
 from planners.train_data import file_hash
 from planners.train_dataset import PlannerData
 
-__all__ = ["TrainStep", "make_model", "validate", "plot", "checkpoint_metadata", "policy_context"]
+__all__ = ["TrainStep", "make_model", "validate", "plot", "checkpoint_metadata", "policy_context",
+           "init_weights"]
 
 
 def _goal_features(b: dict[str, torch.Tensor], goal_scale: float) -> torch.Tensor:
@@ -69,6 +70,21 @@ def make_model(variant: str, head: HeadConfig, geometry: GeometryConfig, backbon
         p.requires_grad_(False)
     model.backbone.eval()
     return model
+
+
+def init_weights(model: torch.nn.Module, path: str | Path, variant: str) -> None:
+    """Load a checkpoint's weights into a fresh ``model`` of the same variant and shape (a fine-tune's start;
+    logoplanner's bundled backbone must be the data's: ValueError otherwise)."""
+    from planners._learned import load_checkpoint
+
+    state, _ = load_checkpoint(path, variant)
+    own = model.state_dict()
+    if set(state) != set(own) or any(state[k].shape != own[k].shape for k in own):
+        raise ValueError(f"--init {path}: its weights do not fit this {variant} model (another head, memory or "
+                         "token format)")
+    if variant == "logoplanner" and any(not torch.equal(state[k], own[k]) for k in own if k.startswith("backbone.")):
+        raise ValueError(f"--init {path}: its backbone is not the one the data's features come from")
+    model.load_state_dict(state)
 
 
 @torch.no_grad()

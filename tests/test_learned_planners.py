@@ -395,6 +395,22 @@ def test_tiny_logoplanner_stage2_bundles_the_backbone(tmp_path):
 
     ref, _ = load_model(tmp_path / "data" / "backbone.safetensors")
     assert all(torch.equal(bb[k], v) for k, v in ref.state_dict().items())  # stage 2 leaves the backbone frozen
+    # a DAgger round: the policy drives on a training scene, the expert labels its states, stage 2 goes on
+    from dataclasses import replace
+
+    from eval.dagger import collect
+    from eval.nav_settings import NavSettings
+
+    ckpt = str(tmp_path / "run" / "model.safetensors")
+    summ = collect(tmp_path / "r1", episodes=1, checkpoint=ckpt, progress=False, echo=lambda s: None,
+                   settings=NavSettings(max_seconds=2.0))
+    r1 = np.load(tmp_path / "r1" / "backbone.npz")
+    assert summ["samples"] == len(r1["split"]) > 0 and r1["patch_points"].shape[1:] == (3, 48, 5)
+    assert (np.load(tmp_path / "r1" / "geometry.npz")["split"] == 0).all()
+    before = meta["summary"]["samples"]
+    res = train(replace(cfg, dagger=str(tmp_path / "r1"), init=ckpt, steps=2, eval_every=2),
+                tmp_path / "run_r1", tmp_path / "data", progress=False)
+    assert res["samples"] == before + summ["samples"] and res["data_digest"] != meta["summary"]["data_digest"]
 
 
 @pytest.mark.slow
