@@ -30,10 +30,7 @@ import typer
 from logogeo.atomic import atomic_write
 from logogeo.lie.matrix import xytheta_act_inverse
 
-__all__ = ["collect", "command", "DAGGER_SCENE_OFFSET"]
-
-DAGGER_SCENE_OFFSET = 0
-"""The first training scene of a round's episodes (scene ``j`` holds episode ``j``; ``pair`` is the round)."""
+__all__ = ["collect", "command"]
 
 
 def _expert_sample(ep: Any, nav: Any, raw: Any, pose: np.ndarray, head: Any, negatives: int,
@@ -51,9 +48,12 @@ def _expert_sample(ep: Any, nav: Any, raw: Any, pose: np.ndarray, head: Any, neg
 
 
 def collect(out: str | Path, episodes: int = 200, round_index: int = 1, checkpoint: str | None = None,
-            label_every: int = 4, progress: bool = True, echo: Any = print, settings: Any = None) -> dict[str, Any]:
+            label_every: int = 4, progress: bool = True, echo: Any = print, settings: Any = None,
+            first: int = 0) -> dict[str, Any]:
     """One DAgger round into ``out`` (see the module docstring); returns its summary (also ``summary.json``).
-    ``settings``: the closed loop's :class:`~eval.nav_settings.NavSettings` (default: the benchmark's)."""
+    ``settings``: the closed loop's :class:`~eval.nav_settings.NavSettings` (default: the benchmark's);
+    ``first``: the first training scene (a round split over processes: scenes ``first .. first + episodes - 1``
+    each, into their own folders, all given to ``--dagger``)."""
     from eval.closed_loop import EpisodeRunner
     from eval.episodes import NO_LOCALIZER, TRAIN_SPLIT, EpisodeSpec, NavJob
     from eval.nav_settings import NavSettings
@@ -75,7 +75,7 @@ def collect(out: str | Path, episodes: int = 200, round_index: int = 1, checkpoi
         from tqdm.auto import tqdm
 
         bar = tqdm(total=episodes, desc=f"dagger round {round_index}", unit="episode")
-    for j in range(DAGGER_SCENE_OFFSET, DAGGER_SCENE_OFFSET + episodes):
+    for j in range(first, first + episodes):
         spec = EpisodeSpec(("home", "commercial")[j % 2], j, round_index, split=TRAIN_SPLIT)
         rng = np.random.default_rng([cfg.seed, j, round_index, 17])
         row = _episode(runner, NavJob("logoplanner", NO_LOCALIZER, spec), cfg, rng, label_every, D, B, navigation_grid)
@@ -136,7 +136,8 @@ def _write(out: Path, D: dict[str, list[Any]], B: dict[str, list[Any]], rows: li
         np.savez(tmp, **a)
         os.replace(tmp, out / f"{name}.npz")
     sr = float(np.mean([r["outcome"] == "success" for r in rows]))
-    summary = {"round": round_index, "episodes": len(rows), "samples": int(len(arrays["split"])),
+    summary = {"round": round_index, "episodes": len(rows), "scenes": [rows[0]["scene"], rows[-1]["scene"]],
+               "samples": int(len(arrays["split"])),
                "train_sr": sr, "seconds": seconds, "checkpoint": checkpoint or "shipped",
                "checkpoint_sha": file_hash(Path(checkpoint)) if checkpoint else None}
     atomic_write(out / "rows.json", json.dumps(rows, indent=1, default=str))
@@ -153,10 +154,14 @@ def command(
     round_index: int = typer.Option(1, "--round", help="The round (the episodes' pair index: each round new ones)."),
     checkpoint: str = typer.Option("", help="The logoplanner checkpoint that drives (default: the shipped one)."),
     label_every: int = typer.Option(4, help="Label every N-th visited state."),
+    first: int = typer.Option(0, help="The first training scene (split a round over processes: e.g. --first 0 "
+                              "and --first 100 with --episodes 100 each, into two folders)."),
 ) -> None:
     """One DAgger round of logoplanner (eval.dagger): its own closed-loop states on the training scenes,
     labelled by the expert from the true pose; then `logogeo train planner --variant logoplanner --dagger OUT
     --init CHECKPOINT`."""
     if episodes < 1:
         raise typer.BadParameter("--episodes must be at least 1", param_hint="--episodes")
-    collect(out, episodes, round_index, checkpoint or None, label_every)
+    if first < 0:
+        raise typer.BadParameter("--first must be >= 0", param_hint="--first")
+    collect(out, episodes, round_index, checkpoint or None, label_every, first=first)
