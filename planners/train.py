@@ -29,11 +29,15 @@ and re-smoothed copies of each target are labelled, with the target itself, by t
 in the scene's true occupancy grid (:func:`planners._learned.clearance_label`).
 
 - ``geometry.npz``: the diffusion planner's inputs (bird's-eye grid, pose tokens), targets, candidates,
-  labels, split;
-- ``backbone.npz`` + ``backbone.safetensors`` (logoplanner): the frozen backbone's pose features,
-  last-frame point features and patch points of every sample's window (80x60, the backbone's window:
-  the last 4 frames, 1 for a single-frame backbone), and a
-  copy of the backbone used.
+  labels, split, scene, each sample's world pose (``pose_world``: the policy negatives' labels);
+- ``backbone.npz`` + ``backbone.safetensors`` (logoplanner): the frozen backbone's pose features, the
+  point features and patch geometry (:func:`planners.logoplanner.patch_points`) of the windows ending 0, 4
+  and 8 frames back, moved and with the goal (``goal_own``) placed by the backbone's own chained odometry
+  (:mod:`planners.train_backbone`), the distance travelled, and a copy of the backbone used;
+  ``backbone.json`` records that odometry's measured error (the extra goal noise's scale).
+
+Critic negatives from the policy's own samples: :mod:`planners.train_policy`. DAgger rounds
+(:mod:`eval.dagger`) join the training split with ``--dagger`` and fine-tune from ``--init``.
 
 Training (:func:`train`)
 ------------------------
