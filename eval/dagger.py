@@ -19,7 +19,6 @@ inputs, ``backbone.npz``), given to stage 2 with ``--dagger``; ``rows.json`` kee
 from __future__ import annotations
 
 import json
-import os
 import time
 from pathlib import Path
 from typing import Any
@@ -59,6 +58,7 @@ def collect(out: str | Path, episodes: int = 200, round_index: int = 1, checkpoi
     from eval.nav_settings import NavSettings
     from logogeo.sim import navigation_grid
     from planners.train_config import DataConfig
+    from planners.train_data import scene_family
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -76,7 +76,7 @@ def collect(out: str | Path, episodes: int = 200, round_index: int = 1, checkpoi
 
         bar = tqdm(total=episodes, desc=f"dagger round {round_index}", unit="episode")
     for j in range(first, first + episodes):
-        spec = EpisodeSpec(("home", "commercial")[j % 2], j, round_index, split=TRAIN_SPLIT)
+        spec = EpisodeSpec(scene_family(j), j, round_index, split=TRAIN_SPLIT)
         rng = np.random.default_rng([cfg.seed, j, round_index, 17])
         row = _episode(runner, NavJob("logoplanner", NO_LOCALIZER, spec), cfg, rng, label_every, D, B, navigation_grid)
         rows.append(row)
@@ -93,7 +93,9 @@ def _episode(runner: Any, job: Any, cfg: Any, rng: np.random.Generator, label_ev
              D: dict[str, list[Any]], B: dict[str, list[Any]], navigation_grid: Any) -> dict[str, Any]:
     """Run one episode under the policy, labelling every ``label_every``-th visited state."""
     e = runner.start(job)
-    nav, raw = navigation_grid(e.scene), e.scene.grid(0.05, (0.02, 1.4))
+    from planners.train_data import true_occupancy
+
+    nav, raw = navigation_grid(e.scene), true_occupancy(e.scene)
     travelled = 0.0
     while not e.done:
         frame, est = e.sense()
@@ -125,16 +127,13 @@ def _episode(runner: Any, job: Any, cfg: Any, rng: np.random.Generator, label_ev
 def _write(out: Path, D: dict[str, list[Any]], B: dict[str, list[Any]], rows: list[dict[str, Any]],
            round_index: int, checkpoint: str | None, seconds: float, echo: Any) -> dict[str, Any]:
     """The round's arrays (atomically), its episode rows and its summary."""
-    from planners.train_data import file_hash
+    from planners.train_data import file_hash, save_npz
 
     if not D["split"]:
         raise RuntimeError("the DAgger round labelled no state (every expert plan failed)")
     arrays = {k: np.asarray(v) if k in ("split", "scene", "family") else np.stack(v) for k, v in D.items()}
-    for name, a in (("geometry", arrays), ("backbone", {**{k: np.stack(v) for k, v in B.items()},
-                                                        "split": arrays["split"]})):
-        tmp = out / f"{name}.tmp.npz"
-        np.savez(tmp, **a)
-        os.replace(tmp, out / f"{name}.npz")
+    save_npz(out, "geometry", arrays)
+    save_npz(out, "backbone", {**{k: np.stack(v) for k, v in B.items()}, "split": arrays["split"]})
     sr = float(np.mean([r["outcome"] == "success" for r in rows]))
     summary = {"round": round_index, "episodes": len(rows), "scenes": [rows[0]["scene"], rows[-1]["scene"]],
                "samples": int(len(arrays["split"])),

@@ -97,10 +97,14 @@ def default_data_dir(cfg: TrainConfig) -> Path:
     return cache_root / "planners" / cfg.data.key()
 
 
-def _default_backbone() -> Path:
+def _backbone_source(cfg: TrainConfig, backbone: str | os.PathLike[str] | None) -> str | None:
+    """The stage-1 checkpoint whose features logoplanner's data caches (default: the shipped implicit
+    backbone); None for the diffusion planner."""
+    if cfg.variant != "logoplanner":
+        return None
     from localizers.implicit.checkpoint import DEFAULT_CHECKPOINT
 
-    return Path(DEFAULT_CHECKPOINT)
+    return str(backbone or DEFAULT_CHECKPOINT)
 
 
 def train(cfg: TrainConfig, out: str | os.PathLike[str], data_dir: str | os.PathLike[str] | None = None,
@@ -113,7 +117,7 @@ def train(cfg: TrainConfig, out: str | os.PathLike[str], data_dir: str | os.Path
     out.mkdir(parents=True, exist_ok=True)
     env = training.setup(cfg.device, cfg.threads)
     data_dir = Path(data_dir) if data_dir else default_data_dir(cfg)
-    bb_src = str(backbone or _default_backbone()) if cfg.variant == "logoplanner" else None
+    bb_src = _backbone_source(cfg, backbone)
     t_data = time.perf_counter()
     if env.rank == 0:
         build_data(data_dir, cfg.data, bb_src, progress=progress)
@@ -213,8 +217,7 @@ def run(cfg: TrainConfig, opts: RunOptions | None = None,
     shard = opts.shard_pair()
     if shard is not None:  # one share of the data build, then stop
         folder = data or default_data_dir(cfg)
-        bb_src = str(bb or _default_backbone()) if cfg.variant == "logoplanner" else None
-        build_data(folder, cfg.data, bb_src, progress=not opts.quiet, shard=shard)
+        build_data(folder, cfg.data, _backbone_source(cfg, bb), progress=not opts.quiet, shard=shard)
         return {"out": str(out), "data_dir": str(folder), "shard": list(shard)}
     res = train(cfg, out, data, bb, heads, progress=not opts.quiet, resume=opts.resume, stop_at=opts.stop_at)
     res["out"] = str(out)

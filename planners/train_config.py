@@ -198,15 +198,14 @@ class RunOptions:
         return not (self.odometry and self.goal and self.points)
 
     def shard_pair(self) -> tuple[int, int] | None:
-        """``--shard K/N`` as ``(K, N)`` (None without it); ValueError for another form."""
+        """``--shard K/N`` as ``(K, N)`` (None without it); ValueError for another form (the range of K is
+        checked where the scenes are split, :func:`planners.train_data.build_data`)."""
         if not self.shard:
             return None
         try:
             k, n = (int(v) for v in self.shard.split("/"))
         except ValueError:
             raise ValueError(f"--shard {self.shard!r}: expected K/N, e.g. 0/2") from None
-        if not 0 <= k < n:
-            raise ValueError(f"--shard {self.shard!r}: expected 0 <= K < N")
         return k, n
 
     def out_for(self, variant: str) -> Path:

@@ -35,7 +35,7 @@ from planners.train_backbone import FEATURES, Backbone, EpisodeChain, load_backb
 from planners.train_config import BACKBONE_OFFSETS, DATA_FORMAT, DataConfig
 
 __all__ = ["build_data", "file_hash", "scene_profile", "data_digest", "candidate_labels",
-           "expert_candidates"]
+           "expert_candidates", "save_npz", "scene_family", "true_occupancy"]
 
 
 def scene_profile(cfg: DataConfig, split: int, index: int) -> Any:
@@ -136,11 +136,11 @@ def build_data(folder: str | os.PathLike[str], cfg: DataConfig | None = None, ba
             "seconds": time.perf_counter() - t0, "val_samples": int((arrays["split"] == 1).sum()),
             "sensor": cfg.sensor_rule(), "scenes": scenes_meta}
     if want_geo:
-        _save_npz(folder, "geometry", arrays)
+        save_npz(folder, "geometry", arrays)
         (folder / "meta.json").write_text(json.dumps(meta, indent=1))
     if want_bb:
         feats = {k: np.stack(v) for k, v in run.B.items()}
-        _save_npz(folder, "backbone", {**feats, "split": arrays["split"]})
+        save_npz(folder, "backbone", {**feats, "split": arrays["split"]})
         train = arrays["split"] == 0
         err = odometry_error(feats["goal_own"][train], arrays["goal"][train], feats["travelled"][train])
         (folder / "backbone.json").write_text(json.dumps({**meta, "backbone": str(backbone), "odometry_error": err,
@@ -167,7 +167,18 @@ def _check_meta(folder: Path, cfg: DataConfig) -> None:
                               "--data folder")
 
 
-def _save_npz(folder: Path, name: str, arrays: dict[str, np.ndarray]) -> None:
+def scene_family(index: int) -> str:
+    """The family of training or validation scene ``index``: the families alternate, home first."""
+    return ("home", "commercial")[int(index) % 2]
+
+
+def true_occupancy(scene: Any) -> Any:
+    """The scene's true occupancy (5 cm cells, obstacles 0.02-1.4 m high): the critic's labels come from its
+    clearance."""
+    return scene.grid(0.05, (0.02, 1.4))
+
+
+def save_npz(folder: Path, name: str, arrays: dict[str, np.ndarray]) -> None:
     """``folder/<name>.npz``, written to a temporary file and renamed."""
     tmp = folder / f"{name}.tmp.npz"
     np.savez(tmp, **arrays)
@@ -249,7 +260,7 @@ def _render_scene(run: _Run, cam: Any, split: int, i: int) -> dict[str, Any] | N
 
     cfg = run.cfg
     run_seed = cfg.seed + split
-    family = ("home", "commercial")[i % 2]
+    family = scene_family(i)
     rng = np.random.default_rng(np.random.SeedSequence([run_seed, i, 11]))
     profile = scene_profile(cfg, split, i)
     try:
@@ -261,7 +272,7 @@ def _render_scene(run: _Run, cam: Any, split: int, i: int) -> dict[str, Any] | N
     side = World(scene, camera=cam, sensor=profile, seed=int(seeds[1]))  # the off-path windows
     nav = navigation_grid(scene)
     n_before = len(run.D["split"])
-    sc = _Scene(split, i, world, side, nav, scene.grid(0.05, (0.02, 1.4)), rng)
+    sc = _Scene(split, i, world, side, nav, true_occupancy(scene), rng)
     for _ in range(cfg.episodes):
         mount = sample_mount(rng)
         world.set_mount(mount)

@@ -25,12 +25,9 @@ class PlannerData:
             side = Path(files["backbone"]).with_suffix(".json")
             if side.exists():
                 self.odometry_error = json.loads(side.read_text()).get("odometry_error", {})
-        self.arrays = {k: torch.cat([p[k] for p in parts]) for k in parts[0]}
-        split = np.concatenate([p["_split"].numpy() for p in parts])
-        self.arrays.pop("_split")
-        self.arrays.pop("_scene")
-        self.split = split
-        self.scene = np.concatenate([p["_scene"].numpy() for p in parts])
+        self.arrays = {k: torch.cat([p[0][k] for p in parts]) for k in parts[0][0]}
+        self.split = split = np.concatenate([p[1] for p in parts])
+        self.scene = np.concatenate([p[2] for p in parts])
         self.train_idx = np.flatnonzero(split == 0)
         self.val_idx = np.flatnonzero(split == 1)
         if len(self.val_idx) == 0:
@@ -46,8 +43,8 @@ def _extra_files(folder: Path) -> dict[str, Path]:
     return {"geometry": folder / "geometry.npz", "backbone": folder / "backbone.npz"}
 
 
-def _load(files: dict[str, Path], variant: str) -> dict[str, torch.Tensor]:
-    """One data folder's arrays as tensors (``_split`` and ``_scene`` beside them)."""
+def _load(files: dict[str, Path], variant: str) -> tuple[dict[str, torch.Tensor], np.ndarray, np.ndarray]:
+    """One data folder's arrays as tensors, its split and its scene indices."""
     z = np.load(files["geometry"])
     split = z["split"]
     out: dict[str, torch.Tensor] = {}
@@ -59,7 +56,6 @@ def _load(files: dict[str, Path], variant: str) -> dict[str, torch.Tensor]:
         out[k] = torch.from_numpy(z[k].astype(np.float32))
     if "pose_world" in z:  # where each sample is (the policy negatives' labels)
         out["pose_world"] = torch.from_numpy(z["pose_world"].astype(np.float64))
-    out["_split"], out["_scene"] = torch.from_numpy(np.asarray(split)), torch.from_numpy(np.asarray(z["scene"]))
     if variant == "logoplanner":
         b = np.load(files["backbone"])
         if not np.array_equal(b["split"], split):
@@ -73,7 +69,7 @@ def _load(files: dict[str, Path], variant: str) -> dict[str, torch.Tensor]:
         # the goal as the planner sees it: moved by its own chained odometry (planners.train_backbone)
         out["goal"] = torch.from_numpy(b["goal_own"].astype(np.float32))
         out["travelled"] = torch.from_numpy(b["travelled"].astype(np.float32))
-    return out
+    return out, np.asarray(split), np.asarray(z["scene"])
 
 
 def mirror(b: dict[str, torch.Tensor], m: torch.Tensor) -> dict[str, torch.Tensor]:

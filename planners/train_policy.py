@@ -79,9 +79,10 @@ class PolicyNegatives:
         key = (int(split), int(scene))
         if key not in self._grids:
             from logogeo.sim import make_scene, scene_seed
+            from planners.train_data import scene_family, true_occupancy
 
-            family = ("home", "commercial")[key[1] % 2]
-            self._grids[key] = make_scene(family, scene_seed(self.seed + key[0], key[1])).grid(0.05, (0.02, 1.4))
+            scene = make_scene(scene_family(key[1]), scene_seed(self.seed + key[0], key[1]))
+            self._grids[key] = true_occupancy(scene)
         return self._grids[key]
 
     @torch.no_grad()
