@@ -23,7 +23,19 @@ app.add_typer(train_app, name="train")
 
 
 def _register() -> None:
-    from eval import ablate, catalog, dagger, drift, generate, navigate, scaling, train, traj_cli, walkthrough
+    from eval import (
+        ablate,
+        catalog,
+        dagger,
+        drift,
+        generate,
+        navigate,
+        scaling,
+        selection,
+        train,
+        traj_cli,
+        walkthrough,
+    )
 
     app.add_typer(ablate.ablate_app, name="ablate")
 
@@ -42,6 +54,7 @@ def _register() -> None:
     train_app.command("mounts", help=train.mounts.__doc__)(train.mounts)
     train_app.command("validate", help=train.validate.__doc__)(train.validate)
     train_app.command("dagger", help=dagger.command.__doc__)(dagger.command)
+    train_app.command("select", help=selection.command.__doc__)(selection.command)
     train_app.command("scaling", help=scaling.scaling_command.__doc__)(scaling.scaling_command)
 
 
