@@ -145,10 +145,28 @@ def _digest(obj: Any) -> str:
 
 
 def _job_config(planner: str, localizer_label: str, configs: dict[str, dict[str, Any]]) -> str:
-    """The options of a job's planner and localizer as canonical JSON (part of the episode key)."""
+    """Every option of a job's planner and localizer, the class defaults filled in, as canonical JSON (part of
+    the episode key: a changed default is a new job, never a stale resume)."""
     loc = parse_localizer(localizer_label)[0] if localizer_label != NO_LOCALIZER else None
-    used = {n: configs[n] for n in (planner, loc) if n is not None and n in configs}
+    used = {planner: _resolved(planners, planner, configs.get(planner, {}))}
+    if loc is not None:
+        used[loc] = _resolved(localizers, loc, configs.get(loc, {}))
     return json.dumps(used, sort_keys=True, default=str)
+
+
+def _resolved(registry: Any, name: str, given: dict[str, Any]) -> dict[str, Any]:
+    """``name``'s config with ``given`` over its class defaults, as a plain dict (``given`` itself for a
+    component without a config dataclass)."""
+    from dataclasses import asdict, is_dataclass
+
+    from logogeo.config import make_config
+
+    try:
+        cls = registry.config_class(name)
+    except (TypeError, KeyError):
+        return dict(given)
+    cfg = make_config(cls, dict(given), None, owner=name)
+    return asdict(cfg) if is_dataclass(cfg) else dict(given)
 
 
 def _check_names(planner_names: Sequence[str], localizer_labels: Sequence[str], families: Sequence[str]) -> None:

@@ -184,6 +184,15 @@ class LearnedConfig(PlannerConfig):
             naming the option and the available devices. ``"auto"``.
         seed: seed of the sampling noise (reset per episode).
         turn_step: heading step of a turn-in-place plan, radians. 0.3.
+        arrive_radius: the policy's own stop (metres; 0 = off): when the goal in the current frame is within
+            this radius and the chosen plan travels at most ``arrive_plan`` metres, the plan is REACHED. Near
+            the goal the expert's plans shrink to nothing, and so do the policy's; with a goal estimate a
+            few decimetres off (a learned planner's own odometry, a drifting localizer) the plan then
+            collapses before ``goal_tolerance`` is reached and the robot creeps about the goal without ever
+            standing still (the stop rule's standstill needs ``|v| < 0.02`` m/s, the controller's
+            ``min_speed`` is 0.05). The radius stays inside the benchmark's 1 m success radius.
+        arrive_plan: the plan length (metres, along its waypoints) below which a plan near the goal counts
+            as the policy's stop. 0.1.
     """
 
     checkpoint: str = ""
@@ -195,13 +204,15 @@ class LearnedConfig(PlannerConfig):
     seed: int = 0
     turn_step: float = 0.3
     device: str = "auto"
+    arrive_radius: float = 0.0
+    arrive_plan: float = 0.1
 
     def validate(self) -> None:
         from logogeo.device import check_device
 
         super().validate()
         check_min(self, 1, "samples")
-        check_min(self, 0, "sample_steps", "threads")
+        check_min(self, 0, "sample_steps", "threads", "arrive_radius", "arrive_plan")
         check_device(self.device, "learned planner")
 
 
@@ -270,6 +281,10 @@ class LearnedPlanner(BasePlanner):
             return self._turn_in_place(goal, poses, scores, info)
         wp = poses[best].copy()
         wp = _trim_at_goal(wp, goal, c.goal_tolerance)
+        if d0 <= c.arrive_radius and _plan_length(wp) <= c.arrive_plan:
+            info["reason"] = "arrived: the goal within arrive_radius and the chosen plan within arrive_plan"
+            return Plan(np.zeros((1, 3)), candidates=poses, scores=scores, status=PlanStatus.REACHED, cost=0.0,
+                        info=info)
         return Plan(wp, candidates=poses, scores=scores, status=PlanStatus.OK, cost=float(-rank[best]), info=info)
 
     def _turn_in_place(self, goal: np.ndarray, candidates: np.ndarray, scores: np.ndarray,
@@ -400,6 +415,12 @@ def sample_pending(pending: Sequence[Pending]) -> list[Plan | BaseException]:
         except Exception as exc:
             out.append(exc)
     return out
+
+
+def _plan_length(wp: np.ndarray) -> float:
+    """Length of a plan's path (metres): from the robot at the origin through its waypoints."""
+    xy = np.concatenate([np.zeros((1, 2)), np.asarray(wp, dtype=np.float64)[:, :2]])
+    return float(np.hypot(*np.diff(xy, axis=0).T).sum())
 
 
 def _trim_at_goal(wp: np.ndarray, goal: np.ndarray, tol: float) -> np.ndarray:

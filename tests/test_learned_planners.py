@@ -244,6 +244,27 @@ def test_diffusion_reaches_and_stops():
     assert p.plan(f, e).status == PlanStatus.REACHED
 
 
+def test_the_policy_stops_when_its_plan_collapses_near_the_goal():
+    """arrive_radius: a plan of a few centimetres with the goal within the radius is the policy's stop
+    (REACHED); a longer plan, a goal beyond the radius, or the rule switched off keeps planning."""
+    torch = pytest.importorskip("torch")
+    hc_steps = planners.create("diffusion").model.head.cfg.horizon
+    still = torch.zeros((4, hc_steps, 3))
+    ahead = torch.zeros((4, hc_steps, 3))
+    ahead[..., 0] = 1.0  # every token at the top speed: about 2 m of plan
+    scores = torch.full((4,), 0.9)
+    cases = [(0.5, still, (0.4, 0.0), PlanStatus.REACHED), (0.0, still, (0.4, 0.0), PlanStatus.OK),
+             (0.5, still, (0.8, 0.0), PlanStatus.OK), (0.5, ahead, (0.0, 0.45), PlanStatus.OK)]
+    for radius, acts, goal, want in cases:
+        p = planners.create("diffusion", arrive_radius=radius)
+        pl = p._rank(acts, scores, np.array(goal), {})
+        assert pl.status == want, (radius, goal, pl.status)
+        if want == PlanStatus.REACHED:
+            assert np.allclose(pl.waypoints, 0.0) and "arrived" in pl.info["reason"]
+    with pytest.raises(Exception, match="arrive_radius"):
+        planners.create("diffusion", arrive_radius=-1.0)
+
+
 # ------------------------------------------------------------------------------ training (slow)
 @pytest.mark.slow
 def test_tiny_training_run_resumes_and_loads_into_the_planner(tmp_path):
