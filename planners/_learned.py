@@ -190,7 +190,8 @@ class LearnedConfig(PlannerConfig):
             few decimetres off (a learned planner's own odometry, a drifting localizer) the plan then
             collapses before ``goal_tolerance`` is reached and the robot creeps about the goal without ever
             standing still (the stop rule's standstill needs ``|v| < 0.02`` m/s, the controller's
-            ``min_speed`` is 0.05). The radius stays inside the benchmark's 1 m success radius.
+            ``min_speed`` is 0.05). The radius stays inside the benchmark's 1 m success radius. 0.5, chosen
+            on the val split (docs/planners.md, "The policy's own stop").
         arrive_plan: the plan length (metres, along its waypoints) below which a plan near the goal counts
             as the policy's stop. 0.1.
     """
@@ -204,7 +205,7 @@ class LearnedConfig(PlannerConfig):
     seed: int = 0
     turn_step: float = 0.3
     device: str = "auto"
-    arrive_radius: float = 0.0
+    arrive_radius: float = 0.5
     arrive_plan: float = 0.1
 
     def validate(self) -> None:

@@ -181,13 +181,10 @@ class LoGoConfig(LearnedConfig):
     Attributes:
         max_step_translation, max_step_rotation: a backbone increment beyond these (metres, radians per
             frame) is replaced by the previous one (constant velocity).
-        arrive_radius: the policy's own stop (see :class:`~planners._learned.LearnedConfig`): 0.5 m here,
-            chosen on the val split (docs/planners.md, "The policy's own stop").
     """
 
     max_step_translation: float = 0.2
     max_step_rotation: float = 0.3
-    arrive_radius: float = 0.5
 
 
 class LoGoPlanner(LearnedPlanner):
