@@ -8,7 +8,8 @@ Several seeds (or variants) of a recipe are trained; each is run on the benchmar
   (the lower median for an even count), so the shipped model is a typical seed, not the luckiest one;
 - ``best``: the most val successes (a choice among variants or hyper-parameters, still on val).
 
-Ties are broken by the successes within 0.5 m, then by the run's position in the list. The spread of the
+Ties are broken by the successes within 0.5 m, then by the run's position in the list (the earliest run with
+the chosen figures). The spread of the
 runs (mean and sample standard deviation of val SR per family, and of the offline val metrics of each run's
 last validation) is reported beside the choice.
 
@@ -138,8 +139,10 @@ def select(cands: list[Candidate], rule: str = "median") -> int:
     if len(fams) != 1 or len(totals) != 1:
         raise ValueError("the runs' val folders hold different episodes (families or counts); "
                          "run every checkpoint on the same val episodes")
-    order = sorted(range(len(cands)), key=lambda i: (cands[i].total()[0], cands[i].total(True)[0], -i))
-    return order[-1] if rule == "best" else order[(len(order) - 1) // 2]
+    keys = [(c.total()[0], c.total(True)[0]) for c in cands]
+    ranked = sorted(keys)
+    want = ranked[-1] if rule == "best" else ranked[(len(ranked) - 1) // 2]
+    return keys.index(want)  # the earliest run with the chosen figures
 
 
 def _pct(s: int, n: int) -> float:

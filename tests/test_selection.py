@@ -48,6 +48,9 @@ def test_median_rule_picks_the_typical_seed_and_best_the_top(tmp_path: Path) -> 
     assert cands[1].seed == 1 and cands[1].steps == 100
     assert select(cands, "median") == 2
     assert select(cands, "best") == 1
+    # a tie at the median goes to the earliest run with the median figures
+    tied = [cands[2], cands[0], cands[2]]
+    assert select(tied, "median") == 0 and select([cands[0], cands[2], cands[2]], "median") == 1
     table = spread_table(cands, chosen=2)
     assert "(chosen)" in table and "mean ± sd" in table
     assert "20.0 [" in table  # 2/10 on home with its exact interval
