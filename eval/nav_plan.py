@@ -120,8 +120,8 @@ def make_jobs(run: NavRun, planner_names: Sequence[str], localizer_labels: Seque
             except FileNotFoundError as exc:
                 raise ConfigError(f"{p} / {loc}: {exc}: point the 'checkpoint' option at a trained model") from None
     settings_digest = _digest({"settings": run.settings.to_dict(), "heldout_seed_offset": HELDOUT_SEED_OFFSET})
-    return [NavJob(p, loc, spec, weights=weights[p, loc], config=_job_config(p, loc, configs),
-                   settings=settings_digest)
+    job_configs = {(p, loc): _job_config(p, loc, configs) for p in planner_names for loc in labels_of[p]}
+    return [NavJob(p, loc, spec, weights=weights[p, loc], config=job_configs[p, loc], settings=settings_digest)
             for spec in run.specs for p in planner_names for loc in labels_of[p]]
 
 
@@ -157,7 +157,7 @@ def _job_config(planner: str, localizer_label: str, configs: dict[str, dict[str,
 def _resolved(registry: Any, name: str, given: dict[str, Any]) -> dict[str, Any]:
     """``name``'s config with ``given`` over its class defaults, as a plain dict (``given`` itself for a
     component without a config dataclass)."""
-    from dataclasses import asdict, is_dataclass
+    from dataclasses import asdict
 
     from logogeo.config import make_config
 
@@ -165,8 +165,7 @@ def _resolved(registry: Any, name: str, given: dict[str, Any]) -> dict[str, Any]
         cls = registry.config_class(name)
     except (TypeError, KeyError):
         return dict(given)
-    cfg = make_config(cls, dict(given), None, owner=name)
-    return asdict(cfg) if is_dataclass(cfg) else dict(given)
+    return asdict(make_config(cls, dict(given), None, owner=name))
 
 
 def _check_names(planner_names: Sequence[str], localizer_labels: Sequence[str], families: Sequence[str]) -> None:

@@ -83,7 +83,7 @@ def _metrics(run: Path) -> list[dict[str, float]]:
     if not path.is_file():
         return []
     lines = [json.loads(s) for s in path.read_text().splitlines() if s.strip()]
-    return [d for d in lines if "val_diffusion" in d or any(k.startswith("val_") for k in d)]
+    return [d for d in lines if any(k.startswith("val_") for k in d)]
 
 
 def load_candidate(run: str | Path, val: str | Path) -> Candidate:
