@@ -40,6 +40,7 @@ import numpy as np
 
 from logogeo.config import ConfigError
 from logogeo.lie.matrix import axis_rotation, rigid_inverse
+from logogeo.sim import sensor_kernels as _jit
 from logogeo.sim.config import WheelSpec
 from logogeo.sim.image_motion import inter_frame_flow, warp, warp_mean
 
@@ -391,13 +392,18 @@ class SensorModel:
             rows = (np.arange(H) / max(H - 1, 1) - 0.5) * p.readout_s / self.dt
             n = 5 if p.exposure_s > 0 else 1
             offs = np.linspace(-0.5, 0.5, n) * p.exposure_s / self.dt if n > 1 else np.zeros(1)
-            col = warp_mean(rgb, flow, [rows + o for o in offs])
-            z = warp(z, flow, rows - p.rgb_depth_offset_s / self.dt, nearest=True)
+            if _jit.ENABLED:
+                col = _jit.warp_mean(rgb.reshape(*rgb.shape[:2], -1), flow, np.stack([rows + o for o in offs]))
+                z = _jit.warp_nearest(z, flow, rows - p.rgb_depth_offset_s / self.dt)
+            else:
+                col = warp_mean(rgb, flow, [rows + o for o in offs])
+                z = warp(z, flow, rows - p.rgb_depth_offset_s / self.dt, nearest=True)
         valid = z > 0
         if p.projector_shadow:
-            valid &= ~projector_shadow(z, cam.fx, p.baseline_m)
+            valid &= ~(_jit.projector_shadow(z, cam.fx * p.baseline_m) if _jit.ENABLED
+                       else projector_shadow(z, cam.fx, p.baseline_m))
         if p.edge_dropout > 0 or p.flying_pixels > 0:
-            edge, other = edge_mask(z, p.edge_threshold)
+            edge, other = _jit.edge_mask(z, p.edge_threshold) if _jit.ENABLED else edge_mask(z, p.edge_threshold)
             valid &= ~(edge & (rng.random(z.shape) < p.edge_dropout))
             fly = edge & (rng.random(z.shape) < p.flying_pixels)
             z = np.where(fly, z + rng.random(z.shape) * (other - z), z)
@@ -406,18 +412,24 @@ class SensorModel:
             pd = p.dark_dropout * np.clip(1.0 - lum / p.dark_threshold, 0.0, 1.0)
             valid &= rng.random(z.shape) >= pd
         if p.grazing_dropout > 0 and p.grazing_deg < 90:
-            ang = np.degrees(np.arccos(np.clip(_grazing_cos(np.where(valid, z, 0.0), cam.fx), 0.0, 1.0)))
+            zv = np.where(valid, z, 0.0)
+            cos = _jit.grazing_cos(zv, cam.fx) if _jit.ENABLED and min(z.shape) >= 2 else _grazing_cos(zv, cam.fx)
+            ang = np.degrees(np.arccos(np.clip(cos, 0.0, 1.0)))
             pg = p.grazing_dropout * np.clip((ang - p.grazing_deg) / (90.0 - p.grazing_deg), 0.0, 1.0)
             valid &= rng.random(z.shape) >= pg
         if p.random_dropout > 0:
             valid &= rng.random(z.shape) >= p.random_dropout
         if p.lateral_noise_px > 0:
             s = p.lateral_noise_px * cam.fx / p.native_focal_px
-            Hh, W = z.shape
-            v, u = np.mgrid[0:Hh, 0:W]
-            uu = np.clip(np.rint(u + rng.standard_normal(z.shape) * s), 0, W - 1).astype(int)
-            vv = np.clip(np.rint(v + rng.standard_normal(z.shape) * s), 0, Hh - 1).astype(int)
-            z, valid = z[vv, uu], valid[vv, uu]
+            nu, nv = rng.standard_normal(z.shape), rng.standard_normal(z.shape)
+            if _jit.ENABLED:
+                z, valid = _jit.lateral_gather(z, valid, nu, nv, s)
+            else:
+                Hh, W = z.shape
+                v, u = np.mgrid[0:Hh, 0:W]
+                uu = np.clip(np.rint(u + nu * s), 0, W - 1).astype(int)
+                vv = np.clip(np.rint(v + nv * s), 0, Hh - 1).astype(int)
+                z, valid = z[vv, uu], valid[vv, uu]
         if p.axial_noise:
             from logogeo.sim.noise import kinect_sigma
 
@@ -426,9 +438,12 @@ class SensorModel:
             z = quantize_depth(np.where(valid, z, 0.0), p)
         z = z * (1.0 + p.depth_scale_error)
         valid &= (z > 0) & (z >= p.depth_min) & (z <= p.depth_max)
-        if p.rgb_sigma > 0:
-            col = col + rng.standard_normal(col.shape) * p.rgb_sigma
-        out_rgb = np.clip(np.rint(col), 0, 255).astype(np.uint8)
+        if p.rgb_sigma > 0 and _jit.ENABLED:
+            out_rgb = _jit.rgb_out(col.reshape(rgb.shape), rng.standard_normal(rgb.shape), p.rgb_sigma)
+        else:
+            if p.rgb_sigma > 0:
+                col = col + rng.standard_normal(col.shape) * p.rgb_sigma
+            out_rgb = np.clip(np.rint(col), 0, 255).astype(np.uint8)
         return out_rgb, np.where(valid, z, 0.0).astype(np.float32)
 
 
