@@ -1,17 +1,17 @@
-"""Benchmark of the sensor model (logogeo.sim.sensor): the cost per frame of ``kinect-v1`` and of its motion blur.
+"""Benchmark of the sensor model (logogeo.sim.sensor): the cost per frame of ``kinect-v1``, compiled and numpy.
 
     python bench/sensor.py [--frames 200] [--width 160 --height 120] [--repeats 3]
 
 Renders ``--frames`` exact frames along an expert episode of one home and one commercial scene (the world
 without a sensor model), then, on the same frames and in one run, times ``SensorModel.apply`` with the
-``kinect-v1`` profile (the whole pipeline of one frame) with its motion blur done two ways, alternating
-frame by frame: :func:`logogeo.sim.image_motion.warp_mean` (what the model runs: buffers reused across the
-five exposure offsets, uint8 gathers) and the textbook form (one plain bilinear warp per offset, float64
-planes and fresh temporaries, summed and divided by their number: the model's code before ``warp_mean``).
-The table gives the two medians, their ratio and whether the two pipelines' images are equal number for
-number. The textbook form's cost depends on the allocator's state (each 160x120x3 float64 temporary is a
-fresh mapping until glibc raises its mmap threshold), so its ratio varies from run to run and process to
-process (1.06x to 2.1x measured on one machine); ``warp_mean`` allocates a fifth as often.
+``kinect-v1`` profile (the whole pipeline of one frame) in three forms, rotating which goes first frame by
+frame: ``compiled`` (:mod:`logogeo.sim.sensor_kernels`, numba: what the model runs where numba is installed),
+``numpy`` (the numpy form, with :func:`logogeo.sim.image_motion.warp_mean`'s blur: buffers reused across the
+five exposure offsets) and ``textbook`` (the numpy form with one plain bilinear warp per offset, float64
+planes and fresh temporaries: the model's code before ``warp_mean``). The table gives the medians, the ratios
+against the compiled form and whether all three pipelines' images are equal number for number. The textbook
+form's cost depends on the allocator's state (each 160x120x3 float64 temporary is a fresh mapping until glibc
+raises its mmap threshold), so its ratio varies from run to run and process to process.
 
 Medians over frames and repetitions; the machine may be shared, so read the ratio.
 """
@@ -84,6 +84,17 @@ def _time(fn) -> float:  # type: ignore[no-untyped-def]
     return time.perf_counter() - t0
 
 
+FORMS = ("compiled", "numpy", "textbook")
+"""The three forms of ``SensorModel.apply`` timed side by side: the compiled kernels (``sensor_kernels``, what the
+model runs where numba is installed), the numpy form with ``warp_mean`` (without numba) and the numpy form with
+the textbook blur."""
+
+
+def _set_form(sensor_module, kernels, name: str, fast) -> None:  # type: ignore[no-untyped-def]
+    kernels.ENABLED = name == "compiled"
+    sensor_module.warp_mean = _textbook_mean if name == "textbook" else fast
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--frames", type=int, default=200)
@@ -93,37 +104,42 @@ def main() -> None:
     args = ap.parse_args()
 
     import logogeo.sim.sensor as sensor_module
+    from logogeo.sim import sensor_kernels as kernels
     from logogeo.sim.sensor import SensorModel, get_profile
 
+    forms = FORMS if kernels.ENABLED else FORMS[1:]
     prof = get_profile("kinect-v1")
     print(f"\nlogogeo.sim.sensor benchmark: {args.frames} frames {args.width}x{args.height} per family, "
-          f"{os.cpu_count()} CPUs, {args.repeats} repeats, the two forms alternating frame by frame\n")
-    print("| family | apply, warp_mean blur (ms/frame) | apply, textbook blur (ms/frame) | ratio | equal |")
-    print("|---|---:|---:|---:|---|")
-    fast = sensor_module.warp_mean
+          f"{os.cpu_count()} CPUs, {args.repeats} repeats, the forms rotating frame by frame"
+          f"{'' if kernels.ENABLED else ' (numba not installed: no compiled form)'}\n")
+    print("| family | " + " | ".join(f"apply, {f} (ms/frame)" for f in forms) + " | "
+          + " | ".join(f"{f} / {forms[0]}" for f in forms[1:]) + " | equal |")
+    print("|---|" + "---:|" * (2 * len(forms) - 1) + "---|")
+    fast, enabled = sensor_module.warp_mean, kernels.ENABLED
     for family in ("home", "commercial"):
         cam, frames = _frames(family, args.frames, args.width, args.height)
-        models = {"new": SensorModel(prof, cam, 10.0), "old": SensorModel(prof, cam, 10.0)}
-        times: dict[str, list[float]] = {"new": [], "old": []}
+        models = {f: SensorModel(prof, cam, 10.0) for f in forms}
+        times: dict[str, list[float]] = {f: [] for f in forms}
         equal = True
         try:
             for rep in range(args.repeats):
-                rngs = {k: np.random.default_rng(rep) for k in models}
+                rngs = {f: np.random.default_rng(rep) for f in forms}
                 for m in models.values():
                     m.reset()
                 for k, (rgb, depth, T) in enumerate(frames):
                     out = {}
-                    for name in (("new", "old") if (k + rep) % 2 else ("old", "new")):
-                        sensor_module.warp_mean = fast if name == "new" else _textbook_mean  # type: ignore[assignment]
+                    for j in range(len(forms)):  # each form first in turn
+                        name = forms[(j + k + rep) % len(forms)]
+                        _set_form(sensor_module, kernels, name, fast)
                         t0 = time.perf_counter()
                         out[name] = models[name].apply(rgb, depth, T, rngs[name])
                         times[name].append(time.perf_counter() - t0)
-                    equal &= all(np.array_equal(a, b) for a, b in zip(out["new"], out["old"]))
+                    equal &= all(np.array_equal(a, b) for f in forms[1:] for a, b in zip(out[forms[0]], out[f]))
         finally:
-            sensor_module.warp_mean = fast  # type: ignore[assignment]
-        med = statistics.median
-        print(f"| {family} | {med(times['new']) * 1e3:.2f} | {med(times['old']) * 1e3:.2f} | "
-              f"{med(times['old']) / med(times['new']):.2f}x | {'yes' if equal else 'NO'} |")
+            sensor_module.warp_mean, kernels.ENABLED = fast, enabled  # type: ignore[assignment]
+        med = {f: statistics.median(times[f]) for f in forms}
+        print(f"| {family} | " + " | ".join(f"{med[f] * 1e3:.2f}" for f in forms) + " | "
+              + " | ".join(f"{med[f] / med[forms[0]]:.2f}x" for f in forms[1:]) + f" | {'yes' if equal else 'NO'} |")
 
 
 if __name__ == "__main__":

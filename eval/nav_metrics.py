@@ -79,6 +79,7 @@ success rule judged its rows (:func:`rule_caption`) and the paired table its fam
 
 from __future__ import annotations
 
+import hashlib
 import math
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
@@ -170,18 +171,30 @@ def stuck(poses: list[np.ndarray], s: NavSettings) -> bool:
 
 def shortest_to_region(scene: Any, ep: Any, radius: float, robot: Any = None) -> float:
     """Length (metres) of the any-angle shortest collision-free path from the episode's start into its success
-    region (:mod:`logogeo.sim.geodesic`; cached by the scene per start, goal and radius). inf: unreachable."""
+    region (:mod:`logogeo.sim.geodesic`). inf: unreachable.
+
+    Cached in this process by a digest of the scene's MJCF (the whole scene), the robot, the start, the goal and
+    the radius: every cell of a grid drives the same episodes, so each episode's path is searched once per
+    worker, not once per planner x localizer (each cell rebuilds the scene object)."""
     from logogeo.sim.geodesic import SuccessRegion, scene_free_space, sight_grid
     from logogeo.sim.geodesic import shortest_to_region as any_angle
 
-    key = (tuple(np.round(np.asarray(ep.start, float)[:2], 9)), tuple(np.round(np.asarray(ep.goal, float)[:2], 9)),
-           float(radius))
-    cache = scene.__dict__.setdefault("_shortest_to_region", {})
+    digest = scene.__dict__.get("_mjcf_digest")
+    if digest is None:
+        digest = scene.__dict__["_mjcf_digest"] = hashlib.sha1(scene.mjcf.encode()).hexdigest()
+    key = (digest, repr(robot), tuple(np.round(np.asarray(ep.start, float)[:2], 9)),
+           tuple(np.round(np.asarray(ep.goal, float)[:2], 9)), float(radius))
+    cache = _SHORTEST
     if key not in cache:
         free = scene_free_space(scene, robot)
         region = SuccessRegion.build(ep.goal, radius, sight_grid(scene, robot), free)
+        if len(_SHORTEST) >= 4096:
+            _SHORTEST.clear()
         cache[key] = float(any_angle(free, ep.start, region))
     return cache[key]
+
+
+_SHORTEST: dict[tuple[Any, ...], float] = {}
 
 
 def spl(success: bool, shortest: float, length: float) -> float:

@@ -38,6 +38,12 @@ __all__ = ["train_localizer", "train_planner", "reconstruction", "validate", "mo
 EVAL_SEED = 60_606
 """Run seed of the held-out evaluation sequences (training scenes use 50505, validation 50506)."""
 
+EVAL_SPLITS: dict[str, tuple[int, int]] = {"test": (EVAL_SEED, 2), "val": (60_607, 4)}
+"""The three-mount study's splits: name -> (run seed, scenes per family). ``test`` is the reported one (the
+figures in docs/implicit.md, never used for a choice); ``val`` has its own scenes (run seed 60607) and twice
+as many, for choices that concern the mounts (the training cache's val episodes are each at one drawn mount,
+so they cannot show a cross-mount ratio)."""
+
 EVAL_MOUNTS: dict[str, tuple[float, float]] = {"low": (0.25, 0.0), "mid": (0.75, 15.0), "high": (1.25, 30.0)}
 """Mount extremes and middle: name -> (height m, pitch degrees)."""
 
@@ -136,6 +142,8 @@ def mounts(
                                     help="Comma-separated localizer names."),
     solver_weights: str = typer.Option("", help="The solver head's weights (.safetensors) for the implicit rows "
                                        "(default: the shipped ones); not with --checkpoint."),
+    split: str = typer.Option("test", help="test (the reported sequences: 2 scenes per family, run seed 60606) or "
+                              "val (for choices: 4 scenes per family, run seed 60607)."),
 ) -> None:
     """The three-mount evaluation of the implicit localizer (docs/implicit.md): held-out embedded sequences at a
     low, middle and high mount, each localizer's chassis and camera drift, ATE and cost, and the low and high
@@ -150,10 +158,13 @@ def mounts(
     if checkpoint and solver_weights:
         raise typer.BadParameter("--checkpoint runs the regression head, --solver-weights the solver head: give one",
                                  param_hint="--solver-weights")
-    rows = evaluate_implicit(out, checkpoint, names, out / "sequences",
-                             {"solver_weights": solver_weights} if solver_weights else None)
+    if split not in EVAL_SPLITS:
+        raise typer.BadParameter(f"--split must be one of {', '.join(EVAL_SPLITS)}, got {split!r}",
+                                 param_hint="--split")
+    rows = evaluate_implicit(out, checkpoint, names, out / ("sequences" if split == "test" else f"sequences_{split}"),
+                             {"solver_weights": solver_weights} if solver_weights else None, split=split)
     table = markdown_table(mount_summary(rows), MOUNT_COLUMNS)
-    atomic_write(out / "table.md", "# Implicit localizer at three mounts\n\n" + table + "\n")
+    atomic_write(out / "table.md", f"# Implicit localizer at three mounts ({split} split)\n\n" + table + "\n")
     typer.echo(table + f"\nrows: {out / 'rows.json'}, table: {out / 'table.md'}")
 
 
@@ -187,8 +198,10 @@ def mount_summary(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 # ----------------------------------------------------------------------------------- evaluation
-def eval_sequences(folder: Path, scenes: int = 2, max_frames: int = 200) -> dict[str, list[Path]]:
-    """Held-out sequences per mount (same scenes and paths at every mount), generated once."""
+def eval_sequences(folder: Path, scenes: int = 2, max_frames: int = 200,
+                   seed: int = EVAL_SEED) -> dict[str, list[Path]]:
+    """Held-out sequences per mount (same scenes and paths at every mount), generated once from run seed ``seed``.
+    A folder generated from another seed is an error (its sidecars record the run seed)."""
     from logogeo.sim import generate
     from logogeo.sim.config import MountRange
 
@@ -199,12 +212,24 @@ def eval_sequences(folder: Path, scenes: int = 2, max_frames: int = 200) -> dict
             mr = MountRange(height=(h, h), pitch=(math.radians(p), math.radians(p)))
             have = sorted((folder / name).glob(f"{fam}_s*"))
             if len(have) >= scenes:
+                _check_run_seed(have[:scenes], seed)
                 paths += have[:scenes]
                 continue
-            paths += generate(folder / name, family=fam, scenes=scenes, episodes=1, seed=EVAL_SEED, mount_range=mr,
+            paths += generate(folder / name, family=fam, scenes=scenes, episodes=1, seed=seed, mount_range=mr,
                               previews=False, progress=False, max_frames=max_frames)
         out[name] = paths
     return out
+
+
+def _check_run_seed(paths: list[Path], seed: int) -> None:
+    """ValueError when a generated sequence's sidecar records another run seed than ``seed``."""
+    for p in paths:
+        side = Path(p) / "logogeo.json"
+        if side.exists():
+            got = json.loads(side.read_text()).get("extras", {}).get("generator", {}).get("seed")
+            if got is not None and int(got) != seed:
+                raise ValueError(f"{p} was generated from run seed {got}, not {seed}: another split's sequences; "
+                                 "use another --out")
 
 
 def run_localizer(name: str, seq_path: Path, out: Path | None = None, **config: Any) -> dict[str, Any]:
@@ -230,13 +255,15 @@ def run_localizer(name: str, seq_path: Path, out: Path | None = None, **config: 
 def evaluate_implicit(out: Path = Path("runs/implicit_eval"), checkpoint: str = "",
                       localizer_names: tuple[str, ...] = ("implicit", "dead-reckoning", "open3d-rgbd", "kiss-icp"),
                       sequences: Path = Path("runs/implicit_eval/sequences"),
-                      implicit: dict[str, Any] | None = None) -> list[dict[str, Any]]:
+                      implicit: dict[str, Any] | None = None, split: str = "test") -> list[dict[str, Any]]:
     """The docs/implicit.md study (see the module docstring); rows also go to ``out/rows.json``. ``implicit``:
-    options of the implicit localizer (``checkpoint`` runs a backbone with ``pose_head="regression"``)."""
+    options of the implicit localizer (``checkpoint`` runs a backbone with ``pose_head="regression"``);
+    ``split``: the sequences of :data:`EVAL_SPLITS` (each row records it)."""
     import localizers
 
     out.mkdir(parents=True, exist_ok=True)
-    seqs = eval_sequences(sequences)
+    seed, scenes = EVAL_SPLITS[split]
+    seqs = eval_sequences(sequences, scenes=scenes, seed=seed)
     rows: list[dict[str, Any]] = []
     avail = set(localizers.available()) | {"implicit"}
     for mount, paths in seqs.items():
@@ -252,7 +279,7 @@ def evaluate_implicit(out: Path = Path("runs/implicit_eval"), checkpoint: str = 
                     r = run_localizer(name, p, **cfg)
                 except Exception as exc:  # a failing classical backend is reported, not fatal
                     r = {"sequence": f"{mount}/{Path(p).name}", "localizer": name, "error": repr(exc)}
-                r["mount"] = mount
+                r["mount"], r["split"] = mount, split
                 rows.append(r)
                 (out / "rows.json").write_text(json.dumps(rows, indent=1))
     return rows

@@ -271,3 +271,23 @@ def test_paired_differences_cluster_the_pairs_by_scene_and_give_the_same_table_i
     assert "SR 95% CI (scenes)" in text and "scenes" in text
     lines = "\n".join(nm.report_tables(summ, diffs))
     assert "episodes as independent" in lines and "all 2 tests in this table" in lines
+
+
+def test_shortest_to_region_is_searched_once_per_episode_across_scene_objects(monkeypatch) -> None:
+    """Every grid cell rebuilds its scene; the path of one (scene, start, goal, radius) is searched once, and a
+    different scene (another seed) or radius is searched anew."""
+    from types import SimpleNamespace
+
+    import logogeo.sim.geodesic as geo
+    from logogeo.sim import make_scene
+
+    calls = []
+    real = geo.shortest_to_region
+    monkeypatch.setattr(geo, "shortest_to_region", lambda *a, **k: calls.append(1) or real(*a, **k))
+    monkeypatch.setattr(nm, "_SHORTEST", {})
+    ep = SimpleNamespace(start=np.array([0.0, 0.0, 0.0]), goal=np.array([1.5, 0.5, 0.0]))
+    first = nm.shortest_to_region(make_scene("home", 3), ep, 1.0)
+    assert nm.shortest_to_region(make_scene("home", 3), ep, 1.0) == first and len(calls) == 1
+    nm.shortest_to_region(make_scene("home", 4), ep, 1.0)
+    nm.shortest_to_region(make_scene("home", 3), ep, 0.5)
+    assert len(calls) == 3

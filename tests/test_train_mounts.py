@@ -39,3 +39,28 @@ def test_run_localizer_goes_through_the_drift_engine(tmp_path) -> None:  # noqa:
     assert r["localizer"] == "dead-reckoning" and r["frames"] == 80 and r["lost"] == 0
     assert r["path_m"] > 1.0 and r["ate_planar_m"] is not None and r["mount_est"] is not None
     assert r["drift_pct"] is not None and r["drift_pct"] >= 0  # the chassis RPE over 1 m segments
+
+
+def test_val_and_test_splits_have_their_own_sequences(tmp_path) -> None:  # noqa: ANN001
+    """The val split's scenes come from another run seed than the reported test split's, and a folder generated
+    for one split is refused for the other (never a choice made on the test sequences by accident)."""
+    pytest.importorskip("mujoco")
+    from eval.train import EVAL_SPLITS, _check_run_seed
+    from logogeo.sim import generate
+
+    (test_seed, _), (val_seed, val_scenes) = EVAL_SPLITS["test"], EVAL_SPLITS["val"]
+    assert test_seed != val_seed and val_scenes >= EVAL_SPLITS["test"][1]
+    seq = generate(tmp_path / "s", family="home", scenes=1, episodes=1, seed=test_seed, width=32, height=24,
+                   max_frames=5, previews=False, progress=False)
+    _check_run_seed(seq, test_seed)
+    with pytest.raises(ValueError, match="another split"):
+        _check_run_seed(seq, val_seed)
+
+
+def test_unknown_split_is_a_usage_error() -> None:
+    from typer.testing import CliRunner
+
+    from eval.cli import app
+
+    r = CliRunner().invoke(app, ["train", "mounts", "--split", "dev", "--localizers", "dead-reckoning"])
+    assert r.exit_code == 2 and "--split" in r.output
