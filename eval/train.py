@@ -144,6 +144,8 @@ def mounts(
                                        "(default: the shipped ones); not with --checkpoint."),
     split: str = typer.Option("test", help="test (the reported sequences: 2 scenes per family, run seed 60606) or "
                               "val (for choices: 4 scenes per family, run seed 60607)."),
+    scenes: int = typer.Option(0, min=0, help="Scenes per family (0: the split's). More scenes of a split hold its "
+                               "fewer ones: scenes 0..N-1 of its run seed, the same sequences."),
 ) -> None:
     """The three-mount evaluation of the implicit localizer (docs/implicit.md): held-out embedded sequences at a
     low, middle and high mount, each localizer's chassis and camera drift, ATE and cost, and the low and high
@@ -162,7 +164,8 @@ def mounts(
         raise typer.BadParameter(f"--split must be one of {', '.join(EVAL_SPLITS)}, got {split!r}",
                                  param_hint="--split")
     rows = evaluate_implicit(out, checkpoint, names, out / ("sequences" if split == "test" else f"sequences_{split}"),
-                             {"solver_weights": solver_weights} if solver_weights else None, split=split)
+                             {"solver_weights": solver_weights} if solver_weights else None, split=split,
+                             scenes=scenes or None)
     table = markdown_table(mount_summary(rows), MOUNT_COLUMNS)
     atomic_write(out / "table.md", f"# Implicit localizer at three mounts ({split} split)\n\n" + table + "\n")
     typer.echo(table + f"\nrows: {out / 'rows.json'}, table: {out / 'table.md'}")
@@ -255,15 +258,17 @@ def run_localizer(name: str, seq_path: Path, out: Path | None = None, **config: 
 def evaluate_implicit(out: Path = Path("runs/implicit_eval"), checkpoint: str = "",
                       localizer_names: tuple[str, ...] = ("implicit", "dead-reckoning", "open3d-rgbd", "kiss-icp"),
                       sequences: Path = Path("runs/implicit_eval/sequences"),
-                      implicit: dict[str, Any] | None = None, split: str = "test") -> list[dict[str, Any]]:
+                      implicit: dict[str, Any] | None = None, split: str = "test",
+                      scenes: int | None = None) -> list[dict[str, Any]]:
     """The docs/implicit.md study (see the module docstring); rows also go to ``out/rows.json``. ``implicit``:
     options of the implicit localizer (``checkpoint`` runs a backbone with ``pose_head="regression"``);
-    ``split``: the sequences of :data:`EVAL_SPLITS` (each row records it)."""
+    ``split``: the sequences of :data:`EVAL_SPLITS` (each row records it); ``scenes``: per family, instead of the
+    split's number."""
     import localizers
 
     out.mkdir(parents=True, exist_ok=True)
-    seed, scenes = EVAL_SPLITS[split]
-    seqs = eval_sequences(sequences, scenes=scenes, seed=seed)
+    seed, n = EVAL_SPLITS[split]
+    seqs = eval_sequences(sequences, scenes=scenes or n, seed=seed)
     rows: list[dict[str, Any]] = []
     avail = set(localizers.available()) | {"implicit"}
     for mount, paths in seqs.items():

@@ -299,6 +299,24 @@ def test_pose_head_option_is_checked(tmp_path) -> None:
         localizers.create("implicit", device="cuda")
 
 
+def test_solver_iterations_override_the_files_and_change_the_solve(world_straight: tuple) -> None:
+    """-1 keeps the weights' own Gauss-Newton steps; 0 stops at the Procrustes start (another estimate); a
+    value below -1 is a ConfigError naming the option."""
+    import localizers
+
+    with pytest.raises(localizers.ConfigError, match="solver_iterations"):
+        localizers.create("implicit", solver_iterations=-2)
+    own, zero = localizers.create("implicit"), localizers.create("implicit", solver_iterations=0)
+    assert own.solver.settings.iterations > 0 and zero.solver.settings.iterations == 0
+    frames, camera = world_straight
+    last = []
+    for loc in (own, zero):
+        loc.reset(camera, None)
+        last.append([loc.update(f) for f in frames][-1].planar.xytheta)
+    assert np.isfinite(last[1]).all() and not np.allclose(last[0], last[1], atol=1e-9)
+    assert abs(last[1][0] - 0.6) < 0.1  # the Procrustes start alone still tracks the 0.6 m
+
+
 def test_shipped_solver_weights_are_small_and_say_how_they_were_made() -> None:
     from localizers.implicit.paths import DEFAULT_SOLVER
     from localizers.implicit.solver import load_solver

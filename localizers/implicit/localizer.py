@@ -81,6 +81,9 @@ class ImplicitConfig(LocalizerConfig):
             one without ``pose_head="regression"`` is a :class:`ConfigError`.
         solver_weights: the solver head's weights (``.safetensors``); empty = the shipped
             ``localizers/implicit/solver.safetensors``. Used with ``pose_head="solver"`` only.
+        solver_iterations: Gauss-Newton steps after the solver's Procrustes start; -1 = the number the weights
+            were trained with (recorded in the file: 3 for the shipped ones). A run-time variant for studies
+            (docs/implicit.md, "Implicit localizer at three mounts"); the default is the weights' own.
         threads: torch CPU threads (0 = leave torch's setting; 1 is fastest on a busy 2-core machine).
         device: where the backbone runs (``pose_head="regression"``; the solver head runs on the CPU, and a
             CUDA device with it is a :class:`ConfigError`): ``"auto"`` (the first CUDA device when torch sees
@@ -120,6 +123,7 @@ class ImplicitConfig(LocalizerConfig):
     checkpoint: str = ""
     pose_head: str = "solver"
     solver_weights: str = ""
+    solver_iterations: int = -1
     threads: int = 1
     device: str = "auto"
     use_given_mount: bool = False
@@ -141,6 +145,9 @@ class ImplicitConfig(LocalizerConfig):
             raise ConfigError(f"depth_consistency_tolerance must be > 0, got {self.depth_consistency_tolerance}")
         if self.threads < 0:
             raise ConfigError(f"threads must be >= 0, got {self.threads}")
+        if self.solver_iterations < -1:
+            raise ConfigError(f"solver_iterations must be >= 0, or -1 for the weights' own, "
+                              f"got {self.solver_iterations}")
         if self.pose_head not in POSE_HEADS:
             raise ConfigError(f"implicit: pose_head must be one of {POSE_HEADS}, got {self.pose_head!r}")
         if self.checkpoint and self.pose_head != "regression":
@@ -186,7 +193,9 @@ class ImplicitLocalizer(SolverHeadMixin):
         if self.config.pose_head == "solver":  # no backbone: numpy and OpenCV per frame
             from localizers.implicit.solver_head import SolverHead
 
-            self.solver = SolverHead(self.config.solver_weights or None, self.config.threads)
+            its = self.config.solver_iterations
+            self.solver = SolverHead(self.config.solver_weights or None, self.config.threads,
+                                     iterations=None if its < 0 else its)
             self.model, self.meta = None, self.solver.meta
             self._size = (self.solver.width, self.solver.height)
             self.trajectory = self._solver_trajectory  # a smoother of its warm-up (eval.drift measures it)

@@ -32,11 +32,16 @@ class SolverHead:
     Args:
         path: the weights file; empty or None = the shipped ``localizers/implicit/solver.safetensors``.
         threads: OpenCV threads (0 = leave OpenCV's setting).
+        iterations: Gauss-Newton steps after the Procrustes start instead of the file's (None: the file's).
     """
 
-    def __init__(self, path: str | Path | None = None, threads: int = 0) -> None:
+    def __init__(self, path: str | Path | None = None, threads: int = 0, iterations: int | None = None) -> None:
+        from dataclasses import replace
+
         self.path = Path(path) if path else DEFAULT_SOLVER
         self.weights, self.settings, self.meta = load_solver(self.path)
+        if iterations is not None:
+            self.settings = replace(self.settings, iterations=int(iterations))
         size = self.meta.get("size", [80, 60])
         self.width, self.height = int(size[0]), int(size[1])
         if threads > 0:
