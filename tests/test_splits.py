@@ -82,7 +82,14 @@ def _implicit_eval_seeds(tmp_path, monkeypatch) -> set[int]:
     calls: list[dict] = []
     monkeypatch.setattr(logogeo.sim, "generate", lambda folder, **k: calls.append(k) or [])
     train.eval_sequences(tmp_path / "eval", scenes=10)
-    assert calls and {c["seed"] for c in calls} == {train.EVAL_SEED}
+    assert calls and {c["seed"] for c in calls} == {train.EVAL_SEED} == {train.EVAL_SPLITS["test"][0]}
+    n = len(calls)
+    val_seed = train.EVAL_SPLITS["val"][0]  # the three-mount study's val split (`logogeo train mounts --split val`)
+    train.eval_sequences(tmp_path / "eval_val", scenes=10, seed=val_seed)
+    assert {c["seed"] for c in calls[n:]} == {val_seed}
+    test_eval = {dataset.scene_seed(c["seed"], i) for c in calls[:n] for i in range(c["scenes"])}
+    val_eval = {dataset.scene_seed(c["seed"], i) for c in calls[n:] for i in range(c["scenes"])}
+    assert len(test_eval) == len(val_eval) == 10 and not test_eval & val_eval
     first: set[int] = set()
     monkeypatch.setattr(dataset, "make_scene", _recorder(first))
     with pytest.raises(_Skip):
