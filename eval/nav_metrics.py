@@ -184,14 +184,13 @@ def shortest_to_region(scene: Any, ep: Any, radius: float, robot: Any = None) ->
         digest = scene.__dict__["_mjcf_digest"] = hashlib.sha1(scene.mjcf.encode()).hexdigest()
     key = (digest, repr(robot), tuple(np.round(np.asarray(ep.start, float)[:2], 9)),
            tuple(np.round(np.asarray(ep.goal, float)[:2], 9)), float(radius))
-    cache = _SHORTEST
-    if key not in cache:
+    if key not in _SHORTEST:
         free = scene_free_space(scene, robot)
         region = SuccessRegion.build(ep.goal, radius, sight_grid(scene, robot), free)
-        if len(_SHORTEST) >= 4096:
+        if len(_SHORTEST) >= 4096:  # bounded: a long-lived process sees many scenes
             _SHORTEST.clear()
-        cache[key] = float(any_angle(free, ep.start, region))
-    return cache[key]
+        _SHORTEST[key] = float(any_angle(free, ep.start, region))
+    return _SHORTEST[key]
 
 
 _SHORTEST: dict[tuple[Any, ...], float] = {}

@@ -83,7 +83,7 @@ class ImplicitConfig(LocalizerConfig):
             ``localizers/implicit/solver.safetensors``. Used with ``pose_head="solver"`` only.
         solver_iterations: Gauss-Newton steps after the solver's Procrustes start; -1 = the number the weights
             were trained with (recorded in the file: 3 for the shipped ones). A run-time variant for studies
-            (docs/implicit.md, "Implicit localizer at three mounts"); the default is the weights' own.
+            (docs/implicit.md, "The three mounts on val"); the default is the weights' own.
         threads: torch CPU threads (0 = leave torch's setting; 1 is fastest on a busy 2-core machine).
         device: where the backbone runs (``pose_head="regression"``; the solver head runs on the CPU, and a
             CUDA device with it is a :class:`ConfigError`): ``"auto"`` (the first CUDA device when torch sees

@@ -58,12 +58,11 @@ def warp_mean(img: np.ndarray, flow: np.ndarray, offsets: np.ndarray) -> np.ndar
                 a, b = x - fu0, y - fv0
                 a1, b1 = 1 - a, 1 - b
                 u1, v1 = min(u0 + 1, W - 1), min(v0 + 1, H - 1)
-                w00, w01, w10, w11 = a1, a, a1, a
                 for c in range(C):
-                    t = (img[v0, u0, c] * w00) * b1
-                    t += (img[v0, u1, c] * w01) * b1
-                    t += (img[v1, u0, c] * w10) * b
-                    t += (img[v1, u1, c] * w11) * b
+                    t = (img[v0, u0, c] * a1) * b1
+                    t += (img[v0, u1, c] * a) * b1
+                    t += (img[v1, u0, c] * a1) * b
+                    t += (img[v1, u1, c] * a) * b
                     out[i, j, c] = t if k == 0 else out[i, j, c] + t
     for i in range(H):
         for j in range(W):
